@@ -1,0 +1,110 @@
+"""The click layer: parse options, call one library function per command, map errors to exits.
+
+Each command lives in its own module under ``amtlog.cli`` and is imported only when it runs,
+so ``amtlog --help`` stays fast (numpy and polars are not imported for it).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any
+
+import click
+
+from amtlog import __version__
+
+# command name -> (module, attribute, one-line help shown by `amtlog --help`)
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "info": ("amtlog.cli.info_cmd", "info", "Describe recordings: channels, rates, gaps, start-ups."),
+    "simulate": ("amtlog.cli.simulate_cmd", "simulate", "Simulate start-up recordings with known truth."),
+    "estimate": ("amtlog.cli.estimate_cmd", "estimate", "Estimate load torque and inertia per start-up."),
+    "fit-clutch": ("amtlog.cli.clutch_cmd", "fit_clutch", "Fit the clutch curve, kiss point and wear."),
+    "report": ("amtlog.cli.report_cmd", "report", "Tables, plots and soft-start checks for CI."),
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [n for n in COMMANDS if self._available(n)]
+
+    @staticmethod
+    def _available(name: str) -> bool:
+        return importlib.util.find_spec(COMMANDS[name][0]) is not None
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS or not self._available(cmd_name):
+            return None
+        module, attr, _ = COMMANDS[cmd_name]
+        cmd = getattr(importlib.import_module(module), attr)
+        assert isinstance(cmd, click.Command)
+        return cmd
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(n, COMMANDS[n][2]) for n in self.list_commands(ctx)]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+@click.group(
+    cls=LazyGroup,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+    epilog="""\b
+Examples:
+  amtlog simulate run.mcap --startups 4 --truth run.truth.json
+  amtlog info run.mcap
+  amtlog estimate run.mcap --bed bed.toml --out results/
+  amtlog fit-clutch --kiss-test kiss.mcap --bed bed.toml --out clutch.toml
+  amtlog report results/ --format markdown
+
+Exit codes are listed in docs/exit-codes.md.""",
+)
+@click.version_option(__version__, "-V", "--version", prog_name="amtlog")
+@click.option("--debug", is_flag=True, help="Show the traceback of an error.")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
+    """amtlog: load parameters and clutch state from AMT soft-starter recordings.
+
+    Reads start-up recordings (MCAP or CSV), finds every start-up, estimates the load's
+    resistance torque and equivalent inertia, fits the clutch curve and its wear, and writes
+    reports that people read and CI gates on.
+    """
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: run the CLI and map every amtlog error to its exit code and one line."""
+    from amtlog.errors import AmtlogError, ExitCode
+
+    args = sys.argv[1:] if argv is None else argv
+    debug = "--debug" in args
+    try:
+        rv: Any = cli.main(args=args, prog_name="amtlog", standalone_mode=False)
+    except AmtlogError as exc:
+        if debug:
+            raise
+        click.echo(f"amtlog: error: {exc.message}", err=True)
+        sys.exit(int(exc.exit_code))
+    except click.exceptions.Abort:
+        click.echo("amtlog: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    except BrokenPipeError:
+        sys.exit(0)
+    except Exception as exc:
+        if debug:
+            raise
+        click.echo(
+            f"amtlog: internal error: {type(exc).__name__}: {exc} (run with --debug for details)",
+            err=True,
+        )
+        sys.exit(int(ExitCode.INTERNAL))
+    sys.exit(int(rv) if isinstance(rv, int) else 0)

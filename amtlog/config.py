@@ -1,0 +1,323 @@
+"""The test-bed file (TOML), parsed once into frozen dataclasses; defaults live here only.
+
+See docs/bed-file.md for the format.  Unknown keys are an error naming the key, file and line.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from amtlog import units
+from amtlog.errors import ConfigError, InputNotFound
+
+# The paper's eq. (10): mu' * K1..K3 of the new clutch (mu' = 0.25), N*m/mm^k
+PAPER_COEFFICIENTS: tuple[float, float, float] = (17.2431, 21.0131, 0.2839)
+# HW19710 ratios of the seed paper's bed; 1st and 3rd reproduce its 167.53 / 148.36 kg*m^2
+PAPER_RATIOS: dict[int, float] = {1: 14.28, 2: 10.62, 3: 7.87, 4: 5.88}
+DEFAULT_EFFICIENCY = 0.90
+DEFAULT_DT_S = 0.01
+
+
+@dataclass(frozen=True)
+class ClutchCurve:
+    """Eq. (1)/(10): T_c(x) = sum_k c_k (x - x_ce - dx_ce)^k for x above the kiss point, else 0.
+
+    ``coefficients`` are mu'*K1, mu'*K2, mu'*K3 in N*m/mm, N*m/mm^2, N*m/mm^3.
+    """
+
+    coefficients: tuple[float, float, float] = PAPER_COEFFICIENTS
+    kiss_point_mm: float = 10.0
+    wear_offset_mm: float = 0.0
+
+    @property
+    def engage_mm(self) -> float:
+        """Position where torque starts: kiss point of the new clutch plus the wear offset."""
+        return self.kiss_point_mm + self.wear_offset_mm
+
+    def torque_nm(self, x_mm: ArrayLike) -> NDArray[np.float64]:
+        """Clutch transmitted torque (N*m) at actuator position ``x_mm`` (mm)."""
+        d = np.clip(np.asarray(x_mm, dtype=np.float64) - self.engage_mm, 0.0, None)
+        c1, c2, c3 = self.coefficients
+        return np.asarray(d * (c1 + d * (c2 + d * c3)), dtype=np.float64)
+
+    def slope_nm_per_mm(self, x_mm: ArrayLike) -> NDArray[np.float64]:
+        """dT_c/dx (N*m/mm) at ``x_mm``."""
+        d = np.clip(np.asarray(x_mm, dtype=np.float64) - self.engage_mm, 0.0, None)
+        c1, c2, c3 = self.coefficients
+        return np.asarray(c1 + d * (2 * c2 + d * 3 * c3), dtype=np.float64)
+
+    def position_mm(self, torque_nm: float) -> float:
+        """Inverse of :meth:`torque_nm` for a torque >= 0 on the rising branch (Newton)."""
+        if torque_nm <= 0:
+            return self.engage_mm
+        c1, c2, c3 = self.coefficients
+        d = torque_nm / max(c1, 1e-9)
+        d = min(d, (torque_nm / max(c2, 1e-9)) ** 0.5) if c2 > 0 else d
+        for _ in range(60):
+            f = d * (c1 + d * (c2 + d * c3)) - torque_nm
+            fp = c1 + d * (2 * c2 + d * 3 * c3)
+            step = f / fp
+            d -= step
+            if abs(step) < 1e-12:
+                break
+        return self.engage_mm + d
+
+
+@dataclass(frozen=True)
+class ChannelMap:
+    """Where a canonical channel comes from: MCAP topic/field or CSV column, and its unit."""
+
+    name: str
+    topic: str | None = None
+    field: str | None = None
+    column: str | None = None
+    unit: str | None = None
+
+
+@dataclass(frozen=True)
+class Conveyor:
+    reducer_ratio: float
+    pulley_diameter_m: float
+
+    def belt_speed_m_s(self, output_speed_rad_s: ArrayLike) -> NDArray[np.float64]:
+        """Belt speed (m/s) from transmission output speed (rad/s)."""
+        w = np.asarray(output_speed_rad_s, dtype=np.float64)
+        return np.asarray(w / self.reducer_ratio * self.pulley_diameter_m / 2.0)
+
+
+@dataclass(frozen=True)
+class Limits:
+    max_belt_accel_m_s2: float | None = None
+    max_start_time_s: float | None = None
+    max_wear_offset_mm: float | None = None
+    inertia_nominal_kgm2: float | None = None
+    tolerance_pct: float | None = None
+
+
+@dataclass(frozen=True)
+class Bed:
+    ratios: Mapping[int, float] = field(default_factory=lambda: dict(PAPER_RATIOS))
+    efficiency: Mapping[int, float] = field(
+        default_factory=lambda: {g: DEFAULT_EFFICIENCY for g in PAPER_RATIOS}
+    )
+    clutch: ClutchCurve = field(default_factory=ClutchCurve)
+    output_teeth: int = 60
+    input_teeth: int = 40
+    dt_s: float = DEFAULT_DT_S
+    channels: Mapping[str, ChannelMap] = field(default_factory=dict)
+    conveyor: Conveyor | None = None
+    limits: Limits = field(default_factory=Limits)
+    path: str | None = None
+
+    def with_clutch(self, clutch: ClutchCurve) -> Bed:
+        from dataclasses import replace
+
+        return replace(self, clutch=clutch)
+
+
+# --- parsing ----------------------------------------------------------------------------------
+
+_SCHEMA: dict[str, set[str]] = {
+    "transmission": {"ratios", "efficiency"},
+    "clutch": {"coefficients", "kiss_point_mm", "wear_offset_mm"},
+    "sensors": {"output_teeth", "input_teeth"},
+    "sampling": {"dt_s"},
+    "channels": set(),  # one sub-table per canonical channel
+    "conveyor": {"reducer_ratio", "pulley_diameter_m"},
+    "limits": {
+        "max_belt_accel_m_s2",
+        "max_start_time_s",
+        "max_wear_offset_mm",
+        "inertia_nominal_kgm2",
+        "tolerance_pct",
+    },
+}
+_CHANNEL_KEYS = {"topic", "field", "column", "unit"}
+
+
+def _line_of(text: str, key: str, table: str | None = None) -> int:
+    """Best-effort line number (1-based) of ``key`` in TOML ``text`` (inside ``[table]``)."""
+    lines = text.splitlines()
+    start = 0
+    if table is not None:
+        pat = re.compile(r"^\s*\[\s*" + re.escape(table) + r"\s*\]")
+        for i, line in enumerate(lines):
+            if pat.match(line):
+                start = i
+                break
+    kpat = re.compile(r"^\s*(\[\s*)?([\w.\"]*\.)?\"?" + re.escape(key) + r"\"?\s*(=|\]|\.)")
+    for i in range(start, len(lines)):
+        if kpat.match(lines[i]):
+            return i + 1
+    return start + 1
+
+
+def load_toml(path: str | Path) -> tuple[dict[str, Any], str]:
+    p = Path(path)
+    if not p.is_file():
+        raise InputNotFound(f"{p}: no such file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from exc
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from exc
+
+
+def _num(v: Any, where: str, *, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ConfigError(f"{where}: expected a number, got {v!r}")
+    f = float(v)
+    if positive and not f > 0:
+        raise ConfigError(f"{where}: must be > 0, got {v!r}")
+    return f
+
+
+def _gear_table(v: Any, where: str) -> dict[int, float]:
+    if not isinstance(v, dict):
+        raise ConfigError(f"{where}: expected a table of gear = value")
+    out: dict[int, float] = {}
+    for k, x in v.items():
+        try:
+            g = int(k)
+        except ValueError:
+            raise ConfigError(f"{where}: gear key {k!r} is not an integer") from None
+        out[g] = _num(x, f"{where}.{k}", positive=True)
+    return out
+
+
+def parse_clutch(d: Mapping[str, Any], where: str) -> ClutchCurve:
+    coeffs = d.get("coefficients", list(PAPER_COEFFICIENTS))
+    if not isinstance(coeffs, list) or len(coeffs) != 3:
+        raise ConfigError(f"{where}: clutch.coefficients must be a list of 3 numbers")
+    c = tuple(_num(x, f"{where}: clutch.coefficients") for x in coeffs)
+    return ClutchCurve(
+        coefficients=(c[0], c[1], c[2]),
+        kiss_point_mm=_num(d.get("kiss_point_mm", 10.0), f"{where}: clutch.kiss_point_mm"),
+        wear_offset_mm=_num(d.get("wear_offset_mm", 0.0), f"{where}: clutch.wear_offset_mm"),
+    )
+
+
+def _check_keys(data: Mapping[str, Any], text: str, where: str) -> None:
+    for table, value in data.items():
+        if table not in _SCHEMA:
+            raise ConfigError(f"{where}:{_line_of(text, table)}: unknown table or key [{table}]")
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}:{_line_of(text, table)}: [{table}] must be a table")
+        if table == "channels":
+            for ch, sub in value.items():
+                if ch not in units.CHANNEL_BY_NAME:
+                    line = _line_of(text, ch)
+                    raise ConfigError(f"{where}:{line}: unknown channel [channels.{ch}]")
+                if not isinstance(sub, dict):
+                    raise ConfigError(f"{where}: [channels.{ch}] must be a table")
+                for k in sub:
+                    if k not in _CHANNEL_KEYS:
+                        line = _line_of(text, k, f"channels.{ch}")
+                        raise ConfigError(f"{where}:{line}: unknown key {k!r} in [channels.{ch}]")
+            continue
+        for k in value:
+            if k not in _SCHEMA[table]:
+                line = _line_of(text, k, table)
+                raise ConfigError(f"{where}:{line}: unknown key {k!r} in [{table}]")
+
+
+def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> Bed:
+    _check_keys(data, text, where)
+    tr = data.get("transmission", {})
+    ratios = _gear_table(tr.get("ratios", PAPER_RATIOS), f"{where}: transmission.ratios")
+    eff = _gear_table(
+        tr.get("efficiency", {str(g): DEFAULT_EFFICIENCY for g in ratios}),
+        f"{where}: transmission.efficiency",
+    )
+    for g, e in eff.items():
+        if e > 1.0:
+            raise ConfigError(f"{where}: transmission.efficiency.{g} = {e} is above 1")
+    clutch = parse_clutch(data.get("clutch", {}), where)
+    sensors = data.get("sensors", {})
+    out_teeth = sensors.get("output_teeth", 60)
+    in_teeth = sensors.get("input_teeth", 40)
+    for name, v in (("output_teeth", out_teeth), ("input_teeth", in_teeth)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ConfigError(f"{where}: sensors.{name} must be a positive integer, got {v!r}")
+    dt = _num(data.get("sampling", {}).get("dt_s", DEFAULT_DT_S), f"{where}: sampling.dt_s", positive=True)
+    channels: dict[str, ChannelMap] = {}
+    for ch, sub in data.get("channels", {}).items():
+        unit = sub.get("unit")
+        if unit is not None:
+            try:
+                units.to_canonical_factor(ch, str(unit))
+            except ValueError as exc:
+                raise ConfigError(f"{where}:{_line_of(text, 'unit', f'channels.{ch}')}: {exc}") from None
+        channels[ch] = ChannelMap(
+            name=ch,
+            topic=sub.get("topic"),
+            field=sub.get("field"),
+            column=sub.get("column"),
+            unit=unit,
+        )
+    conveyor = None
+    if "conveyor" in data:
+        cv = data["conveyor"]
+        conveyor = Conveyor(
+            reducer_ratio=_num(cv.get("reducer_ratio"), f"{where}: conveyor.reducer_ratio", positive=True),
+            pulley_diameter_m=_num(
+                cv.get("pulley_diameter_m"), f"{where}: conveyor.pulley_diameter_m", positive=True
+            ),
+        )
+    lim = data.get("limits", {})
+    limits = Limits(**{k: _num(v, f"{where}: limits.{k}", positive=True) for k, v in lim.items()})
+    return Bed(
+        ratios=ratios,
+        efficiency=eff,
+        clutch=clutch,
+        output_teeth=out_teeth,
+        input_teeth=in_teeth,
+        dt_s=dt,
+        channels=channels,
+        conveyor=conveyor,
+        limits=limits,
+        path=where,
+    )
+
+
+def load_bed(path: str | Path) -> Bed:
+    """Read and validate a test-bed TOML file."""
+    data, text = load_toml(path)
+    return parse_bed(data, text, str(path))
+
+
+def load_clutch(path: str | Path) -> ClutchCurve:
+    """Read the clutch file that ``amtlog fit-clutch --out`` writes (a [clutch] table)."""
+    data, text = load_toml(path)
+    for table, value in data.items():
+        if table != "clutch":
+            raise ConfigError(f"{path}:{_line_of(text, table)}: unknown table or key [{table}]")
+        for k in value:
+            if k not in _SCHEMA["clutch"]:
+                line = _line_of(text, k, "clutch")
+                raise ConfigError(f"{path}:{line}: unknown key {k!r} in [clutch]")
+    if "clutch" not in data:
+        raise ConfigError(f"{path}: no [clutch] table")
+    return parse_clutch(data["clutch"], str(path))
+
+
+def clutch_toml(c: ClutchCurve) -> str:
+    """A [clutch] table for ``c``, readable by :func:`load_clutch` and as a bed's [clutch]."""
+    co = ", ".join(f"{x:.6g}" for x in c.coefficients)
+    return (
+        "[clutch]\n"
+        f"coefficients = [{co}]   # mu'*K1, mu'*K2, mu'*K3 of eq. (1)/(10), N*m/mm^k\n"
+        f"kiss_point_mm = {c.kiss_point_mm:.6g}\n"
+        f"wear_offset_mm = {c.wear_offset_mm:.6g}\n"
+    )

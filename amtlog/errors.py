@@ -1,0 +1,48 @@
+"""One error root, one exit-code table (documented in docs/exit-codes.md)."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class ExitCode(IntEnum):
+    OK = 0
+    CHECK_FAILED = 1  # report: a soft-start check failed
+    USAGE = 2  # click's own code for a bad command line
+    NOT_FOUND = 3  # an input file does not exist
+    BAD_INPUT = 4  # an input file is unreadable: wrong format, empty, no usable rows
+    CONFIG = 5  # bed / clutch TOML invalid: syntax, unknown key, bad value
+    MISSING_CHANNEL = 6  # a required channel is absent from a recording
+    FIT_FAILED = 7  # the data cannot support the fit that was asked for
+    PARTIAL = 8  # several inputs: some were processed, some failed
+    INTERNAL = 70  # a bug: please report it (run with --debug for the traceback)
+
+
+class AmtlogError(Exception):
+    """Root of every error amtlog reports to a user; the message is the one line printed."""
+
+    exit_code: ExitCode = ExitCode.INTERNAL
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+class InputNotFound(AmtlogError):
+    exit_code = ExitCode.NOT_FOUND
+
+
+class BadInput(AmtlogError):
+    exit_code = ExitCode.BAD_INPUT
+
+
+class ConfigError(AmtlogError):
+    exit_code = ExitCode.CONFIG
+
+
+class MissingChannel(AmtlogError):
+    exit_code = ExitCode.MISSING_CHANNEL
+
+
+class FitError(AmtlogError):
+    exit_code = ExitCode.FIT_FAILED
