@@ -250,7 +250,9 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
     for name, v in (("output_teeth", out_teeth), ("input_teeth", in_teeth)):
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ConfigError(f"{where}: sensors.{name} must be a positive integer, got {v!r}")
-    dt = _num(data.get("sampling", {}).get("dt_s", DEFAULT_DT_S), f"{where}: sampling.dt_s", positive=True)
+    dt = _num(
+        data.get("sampling", {}).get("dt_s", DEFAULT_DT_S), f"{where}: sampling.dt_s", positive=True
+    )
     channels: dict[str, ChannelMap] = {}
     for ch, sub in data.get("channels", {}).items():
         unit = sub.get("unit")
@@ -258,7 +260,9 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
             try:
                 units.to_canonical_factor(ch, str(unit))
             except ValueError as exc:
-                raise ConfigError(f"{where}:{_line_of(text, 'unit', f'channels.{ch}')}: {exc}") from None
+                raise ConfigError(
+                    f"{where}:{_line_of(text, 'unit', f'channels.{ch}')}: {exc}"
+                ) from None
         channels[ch] = ChannelMap(
             name=ch,
             topic=sub.get("topic"),
@@ -270,7 +274,9 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
     if "conveyor" in data:
         cv = data["conveyor"]
         conveyor = Conveyor(
-            reducer_ratio=_num(cv.get("reducer_ratio"), f"{where}: conveyor.reducer_ratio", positive=True),
+            reducer_ratio=_num(
+                cv.get("reducer_ratio"), f"{where}: conveyor.reducer_ratio", positive=True
+            ),
             pulley_diameter_m=_num(
                 cv.get("pulley_diameter_m"), f"{where}: conveyor.pulley_diameter_m", positive=True
             ),

@@ -7,6 +7,7 @@ so ``amtlog --help`` stays fast (numpy and polars are not imported for it).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import sys
 from typing import Any
 
@@ -16,10 +17,10 @@ from amtlog import __version__
 
 # command name -> (module, attribute, one-line help shown by `amtlog --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "info": ("amtlog.cli.info_cmd", "info", "Describe recordings: channels, rates, gaps, start-ups."),
-    "simulate": ("amtlog.cli.simulate_cmd", "simulate", "Simulate start-up recordings with known truth."),
-    "estimate": ("amtlog.cli.estimate_cmd", "estimate", "Estimate load torque and inertia per start-up."),
-    "fit-clutch": ("amtlog.cli.clutch_cmd", "fit_clutch", "Fit the clutch curve, kiss point and wear."),
+    "info": ("amtlog.cli.info_cmd", "info", "Describe recordings: channels, rates, start-ups."),
+    "simulate": ("amtlog.cli.simulate_cmd", "simulate", "Simulate recordings with known truth."),
+    "estimate": ("amtlog.cli.estimate_cmd", "estimate", "Load torque and inertia per start-up."),
+    "fit-clutch": ("amtlog.cli.clutch_cmd", "fit_clutch", "Clutch curve, kiss point and wear."),
     "report": ("amtlog.cli.report_cmd", "report", "Tables, plots and soft-start checks for CI."),
 }
 

@@ -1,0 +1,623 @@
+"""A drive-line simulator of the seed paper's test bed, with sensors sampled like a TCU.
+
+Motor (55 kW induction, ~1500 rpm synchronous) -> dry clutch (eq. (1)/(10), optional wear
+offset) -> gear (i_g, eta_g) -> output side of equivalent inertia J_eq = J_out + J_in i_g^2,
+loaded by a constant resistance torque that is static until the drive torque exceeds it.
+
+The physics is integrated at ``integ_dt_s`` (<= 1 ms); the sensors are then made the way a TCU
+makes them (see docs/recordings.md): tone-wheel speeds are the mean speed over the last tooth
+period, change only at a tooth edge, read 0 until two edges have passed after standstill and
+again after 0.5 s without an edge; the recorder samples them at 100 Hz.  Everything is
+deterministic for a given seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from amtlog import __version__, units
+from amtlog.config import PAPER_RATIOS, ClutchCurve
+from amtlog.fileio import atomic_write
+
+TONE_WHEEL_TIMEOUT_S = 0.5
+MOTOR_SYNC_RPM = 1500.0
+MOTOR_STIFFNESS_NM_PER_RAD_S = 170.0  # ~355 N*m rated at 20 rpm slip (55 kW)
+MOTOR_MAX_TORQUE_NM = 900.0
+J_OUT_KGM2 = 140.0
+J_IN_KGM2 = 0.135
+J_MOTOR_KGM2 = 1.2
+EPOCH_NS = 1_765_000_000 * 10**9  # log_time of the first sample (fixed: deterministic files)
+
+TOPIC_SPEEDS = "/tcu/speeds"
+TOPIC_CLUTCH = "/tcu/clutch"
+TOPIC_GEAR = "/tcu/gear"
+TOPIC_TORQUE = "/bed/torque"
+
+
+@dataclass(frozen=True)
+class StartupSpec:
+    """One start-up: gear, constant load torque at the output (N*m), clutch ramp rate (mm/s)."""
+
+    gear: int
+    load_nm: float
+    ramp_mm_s: float = 1.0
+    j_out_kgm2: float = J_OUT_KGM2
+    abort_after_s: float | None = None  # open the clutch this long after the ramp starts
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    startups: tuple[StartupSpec, ...]
+    clutch: ClutchCurve = field(default_factory=ClutchCurve)  # the true clutch, wear included
+    ratios: Mapping[int, float] = field(default_factory=lambda: dict(PAPER_RATIOS))
+    efficiency: Mapping[int, float] = field(
+        default_factory=lambda: dict.fromkeys(PAPER_RATIOS, 0.9)
+    )
+    j_in_kgm2: float = J_IN_KGM2
+    j_motor_kgm2: float = J_MOTOR_KGM2
+    output_teeth: int = 60
+    input_teeth: int = 40
+    sample_dt_s: float = 0.01
+    integ_dt_s: float = 0.0005
+    clutch_phase_s: float = 0.003  # clutch topic sampled this much after the speeds
+    position_noise_mm: float = 0.005
+    position_quantum_mm: float = 0.01
+    motor_speed_noise_rpm: float = 0.5
+    torque_noise_nm: float = 1.0
+    kiss_tests: int = 0  # neutral kiss-point tests before the start-ups
+    kiss_ramp_mm_s: float = 0.3
+    clutch_torque: bool = False  # add the efficiency instrument's clutch/output torque channels
+    hold_torque_factor: float = 2.0  # ramp stops where eta*i*T_c reaches this x the load
+    max_clutch_torque_nm: float = 600.0
+    hold_s: float = 1.5
+    idle_s: float = 1.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Simulation:
+    config: SimConfig
+    t: NDArray[np.float64]  # sample instants of the speed topic (s)
+    samples: dict[str, NDArray[np.float64]]  # canonical channel -> values at ``t`` (+ phase)
+    truth: dict[str, Any]
+
+
+# --- physics ----------------------------------------------------------------------------------
+
+
+class _Trace:
+    """High-rate arrays of the true state, appended step by step."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.x: list[float] = []
+        self.wm: list[float] = []
+        self.wi: list[float] = []
+        self.wo: list[float] = []
+        self.gear: list[int] = []
+        self.tc: list[float] = []
+        self.to: list[float] = []
+
+
+def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+    c = cfg.clutch
+    dt = cfg.integ_dt_s
+    w_sync = MOTOR_SYNC_RPM * math.pi / 30.0
+    x_open = c.kiss_point_mm - 3.0
+    x_approach = c.kiss_point_mm - 0.3  # the TCU approaches the kiss point it knows (new clutch)
+    fast = 20.0  # mm/s, actuator's fast stroke
+    tr = _Trace()
+    state = {"t": 0.0, "x": x_open, "wm": w_sync - 0.05, "wi": 0.0, "wo": 0.0}
+    truth_starts: list[dict[str, Any]] = []
+    truth_kiss: list[dict[str, Any]] = []
+
+    def motor_torque(wm: float) -> float:
+        return max(
+            -MOTOR_MAX_TORQUE_NM,
+            min(MOTOR_MAX_TORQUE_NM, MOTOR_STIFFNESS_NM_PER_RAD_S * (w_sync - wm)),
+        )
+
+    def record(gear: int, tc: float, to: float) -> None:
+        tr.t.append(state["t"])
+        tr.x.append(state["x"])
+        tr.wm.append(state["wm"])
+        tr.wi.append(state["wi"])
+        tr.wo.append(state["wo"])
+        tr.gear.append(gear)
+        tr.tc.append(tc)
+        tr.to.append(to)
+
+    def move_x(target: float, rate: float) -> bool:
+        """Move the actuator towards target; True once there."""
+        x = state["x"]
+        step = rate * dt
+        if abs(target - x) <= step:
+            state["x"] = target
+            return True
+        state["x"] = x + math.copysign(step, target - x)
+        return False
+
+    def neutral_step(brake_nm: float) -> None:
+        """Gear in neutral: input shaft free with drag (plus a brake), output coasts."""
+        cap = float(c.torque_nm(state["x"]))
+        drag = 0.3 + 0.01 * state["wi"] + brake_nm
+        wm, wi = state["wm"], state["wi"]
+        tm = motor_torque(wm)
+        if cap > 0 and wi >= wm - 1e-9 and cap >= abs(tm - J_MOTOR_KGM2 * 0):
+            # locked in neutral: motor carries the input shaft
+            acc = (tm - drag) / (cfg.j_motor_kgm2 + cfg.j_in_kgm2)
+            wm = wi = wm + acc * dt
+            tc = drag + cfg.j_in_kgm2 * acc
+        else:
+            tc = cap
+            wm = wm + (tm - cap) / cfg.j_motor_kgm2 * dt
+            if wi <= 0.0 and cap <= drag:
+                wi = 0.0
+            else:
+                wi = max(0.0, wi + (cap - drag) / cfg.j_in_kgm2 * dt)
+            if cap > 0 and wi >= wm:
+                wi = wm
+        state["wm"], state["wi"] = wm, wi
+        state["t"] += dt
+        record(0, tc, 0.0)
+
+    def geared_step(gear: int, load: float, j_eq: float, locked: bool) -> bool:
+        """One step in gear; returns whether the clutch is locked after it."""
+        i = cfg.ratios[gear]
+        eta = cfg.efficiency[gear]
+        cap = float(c.torque_nm(state["x"]))
+        wm, wo = state["wm"], state["wo"]
+        tm = motor_torque(wm)
+        if locked:
+            acc = (eta * i * tm - load) / (j_eq + eta * i * i * cfg.j_motor_kgm2)
+            tc = tm - cfg.j_motor_kgm2 * i * acc
+            if tc <= cap:
+                wo = wo + acc * dt
+                wm = i * wo
+                state["wm"], state["wo"], state["wi"] = wm, wo, i * wo
+                state["t"] += dt
+                record(gear, tc, eta * i * tc)
+                return True
+            locked = False
+        tc = cap
+        drive = eta * i * cap
+        static = wo <= 0.0 and drive <= load
+        wo = 0.0 if static else max(0.0, wo + (drive - load) / j_eq * dt)
+        wm = wm + (tm - cap) / cfg.j_motor_kgm2 * dt
+        if cap > 0 and i * wo >= wm:
+            wm = i * wo
+            locked = True
+        state["wm"], state["wo"], state["wi"] = wm, wo, i * wo
+        state["t"] += dt
+        record(gear, tc, drive)
+        return locked
+
+    def wait(seconds: float, fn: Any) -> None:
+        n = round(seconds / dt)
+        for _ in range(n):
+            fn()
+
+    # settle at standstill
+    wait(0.5, lambda: neutral_step(0.0))
+    for _ in range(cfg.kiss_tests):
+        t0 = state["t"]
+        # approach to 1 mm before the known kiss point, then the slow ramp
+        while not move_x(c.kiss_point_mm - 1.0, fast):
+            neutral_step(0.0)
+        t_ramp = state["t"]
+        t_cross = None
+        t_turn = None
+        while state["wi"] < state["wm"] - 1e-9 or float(c.torque_nm(state["x"])) <= 0:
+            move_x(c.kiss_point_mm + 6.0, cfg.kiss_ramp_mm_s)
+            if t_cross is None and state["x"] >= c.engage_mm:
+                t_cross = state["t"]
+            neutral_step(0.0)
+            if t_turn is None and state["wi"] > 0:
+                t_turn = state["t"]
+        while not move_x(x_open, fast):
+            neutral_step(0.0)
+        while state["wi"] > 0:
+            neutral_step(10.0)
+        wait(cfg.idle_s, lambda: neutral_step(0.0))
+        truth_kiss.append(
+            {
+                "t_start_s": t0,
+                "t_ramp_start_s": t_ramp,
+                "ramp_mm_s": cfg.kiss_ramp_mm_s,
+                "kiss_point_mm": c.engage_mm,
+                "t_kiss_s": t_cross,
+                "t_input_turns_s": t_turn,
+            }
+        )
+    for k, sp in enumerate(cfg.startups):
+        i = cfg.ratios[sp.gear]
+        eta = cfg.efficiency[sp.gear]
+        j_eq = sp.j_out_kgm2 + cfg.j_in_kgm2 * i * i
+        t_gear = state["t"]
+        locked = False
+
+        def step(sp: StartupSpec = sp, j_eq: float = j_eq) -> None:
+            nonlocal locked
+            locked = geared_step(sp.gear, sp.load_nm, j_eq, locked)
+
+        wait(0.3, step)
+        while not move_x(x_approach, fast):
+            step()
+        t_ramp = state["t"]
+        x_ramp = state["x"]
+        t_cap = min(sp.load_nm * cfg.hold_torque_factor / (eta * i), cfg.max_clutch_torque_nm)
+        x_hold = c.position_mm(t_cap)
+        t_break = None
+        t_lock = None
+        aborted = False
+        while not locked:
+            move_x(x_hold, sp.ramp_mm_s)
+            was_static = state["wo"] <= 0.0
+            step()
+            if t_break is None and was_static and state["wo"] > 0.0:
+                t_break = state["t"] - dt
+            if sp.abort_after_s is not None and state["t"] - t_ramp >= sp.abort_after_s:
+                aborted = True
+                break
+            if state["t"] - t_ramp > 60.0:
+                aborted = True
+                break
+        if locked:
+            t_lock = state["t"]
+            while not move_x(c.kiss_point_mm + 8.0, fast):
+                step()
+            wait(cfg.hold_s, step)
+        t_open = state["t"]
+        while not move_x(x_open, fast):
+            step()
+        locked = False
+        while state["wo"] > 0.0:
+            step()
+        t_stop = state["t"]
+        wait(0.3, step)
+        wait(cfg.idle_s, lambda: neutral_step(0.0))
+        torque_break = sp.load_nm / (eta * i)
+        x_break = c.position_mm(torque_break)
+        # the breakaway instant, to sub-step precision: where eta*i*T_c(x(t)) = T_load on the ramp
+        t_break_exact = t_ramp + (x_break - x_ramp) / sp.ramp_mm_s if t_break is not None else None
+        truth_starts.append(
+            {
+                "index": k,
+                "gear": sp.gear,
+                "ratio": i,
+                "efficiency": eta,
+                "load_torque_nm": sp.load_nm,
+                "inertia_kgm2": j_eq,
+                "ramp_mm_s": sp.ramp_mm_s,
+                "t_gear_s": t_gear,
+                "t_ramp_start_s": t_ramp,
+                "t_breakaway_s": t_break_exact,
+                "x_breakaway_mm": x_break if t_break is not None else None,
+                "clutch_torque_breakaway_nm": torque_break,
+                "t_lockup_s": t_lock,
+                "t_open_s": t_open,
+                "t_stop_s": t_stop,
+                "status": "aborted" if aborted else "ok",
+            }
+        )
+    arrays = {
+        "t": np.asarray(tr.t),
+        "x": np.asarray(tr.x),
+        "wm": np.asarray(tr.wm),
+        "wi": np.asarray(tr.wi),
+        "wo": np.asarray(tr.wo),
+        "gear": np.asarray(tr.gear, dtype=np.float64),
+        "tc": np.asarray(tr.tc),
+        "to": np.asarray(tr.to),
+    }
+    return arrays, {"startups": truth_starts, "kiss_tests": truth_kiss}
+
+
+# --- sensors ----------------------------------------------------------------------------------
+
+
+def tone_wheel(
+    t: NDArray[np.float64],
+    w: NDArray[np.float64],
+    teeth: int,
+    sample_t: NDArray[np.float64],
+    phase_rad: float = 0.0,
+) -> NDArray[np.float64]:
+    """TCU reading (rad/s) at ``sample_t`` of a tone wheel on a shaft turning at ``w(t)``.
+
+    Each reading is the mean speed over the last tooth period; it changes only at a tooth edge,
+    is held between edges, reads 0 until two edges have passed after standstill and again
+    after 0.5 s without an edge.
+    """
+    dtheta = np.diff(t) * 0.5 * (w[1:] + w[:-1])
+    theta = np.concatenate([[0.0], np.cumsum(dtheta)]) + phase_rad
+    pitch = 2.0 * math.pi / teeth
+    k = np.floor(theta / pitch)
+    edges: list[NDArray[np.float64]] = []
+    inc = np.nonzero(np.diff(k) > 0)[0]
+    if inc.size:
+        # an integration step may hold more than one edge at high speed
+        n_in = (k[inc + 1] - k[inc]).astype(np.int64)
+        rep = np.repeat(inc, n_in)
+        first = np.repeat(k[inc] + 1, n_in) + (
+            np.arange(rep.size) - np.repeat(np.cumsum(n_in) - n_in, n_in)
+        )
+        ang = first * pitch
+        th0, th1 = theta[rep], theta[rep + 1]
+        frac = (ang - th0) / np.maximum(th1 - th0, 1e-300)
+        edges.append(t[rep] + frac * (t[rep + 1] - t[rep]))
+    e = np.concatenate(edges) if edges else np.empty(0)
+    ev_t: list[NDArray[np.float64]] = []
+    ev_v: list[NDArray[np.float64]] = []
+    if e.size:
+        period = np.diff(e, prepend=-np.inf)
+        valid = period <= TONE_WHEEL_TIMEOUT_S
+        ev_t.append(e)
+        ev_v.append(np.where(valid, pitch / np.where(valid, period, 1.0), 0.0))
+        nxt = np.append(e[1:], np.inf)
+        lapse = nxt - e > TONE_WHEEL_TIMEOUT_S
+        ev_t.append(e[lapse] + TONE_WHEEL_TIMEOUT_S)
+        ev_v.append(np.zeros(int(lapse.sum())))
+    if not ev_t:
+        return np.zeros(sample_t.size)
+    et = np.concatenate(ev_t)
+    ev = np.concatenate(ev_v)
+    order = np.argsort(et, kind="stable")
+    et, ev = et[order], ev[order]
+    idx = np.searchsorted(et, sample_t, side="right") - 1
+    return np.where(idx >= 0, ev[np.clip(idx, 0, None)], 0.0)
+
+
+def _sample(
+    t: NDArray[np.float64], y: NDArray[np.float64], at: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    return np.asarray(np.interp(at, t, y), dtype=np.float64)
+
+
+def simulate(cfg: SimConfig) -> Simulation:
+    """Run the bed and its sensors; return the sampled channels and the truth."""
+    for sp in cfg.startups:
+        if sp.gear not in cfg.ratios or sp.gear not in cfg.efficiency:
+            raise ValueError(f"gear {sp.gear} has no ratio/efficiency in the simulation config")
+    if cfg.integ_dt_s > 0.001:
+        raise ValueError("integ_dt_s must be <= 1 ms")
+    rng = np.random.default_rng(cfg.seed)
+    hi, events = _integrate(cfg)
+    end = hi["t"][-1]
+    ts = np.arange(0.0, end - cfg.clutch_phase_s - 1e-9, cfg.sample_dt_s)
+    samples: dict[str, NDArray[np.float64]] = {}
+    to_rpm = 30.0 / math.pi
+    samples[units.MOTOR_SPEED] = _sample(hi["t"], hi["wm"], ts) * to_rpm + rng.normal(
+        0.0, cfg.motor_speed_noise_rpm, ts.size
+    )
+    samples[units.INPUT_SPEED] = (
+        tone_wheel(hi["t"], hi["wi"], cfg.input_teeth, ts, rng.uniform(0, 2 * math.pi)) * to_rpm
+    )
+    samples[units.OUTPUT_SPEED] = (
+        tone_wheel(hi["t"], hi["wo"], cfg.output_teeth, ts, rng.uniform(0, 2 * math.pi)) * to_rpm
+    )
+    xs = _sample(hi["t"], hi["x"], ts + cfg.clutch_phase_s) + rng.normal(
+        0.0, cfg.position_noise_mm, ts.size
+    )
+    q = cfg.position_quantum_mm
+    samples[units.CLUTCH_POSITION] = np.round(xs / q) * q if q > 0 else xs
+    gi = np.searchsorted(hi["t"], ts, side="right") - 1
+    samples[units.GEAR] = hi["gear"][np.clip(gi, 0, None)]
+    if cfg.clutch_torque:
+        samples[units.CLUTCH_TORQUE] = _sample(hi["t"], hi["tc"], ts) + rng.normal(
+            0.0, cfg.torque_noise_nm, ts.size
+        )
+        samples[units.OUTPUT_TORQUE] = _sample(hi["t"], hi["to"], ts) + rng.normal(
+            0.0, cfg.torque_noise_nm * 10, ts.size
+        )
+    truth: dict[str, Any] = {
+        "amtlog_version": __version__,
+        "seed": cfg.seed,
+        "duration_s": float(ts[-1]),
+        "clutch": {
+            "coefficients": list(cfg.clutch.coefficients),
+            "kiss_point_mm": cfg.clutch.kiss_point_mm,
+            "wear_offset_mm": cfg.clutch.wear_offset_mm,
+            "engage_mm": cfg.clutch.engage_mm,
+        },
+        "output_teeth": cfg.output_teeth,
+        "input_teeth": cfg.input_teeth,
+        "j_in_kgm2": cfg.j_in_kgm2,
+        "clutch_phase_s": cfg.clutch_phase_s,
+        **events,
+    }
+    return Simulation(cfg, ts, samples, truth)
+
+
+# --- writers ----------------------------------------------------------------------------------
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v)) if math.isfinite(v) else "null"
+
+
+def write_csv(sim: Simulation, path: str | Path) -> None:
+    """One row per sample instant, canonical column names and units (clutch sampled in phase)."""
+    import polars as pl
+
+    cols: dict[str, Any] = {units.TIME: np.round(sim.t, 6)}
+    for name, v in sim.samples.items():
+        if name == units.CLUTCH_POSITION:
+            # a CSV logger samples every channel at the same instant: undo the topic phase
+            cfg = sim.config
+            v = np.interp(sim.t, sim.t + cfg.clutch_phase_s, v)
+            v = (
+                np.round(v / cfg.position_quantum_mm) * cfg.position_quantum_mm
+                if cfg.position_quantum_mm
+                else v
+            )
+        cols[name] = v.astype(np.int64) if name == units.GEAR else np.round(v, 6)
+    frame = pl.DataFrame(cols)
+    atomic_write(path, lambda p: frame.write_csv(p))
+
+
+def mcap_messages(sim: Simulation) -> list[tuple[str, int, bytes]]:
+    """(topic, log_time_ns, JSON payload) in log-time order: the multi-rate layout of a bed."""
+    s = sim.samples
+    ns = EPOCH_NS + np.round(sim.t * 1e9).astype(np.int64)
+    phase_ns = round(sim.config.clutch_phase_s * 1e9)
+    msgs: list[tuple[str, int, bytes]] = []
+    for k in range(sim.t.size):
+        msgs.append(
+            (
+                TOPIC_SPEEDS,
+                int(ns[k]),
+                (
+                    f'{{"motor_speed":{_fmt(s[units.MOTOR_SPEED][k])},'
+                    f'"input_speed":{_fmt(s[units.INPUT_SPEED][k])},'
+                    f'"output_speed":{_fmt(s[units.OUTPUT_SPEED][k])}}}'
+                ).encode(),
+            )
+        )
+        msgs.append(
+            (
+                TOPIC_CLUTCH,
+                int(ns[k]) + phase_ns,
+                f'{{"clutch_position":{_fmt(s[units.CLUTCH_POSITION][k])}}}'.encode(),
+            )
+        )
+    gear = s[units.GEAR]
+    change = np.nonzero(np.diff(gear, prepend=np.nan) != 0)[0]
+    for g in change.tolist():
+        msgs.append((TOPIC_GEAR, int(ns[g]) + 1000, f'{{"gear":{int(gear[g])}}}'.encode()))
+    if units.CLUTCH_TORQUE in s:
+        for k in range(sim.t.size):
+            msgs.append(
+                (
+                    TOPIC_TORQUE,
+                    int(ns[k]) + 5_000_000,
+                    (
+                        f'{{"clutch_torque":{_fmt(s[units.CLUTCH_TORQUE][k])},'
+                        f'"output_torque":{_fmt(s[units.OUTPUT_TORQUE][k])}}}'
+                    ).encode(),
+                )
+            )
+    msgs.sort(key=lambda m: m[1])
+    return msgs
+
+
+_SCHEMAS = {
+    TOPIC_SPEEDS: ["motor_speed", "input_speed", "output_speed"],
+    TOPIC_CLUTCH: ["clutch_position"],
+    TOPIC_GEAR: ["gear"],
+    TOPIC_TORQUE: ["clutch_torque", "output_torque"],
+}
+
+
+def write_mcap(
+    sim: Simulation,
+    path: str | Path,
+    compression: str = "zstd",
+    chunk_size: int = 256 * 1024,
+) -> None:
+    """Multi-rate JSON MCAP: speeds at 100 Hz, clutch 3 ms out of phase, gear on change."""
+    from mcap.writer import CompressionType, Writer
+
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
+        compression
+    ]
+    msgs = mcap_messages(sim)
+
+    def writer(p: Path) -> None:
+        with p.open("wb") as fh:
+            w = Writer(fh, chunk_size=chunk_size, compression=comp)
+            w.start(profile="", library=f"amtlog {__version__}")
+            ids: dict[str, int] = {}
+            for topic, fields in _SCHEMAS.items():
+                if topic == TOPIC_TORQUE and units.CLUTCH_TORQUE not in sim.samples:
+                    continue
+                schema = {
+                    "type": "object",
+                    "properties": {f: {"type": "number"} for f in fields},
+                }
+                sid = w.register_schema(
+                    name=topic.strip("/").replace("/", "."),
+                    encoding="jsonschema",
+                    data=json.dumps(schema).encode(),
+                )
+                ids[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            seq: dict[str, int] = dict.fromkeys(ids, 0)
+            for topic, t_ns, data in msgs:
+                w.add_message(
+                    ids[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq[topic]
+                )
+                seq[topic] += 1
+            w.finish()  # type: ignore[no-untyped-call]
+
+    atomic_write(path, writer)
+
+
+def truth_document(sim: Simulation) -> dict[str, Any]:
+    doc = dict(sim.truth)
+    doc["config"] = {
+        k: v
+        for k, v in asdict(sim.config).items()
+        if k not in ("startups", "clutch", "ratios", "efficiency")
+    }
+    doc["config"]["ratios"] = {str(g): r for g, r in sim.config.ratios.items()}
+    doc["config"]["efficiency"] = {str(g): e for g, e in sim.config.efficiency.items()}
+    return doc
+
+
+def write_truth(sim: Simulation, path: str | Path) -> None:
+    text = json.dumps(truth_document(sim), indent=2)
+    atomic_write(path, lambda p: p.write_text(text + "\n", encoding="utf-8"))
+
+
+def bed_toml(cfg: SimConfig, new_clutch: bool = True, extra: str = "") -> str:
+    """A bed file for a simulated bed; with ``new_clutch`` its [clutch] is the unworn clutch."""
+    c = cfg.clutch
+    wear = 0.0 if new_clutch else c.wear_offset_mm
+    ratios = ", ".join(f'"{g}" = {r}' for g, r in cfg.ratios.items())
+    eff = ", ".join(f'"{g}" = {e}' for g, e in cfg.efficiency.items())
+    coeffs = ", ".join(f"{x}" for x in c.coefficients)
+    return (
+        "# test bed of the seed paper (HW19710 AMT), as simulated by `amtlog simulate`\n"
+        "[transmission]\n"
+        f"ratios = {{ {ratios} }}\n"
+        f"efficiency = {{ {eff} }}\n\n"
+        "[clutch]\n"
+        f"coefficients = [{coeffs}]   # mu'*K1, mu'*K2, mu'*K3, N*m/mm^k\n"
+        f"kiss_point_mm = {c.kiss_point_mm}\n"
+        f"wear_offset_mm = {wear}\n\n"
+        "[sensors]\n"
+        f"output_teeth = {cfg.output_teeth}\n"
+        f"input_teeth = {cfg.input_teeth}\n\n"
+        "[sampling]\n"
+        f"dt_s = {cfg.sample_dt_s}\n\n"
+        "[conveyor]\n"
+        "reducer_ratio = 20.0\n"
+        "pulley_diameter_m = 1.0\n\n"
+        "[limits]\n"
+        "max_belt_accel_m_s2 = 0.3\n" + extra
+    )
+
+
+def startup_plan(
+    n: int,
+    gears: Sequence[int],
+    loads_nm: Sequence[float],
+    ramps_mm_s: Sequence[float],
+) -> tuple[StartupSpec, ...]:
+    """``n`` start-ups cycling through the given gears, loads and ramp rates."""
+    return tuple(
+        StartupSpec(
+            gear=gears[k % len(gears)],
+            load_nm=loads_nm[k % len(loads_nm)],
+            ramp_mm_s=ramps_mm_s[k % len(ramps_mm_s)],
+        )
+        for k in range(n)
+    )
