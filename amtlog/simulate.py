@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from amtlog import __version__, units
 from amtlog.config import PAPER_RATIOS, ClutchCurve
 from amtlog.fileio import atomic_write
+from amtlog.recording import Recording, Stream
 
 TONE_WHEEL_TIMEOUT_S = 0.5
 MOTOR_SYNC_RPM = 1500.0
@@ -620,4 +621,31 @@ def startup_plan(
             ramp_mm_s=ramps_mm_s[k % len(ramps_mm_s)],
         )
         for k in range(n)
+    )
+
+
+def to_recording(sim: Simulation, dt_s: float = 0.01, path: str = "<simulation>") -> Recording:
+    """The recording the MCAP writer would produce, without the file: streams at their native
+    instants (clutch position ``clutch_phase_s`` after the speeds, gear on change)."""
+    from amtlog.align import align
+
+    s = sim.samples
+    streams: dict[str, Stream] = {}
+    for name, v in s.items():
+        if name == units.CLUTCH_POSITION:
+            streams[name] = Stream(sim.t + sim.config.clutch_phase_s, v)
+        elif name == units.GEAR:
+            change = np.nonzero(np.diff(v, prepend=np.nan) != 0)[0]
+            streams[name] = Stream(sim.t[change] + 1e-6, v[change])
+        elif name in (units.CLUTCH_TORQUE, units.OUTPUT_TORQUE):
+            streams[name] = Stream(sim.t + 0.005, v)
+        else:
+            streams[name] = Stream(sim.t.copy(), v)
+    return Recording(
+        path=path,
+        format="simulation",
+        dt_s=dt_s,
+        frame=align(streams, dt_s),
+        streams=streams,
+        channels=(),
     )

@@ -1,0 +1,519 @@
+"""Load torque and equivalent inertia for every start-up (docs/method.md has the equations).
+
+Two estimators:
+
+* ``paper``: the seed paper, faithfully.  Eq. (2) at the first output-speed signal for the load
+  torque; momentum observations (3)-(5) between consecutive output-speed updates on the 10 ms
+  grid; weighted RLS (6)-(9) started from batch least squares on the first four observations.
+* ``joint`` (default): load torque and inertia together from the momentum balance over the
+  slipping phase.  Each tone-wheel reading (output shaft, and input shaft divided by the gear
+  ratio) is modelled as what it is, the mean speed over its last tooth period, and regressed on
+  the integrated clutch torque; the late half-engagement signal and the noisy differenced
+  speeds of the paper's recipe never enter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from amtlog import units
+from amtlog.config import Bed, ClutchCurve
+from amtlog.recording import Recording, Stream
+from amtlog.rls import rls, t_quantile_975, wls
+from amtlog.segment import STATUS_OK, Startup, find_startups
+
+METHODS = ("joint", "paper")
+PAPER_N_INIT = 4  # the paper starts its RLS from the first four observations
+JOINT_N_INIT = 6
+MIN_OBSERVATIONS = 6
+FINE_DT_S = 0.001
+LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
+READING_FLOOR_RAD_S = 1e-3  # resolution floor of a tone-wheel reading
+STATUS_UNKNOWN_GEAR = "unknown_gear"
+STATUS_TOO_FEW = "too_few_observations"
+
+
+@dataclass(frozen=True)
+class PaperResult:
+    load_torque_nm: float
+    inertia_kgm2: float | None
+    observations: int
+    history: pl.DataFrame  # one row per momentum observation (Figs. 6-8 / 10-12)
+
+
+@dataclass(frozen=True)
+class JointResult:
+    load_torque_nm: float
+    load_torque_ci95_nm: tuple[float, float]
+    inertia_kgm2: float
+    inertia_ci95_kgm2: tuple[float, float]
+    t_breakaway_s: float
+    clutch_position_breakaway_mm: float
+    observations: int
+    history: pl.DataFrame
+
+
+@dataclass(frozen=True)
+class StartupEstimate:
+    index: int
+    gear: int
+    status: str
+    method: str
+    t_start_s: float
+    t_half_engagement_s: float | None
+    t_lockup_s: float | None
+    t_breakaway_s: float | None = None
+    clutch_position_half_mm: float | None = None
+    clutch_torque_half_nm: float | None = None
+    clutch_position_breakaway_mm: float | None = None
+    load_torque_nm: float | None = None
+    load_torque_ci95_nm: tuple[float, float] | None = None
+    load_torque_half_engagement_nm: float | None = None
+    inertia_kgm2: float | None = None
+    inertia_ci95_kgm2: tuple[float, float] | None = None
+    inertia_paper_rls_kgm2: float | None = None
+    observations: int = 0
+    observations_paper: int = 0
+    start_time_s: float | None = None
+    max_belt_accel_m_s2: float | None = None
+    warnings: tuple[str, ...] = ()
+    history: pl.DataFrame | None = field(default=None, repr=False, compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        d: dict[str, Any] = {}
+        for k in (
+            "index", "gear", "t_start_s", "t_half_engagement_s", "t_breakaway_s", "t_lockup_s",
+            "clutch_position_half_mm", "clutch_torque_half_nm", "clutch_position_breakaway_mm",
+            "load_torque_nm", "load_torque_ci95_nm", "load_torque_half_engagement_nm",
+            "inertia_kgm2", "inertia_ci95_kgm2", "inertia_paper_rls_kgm2", "observations",
+            "observations_paper", "start_time_s", "max_belt_accel_m_s2", "method", "status",
+            "warnings",
+        ):  # fmt: skip
+            v = getattr(self, k)
+            if isinstance(v, tuple):
+                v = list(v)
+            if isinstance(v, float) and not math.isfinite(v):
+                v = None
+            d[k] = v
+        return d
+
+
+@dataclass(frozen=True)
+class RecordingEstimate:
+    path: str
+    method: str
+    startups: tuple[StartupEstimate, ...]
+    warnings: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "method": self.method,
+            "warnings": list(self.warnings),
+            "startups": [s.to_json() for s in self.startups],
+        }
+
+
+# --- the paper's recipe -----------------------------------------------------------------------
+
+
+def paper_load_torque(clutch_torque_half_nm: float, efficiency: float, ratio: float) -> float:
+    """Eq. (2): T_load = T_c(x_hc) * eta_g * i_g (N*m at the transmission output)."""
+    return clutch_torque_half_nm * efficiency * ratio
+
+
+def paper_observations(
+    t_grid: NDArray[np.float64],
+    clutch_torque_grid_nm: NDArray[np.float64],
+    output_speed_grid_rpm: NDArray[np.float64],
+    update_idx: NDArray[np.int64],
+    load_nm: float,
+    efficiency: float,
+    ratio: float,
+    dt_s: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eqs. (3)-(4): momentum M_m (N*m*s) and regressor pi*dn_m/30 (rad/s) per speed update.
+
+    ``update_idx`` are grid indices of the output-speed updates, the first being the zero time
+    (the half-engagement point).  Observation m spans updates m-1 (k) to m (l).
+    """
+    tc = clutch_torque_grid_nm
+    csum = np.concatenate([[0.0], np.cumsum(tc)])
+    k, lidx = update_idx[:-1], update_idx[1:]
+    # (T_ck + T_cl)/2 + sum_{x=k+1}^{l-1} T_cx : the trapezoid over the grid
+    trap = 0.5 * (tc[k] + tc[lidx]) + (csum[lidx] - csum[k + 1])
+    m = (trap * efficiency * ratio - load_nm * (lidx - k)) * dt_s
+    h = math.pi * (output_speed_grid_rpm[lidx] - output_speed_grid_rpm[k]) / 30.0
+    return m, h
+
+
+def paper_inertia(
+    momentum: NDArray[np.float64], dspeed: NDArray[np.float64]
+) -> tuple[float | None, pl.DataFrame]:
+    """Eqs. (5)-(9): RLS of M = H J with unit weights, started from the first four."""
+    n = momentum.size
+    if n < PAPER_N_INIT:
+        return None, pl.DataFrame()
+    hist = rls(dspeed[:, None], momentum, np.ones(n), PAPER_N_INIT)
+    j = hist.theta[:, 0]
+    prev = np.concatenate([[np.nan], j[:-1]])
+    accuracy = np.abs(j - prev) / np.abs(prev)  # the paper's "estimation accuracy"
+    df = pl.DataFrame(
+        {
+            "observation": np.arange(1, n + 1),
+            "momentum_nms": momentum,
+            "delta_speed_rad_s": dspeed,
+            "inertia_rls_kgm2": j,
+            "estimation_accuracy": accuracy,
+        }
+    )
+    return float(j[-1]), df
+
+
+def _paper(
+    rec: Recording, st: Startup, bed: Bed, clutch: ClutchCurve, eta: float, ratio: float
+) -> PaperResult:
+    f = rec.frame
+    t = f[units.TIME].to_numpy()
+    n_out = f[units.OUTPUT_SPEED].fill_null(0.0).to_numpy()
+    x = f[units.CLUTCH_POSITION].to_numpy()
+    assert st.t_half_engagement_s is not None
+    h = int(np.searchsorted(t, st.t_half_engagement_s - 1e-9))
+    end = len(t) if st.t_lockup_s is None else int(np.searchsorted(t, st.t_lockup_s + 1e-9))
+    tc = clutch.torque_nm(x)
+    load = paper_load_torque(float(tc[h]), eta, ratio)
+    seg = n_out[h:end]
+    upd = np.nonzero(np.diff(seg) != 0)[0] + 1 + h
+    idx = np.concatenate([[h], upd]).astype(np.int64)
+    m, hh = paper_observations(t, tc, n_out, idx, load, eta, ratio, rec.dt_s)
+    j, hist = paper_inertia(m, hh)
+    if hist.height:
+        hist = hist.with_columns(pl.Series("t_s", t[idx[1:]]))
+    return PaperResult(load, j, int(m.size), hist)
+
+
+# --- amtlog's joint estimator -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Readings:
+    """Tone-wheel readings as observations of the output-shaft speed."""
+
+    t_sample_s: NDArray[np.float64]
+    t_edge_s: NDArray[np.float64]  # estimated instant of the tooth edge that made the reading
+    window_s: NDArray[np.float64]  # the tooth period the reading averages over
+    speed_rad_s: NDArray[np.float64]  # output-shaft speed (input readings divided by i_g)
+    latency_s: NDArray[np.float64]  # spread of the edge instant (uniform width)
+    source: NDArray[np.str_]
+
+
+def tone_wheel_readings(
+    stream: Stream, teeth: int, scale: float, t_lo: float, t_hi: float, source: str
+) -> Readings:
+    """Readings of a tone-wheel speed stream (rpm) that updated in (t_lo, t_hi].
+
+    A reading is the mean speed over the last tooth period tau = 2*pi/(teeth*w); its edge lies
+    within the last sample period Delta before the sample, or within tau when tau < Delta
+    (then an edge falls in every period).  The edge is put at the middle of that spread.
+    """
+    upd = stream.updates()
+    period = stream.period_s
+    sel = (upd.t > t_lo) & (upd.t <= t_hi) & (upd.v > 0)
+    ts = upd.t[sel]
+    w = units.rpm_to_rad_s(upd.v[sel])
+    tau = 2.0 * math.pi / (teeth * w)
+    spread = np.minimum(tau, period)
+    return Readings(
+        t_sample_s=ts,
+        t_edge_s=ts - 0.5 * spread,
+        window_s=tau,
+        speed_rad_s=w / scale,
+        latency_s=spread,
+        source=np.full(ts.size, source),
+    )
+
+
+def _concat(parts: list[Readings]) -> Readings:
+    def cat(name: str) -> Any:
+        return np.concatenate([getattr(p, name) for p in parts])
+
+    r = Readings(*(cat(n) for n in Readings.__dataclass_fields__))
+    order = np.argsort(r.t_edge_s - 0.5 * r.window_s, kind="stable")
+    return Readings(*(getattr(r, n)[order] for n in Readings.__dataclass_fields__))
+
+
+def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
+    """Noise (1 sigma, mm) of the clutch position samples in [t_lo, t_hi], quantisation included.
+
+    From second differences, which cancel a ramp: var(d2 x) = 6 var(noise).  The largest 2%
+    (the ramp's corners) are trimmed.
+    """
+    v = xs.v[(xs.t >= t_lo) & (xs.t <= t_hi)]
+    if v.size < 10:
+        return 0.0
+    d2 = np.sort(np.diff(v, 2) ** 2)
+    keep = d2[: max(1, int(0.98 * d2.size))]
+    return float(math.sqrt(np.mean(keep) / 6.0))
+
+
+def _joint(
+    rec: Recording, st: Startup, bed: Bed, clutch: ClutchCurve, eta: float, ratio: float
+) -> JointResult | str:
+    """The joint fit, or a status string saying why there is none."""
+    assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
+    t_hi = st.t_lockup_s - LOCK_MARGIN_S
+    parts = [
+        tone_wheel_readings(
+            rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, st.t_start_s, t_hi, "output"
+        )
+    ]
+    if units.INPUT_SPEED in rec.streams:
+        parts.append(
+            tone_wheel_readings(
+                rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, st.t_start_s, t_hi, "input"
+            )
+        )
+    r = _concat(parts)
+    n = r.speed_rad_s.size
+    if n < MIN_OBSERVATIONS:
+        return STATUS_TOO_FEW
+    # drive torque at the output on a fine grid; its integral F and double integral G
+    w0 = r.t_edge_s - r.window_s
+    t0 = float(min(w0.min(), st.t_half_engagement_s)) - 0.5
+    t1 = float(r.t_edge_s.max()) + FINE_DT_S
+    tf = np.arange(t0, t1 + FINE_DT_S, FINE_DT_S)
+    xs = rec.streams[units.CLUTCH_POSITION]
+    xf = np.interp(tf, xs.t, xs.v)
+    drive = eta * ratio * clutch.torque_nm(xf)
+    big_f = np.concatenate([[0.0], np.cumsum(0.5 * (drive[1:] + drive[:-1]) * FINE_DT_S)])
+    big_g = np.concatenate([[0.0], np.cumsum(0.5 * (big_f[1:] + big_f[:-1]) * FINE_DT_S)])
+    ge = np.interp(r.t_edge_s, tf, big_g)
+    gs = np.interp(w0, tf, big_g)
+    f_mean = (ge - gs) / r.window_s
+    t_ref = st.t_half_engagement_s
+    t_mid = r.t_edge_s - 0.5 * r.window_s - t_ref
+    # speed = a*F - b*t + c, a = 1/J, b = T_load/J
+    x = np.column_stack([f_mean, -t_mid, np.ones(n)])
+    y = r.speed_rad_s
+    t_obs = r.t_edge_s - 0.5 * r.window_s
+    # noise of the integrated clutch torque: position noise integrates into a random walk
+    sigma_x = position_noise_mm(xs, st.t_half_engagement_s - 1.0, st.t_lockup_s)
+    slope = eta * ratio * clutch.slope_nm_per_mm(xf) * (clutch.torque_nm(xf) > 0)
+    walk_rate = (slope * sigma_x) ** 2 * xs.period_s  # (N*m*s)^2 per s
+    walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
+    s_obs = np.interp(t_obs, tf, walk)
+    cum = s_obs[np.minimum.outer(np.arange(n), np.arange(n))]
+    q = np.full(n, 1e-6)
+    theta, _, _ = wls(x, y, q)
+    for _ in range(3):
+        acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
+        q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
+        chol = np.linalg.cholesky(np.diag(q) + theta[0] ** 2 * cum)
+        xw = np.asarray(np.linalg.solve(chol, x), dtype=np.float64)
+        yw = np.asarray(np.linalg.solve(chol, y), dtype=np.float64)
+        theta, cov, ssr = wls(xw, yw, np.ones(n))
+    dof = n - 3
+    s2 = max(1.0, ssr / dof)
+    a, b, _c = theta
+    if not a > 0:
+        return "fit_failed"
+    j = 1.0 / a
+    load = b / a
+    cov_s = cov * s2
+    tq = t_quantile_975(dof)
+    sd_j = math.sqrt(cov_s[0, 0]) / a**2
+    grad = np.array([-b / a**2, 1.0 / a, 0.0])
+    sd_l = math.sqrt(float(grad @ cov_s @ grad))
+    # breakaway: where the drive torque first reaches the estimated load (the model's dw/dt = 0)
+    reach = np.nonzero((drive >= load) & (tf >= st.t_start_s))[0]
+    ib = int(reach[0]) if reach.size else 0
+    t_break = float(tf[ib])
+    x_break = float(xf[ib])
+    hist = _joint_history(xw, yw, r)
+    return JointResult(
+        load_torque_nm=load,
+        load_torque_ci95_nm=(load - tq * sd_l, load + tq * sd_l),
+        inertia_kgm2=j,
+        inertia_ci95_kgm2=(j - tq * sd_j, j + tq * sd_j),
+        t_breakaway_s=t_break,
+        clutch_position_breakaway_mm=x_break,
+        observations=n,
+        history=hist,
+    )
+
+
+def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings) -> pl.DataFrame:
+    """The recursive form: estimate and 95% interval after each observation.
+
+    ``xw``, ``yw`` are the whitened observations (unit variance, independent); whitening by a
+    lower-triangular factor keeps them causal, so RLS over them after m observations is the
+    generalised least squares of the first m.
+    """
+    n = yw.size
+    h = rls(xw, yw, np.ones(n), JOINT_N_INIT)
+    a, b = h.theta[:, 0], h.theta[:, 1]
+    dof = np.arange(1, n + 1) - 3.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s2 = np.maximum(1.0, h.ssr / dof)
+        tq = np.array([t_quantile_975(d) if d > 0 else np.nan for d in dof])
+        sd_j = np.sqrt(h.cov[:, 0, 0] * s2) / a**2
+        var_l = (
+            (b / a**2) ** 2 * h.cov[:, 0, 0]
+            - 2 * (b / a**2) / a * h.cov[:, 0, 1]
+            + h.cov[:, 1, 1] / a**2
+        ) * s2
+        j = 1.0 / a
+        load = b / a
+        sd_l = np.sqrt(var_l)
+        prev = np.concatenate([[np.nan], j[:-1]])
+        accuracy = np.abs(j - prev) / np.abs(prev)
+    return pl.DataFrame(
+        {
+            "observation": np.arange(1, n + 1),
+            "t_s": r.t_sample_s,
+            "source": r.source.astype(str),
+            "speed_rad_s": r.speed_rad_s,
+            "window_s": r.window_s,
+            "inertia_rls_kgm2": j,
+            "inertia_lo_kgm2": j - tq * sd_j,
+            "inertia_hi_kgm2": j + tq * sd_j,
+            "load_torque_rls_nm": load,
+            "load_torque_lo_nm": load - tq * sd_l,
+            "load_torque_hi_nm": load + tq * sd_l,
+            "estimation_accuracy": accuracy,
+        }
+    )
+
+
+def max_belt_accel(rec: Recording, st: Startup, bed: Bed, ratio: float) -> float | None:
+    """Peak belt acceleration (m/s^2) over the start-up, from the speed readings (0.2 s slope)."""
+    if bed.conveyor is None or st.t_half_engagement_s is None:
+        return None
+    end = st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
+    parts = [
+        tone_wheel_readings(
+            rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, st.t_start_s, end, "output"
+        )
+    ]
+    if units.INPUT_SPEED in rec.streams:
+        parts.append(
+            tone_wheel_readings(
+                rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, st.t_start_s, end, "input"
+            )
+        )
+    r = _concat(parts)
+    if r.speed_rad_s.size < 3:
+        return None
+    tm = r.t_edge_s - 0.5 * r.window_s
+    o = np.argsort(tm)
+    g = np.arange(float(tm[o][0]), float(tm[o][-1]), 0.01)
+    if g.size < 21:
+        return None
+    w = np.interp(g, tm[o], r.speed_rad_s[o])
+    acc = (w[20:] - w[:-20]) / (g[20:] - g[:-20])
+    return float(np.max(bed.conveyor.belt_speed_m_s(acc)))
+
+
+# --- per recording ----------------------------------------------------------------------------
+
+
+def estimate_startup(
+    rec: Recording, st: Startup, bed: Bed, method: str = "joint"
+) -> StartupEstimate:
+    clutch = bed.clutch
+    base: dict[str, Any] = {
+        "index": st.index,
+        "gear": st.gear,
+        "method": method,
+        "t_start_s": st.t_start_s,
+        "t_half_engagement_s": st.t_half_engagement_s,
+        "t_lockup_s": st.t_lockup_s,
+    }
+    warnings = list(st.warnings)
+    if st.gear not in bed.ratios or st.gear not in bed.efficiency:
+        warnings.append(
+            f"gear {st.gear}: the bed file has no ratio/efficiency for it; not estimated"
+        )
+        return StartupEstimate(status=STATUS_UNKNOWN_GEAR, warnings=tuple(warnings), **base)
+    if st.status != STATUS_OK:
+        return StartupEstimate(status=st.status, warnings=tuple(warnings), **base)
+    assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
+    ratio, eta = bed.ratios[st.gear], bed.efficiency[st.gear]
+    paper = _paper(rec, st, bed, clutch, eta, ratio)
+    x_half = float(
+        np.interp(
+            st.t_half_engagement_s,
+            rec.streams[units.CLUTCH_POSITION].t,
+            rec.streams[units.CLUTCH_POSITION].v,
+        )
+    )
+    common: dict[str, Any] = {
+        **base,
+        "clutch_position_half_mm": x_half,
+        "clutch_torque_half_nm": float(clutch.torque_nm(x_half)),
+        "load_torque_half_engagement_nm": paper.load_torque_nm,
+        "inertia_paper_rls_kgm2": paper.inertia_kgm2,
+        "observations_paper": paper.observations,
+        "start_time_s": st.t_lockup_s - st.t_start_s,
+        "max_belt_accel_m_s2": max_belt_accel(rec, st, bed, ratio),
+    }
+    if paper.inertia_kgm2 is None:
+        warnings.append(f"start-up {st.index}: fewer than {PAPER_N_INIT} output-speed updates")
+    paper_hist = (
+        paper.history.with_columns(pl.lit("paper").alias("method"))
+        if paper.history.height
+        else None
+    )
+    if method == "paper":
+        status = STATUS_OK if paper.inertia_kgm2 is not None else STATUS_TOO_FEW
+        return StartupEstimate(
+            status=status,
+            load_torque_nm=paper.load_torque_nm,
+            inertia_kgm2=paper.inertia_kgm2,
+            observations=paper.observations,
+            warnings=tuple(warnings),
+            history=paper_hist,
+            **common,
+        )
+    joint = _joint(rec, st, bed, clutch, eta, ratio)
+    if isinstance(joint, str):
+        warnings.append(f"start-up {st.index}: joint estimate not possible ({joint})")
+        return StartupEstimate(status=joint, warnings=tuple(warnings), history=paper_hist, **common)
+    hist = joint.history.with_columns(pl.lit("joint").alias("method"))
+    if paper_hist is not None:
+        hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
+    return StartupEstimate(
+        status=STATUS_OK,
+        t_breakaway_s=joint.t_breakaway_s,
+        clutch_position_breakaway_mm=joint.clutch_position_breakaway_mm,
+        load_torque_nm=joint.load_torque_nm,
+        load_torque_ci95_nm=joint.load_torque_ci95_nm,
+        inertia_kgm2=joint.inertia_kgm2,
+        inertia_ci95_kgm2=joint.inertia_ci95_kgm2,
+        observations=joint.observations,
+        warnings=tuple(warnings),
+        history=hist,
+        **common,
+    )
+
+
+def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> RecordingEstimate:
+    """Every start-up of ``rec``: segmentation, then the chosen estimator (and the paper's)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    starts = find_startups(rec, bed)
+    warnings = list(rec.warnings)
+    if not starts:
+        warnings.append(f"{rec.path}: no start-up found (no gear was ever engaged)")
+    elif all(s.status != STATUS_OK for s in starts):
+        warnings.append(
+            f"{rec.path}: no complete start-up (statuses: {', '.join(s.status for s in starts)})"
+        )
+    ests = tuple(estimate_startup(rec, s, bed, method) for s in starts)
+    return RecordingEstimate(rec.path, method, ests, tuple(warnings))

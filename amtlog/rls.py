@@ -1,0 +1,84 @@
+"""Weighted least squares, batch and recursive (the seed paper's eqs. (6)-(9), in vector form).
+
+The recursion is started from the batch estimate of the first ``n_init`` observations, as the
+paper starts its RLS from the first four, and then updated one observation at a time.  It is
+exactly the batch weighted least squares of all observations seen so far (tests check it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class RlsHistory:
+    """Estimates after each observation; rows before ``n_init - 1`` are nan.
+
+    ``theta[m]`` and ``cov[m]`` (= (H^T Q^-1 H)^-1, the paper's P^-1) use observations 0..m;
+    ``ssr[m]`` is the weighted sum of squared residuals at that estimate.
+    """
+
+    theta: NDArray[np.float64]  # (n, p)
+    cov: NDArray[np.float64]  # (n, p, p)
+    ssr: NDArray[np.float64]  # (n,)
+    n_init: int
+
+
+def wls(
+    x: NDArray[np.float64], y: NDArray[np.float64], q: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Batch weighted least squares, eq. (7): theta, (H^T Q^-1 H)^-1, weighted SSR.
+
+    ``x`` is (n, p), ``y`` (n,), ``q`` (n,) the observation variances (Q = diag(q)).
+    """
+    w = 1.0 / q
+    a = (x * w[:, None]).T @ x
+    cov = np.asarray(np.linalg.inv(a), dtype=np.float64)
+    theta = cov @ ((x * w[:, None]).T @ y)
+    r = y - x @ theta
+    return theta, cov, float(np.sum(w * r * r))
+
+
+def rls(
+    x: NDArray[np.float64], y: NDArray[np.float64], q: NDArray[np.float64], n_init: int
+) -> RlsHistory:
+    """Recursive weighted least squares, eqs. (8)-(9), started from the batch of ``n_init``."""
+    n, p = x.shape
+    if n_init < p or n < n_init:
+        raise ValueError(f"need n >= n_init >= {p} observations, got n={n}, n_init={n_init}")
+    theta_h = np.full((n, p), np.nan)
+    cov_h = np.full((n, p, p), np.nan)
+    ssr_h = np.full(n, np.nan)
+    theta, cov, ssr = wls(x[:n_init], y[:n_init], q[:n_init])
+    theta_h[n_init - 1], cov_h[n_init - 1], ssr_h[n_init - 1] = theta, cov, ssr
+    for m in range(n_init, n):
+        h = x[m]
+        ph = cov @ h
+        s = q[m] + h @ ph
+        k = ph / s
+        innov = y[m] - h @ theta
+        theta = theta + k * innov
+        cov = cov - np.outer(k, ph)
+        ssr = ssr + innov * innov / s
+        theta_h[m], cov_h[m], ssr_h[m] = theta, cov, ssr
+    return RlsHistory(theta_h, cov_h, ssr_h, n_init)
+
+
+def t_quantile_975(dof: float) -> float:
+    """Two-sided 95% quantile of Student's t (Cornish-Fisher series; exact enough for dof>=3)."""
+    z = 1.959963984540054
+    if not np.isfinite(dof) or dof > 1e6:
+        return z
+    v = max(float(dof), 1.0)
+    if v < 3:
+        return {1: 12.706, 2: 4.303}.get(round(v), 4.303)
+    z3, z5, z7 = z**3, z**5, z**7
+    return float(
+        z
+        + (z3 + z) / (4 * v)
+        + (5 * z5 + 16 * z3 + 3 * z) / (96 * v**2)
+        + (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v**3)
+    )

@@ -1,0 +1,129 @@
+"""Segmentation: find every start-up in a recording.
+
+A start-up is a run of samples with a gear engaged (gear != 0) in which the clutch closes from
+open, the drive line breaks away from standstill, slips, and locks up (input speed reaches motor
+speed) or is aborted.  The half-engagement *event* is the paper's: the first non-zero
+output-speed reading.  With tone wheels it comes one to two teeth late; the estimators, not
+this module, estimate the true breakaway instant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from amtlog import units
+from amtlog.config import Bed
+from amtlog.recording import Recording
+
+# lock-up: input speed within this much of motor speed (the larger of the two), held for
+# LOCK_HOLD samples
+LOCK_TOL_RPM = 3.0
+LOCK_TOL_REL = 0.003
+LOCK_HOLD = 5
+
+STATUS_OK = "ok"
+STATUS_ABORTED = "aborted"  # clutch opened / gear left before lock-up
+STATUS_NO_BREAKAWAY = "no_breakaway"  # the output shaft never turned
+STATUS_INCOMPLETE = "incomplete"  # the recording ends before lock-up
+STATUS_NOT_FROM_REST = "not_from_rest"  # output already turning when the gear was engaged
+
+
+@dataclass(frozen=True)
+class Startup:
+    index: int
+    gear: int
+    t_start_s: float  # gear engaged
+    t_end_s: float  # gear back to neutral, or the end of the recording
+    t_half_engagement_s: float | None  # first output-speed signal (the paper's event)
+    t_lockup_s: float | None
+    status: str
+    warnings: tuple[str, ...] = ()
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """[start, stop) index pairs of the True runs of ``mask``."""
+    m = np.concatenate([[False], mask, [False]])
+    d = np.diff(m.astype(np.int8))
+    return list(zip(np.nonzero(d == 1)[0].tolist(), np.nonzero(d == -1)[0].tolist(), strict=True))
+
+
+def lockup_index(n_in: NDArray[np.float64], n_m: NDArray[np.float64], start: int) -> int | None:
+    """First index >= start where input speed stays within tolerance of motor speed."""
+    tol = np.maximum(LOCK_TOL_RPM, LOCK_TOL_REL * np.abs(n_m))
+    close = (n_m - n_in <= tol) & (n_in > 0)
+    close[:start] = False
+    if close.size < LOCK_HOLD:
+        return None
+    held = np.convolve(close.astype(np.int32), np.ones(LOCK_HOLD, dtype=np.int32), "valid")
+    hits = np.nonzero(held == LOCK_HOLD)[0]
+    return int(hits[0]) if hits.size else None
+
+
+def find_startups(rec: Recording, bed: Bed) -> list[Startup]:
+    """Every start-up of ``rec`` in time order, each with a status (never silently dropped)."""
+    f = rec.frame
+    t = f[units.TIME].to_numpy()
+    gear = f[units.GEAR].fill_null(0).to_numpy().astype(np.int64)
+    n_out = f[units.OUTPUT_SPEED].fill_null(0.0).to_numpy()
+    n_in = f[units.INPUT_SPEED].fill_null(0.0).to_numpy()
+    n_m = f[units.MOTOR_SPEED].fill_null(0.0).to_numpy()
+    out: list[Startup] = []
+    # a gear change without passing neutral splits runs too
+    edges = np.concatenate([[True], gear[1:] != gear[:-1]])
+    run_id = np.cumsum(edges)
+    for a, b in _runs(gear != 0):
+        for rid in np.unique(run_id[a:b]):
+            idx = np.nonzero(run_id[a:b] == rid)[0] + a
+            out.append(_one(len(out), idx[0], idx[-1] + 1, t, gear, n_out, n_in, n_m, len(t)))
+    return out
+
+
+def _one(
+    k: int,
+    a: int,
+    b: int,
+    t: NDArray[np.float64],
+    gear: NDArray[np.int64],
+    n_out: NDArray[np.float64],
+    n_in: NDArray[np.float64],
+    n_m: NDArray[np.float64],
+    n: int,
+) -> Startup:
+    g = int(gear[a])
+    t_start = float(t[a])
+    t_end = float(t[b - 1])
+    warnings: list[str] = []
+    if n_out[a] > 0:
+        return Startup(
+            k,
+            g,
+            t_start,
+            t_end,
+            None,
+            None,
+            STATUS_NOT_FROM_REST,
+            (f"output shaft already turning at {t_start:.2f} s when gear {g} was engaged",),
+        )
+    moving = np.nonzero(n_out[a:b] > 0)[0]
+    if moving.size == 0:
+        return Startup(
+            k,
+            g,
+            t_start,
+            t_end,
+            None,
+            None,
+            STATUS_NO_BREAKAWAY,
+            (f"gear {g} engaged at {t_start:.2f} s but the output shaft never turned",),
+        )
+    h = a + int(moving[0])
+    lock = lockup_index(n_in[:b], n_m[:b], h)
+    if lock is None:
+        status = STATUS_INCOMPLETE if b == n else STATUS_ABORTED
+        what = "the recording ends" if b == n else "the start-up ended"
+        warnings.append(f"start-up at {t_start:.2f} s: {what} before lock-up")
+        return Startup(k, g, t_start, t_end, float(t[h]), None, status, tuple(warnings))
+    return Startup(k, g, t_start, t_end, float(t[h]), float(t[lock]), STATUS_OK, tuple(warnings))
