@@ -1,0 +1,125 @@
+"""Multi-rate alignment onto one analysis grid, and the gap statistics ``amtlog info`` shows.
+
+Rules (docs/recordings.md, "Alignment"):
+
+- the grid is ``t_k = k * dt_s`` for ``k = 0, 1, ...`` up to the last sample of any channel;
+- a channel of kind ``"held"`` in :data:`amtlog.units.CHANNELS` (tone-wheel speeds, gear) takes
+  the last sample at or before ``t_k``.  Before its first sample gear takes that first value
+  (the gear was engaged before the logger started), the speeds take 0 (no edge seen yet);
+- a channel of kind ``"interp"`` is interpolated linearly between the samples around ``t_k``
+  and held at its first / last value outside them.
+
+No signal is shifted in time: a held value appears at the first grid time at or after the
+sample that carried it, never before.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from amtlog import units
+from amtlog.recording import Stream
+
+# log_time has ns resolution: a sample and a grid time within 1 ns are the same instant
+# (k * dt_s is not exact in binary floating point).
+TIME_TOLERANCE_S = 1e-9
+GAP_PERIODS = 3.0  # an interval longer than this many median periods is a gap
+
+
+def grid(t_end_s: float, dt_s: float) -> NDArray[np.float64]:
+    """The analysis grid ``k * dt_s`` (s), from 0 up to and including ``t_end_s``."""
+    if not dt_s > 0:
+        raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    n = int(np.floor(max(t_end_s, 0.0) / dt_s + TIME_TOLERANCE_S / dt_s)) + 1
+    return np.arange(n, dtype=np.float64) * dt_s
+
+
+def hold(stream: Stream, t: NDArray[np.float64], before: float) -> NDArray[np.float64]:
+    """Value of the last sample at or before each ``t`` (``before`` where there is none)."""
+    if stream.t.size == 0:
+        return np.full(t.shape, before, dtype=np.float64)
+    idx = np.searchsorted(stream.t, t + TIME_TOLERANCE_S, side="right") - 1
+    out = stream.v[np.clip(idx, 0, None)].astype(np.float64, copy=True)
+    out[idx < 0] = before
+    return out
+
+
+def interpolate(stream: Stream, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear interpolation at ``t``, held at the first / last sample outside them."""
+    if stream.t.size == 0:
+        return np.full(t.shape, np.nan, dtype=np.float64)
+    return np.asarray(np.interp(t, stream.t, stream.v), dtype=np.float64)
+
+
+def align(streams: Mapping[str, Stream], dt_s: float) -> pl.DataFrame:
+    """Align native streams onto one grid of step ``dt_s`` (s).
+
+    Parameters
+    ----------
+    streams
+        Canonical channel name -> native samples (time in s from the recording's start,
+        ordered, values in canonical units).
+    dt_s
+        Grid step (s).
+
+    Returns
+    -------
+    polars.DataFrame
+        Columns ``time`` then the canonical channels present, in the order of
+        :data:`amtlog.units.CHANNELS`; float64 except ``gear`` (Int64).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = Stream(np.array([0.0, 0.015]), np.array([1.0, 2.0]))
+    >>> align({"gear": s}, 0.01)["gear"].to_list()
+    [1, 1, 2]
+    """
+    ends = [float(s.t[-1]) for s in streams.values() if s.t.size]
+    t = grid(max(ends) if ends else 0.0, dt_s)
+    cols: dict[str, pl.Series] = {units.TIME: pl.Series(units.TIME, t, dtype=pl.Float64)}
+    for ch in units.CHANNELS:
+        if ch.name not in streams:
+            continue
+        s = streams[ch.name]
+        if ch.kind == "held":
+            first = float(s.v[0]) if s.v.size else 0.0
+            v = hold(s, t, first if ch.name == units.GEAR else 0.0)
+        else:
+            v = interpolate(s, t)
+        if ch.name == units.GEAR:
+            cols[ch.name] = pl.Series(ch.name, np.rint(v), dtype=pl.Float64).cast(pl.Int64)
+        else:
+            cols[ch.name] = pl.Series(ch.name, v, dtype=pl.Float64)
+    return pl.DataFrame(list(cols.values()))
+
+
+@dataclass(frozen=True)
+class GapStats:
+    samples: int
+    rate_hz: float  # 1 / median period; 0 for fewer than two samples
+    gaps: int  # intervals longer than GAP_PERIODS median periods
+    longest_gap_s: float  # the longest such interval, 0 when there is none
+
+
+def gap_stats(t: NDArray[np.float64], *, event: bool = False) -> GapStats:
+    """Rate and dropouts of a channel sampled at times ``t`` (s, ordered).
+
+    ``event=True`` for a channel published only when it changes (gear): its long intervals
+    are expected, so no gaps are counted.
+    """
+    n = int(t.size)
+    if n < 2:
+        return GapStats(n, 0.0, 0, 0.0)
+    d = np.diff(t)
+    period = float(np.median(d))
+    rate = 1.0 / period if period > 0 else 0.0
+    if event or period <= 0:
+        return GapStats(n, rate, 0, 0.0)
+    long = d[d > GAP_PERIODS * period]
+    return GapStats(n, rate, int(long.size), float(long.max()) if long.size else 0.0)

@@ -1,0 +1,195 @@
+"""``amtlog info``: describe recordings (duration, channels, rates, gaps, message counts)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import click
+
+from amtlog.cli._common import echo_json, stdout_is_terminal, warn
+
+if TYPE_CHECKING:
+    from amtlog.config import Bed
+    from amtlog.recording import Recording
+
+
+def _num(x: float) -> float | None:
+    """JSON has no NaN / infinity: those become null."""
+    return float(x) if math.isfinite(x) else None
+
+
+def _startups(rec: Recording, bed: Bed) -> list[dict[str, Any]] | None:
+    try:
+        from amtlog.segment import find_startups
+    except ImportError:
+        return None
+    return [
+        {
+            "index": int(s.index),
+            "gear": int(s.gear),
+            "t_start_s": _num(s.t_start_s),
+            "t_lockup_s": None if s.t_lockup_s is None else _num(s.t_lockup_s),
+            "status": str(s.status),
+        }
+        for s in find_startups(rec, bed)
+    ]
+
+
+def describe(rec: Recording, bed: Bed) -> dict[str, Any]:
+    """The JSON document of one recording (the schema is in docs/recordings.md)."""
+    from amtlog import units
+    from amtlog.mcap_read import read_summary
+
+    doc: dict[str, Any] = {
+        "path": rec.path,
+        "format": rec.format,
+        "duration_s": _num(rec.duration_s),
+        "dt_s": rec.dt_s,
+        "rows": rec.frame.height,
+        "channels": [
+            {
+                "name": c.name,
+                "source": c.source,
+                "unit": c.unit,
+                "canonical_unit": units.CHANNEL_BY_NAME[c.name].unit,
+                "samples": c.samples,
+                "rate_hz": _num(c.rate_hz),
+                "gaps": c.gaps,
+                "longest_gap_s": _num(c.longest_gap_s),
+            }
+            for c in rec.channels
+        ],
+        "message_counts": dict(rec.message_counts),
+        "warnings": list(rec.warnings),
+    }
+    if rec.format == "mcap":
+        s = read_summary(rec.path)
+        doc["summary"] = (
+            None
+            if s is None
+            else {
+                "message_count": s.message_count,
+                "chunk_count": s.chunk_count,
+                "compression": list(s.compressions),
+                "topics": sorted({c.topic for c in s.channels.values()}),
+            }
+        )
+    startups = _startups(rec, bed)
+    if startups is not None:
+        doc["startups"] = startups
+    return doc
+
+
+def _render(docs: list[dict[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=None if stdout_is_terminal() else 120)
+    for doc in docs:
+        dur = doc["duration_s"]
+        console.print(
+            f"[bold]{doc['path']}[/bold]  {doc['format']}, {dur:.3f} s, "
+            f"{doc['rows']} rows at {doc['dt_s'] * 1000:g} ms"
+        )
+        table = Table(show_edge=False, pad_edge=False)
+        for col, justify in (
+            ("channel", "left"),
+            ("source", "left"),
+            ("unit", "left"),
+            ("samples", "right"),
+            ("rate (Hz)", "right"),
+            ("gaps", "right"),
+            ("longest gap (s)", "right"),
+        ):
+            table.add_column(col, justify=justify)  # type: ignore[arg-type]
+        for c in doc["channels"]:
+            rate = "-" if c["rate_hz"] is None else f"{c['rate_hz']:.1f}"
+            longest = f"{c['longest_gap_s']:.3f}" if c["gaps"] else "-"
+            unit = (
+                c["unit"]
+                if c["unit"] == c["canonical_unit"]
+                else f"{c['unit']} -> {c['canonical_unit']}"
+            )
+            table.add_row(
+                c["name"], c["source"], unit, str(c["samples"]), rate, str(c["gaps"]), longest
+            )
+        console.print(table)
+        if doc["message_counts"]:
+            counts = ", ".join(f"{t}: {n}" for t, n in doc["message_counts"].items())
+            console.print(f"messages: {counts}", highlight=False)
+        if "startups" in doc:
+            st = doc["startups"]
+            console.print(f"start-ups: {len(st)}")
+            if st:
+                t2 = Table(show_edge=False, pad_edge=False)
+                for col in ("#", "gear", "start (s)", "lock-up (s)", "status"):
+                    t2.add_column(col, justify="right" if col != "status" else "left")
+                for s in st:
+                    lock = "-" if s["t_lockup_s"] is None else f"{s['t_lockup_s']:.3f}"
+                    t2.add_row(
+                        str(s["index"]), str(s["gear"]), f"{s['t_start_s']:.3f}", lock, s["status"]
+                    )
+                console.print(t2)
+        console.print()
+
+
+@click.command(
+    "info",
+    epilog="""\b
+Examples:
+  amtlog info run.mcap                  channels, rates, gaps and start-ups as a table
+  amtlog info run.csv --bed bed.toml    with the bed file's column mapping and units
+  amtlog info logs/*.mcap --json        one JSON document for all files
+
+\b
+The JSON document is {"files": [...], "errors": [...]}; its fields are described in
+docs/recordings.md.  Several files: a bad one is reported on stderr and in "errors", the
+others are still described, and the exit code is 8 (partial).""",
+)
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option(
+    "--bed",
+    "bed_path",
+    type=click.Path(dir_okay=False),
+    help="Test-bed TOML file: channel mapping, units and the grid step.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Write one JSON document to stdout.")
+def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
+    """Describe recordings: duration, each channel's source, unit, rate and gaps, the
+    message counts per topic (MCAP), and the start-ups found.
+
+    FILES are MCAP (.mcap) or CSV (.csv) recordings.  Warnings about damaged input (rows
+    dropped, chunks skipped) go to stderr.
+    """
+    from amtlog.config import Bed, load_bed
+    from amtlog.errors import AmtlogError, ExitCode
+    from amtlog.ingest import load_recording
+
+    bed = load_bed(bed_path) if bed_path else Bed()
+    docs: list[dict[str, Any]] = []
+    errors: list[AmtlogError] = []
+    for path in files:
+        try:
+            rec = load_recording(path, bed)
+        except AmtlogError as exc:
+            if len(files) == 1:
+                raise
+            warn(exc.message)
+            errors.append(exc)
+            continue
+        for w in rec.warnings:
+            warn(w)
+        docs.append(describe(rec, bed))
+    if not docs:
+        raise errors[0]
+    if as_json:
+        echo_json(
+            {
+                "files": docs,
+                "errors": [{"message": e.message, "exit_code": int(e.exit_code)} for e in errors],
+            }
+        )
+    else:
+        _render(docs)
+    return int(ExitCode.PARTIAL) if errors else int(ExitCode.OK)

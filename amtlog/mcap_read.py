@@ -1,0 +1,774 @@
+"""A fast, damage-tolerant reader for JSON-encoded MCAP files.
+
+The mcap package decodes one record object per message in Python; a recording of a few
+million messages then spends most of its time in that loop.  Here the file is walked record
+by record at the top level only (a few hundred chunks), each chunk is decompressed in one
+call, the messages inside it are located with numpy (from the chunk's message indexes when
+the writer left them, else by walking the chunk), and the JSON payloads of a batch of chunks
+go to polars in one ``read_ndjson`` call.  No message is ever decoded by ``json.loads``.
+
+Record framing follows https://mcap.dev/spec: an 8-byte magic, then records of
+``opcode:u8, length:u64, body``, all integers little-endian.
+
+Damage: a record that runs past the end of the file (a truncated recording) ends the read;
+every complete chunk before it is kept and a warning says what was skipped.  A chunk that
+does not decompress or fails its CRC is skipped with a warning and the read goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import zlib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from amtlog.errors import BadInput
+
+MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_MESSAGE_INDEX = 0x07
+OP_CHUNK_INDEX = 0x08
+OP_STATISTICS = 0x0B
+OP_DATA_END = 0x0F
+
+JSON_ENCODING = "json"
+
+_REC = struct.Struct("<BQ")  # opcode, length
+_MSG_HEADER = 31  # opcode(1) length(8) channel_id(2) sequence(4) log_time(8) publish_time(8)
+_FOOTER_LEN = 9 + 20  # record header + summary_start, summary_offset_start, summary_crc
+_BATCH_BYTES = 32 * 1024 * 1024  # NDJSON handed to polars at once: bounds memory per read
+
+
+@dataclass(frozen=True)
+class McapChannel:
+    """One MCAP channel record (a topic with its encoding)."""
+
+    id: int
+    topic: str
+    message_encoding: str
+    schema_id: int
+
+
+@dataclass(frozen=True)
+class McapSummary:
+    """What the summary section holds, read without touching the data section."""
+
+    channels: dict[int, McapChannel]
+    schema_encodings: dict[int, str]
+    message_count: int | None
+    message_counts: dict[str, int]  # by topic, from the statistics record
+    start_ns: int | None
+    end_ns: int | None
+    chunk_count: int
+    compressions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class FieldRequest:
+    """A JSON field to read: dotted ``path`` into the message, on ``topic`` (None: any topic)."""
+
+    path: str
+    topic: str | None = None
+
+
+@dataclass(frozen=True)
+class FieldSamples:
+    """Every numeric value of one field on one topic, ordered by log_time."""
+
+    topic: str
+    path: str
+    log_time_ns: NDArray[np.int64]
+    values: NDArray[np.float64]
+    out_of_order: int  # messages whose log_time was earlier than a message before them
+
+
+@dataclass(frozen=True)
+class McapData:
+    channels: dict[int, McapChannel]
+    samples: tuple[FieldSamples, ...]
+    message_counts: dict[str, int]  # by topic, counted while reading
+    warnings: tuple[str, ...]
+    summary: McapSummary | None
+    damaged: bool
+
+
+# --- small record parsers -------------------------------------------------------------------
+
+
+def _string(buf: bytes, off: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, off)
+    off += 4
+    return bytes(buf[off : off + n]).decode("utf-8", "replace"), off + n
+
+
+def _parse_channel(body: bytes) -> McapChannel:
+    cid, sid = struct.unpack_from("<HH", body, 0)
+    topic, off = _string(body, 4)
+    enc, off = _string(body, off)
+    return McapChannel(cid, topic, enc, sid)
+
+
+def _parse_schema(body: bytes) -> tuple[int, str]:
+    (sid,) = struct.unpack_from("<H", body, 0)
+    _name, off = _string(body, 2)
+    enc, off = _string(body, off)
+    return sid, enc
+
+
+def _parse_statistics(body: bytes) -> tuple[int, int, int, int, dict[int, int]]:
+    msg_count, _schemas, _channels, _att, _meta, chunk_count, start, end, n = struct.unpack_from(
+        "<QHIIIIQQI", body, 0
+    )
+    counts: dict[int, int] = {}
+    off = 8 + 2 + 4 * 4 + 16 + 4
+    for _ in range(n // 10):
+        cid, c = struct.unpack_from("<HQ", body, off)
+        counts[cid] = c
+        off += 10
+    return msg_count, chunk_count, start, end, counts
+
+
+def _parse_chunk_index_compression(body: bytes) -> str:
+    (n_off,) = struct.unpack_from("<I", body, 32)
+    off = 36 + n_off + 8
+    comp, _ = _string(body, off)
+    return comp
+
+
+def _file_size(f: BinaryIO) -> int:
+    f.seek(0, 2)
+    size = f.tell()
+    f.seek(0)
+    return size
+
+
+def _check_magic(f: BinaryIO, path: Path) -> int:
+    size = _file_size(f)
+    head = f.read(len(MAGIC))
+    if head != MAGIC:
+        raise BadInput(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+    return size
+
+
+def _summary_records(f: BinaryIO, size: int) -> Iterator[tuple[int, bytes]]:
+    """The records of the summary section, or nothing when the file has no valid footer."""
+    if size < len(MAGIC) * 2 + _FOOTER_LEN:
+        return
+    f.seek(size - len(MAGIC) - _FOOTER_LEN)
+    tail = f.read(_FOOTER_LEN + len(MAGIC))
+    if tail[-len(MAGIC) :] != MAGIC:
+        return
+    op, ln = _REC.unpack_from(tail, 0)
+    if op != OP_FOOTER or ln != 20:
+        return
+    summary_start, offset_start, _crc = struct.unpack_from("<QQI", tail, 9)
+    footer_pos = size - len(MAGIC) - _FOOTER_LEN
+    end = offset_start if offset_start else footer_pos
+    if summary_start == 0 or not len(MAGIC) <= summary_start <= end <= footer_pos:
+        return
+    f.seek(summary_start)
+    data = f.read(end - summary_start)
+    off = 0
+    while off + 9 <= len(data):
+        op, ln = _REC.unpack_from(data, off)
+        if off + 9 + ln > len(data):
+            return
+        yield op, data[off + 9 : off + 9 + ln]
+        off += 9 + ln
+
+
+def read_summary(path: str | Path) -> McapSummary | None:
+    """The summary section of an MCAP file (statistics, channels, chunk indexes), if it has one.
+
+    Reads only the footer and the summary section, never the data.  ``None`` when the file
+    has no summary (written without one, or truncated).
+    """
+    p = Path(path)
+    with p.open("rb") as f:
+        size = _check_magic(f, p)
+        return _read_summary(f, size)
+
+
+def _read_summary(f: BinaryIO, size: int) -> McapSummary | None:
+    channels: dict[int, McapChannel] = {}
+    schemas: dict[int, str] = {}
+    stats: tuple[int, int, int, int, dict[int, int]] | None = None
+    compressions: list[str] = []
+    n_chunk_index = 0
+    seen = False
+    try:
+        for op, body in _summary_records(f, size):
+            seen = True
+            if op == OP_CHANNEL:
+                ch = _parse_channel(body)
+                channels[ch.id] = ch
+            elif op == OP_SCHEMA:
+                sid, enc = _parse_schema(body)
+                schemas[sid] = enc
+            elif op == OP_STATISTICS:
+                stats = _parse_statistics(body)
+            elif op == OP_CHUNK_INDEX:
+                n_chunk_index += 1
+                comp = _parse_chunk_index_compression(body)
+                if comp not in compressions:
+                    compressions.append(comp)
+    except (struct.error, UnicodeDecodeError):
+        return None
+    if not seen:
+        return None
+    counts: dict[str, int] = {}
+    if stats is not None:
+        for cid, c in stats[4].items():
+            topic = channels[cid].topic if cid in channels else f"<channel {cid}>"
+            counts[topic] = counts.get(topic, 0) + c
+    return McapSummary(
+        channels=channels,
+        schema_encodings=schemas,
+        message_count=stats[0] if stats else None,
+        message_counts=counts,
+        start_ns=stats[2] if stats else None,
+        end_ns=stats[3] if stats else None,
+        chunk_count=stats[1] if stats else n_chunk_index,
+        compressions=tuple(compressions),
+    )
+
+
+# --- locating messages inside a chunk --------------------------------------------------------
+
+
+def _gather(raw: bytes, pos: NDArray[np.int64], dtype: str) -> NDArray[np.int64]:
+    """Little-endian integers of ``dtype`` at byte positions ``pos`` of ``raw`` (unaligned).
+
+    A view with a stride of one byte makes every byte position an element, so one fancy
+    index reads them all.
+    """
+    width = np.dtype(dtype).itemsize
+    view: NDArray[Any] = np.ndarray(
+        shape=(max(len(raw) - width + 1, 0),), dtype=dtype, buffer=raw, strides=(1,)
+    )
+    return view[pos].astype(np.int64)
+
+
+@dataclass
+class _Located:
+    offsets: NDArray[np.int64]  # record start of each message in the chunk
+    lengths: NDArray[np.int64]  # record body length
+    channel_ids: NDArray[np.int64]
+    log_times: NDArray[np.int64]
+    others: list[tuple[int, bytes]] = field(default_factory=list)  # schema / channel records
+
+
+def _walk(
+    raw: bytes, start: int, end: int, others: list[tuple[int, bytes]]
+) -> list[tuple[int, int]] | None:
+    """Walk records in ``raw[start:end]``: messages to the returned (offset, length) list,
+    schema and channel records to ``others``.
+
+    ``None`` when the records do not tile the range exactly (damaged chunk).
+    """
+    msgs: list[tuple[int, int]] = []
+    off = start
+    unpack = _REC.unpack_from
+    while off < end:
+        if off + 9 > end:
+            return None
+        op, ln = unpack(raw, off)
+        if off + 9 + ln > end:
+            return None
+        if op == OP_MESSAGE:
+            msgs.append((off, ln))
+        elif op in (OP_CHANNEL, OP_SCHEMA):
+            others.append((op, raw[off + 9 : off + 9 + ln]))
+        off += 9 + ln
+    return msgs
+
+
+def _locate(raw: bytes, index_offsets: NDArray[np.int64] | None) -> _Located | None:
+    """Find every message record in a decompressed chunk; ``None`` if the chunk is damaged."""
+    if index_offsets is not None and index_offsets.size:
+        loc = _located_from_index(raw, np.sort(index_offsets))
+        if loc is not None:
+            return loc
+    others: list[tuple[int, bytes]] = []
+    msgs = _walk(raw, 0, len(raw), others)
+    if msgs is None:
+        return None
+    pairs = np.array(msgs, dtype=np.int64).reshape(-1, 2)
+    return _with_headers(raw, pairs[:, 0], pairs[:, 1], others)
+
+
+def _with_headers(
+    raw: bytes,
+    offsets: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    others: list[tuple[int, bytes]],
+) -> _Located | None:
+    if np.any(lengths < _MSG_HEADER - 9):
+        return None
+    cids = _gather(raw, offsets + 9, "<u2")
+    lts = _gather(raw, offsets + 15, "<u8")
+    return _Located(offsets, lengths, cids, lts, others)
+
+
+def _located_from_index(raw: bytes, offsets: NDArray[np.int64]) -> _Located | None:
+    """Use the chunk's message indexes; check they cover every message, else give up (None)."""
+    n = len(raw)
+    if offsets[0] < 0 or offsets[-1] + _MSG_HEADER > n or np.any(offsets[1:] == offsets[:-1]):
+        return None
+    if np.any(np.frombuffer(raw, dtype=np.uint8)[offsets] != OP_MESSAGE):
+        return None
+    lengths = _gather(raw, offsets + 1, "<u8")
+    ends = offsets + 9 + lengths
+    if np.any(lengths < 0) or np.any(ends > n) or np.any(ends[:-1] > offsets[1:]):
+        return None
+    others: list[tuple[int, bytes]] = []
+    # Regions between indexed messages must hold no message: else the index is incomplete.
+    starts_of_gaps = np.concatenate(([0], ends))
+    ends_of_gaps = np.concatenate((offsets, [n]))
+    holes = np.nonzero(starts_of_gaps != ends_of_gaps)[0]
+    if holes.size > 64:  # unusual layout: the full walk is just as quick
+        return None
+    for h in holes.tolist():
+        found = _walk(raw, int(starts_of_gaps[h]), int(ends_of_gaps[h]), others)
+        if found is None or found:
+            return None
+    return _with_headers(raw, offsets, lengths, others)
+
+
+def _ndjson(raw: bytes, starts: NDArray[np.int64], ends: NDArray[np.int64]) -> bytes:
+    """The payloads ``raw[starts[i]:ends[i]]`` (ordered, disjoint), each followed by a newline.
+
+    Done with a mask over the chunk rather than a Python loop over messages: the byte after
+    each payload (the next record's opcode, or a pad byte) becomes the newline, and the mask
+    is built by ``np.repeat`` of alternating False (headers) / True (payload + newline) runs.
+    """
+    arr = np.frombuffer(raw, dtype=np.uint8)
+    n = arr.size
+    k = starts.size
+    buf = np.empty(n + 1, dtype=np.uint8)
+    buf[:n] = arr
+    buf[ends] = 10
+    runs = np.empty(2 * k + 1, dtype=np.int64)
+    runs[0] = starts[0]
+    runs[2:-1:2] = starts[1:] - ends[:-1] - 1
+    runs[1:-1:2] = ends - starts + 1
+    runs[-1] = n - ends[-1]
+    keep = np.zeros(2 * k + 1, dtype=np.bool_)
+    keep[1:-1:2] = True
+    mask = np.repeat(keep, runs)
+    out = buf[mask].tobytes()
+    if out.count(b"\n") != k:
+        # a payload holds raw newlines (pretty-printed JSON): outside strings they are just
+        # whitespace, and inside strings JSON forbids them, so blanking them is lossless
+        buf[:n][(arr == 10) | (arr == 13)] = 32
+        buf[ends] = 10
+        out = buf[mask].tobytes()
+    return out
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        import zstandard
+
+        out: bytes = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        return out
+    if compression == "lz4":
+        import lz4.frame
+
+        out2: bytes = lz4.frame.decompress(data)
+        return out2
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+# --- decoding payloads in bulk ---------------------------------------------------------------
+
+
+def _schema_for(paths: Sequence[str]) -> tuple[dict[str, pl.DataType], list[str]]:
+    """A polars schema holding exactly the requested (possibly nested) fields as Float64.
+
+    Also returns the usable paths: a path that is the parent of another one is a struct,
+    not a number, so it is left out.
+    """
+    tree: dict[str, Any] = {}
+    for path in set(paths):
+        parts = path.split(".")
+        node = tree
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                node[part] = {}  # a parent wins over a leaf of the same name
+            node = node[part]
+        node.setdefault(parts[-1], None)
+
+    def build(sub: dict[str, Any]) -> dict[str, pl.DataType]:
+        return {k: pl.Float64() if v is None else pl.Struct(build(v)) for k, v in sub.items()}
+
+    def is_leaf(path: str) -> bool:
+        node: Any = tree
+        for part in path.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return False
+            node = node[part]
+        return node is None
+
+    return build(tree), sorted(p for p in set(paths) if is_leaf(p))
+
+
+def _leaf(path: str) -> pl.Expr:
+    parts = path.split(".")
+    e = pl.col(parts[0])
+    for part in parts[1:]:
+        e = e.struct.field(part)
+    return e.alias(path)
+
+
+_NONFINITE = re.compile(rb"-?Infinity|NaN")
+
+
+def _parse_batch(
+    data: bytes, n: int, schema: dict[str, pl.DataType], paths: Sequence[str]
+) -> tuple[dict[str, NDArray[np.float64]], int]:
+    """Parse ``n`` NDJSON lines; (values per path with NaN where absent, lines unreadable)."""
+    try:
+        df = pl.read_ndjson(data, schema=schema, ignore_errors=True)
+    except pl.exceptions.PolarsError:
+        df = None
+    if df is None or df.height != n:
+        # Python's json module writes NaN / Infinity, which JSON (and polars) reject
+        try:
+            df = pl.read_ndjson(_NONFINITE.sub(b"null", data), schema=schema, ignore_errors=True)
+        except pl.exceptions.PolarsError:
+            df = None
+    bad = 0
+    if df is None or df.height != n:
+        df, bad = _parse_lines(data, n, schema)
+    cols = df.select([_leaf(p) for p in paths])
+    return {p: cols[p].to_numpy().astype(np.float64, copy=False) for p in paths}, bad
+
+
+def _parse_lines(data: bytes, n: int, schema: dict[str, pl.DataType]) -> tuple[pl.DataFrame, int]:
+    """Slow path for a batch polars refused: each line alone; unreadable lines become nulls."""
+    rows: list[Any] = []
+    bad = 0
+    for line in data.split(b"\n")[:n]:
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            obj = None
+        if not isinstance(obj, dict):
+            bad += 1
+            obj = {}
+        rows.append(obj)
+    while len(rows) < n:
+        rows.append({})
+        bad += 1
+    return pl.DataFrame(rows, schema=schema, strict=False), bad
+
+
+# --- the read --------------------------------------------------------------------------------
+
+
+class _Reader:
+    def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
+        self.path = path
+        self.requests = list(requests)
+        self.channels: dict[int, McapChannel] = {}
+        self.warnings: list[str] = []
+        self.counts: dict[int, int] = {}
+        self.damaged = False
+        self.schema, self.paths = _schema_for([r.path for r in self.requests])
+        for r in self.requests:
+            if r.path not in self.paths:
+                self.warnings.append(
+                    f"{path}: field {r.path!r} cannot be read (it is also a parent)"
+                )
+        # per (channel id, path): list of (log_times, values)
+        self.parts: dict[tuple[int, str], list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
+        self.batch: list[bytes] = []
+        self.batch_cids: list[NDArray[np.int64]] = []
+        self.batch_lts: list[NDArray[np.int64]] = []
+        self.batch_size = 0
+        self.batch_n = 0
+        self.unreadable = 0
+        self.chunks_ok = 0
+        self.skipped_encodings: dict[str, str] = {}
+        self.unknown_channel = 0
+        self._wanted_cache: dict[int, list[str]] = {}
+
+    # which paths a channel id is asked for (empty: skip its messages)
+    def wanted(self, cid: int) -> list[str]:
+        if cid in self._wanted_cache:
+            return self._wanted_cache[cid]
+        ch = self.channels.get(cid)
+        out: list[str] = []
+        if ch is not None:
+            if ch.message_encoding != JSON_ENCODING:
+                self.skipped_encodings[ch.topic] = ch.message_encoding
+            else:
+                out = sorted(
+                    {
+                        r.path
+                        for r in self.requests
+                        if r.path in self.paths and (r.topic is None or r.topic == ch.topic)
+                    }
+                )
+            self._wanted_cache[cid] = out
+        return out
+
+    def add_channel(self, ch: McapChannel) -> None:
+        if self.channels.get(ch.id) != ch:
+            self.channels[ch.id] = ch
+            self._wanted_cache.pop(ch.id, None)
+
+    def add_records(self, others: list[tuple[int, bytes]]) -> None:
+        for op, body in others:
+            if op == OP_CHANNEL:
+                try:
+                    self.add_channel(_parse_channel(body))
+                except (struct.error, UnicodeDecodeError):
+                    continue
+
+    def add_messages(self, raw: bytes, loc: _Located) -> None:
+        if loc.offsets.size == 0:
+            return
+        self.add_records(loc.others)
+        per_channel = np.bincount(loc.channel_ids)
+        keep_ids: list[int] = []
+        for cid in np.flatnonzero(per_channel).tolist():
+            c = int(per_channel[cid])
+            self.counts[cid] = self.counts.get(cid, 0) + c
+            if cid not in self.channels:
+                self.unknown_channel += c
+            elif self.wanted(cid):
+                keep_ids.append(cid)
+        if not keep_ids:
+            return
+        sel = np.isin(loc.channel_ids, keep_ids) & (loc.lengths > _MSG_HEADER - 9 + 1)
+        offs = loc.offsets[sel]
+        if offs.size == 0:
+            return
+        starts = offs + _MSG_HEADER
+        ends = offs + 9 + loc.lengths[sel]
+        data = _ndjson(raw, starts, ends)
+        self.batch.append(data)
+        self.batch_cids.append(loc.channel_ids[sel])
+        self.batch_lts.append(loc.log_times[sel])
+        self.batch_size += len(data)
+        self.batch_n += int(offs.size)
+        if self.batch_size >= _BATCH_BYTES:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.batch_n:
+            return
+        data = b"".join(self.batch)
+        cids = np.concatenate(self.batch_cids)
+        lts = np.concatenate(self.batch_lts)
+        n = self.batch_n
+        self.batch, self.batch_cids, self.batch_lts = [], [], []
+        self.batch_size = self.batch_n = 0
+        values, bad = _parse_batch(data, n, self.schema, self.paths)
+        self.unreadable += bad
+        for cid in np.unique(cids).tolist():
+            on = cids == cid
+            for p in self.wanted(cid):
+                v = values[p]
+                m = on & ~np.isnan(v)
+                if m.any():
+                    self.parts.setdefault((cid, p), []).append((lts[m], v[m]))
+
+    def chunk(self, body: bytes, index_offsets: list[NDArray[np.int64]], pos: int) -> None:
+        try:
+            _start, _end, usize, ucrc, clen = struct.unpack_from("<QQQII", body, 0)
+            comp = bytes(body[32 : 32 + clen]).decode("utf-8")
+            (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
+            data = body[40 + clen : 40 + clen + dlen]
+            if len(data) != dlen:
+                raise ValueError("chunk data shorter than its length")
+            raw = _decompress(comp, data, usize)
+        except Exception as exc:  # any decoder error means the same thing: a damaged chunk
+            self.damage(f"chunk at byte {pos} does not decompress ({exc}); skipped it")
+            return
+        if len(raw) != usize or (ucrc and zlib.crc32(raw) != ucrc):
+            self.damage(f"chunk at byte {pos} fails its size or CRC check; skipped it")
+            return
+        offsets = np.concatenate(index_offsets) if index_offsets else None
+        loc = _locate(raw, offsets)
+        if loc is None:
+            self.damage(f"chunk at byte {pos} has damaged records; skipped it")
+            return
+        self.chunks_ok += 1
+        self.add_messages(raw, loc)
+
+    def damage(self, what: str) -> None:
+        self.damaged = True
+        self.warnings.append(f"{self.path}: {what}")
+
+    def result(self, summary: McapSummary | None) -> McapData:
+        self.flush()
+        by_topic: dict[tuple[str, str], list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
+        for (cid, p), parts in self.parts.items():
+            by_topic.setdefault((self.channels[cid].topic, p), []).extend(parts)
+        samples: list[FieldSamples] = []
+        for (topic, p), parts in sorted(by_topic.items()):
+            lt = np.concatenate([a for a, _ in parts])
+            v = np.concatenate([b for _, b in parts])
+            back = int(np.count_nonzero(lt[1:] < np.maximum.accumulate(lt)[:-1])) if lt.size else 0
+            if back:
+                order = np.argsort(lt, kind="stable")
+                lt, v = lt[order], v[order]
+            samples.append(FieldSamples(topic, p, lt, v, back))
+        for topic, enc in sorted(self.skipped_encodings.items()):
+            self.warnings.append(
+                f"{self.path}: topic {topic} skipped: message encoding {enc!r} is not json"
+            )
+        if self.unknown_channel:
+            self.warnings.append(
+                f"{self.path}: {self.unknown_channel} messages on undeclared channels skipped"
+            )
+        if self.unreadable:
+            self.warnings.append(
+                f"{self.path}: {self.unreadable} messages are not valid JSON; skipped"
+            )
+        counts: dict[str, int] = {}
+        for cid, c in self.counts.items():
+            topic = self.channels[cid].topic if cid in self.channels else f"<channel {cid}>"
+            counts[topic] = counts.get(topic, 0) + c
+        return McapData(
+            channels=dict(self.channels),
+            samples=tuple(samples),
+            message_counts=counts,
+            warnings=tuple(self.warnings),
+            summary=summary,
+            damaged=self.damaged,
+        )
+
+
+def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
+    """Read the numeric JSON fields ``requests`` from every message of an MCAP file.
+
+    Parameters
+    ----------
+    path
+        The MCAP file.
+    requests
+        The fields to read.  A request with ``topic=None`` matches that field on any topic.
+
+    Returns
+    -------
+    McapData
+        One :class:`FieldSamples` per (topic, field) that had at least one numeric value,
+        log_time in ns (ordered), values as float64 in the file's unit; message counts per
+        topic; warnings for anything skipped.
+
+    Raises
+    ------
+    BadInput
+        The file is not MCAP (bad magic), or it is damaged before its first complete chunk.
+    """
+    p = Path(path)
+    reader = _Reader(p, requests)
+    with p.open("rb") as f:
+        size = _check_magic(f, p)
+        summary = _read_summary(f, size)
+        if summary is not None:
+            for ch in summary.channels.values():
+                reader.add_channel(ch)
+        _read_data(f, size, reader)
+    if reader.damaged and reader.chunks_ok == 0 and not reader.counts:
+        first = reader.warnings[0].split(": ", 1)[1] if reader.warnings else "damaged"
+        raise BadInput(f"{p}: damaged before its first complete chunk ({first})")
+    return reader.result(summary if not reader.damaged else None)
+
+
+def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:
+    f.seek(len(MAGIC))
+    pos = len(MAGIC)
+    pending: tuple[bytes, int] | None = None
+    pending_index: list[NDArray[np.int64]] = []
+    loose: list[bytes] = []  # messages outside chunks (an unchunked file)
+    loose_size = 0
+
+    def finish_pending() -> None:
+        nonlocal pending, pending_index
+        if pending is not None:
+            reader.chunk(pending[0], pending_index, pending[1])
+        pending, pending_index = None, []
+
+    def finish_loose() -> None:
+        nonlocal loose, loose_size
+        if loose:
+            raw = b"".join(loose)
+            loc = _locate(raw, None)
+            if loc is not None:
+                reader.add_messages(raw, loc)
+        loose, loose_size = [], 0
+
+    while True:
+        head = f.read(9)
+        if len(head) == 0:
+            finish_pending()
+            reader.damage(f"ends at byte {pos} without its data-end record (truncated)")
+            break
+        if len(head) < 9:
+            finish_pending()
+            reader.damage(
+                f"truncated at byte {size}: a partial record header at byte {pos} skipped"
+            )
+            break
+        op, ln = _REC.unpack(head)
+        if pos + 9 + ln > size:
+            finish_pending()
+            what = "chunk" if op == OP_CHUNK else f"record (opcode 0x{op:02x})"
+            kept = reader.chunks_ok
+            reader.damage(
+                f"truncated at byte {size}: incomplete {what} at byte {pos} skipped"
+                f" ({size - pos} of {9 + ln} bytes present); kept {kept} complete chunks before it"
+            )
+            break
+        if op == OP_MESSAGE_INDEX and pending is not None:
+            body = f.read(ln)
+            try:
+                (rl,) = struct.unpack_from("<I", body, 2)
+                entries = np.frombuffer(body, dtype="<u8", count=rl // 8, offset=6)
+                pending_index.append(entries[1::2].astype(np.int64))
+            except (struct.error, ValueError):
+                pending_index = []
+        elif op == OP_CHUNK:
+            finish_pending()
+            pending = (f.read(ln), pos)
+        elif op == OP_MESSAGE:
+            loose.append(head + f.read(ln))
+            loose_size += 9 + ln
+            if loose_size > _BATCH_BYTES:
+                finish_loose()
+        elif op == OP_CHANNEL:
+            finish_pending()
+            try:
+                reader.add_channel(_parse_channel(f.read(ln)))
+            except (struct.error, UnicodeDecodeError):
+                reader.damage(f"channel record at byte {pos} is damaged; skipped it")
+        elif op in (OP_DATA_END, OP_FOOTER):
+            finish_pending()
+            break
+        else:
+            finish_pending()
+            f.seek(ln, 1)
+        pos += 9 + ln
+    finish_pending()
+    finish_loose()
