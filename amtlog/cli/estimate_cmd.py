@@ -1,0 +1,110 @@
+"""`amtlog estimate`: every start-up's load torque and inertia, with intervals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from amtlog.cli._common import echo_json, stdout_is_terminal, warn
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  amtlog estimate run.mcap --bed bed.toml
+  amtlog estimate run.mcap --bed bed.toml --json > run.json
+  amtlog estimate nightly/*.mcap --bed bed.toml --out results/
+  amtlog estimate worn.mcap --bed bed.toml --clutch clutch.toml --method paper
+
+--out DIR writes startups.csv, startups.parquet, observations.parquet (every observation
+with its RLS history) and estimate.json, each atomically. The JSON format is in
+docs/json.md; exit codes in docs/exit-codes.md."""
+)
+@click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--bed", "bed_path", required=True, type=click.Path(path_type=Path), help="Test-bed TOML file."
+)
+@click.option(
+    "--clutch",
+    "clutch_path",
+    type=click.Path(path_type=Path),
+    help="Clutch TOML from `amtlog fit-clutch --out`; overrides the bed's [clutch].",
+)
+@click.option(
+    "--method",
+    type=click.Choice(["joint", "paper"]),
+    default="joint",
+    show_default=True,
+    help="joint: amtlog's estimator; paper: the seed paper's eqs. (2)-(9).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON document on stdout.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Write result files here.",
+)
+def estimate(
+    recordings: tuple[Path, ...],
+    bed_path: Path,
+    clutch_path: Path | None,
+    method: str,
+    as_json: bool,
+    out_dir: Path | None,
+) -> int:
+    """Estimate load torque and equivalent inertia for every start-up in RECORDINGS."""
+    from amtlog import config
+    from amtlog.errors import AmtlogError, ExitCode
+    from amtlog.pipeline import estimate_files, write_outputs
+
+    bed = config.load_bed(bed_path)
+    if clutch_path is not None:
+        bed = bed.with_clutch(config.load_clutch(clutch_path))
+    inputs = [str(p) for p in recordings]
+    results, failures = estimate_files(inputs, bed, method)
+    for path, err in failures:
+        warn(f"{err.message}" if isinstance(err, AmtlogError) else f"{path}: {err}")
+    for r in results:
+        for w in r.warnings:
+            warn(w)
+        for s in r.startups:
+            for w in s.warnings:
+                warn(w)
+    doc = document(results, bed, clutch_path, failures)
+    if out_dir is not None:
+        write_outputs(out_dir, results, doc, inputs)
+    if as_json:
+        echo_json(doc)
+    else:
+        from rich.console import Console
+
+        from amtlog.tables import startups_table
+
+        console = Console(soft_wrap=False, width=None if stdout_is_terminal() else 160)
+        console.print(startups_table(results))
+    if failures:
+        if not results:
+            first = failures[0][1]
+            return (
+                int(first.exit_code) if isinstance(first, AmtlogError) else int(ExitCode.BAD_INPUT)
+            )
+        return int(ExitCode.PARTIAL)
+    return 0
+
+
+def document(
+    results: list[Any], bed: Any, clutch: Path | None, failures: list[Any]
+) -> dict[str, Any]:
+    from amtlog import __version__
+    from amtlog.pipeline import bed_summary
+
+    return {
+        "amtlog_version": __version__,
+        "format": "amtlog.estimate/1",
+        "bed": bed_summary(bed),
+        "clutch": None if clutch is None else str(clutch),
+        "recordings": [r.to_json() for r in results],
+        "failed": [{"path": p, "error": getattr(e, "message", str(e))} for p, e in failures],
+    }

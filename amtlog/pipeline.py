@@ -1,0 +1,150 @@
+"""The whole job for one or many files: ingest -> segment -> estimate, and the result files."""
+
+from __future__ import annotations
+
+import glob
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from amtlog.config import Bed
+from amtlog.errors import AmtlogError, InputNotFound
+from amtlog.estimate import RecordingEstimate, estimate_recording
+from amtlog.fileio import atomic_write, atomic_write_text, refuse_overwrite_inputs
+
+RECORDING_SUFFIXES = (".mcap", ".csv")
+
+
+def expand_inputs(inputs: list[str]) -> list[str]:
+    """Files, folders (their .mcap/.csv files) and globs, in the order given, without repeats."""
+    out: list[str] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(str(f) for f in p.iterdir() if f.suffix.lower() in RECORDING_SUFFIXES)
+        elif any(c in item for c in "*?[") and not p.exists():
+            found = sorted(glob.glob(item, recursive=True))
+            if not found:
+                raise InputNotFound(f"{item}: no file matches")
+        else:
+            found = [item]
+        out.extend(f for f in found if f not in out)
+    return out
+
+
+def estimate_file(path: str, bed: Bed, method: str) -> RecordingEstimate:
+    from amtlog.ingest import load_recording
+
+    return estimate_recording(load_recording(path, bed), bed, method)
+
+
+def estimate_files(
+    inputs: list[str], bed: Bed, method: str
+) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
+    """Estimate every file; a bad file is reported and skipped, the others still run."""
+    results: list[RecordingEstimate] = []
+    failures: list[tuple[str, Exception]] = []
+    for path in expand_inputs(inputs):
+        try:
+            results.append(estimate_file(path, bed, method))
+        except AmtlogError as exc:
+            failures.append((path, exc))
+    return results, failures
+
+
+def bed_summary(bed: Bed) -> dict[str, Any]:
+    """What a report needs to know about the bed the estimate ran with."""
+    return {
+        "path": bed.path,
+        "limits": asdict(bed.limits),
+        "conveyor": None if bed.conveyor is None else asdict(bed.conveyor),
+        "clutch": asdict(bed.clutch),
+    }
+
+
+STARTUP_COLUMNS = [
+    ("recording", pl.Utf8),
+    ("index", pl.Int64),
+    ("gear", pl.Int64),
+    ("status", pl.Utf8),
+    ("method", pl.Utf8),
+    ("t_start_s", pl.Float64),
+    ("t_half_engagement_s", pl.Float64),
+    ("t_breakaway_s", pl.Float64),
+    ("t_lockup_s", pl.Float64),
+    ("clutch_position_half_mm", pl.Float64),
+    ("clutch_torque_half_nm", pl.Float64),
+    ("clutch_position_breakaway_mm", pl.Float64),
+    ("load_torque_nm", pl.Float64),
+    ("load_torque_ci95_lo_nm", pl.Float64),
+    ("load_torque_ci95_hi_nm", pl.Float64),
+    ("load_torque_half_engagement_nm", pl.Float64),
+    ("inertia_kgm2", pl.Float64),
+    ("inertia_ci95_lo_kgm2", pl.Float64),
+    ("inertia_ci95_hi_kgm2", pl.Float64),
+    ("inertia_paper_rls_kgm2", pl.Float64),
+    ("observations", pl.Int64),
+    ("observations_paper", pl.Int64),
+    ("start_time_s", pl.Float64),
+    ("max_belt_accel_m_s2", pl.Float64),
+    ("warnings", pl.Utf8),
+]
+
+
+def startups_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
+    rows: list[dict[str, Any]] = []
+    for r in results:
+        for s in r.startups:
+            d = s.to_json()
+            lt = d.pop("load_torque_ci95_nm") or [None, None]
+            ji = d.pop("inertia_ci95_kgm2") or [None, None]
+            d["load_torque_ci95_lo_nm"], d["load_torque_ci95_hi_nm"] = lt
+            d["inertia_ci95_lo_kgm2"], d["inertia_ci95_hi_kgm2"] = ji
+            d["warnings"] = "; ".join(d["warnings"])
+            d["recording"] = r.path
+            rows.append(d)
+    schema = dict(STARTUP_COLUMNS)
+    return pl.DataFrame(
+        [{k: row.get(k) for k in schema} for row in rows], schema=schema, orient="row"
+    )
+
+
+def observations_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
+    parts = []
+    for r in results:
+        for s in r.startups:
+            if s.history is not None and s.history.height:
+                parts.append(
+                    s.history.with_columns(
+                        pl.lit(r.path).alias("recording"), pl.lit(s.index).alias("startup")
+                    )
+                )
+    if not parts:
+        return pl.DataFrame({"recording": [], "startup": [], "method": []})
+    df = pl.concat(parts, how="diagonal_relaxed")
+    first = ["recording", "startup", "method", "observation", "t_s"]
+    return df.select(first + [c for c in df.columns if c not in first])
+
+
+def write_outputs(
+    out_dir: Path, results: list[RecordingEstimate], doc: dict[str, Any], inputs: list[str]
+) -> None:
+    """startups.csv/.parquet, observations.parquet and estimate.json in ``out_dir``, atomically."""
+    from amtlog.errors import BadInput
+
+    targets = {
+        n: out_dir / n
+        for n in ("startups.csv", "startups.parquet", "observations.parquet", "estimate.json")
+    }
+    clash = refuse_overwrite_inputs(list(targets.values()), inputs)
+    if clash is not None:
+        raise BadInput(f"{clash}: refusing to overwrite an input file")
+    st = startups_frame(results)
+    obs = observations_frame(results)
+    atomic_write(targets["startups.csv"], lambda p: st.write_csv(p))
+    atomic_write(targets["startups.parquet"], lambda p: st.write_parquet(p))
+    atomic_write(targets["observations.parquet"], lambda p: obs.write_parquet(p))
+    atomic_write_text(targets["estimate.json"], json.dumps(doc, indent=2, allow_nan=False) + "\n")

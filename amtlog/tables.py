@@ -1,0 +1,57 @@
+"""Human tables (rich) of estimation results; units in every column heading."""
+
+from __future__ import annotations
+
+from rich.table import Table
+
+from amtlog.estimate import RecordingEstimate
+
+
+def _f(v: float | None, fmt: str = ".1f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def _ci(v: tuple[float, float] | None, fmt: str = ".1f") -> str:
+    return "-" if v is None else f"[{v[0]:{fmt}}, {v[1]:{fmt}}]"
+
+
+def startups_table(results: list[RecordingEstimate]) -> Table:
+    t = Table(title="Start-ups", show_lines=False)
+    for name, justify in (
+        ("recording", "left"),
+        ("#", "right"),
+        ("gear", "right"),
+        ("t half-eng (s)", "right"),
+        ("t lock-up (s)", "right"),
+        ("load (N·m)", "right"),
+        ("load 95% (N·m)", "right"),
+        ("paper eq.2 (N·m)", "right"),
+        ("inertia (kg·m²)", "right"),
+        ("inertia 95% (kg·m²)", "right"),
+        ("paper RLS (kg·m²)", "right"),
+        ("obs", "right"),
+        ("belt acc (m/s²)", "right"),
+        ("status", "left"),
+    ):
+        t.add_column(name, justify=justify)  # type: ignore[arg-type]
+    for r in results:
+        for s in r.startups:
+            t.add_row(
+                r.path,
+                str(s.index),
+                str(s.gear),
+                _f(s.t_half_engagement_s, ".2f"),
+                _f(s.t_lockup_s, ".2f"),
+                _f(s.load_torque_nm),
+                _ci(s.load_torque_ci95_nm),
+                _f(s.load_torque_half_engagement_nm),
+                _f(s.inertia_kgm2, ".2f"),
+                _ci(s.inertia_ci95_kgm2, ".2f"),
+                _f(s.inertia_paper_rls_kgm2, ".2f"),
+                str(s.observations),
+                _f(s.max_belt_accel_m_s2, ".3f"),
+                s.status,
+            )
+    if not any(r.startups for r in results):
+        t.caption = "no start-up found"
+    return t
