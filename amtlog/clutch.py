@@ -19,13 +19,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from amtlog import units
 from amtlog.config import ClutchCurve
-from amtlog.errors import FitError
+from amtlog.errors import BadInput, FitError, InputNotFound, MissingChannel
+from amtlog.fileio import atomic_write
+from amtlog.recording import Recording
 
 FloatArray = NDArray[np.float64]
 
@@ -710,3 +714,288 @@ def find_kiss_point(
         wear_offset_mm=kiss - base.kiss_point_mm,
         warnings=tuple(warnings),
     )
+
+
+# --- several tests, wear trend --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WearTrend:
+    """Linear trend of the wear offset (mm) against time (s) and start-up count.
+
+    ``t_limit_s`` / ``startups_limit`` are when the trend reaches ``limit_mm``; None when there
+    is no limit or the offset is not rising.
+    """
+
+    points: int
+    offset_mm_per_s: float
+    offset_at_t0_mm: float
+    offset_mm_per_startup: float | None
+    offset_at_start0_mm: float | None
+    limit_mm: float | None
+    t_limit_s: float | None
+    startups_limit: float | None
+
+
+def fit_wear_trend(
+    t_s: ArrayLike,
+    wear_offset_mm: ArrayLike,
+    startups: ArrayLike | None = None,
+    max_wear_offset_mm: float | None = None,
+) -> WearTrend:
+    """Straight lines of wear offset against time and start-up count; when they reach a limit.
+
+    Examples
+    --------
+    >>> w = fit_wear_trend([0.0, 100.0, 200.0], [0.1, 0.2, 0.3], [0, 10, 20], 0.5)
+    >>> round(w.t_limit_s, 6), round(w.startups_limit, 6)
+    (400.0, 40.0)
+    """
+    t = np.asarray(t_s, dtype=np.float64).ravel()
+    y = np.asarray(wear_offset_mm, dtype=np.float64).ravel()
+    if t.size != y.size:
+        raise FitError("wear trend: times and wear offsets differ in length")
+    if t.size < 2 or np.unique(t).size < 2:
+        raise FitError(f"wear trend: needs kiss-point tests at 2 or more times, got {t.size}")
+
+    def line(u: FloatArray) -> tuple[float, float]:
+        slope, icpt = np.polyfit(u, y, 1)
+        return float(slope), float(icpt)
+
+    def reach(slope: float, icpt: float) -> float | None:
+        if max_wear_offset_mm is None or not slope > 0:
+            return None
+        return (max_wear_offset_mm - icpt) / slope
+
+    st, it = line(t)
+    sn: float | None = None
+    iu: float | None = None
+    n_lim: float | None = None
+    if startups is not None:
+        n = np.asarray(startups, dtype=np.float64).ravel()
+        if n.size != y.size:
+            raise FitError("wear trend: start-up counts and wear offsets differ in length")
+        if np.unique(n).size >= 2:
+            sn, iu = line(n)
+            n_lim = reach(sn, iu)
+    return WearTrend(
+        points=int(t.size),
+        offset_mm_per_s=st,
+        offset_at_t0_mm=it,
+        offset_mm_per_startup=sn,
+        offset_at_start0_mm=iu,
+        limit_mm=max_wear_offset_mm,
+        t_limit_s=reach(st, it),
+        startups_limit=n_lim,
+    )
+
+
+@dataclass(frozen=True)
+class KissTests:
+    """Every kiss-point test found in one recording, and the wear trend across them."""
+
+    path: str
+    tests: tuple[KissPoint, ...]
+    startups_before: tuple[int, ...]
+    trend: WearTrend | None
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def kiss_point_mm(self) -> float:
+        """The latest test's kiss point (mm): the clutch as it is now."""
+        return self.tests[-1].kiss_point_mm
+
+    @property
+    def wear_offset_mm(self) -> float:
+        w = self.tests[-1].wear_offset_mm
+        return 0.0 if w is None else w
+
+
+MIN_RAMP_MM_S = 0.05
+MAX_RAMP_MM_S = 2.0
+MIN_RAMP_S = 1.5
+
+
+def kiss_test_windows(
+    position: tuple[FloatArray, FloatArray],
+    gear: tuple[FloatArray, FloatArray],
+    step_s: float = 0.05,
+) -> list[tuple[float, float]]:
+    """(start, end) times (s) where the gear is in neutral and the clutch closes slowly.
+
+    ``position`` and ``gear`` are (times, values) of the native streams.
+    """
+    tp, xp = position
+    tg, gv = gear
+    if tp.size < 2:
+        return []
+    grid = np.arange(float(tp[0]), float(tp[-1]), step_s)
+    half = 0.5
+    rate = (np.interp(grid + half, tp, xp) - np.interp(grid - half, tp, xp)) / (2 * half)
+    gi = np.searchsorted(tg, grid, side="right") - 1
+    g = np.where(gi >= 0, gv[np.clip(gi, 0, None)], np.nan) if tg.size else np.full(grid.size, 0.0)
+    ok = (g == 0) & (rate >= MIN_RAMP_MM_S) & (rate <= MAX_RAMP_MM_S)
+    out: list[tuple[float, float]] = []
+    i = 0
+    while i < grid.size:
+        if not ok[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < grid.size and ok[j + 1]:
+            j += 1
+        if grid[j] - grid[i] >= MIN_RAMP_S:
+            out.append((float(grid[i]), float(grid[j])))
+        i = j + 1
+    return out
+
+
+def find_kiss_tests(
+    rec: Recording,
+    curve: ClutchCurve,
+    input_teeth: int,
+    *,
+    inertia_kgm2: float | None = None,
+    max_wear_offset_mm: float | None = None,
+    startup_times_s: ArrayLike | None = None,
+) -> KissTests:
+    """Find and evaluate every kiss-point test in a recording (gear 0, clutch closing slowly).
+
+    ``curve`` is the new clutch (the bed's [clutch]); ``startup_times_s`` the start times of the
+    recording's start-ups, for the wear trend against start-up count.
+    """
+    for name in (units.CLUTCH_POSITION, units.INPUT_SPEED, units.GEAR):
+        if not rec.has(name):
+            raise MissingChannel(f"{rec.path}: no {name} channel, needed for a kiss-point test")
+    pos = rec.streams[units.CLUTCH_POSITION]
+    spd = rec.streams[units.INPUT_SPEED]
+    gear = rec.streams[units.GEAR]
+    windows = kiss_test_windows((pos.t, pos.v), (gear.t, gear.v))
+    if not windows:
+        raise FitError(
+            f"{rec.path}: no kiss-point test (gear 0 with the clutch closing at "
+            f"{MIN_RAMP_MM_S}-{MAX_RAMP_MM_S} mm/s for {MIN_RAMP_S} s or more)"
+        )
+    warnings: list[str] = []
+    tests: list[KissPoint] = []
+    for ta, tb in windows:
+        mp = (pos.t >= ta) & (pos.t <= tb)
+        ms = (spd.t >= ta) & (spd.t <= tb + 0.5)
+        try:
+            kp = find_kiss_point(
+                pos.t[mp],
+                pos.v[mp],
+                spd.t[ms],
+                spd.v[ms],
+                input_teeth,
+                curve=curve,
+                inertia_kgm2=inertia_kgm2,
+            )
+        except FitError as exc:
+            warnings.append(f"{rec.path}: {exc.message}")
+            continue
+        tests.append(kp)
+        warnings.extend(kp.warnings)
+    if not tests:
+        raise FitError(f"{rec.path}: no usable kiss-point test ({'; '.join(warnings)})")
+    starts = np.sort(np.asarray([] if startup_times_s is None else startup_times_s, dtype=float))
+    before = tuple(int(np.searchsorted(starts, k.t_kiss_s)) for k in tests)
+    trend = None
+    if len(tests) >= 2:
+        trend = fit_wear_trend(
+            [k.t_kiss_s for k in tests],
+            [k.wear_offset_mm or 0.0 for k in tests],
+            before if startup_times_s is not None else None,
+            max_wear_offset_mm,
+        )
+    return KissTests(rec.path, tuple(tests), before, trend, tuple(warnings))
+
+
+# --- files ----------------------------------------------------------------------------------
+
+
+def read_points(path: str | Path) -> tuple[FloatArray, FloatArray]:
+    """Calibration points from a CSV with columns clutch_position (mm), clutch_torque (N*m)."""
+    import polars as pl
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputNotFound(f"{p}: no such file")
+    try:
+        df = pl.read_csv(p, comment_prefix="#", infer_schema_length=None)
+    except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
+        raise BadInput(f"{p}: not a readable CSV: {str(exc).splitlines()[0]}") from None
+    cols = []
+    for name in (POSITION_COLUMN, TORQUE_COLUMN):
+        if name not in df.columns:
+            raise MissingChannel(f"{p}: no column {name!r} (columns: {', '.join(df.columns)})")
+        try:
+            col = df[name].cast(pl.Float64, strict=True).to_numpy()
+        except pl.exceptions.PolarsError:
+            raise BadInput(f"{p}: column {name!r} is not numeric") from None
+        cols.append(np.asarray(col, dtype=np.float64))
+    x, y = cols
+    keep = np.isfinite(x) & np.isfinite(y)
+    if not np.any(keep):
+        raise BadInput(f"{p}: no rows with both {POSITION_COLUMN} and {TORQUE_COLUMN}")
+    return x[keep], y[keep]
+
+
+def plot_fit(fit: ClutchFit, x_mm: ArrayLike, torque_nm: ArrayLike, path: str | Path) -> None:
+    """PNG of the points, the fitted curve and its 95% band (written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.asarray(x_mm, dtype=np.float64)
+    lo = min(fit.kiss_point_mm, float(x.min())) - 0.3
+    grid = np.linspace(lo, float(x.max()) + 0.2, 300)
+    t, b_lo, b_hi = curve_band(fit, grid)
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    ax.fill_between(grid, b_lo, b_hi, alpha=0.25, label="95% band")
+    ax.plot(grid, t, label="fit, eq. (1)")
+    ax.plot(x, np.asarray(torque_nm), "o", label=f"points ({fit.points})")
+    ax.axvline(fit.kiss_point_mm, ls="--", lw=0.8, color="grey")
+    ax.set_xlabel("clutch position (mm)")
+    ax.set_ylabel("clutch torque (N·m)")
+    ax.set_title(f"clutch curve, kiss point {fit.kiss_point_mm:.3f} mm, RMSE {fit.rmse_nm:.2f} N·m")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def plot_wear(tests: KissTests, path: str | Path) -> None:
+    """PNG of the wear offset of each kiss-point test against time, with its interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([k.t_kiss_s for k in tests.tests])
+    w = np.array([k.wear_offset_mm or 0.0 for k in tests.tests])
+    err = np.array([(k.kiss_point_ci95_mm[1] - k.kiss_point_ci95_mm[0]) / 2 for k in tests.tests])
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    ax.errorbar(t, w, yerr=err, fmt="o", capsize=3, label="kiss-point tests (95%)")
+    tr = tests.trend
+    if tr is not None:
+        ax.plot(t, tr.offset_at_t0_mm + tr.offset_mm_per_s * t, label="trend")
+        if tr.limit_mm is not None:
+            ax.axhline(tr.limit_mm, ls="--", color="red", lw=0.8, label="limit")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("wear offset (mm)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _save(fig: Any, path: str | Path) -> None:
+    import matplotlib.pyplot as plt
+
+    def write(tmp: Path) -> None:
+        fig.savefig(tmp, format="png")
+
+    try:
+        atomic_write(path, write)
+    finally:
+        plt.close(fig)
