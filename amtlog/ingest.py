@@ -220,8 +220,10 @@ def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
     if df.height == 0:
         raise BadInput(f"{p}: no data rows")
 
+    if df[units.TIME].is_null().all():
+        raise BadInput(f"{p}: no usable data rows (no row has a number in the time column)")
     for name in list(columns):
-        if name != units.TIME and df[name].is_null().all():
+        if df[name].is_null().all():
             if units.CHANNEL_BY_NAME[name].required:
                 raise _missing(p, name, f"column {columns[name]!r} holds no numbers")
             warnings.append(f"{p}: column {columns[name]!r} ({name}) holds no numbers; ignored it")
