@@ -1,0 +1,139 @@
+"""`amtlog fit-clutch` through click's CliRunner: JSON, tables, --out round trip, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from amtlog.cli import cli
+from amtlog.config import PAPER_COEFFICIENTS, ClutchCurve, load_clutch
+from amtlog.errors import AmtlogError, ExitCode
+from amtlog.simulate import SimConfig, bed_toml, simulate, write_csv
+
+PAPER = ClutchCurve()
+
+
+def write_points(path: Path, noise_nm: float = 0.0, seed: int = 0) -> Path:
+    rng = np.random.default_rng(seed)
+    x = np.array([PAPER.position_mm(t) for t in np.linspace(50.0, 400.0, 8)])
+    y = PAPER.torque_nm(x) + rng.normal(0.0, noise_nm, x.size)
+    rows = "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(x, y, strict=True))
+    path.write_text("clutch_position,clutch_torque\n" + rows)
+    return path
+
+
+def run(args: list[str]) -> tuple[int, str, BaseException | None]:
+    res = CliRunner().invoke(cli, args)
+    return res.exit_code, res.output, res.exception
+
+
+def test_points_json_known_answer(tmp_path: Path) -> None:
+    pts = write_points(tmp_path / "p.csv")
+    code, out, _ = run(["fit-clutch", str(pts), "--kiss-point-mm", "10", "--json"])
+    assert code == 0
+    doc = json.loads(out)
+    assert set(doc) == {
+        "coefficients",
+        "kiss_point_mm",
+        "kiss_point_ci95_mm",
+        "wear_offset_mm",
+        "rmse_nm",
+        "points",
+        "warnings",
+    }
+    np.testing.assert_allclose(doc["coefficients"], PAPER_COEFFICIENTS, rtol=1e-8)
+    assert doc["kiss_point_ci95_mm"] is None
+    assert doc["points"] == 8
+
+
+def test_points_free_kiss_friction_and_out_round_trip(tmp_path: Path) -> None:
+    pts = write_points(tmp_path / "p.csv", noise_nm=1.0, seed=4)
+    out = tmp_path / "res" / "clutch.toml"
+    code, text, _ = run(["fit-clutch", str(pts), "--friction", "0.25", "--json", "--out", str(out)])
+    assert code == 0, text
+    doc = json.loads(text)
+    lo, hi = doc["kiss_point_ci95_mm"]
+    assert lo < doc["kiss_point_mm"] < hi
+    np.testing.assert_allclose(doc["k_coefficients"], np.array(doc["coefficients"]) / 0.25)
+    c = load_clutch(out)
+    np.testing.assert_allclose(c.coefficients, doc["coefficients"], rtol=1e-5)
+    assert c.engage_mm == pytest.approx(doc["kiss_point_mm"], abs=1e-4)
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_points_table_and_plot_elsewhere(tmp_path: Path) -> None:
+    pts = write_points(tmp_path / "p.csv", noise_nm=1.0)
+    plot = tmp_path / "fig.png"
+    code, text, _ = run(["fit-clutch", str(pts), "--kiss-point-mm", "10", "--plot", str(plot)])
+    assert code == 0
+    assert "kiss point (mm)" in text and "mu'*K1" in text
+    assert plot.exists()
+
+
+@pytest.mark.parametrize(
+    ("body", "exit_code", "match"),
+    [
+        ("clutch_position,clutch_torque\n11,50\n12,150\n", ExitCode.FIT_FAILED, "need at least"),
+        (
+            "clutch_position,clutch_torque\n11,300\n11.5,250\n12,200\n12.5,100\n13,50\n",
+            ExitCode.FIT_FAILED,
+            "does not rise",
+        ),
+        ("position,torque\n11,50\n", ExitCode.MISSING_CHANNEL, "clutch_position"),
+        ("clutch_position,clutch_torque\n11,abc\n12,x\n", ExitCode.BAD_INPUT, "not numeric"),
+    ],
+)
+def test_bad_points_give_one_line_errors(
+    tmp_path: Path, body: str, exit_code: ExitCode, match: str
+) -> None:
+    p = tmp_path / "bad.csv"
+    p.write_text(body)
+    _, _, exc = run(["fit-clutch", str(p), "--kiss-point-mm", "10"])
+    assert isinstance(exc, AmtlogError)
+    assert exc.exit_code == exit_code
+    assert match in exc.message and "\n" not in exc.message
+
+
+def test_missing_file_and_usage(tmp_path: Path) -> None:
+    _, _, exc = run(["fit-clutch", str(tmp_path / "nope.csv")])
+    assert isinstance(exc, AmtlogError) and exc.exit_code == ExitCode.NOT_FOUND
+    code, _, _ = run(["fit-clutch"])
+    assert code == 2
+    code, _, _ = run(["fit-clutch", "--kiss-test", str(tmp_path / "x.csv")])
+    assert code == 2  # --bed is required
+
+
+def test_kiss_test_recording(tmp_path: Path) -> None:
+    cfg = SimConfig(startups=(), kiss_tests=2, clutch=ClutchCurve(wear_offset_mm=0.25), seed=2)
+    sim = simulate(cfg)
+    rec = tmp_path / "kiss.csv"
+    write_csv(sim, rec)
+    bed = tmp_path / "bed.toml"
+    bed.write_text(bed_toml(cfg))
+    out = tmp_path / "clutch.toml"
+    code, text, exc = run(
+        [
+            "fit-clutch",
+            "--kiss-test",
+            str(rec),
+            "--bed",
+            str(bed),
+            "--input-inertia-kgm2",
+            "0.135",
+            "--json",
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0, (text, exc)
+    doc = json.loads(text[text.index("{") :])
+    assert doc["points"] == 2
+    assert abs(doc["wear_offset_mm"] - 0.25) < 0.03
+    c = load_clutch(out)
+    assert c.kiss_point_mm == pytest.approx(10.0)
+    assert c.wear_offset_mm == pytest.approx(doc["wear_offset_mm"], abs=1e-5)
