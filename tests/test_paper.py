@@ -1,0 +1,98 @@
+"""The seed paper's arithmetic, reproduced."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from amtlog.config import PAPER_RATIOS, ClutchCurve
+from amtlog.estimate import paper_inertia, paper_load_torque, paper_observations
+from amtlog.rls import rls, t_quantile_975, wls
+from amtlog.simulate import J_IN_KGM2, J_OUT_KGM2
+
+
+def test_eq2_paper_number() -> None:
+    # section 4.1: 100 N*m at half engagement, eta 0.9, i 14.28 -> 1285.20 N*m
+    assert paper_load_torque(100.0, 0.9, 14.28) == 1285.2 or math.isclose(
+        paper_load_torque(100.0, 0.9, 14.28), 1285.20, abs_tol=1e-9
+    )
+
+
+def test_eq10_curve_and_inverse() -> None:
+    c = ClutchCurve()
+    d = 1.8
+    expected = 17.2431 * d + 21.0131 * d**2 + 0.2839 * d**3
+    assert_allclose(c.torque_nm(10.0 + d), expected)
+    assert c.torque_nm(9.0) == 0.0  # below the kiss point: no torque
+    x100 = c.position_mm(100.0)
+    assert_allclose(c.torque_nm(x100), 100.0, rtol=1e-12)
+    assert 11.7 < x100 < 11.9
+    worn = ClutchCurve(wear_offset_mm=0.3)
+    assert_allclose(worn.position_mm(100.0), x100 + 0.3)
+
+
+def test_equivalent_inertia_matches_paper() -> None:
+    # J_eq = J_out + J_in i^2 gives the paper's 167.53 (1st) and 148.36 (3rd) kg*m^2
+    assert round(J_OUT_KGM2 + J_IN_KGM2 * PAPER_RATIOS[1] ** 2, 2) == 167.53
+    assert round(J_OUT_KGM2 + J_IN_KGM2 * PAPER_RATIOS[3] ** 2, 2) == 148.36
+
+
+def test_paper_errors_quoted() -> None:
+    # 159.49 vs 167.53 is the paper's 4.80 %; 151.10 vs 148.36 its 1.85 %
+    assert round(100 * (167.53 - 159.49) / 167.53, 2) == 4.80
+    assert round(100 * (151.10 - 148.36) / 148.36, 2) == 1.85
+
+
+def test_momentum_observation_eq3_by_hand() -> None:
+    dt = 0.01
+    t = np.arange(6) * dt
+    tc = np.array([100.0, 110.0, 120.0, 130.0, 140.0, 150.0])
+    n_o = np.array([10.0, 10.0, 12.0, 12.0, 12.0, 15.0])
+    idx = np.array([0, 2, 5])
+    m, h = paper_observations(t, tc, n_o, idx, load_nm=1000.0, efficiency=0.9, ratio=10.0, dt_s=dt)
+    # obs 1: k=0, l=2: ((100+120)/2 + 110) * 9 - 1000*2, times dt
+    assert_allclose(m[0], ((100 + 120) / 2 + 110) * 9 * dt - 1000 * 2 * dt)
+    # obs 2: k=2, l=5: ((120+150)/2 + 130 + 140) * 9 - 1000*3
+    assert_allclose(m[1], ((120 + 150) / 2 + 130 + 140) * 9 * dt - 1000 * 3 * dt)
+    assert_allclose(h, [math.pi * 2 / 30, math.pi * 3 / 30])
+
+
+def test_paper_inertia_recovers_noiseless() -> None:
+    h = np.linspace(0.1, 0.5, 18)
+    m = 167.53 * h
+    j, hist = paper_inertia(m, h)
+    assert j is not None
+    assert_allclose(j, 167.53)
+    assert hist.height == 18
+    # RLS is started from the batch of the first four: nothing before observation 4
+    assert np.isnan(hist["inertia_rls_kgm2"][2])
+    assert_allclose(hist["inertia_rls_kgm2"][3], 167.53)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(min_value=6, max_value=40),
+    seed=st.integers(min_value=0, max_value=10_000),
+    n_init=st.integers(min_value=3, max_value=6),
+)
+def test_recursive_equals_batch(n: int, seed: int, n_init: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 3))
+    y = x @ np.array([1.0, -2.0, 0.5]) + rng.normal(0, 0.1, n)
+    q = rng.uniform(0.5, 2.0, n)
+    hist = rls(x, y, q, n_init)
+    for m in range(n_init - 1, n):
+        theta, cov, ssr = wls(x[: m + 1], y[: m + 1], q[: m + 1])
+        assert_allclose(hist.theta[m], theta, rtol=1e-7, atol=1e-9)
+        assert_allclose(hist.cov[m], cov, rtol=1e-6, atol=1e-10)
+        assert_allclose(hist.ssr[m], ssr, rtol=1e-6, atol=1e-9)
+
+
+def test_t_quantile() -> None:
+    assert_allclose(t_quantile_975(10), 2.228, atol=2e-3)
+    assert_allclose(t_quantile_975(30), 2.042, atol=1e-3)
+    assert_allclose(t_quantile_975(1e9), 1.960, atol=1e-3)
