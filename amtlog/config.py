@@ -115,6 +115,7 @@ class Bed:
     channels: Mapping[str, ChannelMap] = field(default_factory=dict)
     conveyor: Conveyor | None = None
     limits: Limits = field(default_factory=Limits)
+    input_inertia_kgm2: float | None = None  # input shaft + clutch driven side, for kiss tests
     path: str | None = None
 
     def with_clutch(self, clutch: ClutchCurve) -> Bed:
@@ -126,7 +127,7 @@ class Bed:
 # --- parsing ----------------------------------------------------------------------------------
 
 _SCHEMA: dict[str, set[str]] = {
-    "transmission": {"ratios", "efficiency"},
+    "transmission": {"ratios", "efficiency", "input_inertia_kgm2"},
     "clutch": {"coefficients", "kiss_point_mm", "wear_offset_mm"},
     "sensors": {"output_teeth", "input_teeth"},
     "sampling": {"dt_s"},
@@ -283,7 +284,11 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
         )
     lim = data.get("limits", {})
     limits = Limits(**{k: _num(v, f"{where}: limits.{k}", positive=True) for k, v in lim.items()})
+    j_in = tr.get("input_inertia_kgm2")
     return Bed(
+        input_inertia_kgm2=None
+        if j_in is None
+        else _num(j_in, f"{where}: transmission.input_inertia_kgm2", positive=True),
         ratios=ratios,
         efficiency=eff,
         clutch=clutch,
