@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from rich.table import Table
 
 from amtlog.estimate import RecordingEstimate
@@ -12,7 +14,7 @@ def _f(v: float | None, fmt: str = ".1f") -> str:
 
 
 def _ci(v: tuple[float, float] | None, fmt: str = ".1f") -> str:
-    return "-" if v is None else f"[{v[0]:{fmt}}, {v[1]:{fmt}}]"
+    return "-" if v is None else f"{v[0]:{fmt}}–{v[1]:{fmt}}"
 
 
 def startups_table(results: list[RecordingEstimate]) -> Table:
@@ -21,8 +23,8 @@ def startups_table(results: list[RecordingEstimate]) -> Table:
         ("recording", "left"),
         ("#", "right"),
         ("gear", "right"),
-        ("t half-eng (s)", "right"),
-        ("t lock-up (s)", "right"),
+        ("half-eng (s)", "right"),
+        ("lock-up (s)", "right"),
         ("load (N·m)", "right"),
         ("load 95% (N·m)", "right"),
         ("paper eq.2 (N·m)", "right"),
@@ -37,7 +39,7 @@ def startups_table(results: list[RecordingEstimate]) -> Table:
     for r in results:
         for s in r.startups:
             t.add_row(
-                r.path,
+                Path(r.path).name,
                 str(s.index),
                 str(s.gear),
                 _f(s.t_half_engagement_s, ".2f"),

@@ -82,7 +82,7 @@ def estimate(
 
         from amtlog.tables import startups_table
 
-        console = Console(soft_wrap=False, width=None if stdout_is_terminal() else 160)
+        console = Console(soft_wrap=False, width=None if stdout_is_terminal() else 220)
         console.print(startups_table(results))
     if failures:
         if not results:
