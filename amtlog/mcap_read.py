@@ -22,6 +22,7 @@ import re
 import struct
 import zlib
 from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -50,7 +51,7 @@ JSON_ENCODING = "json"
 _REC = struct.Struct("<BQ")  # opcode, length
 _MSG_HEADER = 31  # opcode(1) length(8) channel_id(2) sequence(4) log_time(8) publish_time(8)
 _FOOTER_LEN = 9 + 20  # record header + summary_start, summary_offset_start, summary_crc
-_BATCH_BYTES = 32 * 1024 * 1024  # NDJSON handed to polars at once: bounds memory per read
+_BATCH_BYTES = 8 * 1024 * 1024  # NDJSON handed to polars at once: bounds memory per read
 
 
 @dataclass(frozen=True)
@@ -440,9 +441,12 @@ def _leaf(path: str) -> pl.Expr:
 _NONFINITE = re.compile(rb"-?Infinity|NaN")
 
 
+_Parsed = tuple[dict[str, NDArray[np.float64]], int]
+
+
 def _parse_batch(
     data: bytes, n: int, schema: dict[str, pl.DataType], paths: Sequence[str]
-) -> tuple[dict[str, NDArray[np.float64]], int]:
+) -> _Parsed:
     """Parse ``n`` NDJSON lines; (values per path with NaN where absent, lines unreadable)."""
     try:
         df = pl.read_ndjson(data, schema=schema, ignore_errors=True)
@@ -505,6 +509,8 @@ class _Reader:
         self.batch_size = 0
         self.batch_n = 0
         self.unreadable = 0
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-ndjson")
+        self.in_flight: tuple[Future[_Parsed], NDArray[np.int64], NDArray[np.int64]] | None = None
         self.chunks_ok = 0
         self.skipped_encodings: dict[str, str] = {}
         self.unknown_channel = 0
@@ -574,6 +580,11 @@ class _Reader:
             self.flush()
 
     def flush(self) -> None:
+        """Hand the batch to polars in a worker thread; collect the batch before it.
+
+        polars parses without the GIL, so the next chunks decompress meanwhile; one batch in
+        flight bounds the memory.
+        """
         if not self.batch_n:
             return
         data = b"".join(self.batch)
@@ -582,7 +593,16 @@ class _Reader:
         n = self.batch_n
         self.batch, self.batch_cids, self.batch_lts = [], [], []
         self.batch_size = self.batch_n = 0
-        values, bad = _parse_batch(data, n, self.schema, self.paths)
+        future = self.pool.submit(_parse_batch, data, n, self.schema, self.paths)
+        self.collect()
+        self.in_flight = (future, cids, lts)
+
+    def collect(self) -> None:
+        if self.in_flight is None:
+            return
+        future, cids, lts = self.in_flight
+        self.in_flight = None
+        values, bad = future.result()
         self.unreadable += bad
         for cid in np.unique(cids).tolist():
             on = cids == cid
@@ -621,6 +641,7 @@ class _Reader:
 
     def result(self, summary: McapSummary | None) -> McapData:
         self.flush()
+        self.collect()
         by_topic: dict[tuple[str, str], list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
         for (cid, p), parts in self.parts.items():
             by_topic.setdefault((self.channels[cid].topic, p), []).extend(parts)
@@ -683,17 +704,21 @@ def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
     """
     p = Path(path)
     reader = _Reader(p, requests)
-    with p.open("rb") as f:
-        size = _check_magic(f, p)
-        summary = _read_summary(f, size)
-        if summary is not None:
-            for ch in summary.channels.values():
-                reader.add_channel(ch)
-        _read_data(f, size, reader)
+    try:
+        with p.open("rb") as f:
+            size = _check_magic(f, p)
+            summary = _read_summary(f, size)
+            if summary is not None:
+                for ch in summary.channels.values():
+                    reader.add_channel(ch)
+            _read_data(f, size, reader)
+        data = reader.result(summary if not reader.damaged else None)
+    finally:
+        reader.pool.shutdown(wait=True, cancel_futures=True)
     if reader.damaged and reader.chunks_ok == 0 and not reader.counts:
         first = reader.warnings[0].split(": ", 1)[1] if reader.warnings else "damaged"
         raise BadInput(f"{p}: damaged before its first complete chunk ({first})")
-    return reader.result(summary if not reader.damaged else None)
+    return data
 
 
 def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:

@@ -201,3 +201,15 @@ def test_damaged_before_first_chunk(tmp_path: Path) -> None:
     cut.write_bytes(full.read_bytes()[:200])
     with pytest.raises(BadInput, match=r"cut\.mcap: damaged before its first complete chunk"):
         read_fields(cut, [FieldRequest("motor_speed")])
+
+
+def test_many_small_batches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import amtlog.mcap_read as mr
+
+    monkeypatch.setattr(mr, "_BATCH_BYTES", 500)
+    p = write_mcap(
+        tmp_path / "a.mcap", {"/s": speeds(2000), "/t": speeds(700, start=T0 + 3)}, chunk_size=3000
+    )
+    data = read_fields(p, [FieldRequest("motor_speed")])
+    np.testing.assert_array_equal(one(data, "/s", "motor_speed")[1], 1000.0 + np.arange(2000))
+    np.testing.assert_array_equal(one(data, "/t", "motor_speed")[1], 1000.0 + np.arange(700))
