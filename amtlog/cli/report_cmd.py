@@ -1,0 +1,111 @@
+"""`amtlog report`: tables, plots and soft-start checks over `amtlog estimate` results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from amtlog import report as rpt
+from amtlog.cli._common import warn
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  amtlog report results/                              # markdown on stdout
+  amtlog report results/ --format markdown >> "$GITHUB_STEP_SUMMARY"
+  amtlog report nightly/*/ --format junit --out report.xml
+  amtlog report results/ --format html --out report.html --plots figs/
+  amtlog report run.json --max-belt-accel 0.25 --max-start-time 8
+  amtlog report results/ --inertia-nominal 167.5 --tolerance 2 --format json
+
+\b
+RESULTS are `amtlog estimate --json` files or `amtlog estimate --out` folders
+(estimate.json + observations.parquet; the HTML figures need the latter).
+Limits default to the bed's [limits] the estimate ran with; flags override them.
+A check without a limit is "not checked".  Checks and formats: docs/report.md.
+
+\b
+Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
+4 no result is readable; 8 some results were unreadable (the rest is reported).""",
+)
+@click.argument("results", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(rpt.FORMATS),
+    default="markdown",
+    show_default=True,
+    help="Output format.",
+)
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the report here (atomically) instead of stdout.",
+)
+@click.option("--max-belt-accel", type=float, help="Limit on peak belt acceleration (m/s²).")
+@click.option("--max-start-time", type=float, help="Limit on start time, start to lock-up (s).")
+@click.option("--inertia-nominal", type=float, help="Nominal inertia (kg·m²).")
+@click.option("--load-nominal", type=float, help="Nominal load torque (N·m).")
+@click.option("--tolerance", type=float, help="Tolerance around the nominals (%).")
+@click.option(
+    "--max-ci-width-pct",
+    type=float,
+    help=f"Largest 95%-interval width, % of the value [default: {rpt.DEFAULT_MAX_CI_WIDTH_PCT:g}].",
+)
+@click.option(
+    "--min-observations",
+    type=int,
+    help=f"Fewest observations per estimate [default: {rpt.DEFAULT_MIN_OBSERVATIONS}].",
+)
+@click.option(
+    "--plots",
+    "plots_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Also write one figure per start-up into this folder.",
+)
+@click.option(
+    "--plot-format",
+    type=click.Choice(["png", "svg"]),
+    default="png",
+    show_default=True,
+    help="Image format of the figures (files and HTML).",
+)
+@click.pass_context
+def report(
+    ctx: click.Context,
+    results: tuple[Path, ...],
+    fmt: str,
+    out_file: Path | None,
+    max_belt_accel: float | None,
+    max_start_time: float | None,
+    inertia_nominal: float | None,
+    load_nominal: float | None,
+    tolerance: float | None,
+    max_ci_width_pct: float | None,
+    min_observations: int | None,
+    plots_dir: Path | None,
+    plot_format: str,
+) -> None:
+    """Report start-ups, check them against soft-start limits, set the exit status."""
+    from amtlog.fileio import atomic_write_text
+
+    flags = rpt.Limits(
+        max_belt_accel_m_s2=max_belt_accel,
+        max_start_time_s=max_start_time,
+        inertia_nominal_kgm2=inertia_nominal,
+        load_nominal_nm=load_nominal,
+        tolerance_pct=tolerance,
+        max_ci_width_pct=max_ci_width_pct,
+        min_observations=min_observations,
+    )
+    rep, text = rpt.run([str(p) for p in results], fmt, flags, plot_format, plots_dir)
+    for _, message in rep.unreadable + rep.estimate_failures:
+        warn(message)
+    if out_file is None:
+        click.echo(text, nl=False)
+    else:
+        atomic_write_text(out_file, text)
+    ctx.exit(int(rep.exit_code))

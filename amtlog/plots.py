@@ -1,0 +1,224 @@
+"""The paper's figures for one start-up, drawn from `amtlog estimate`'s observations.parquet.
+
+One figure per start-up, four panels, each the analogue of a pair of the seed paper's figures:
+
+(a) observed speeds vs time, the joint rows' ``speed_rad_s`` (Figs. 5 and 9);
+(b) momentum observations, the paper rows' ``momentum_nms`` (Figs. 6 and 10);
+(c) RLS convergence of the inertia with the joint estimator's 95% interval, and the paper's
+    RLS (Figs. 7 and 11);
+(d) estimation accuracy |J_m - J_(m-1)| / |J_(m-1)| of both methods (Figs. 8 and 12).
+
+matplotlib (Agg backend) and polars are imported inside the functions so that importing this
+module, and ``amtlog --help``, stay fast.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from amtlog.errors import BadInput
+from amtlog.fileio import atomic_write_bytes
+
+if TYPE_CHECKING:
+    import polars as pl
+
+    from amtlog.report import Report
+
+PLOT_FORMATS = ("png", "svg")
+JOINT = "joint"
+PAPER = "paper"
+
+
+def read_observations(path: str | Path) -> pl.DataFrame:
+    """observations.parquet as written by ``amtlog estimate --out``; BadInput if unreadable."""
+    import polars as pl
+
+    try:
+        df = pl.read_parquet(path)
+    except Exception as exc:  # polars raises several types for a damaged file
+        raise BadInput(f"{path}: cannot read observations: {exc}") from None
+    missing = {"recording", "startup", "method"} - set(df.columns)
+    if missing:
+        raise BadInput(f"{path}: not amtlog observations (no {', '.join(sorted(missing))})")
+    return df
+
+
+def startup_observations(obs: pl.DataFrame, recording: str, index: int) -> pl.DataFrame:
+    """The rows of one start-up of one recording."""
+    import polars as pl
+
+    return obs.filter((pl.col("recording") == recording) & (pl.col("startup") == index))
+
+
+def _col(df: pl.DataFrame, name: str) -> list[float]:
+    if name not in df.columns:
+        return []
+    return [math.nan if v is None else float(v) for v in df[name].to_list()]
+
+
+def _method(df: pl.DataFrame, method: str) -> pl.DataFrame:
+    import polars as pl
+
+    return df.filter(pl.col("method") == method)
+
+
+def _finite(xs: Sequence[float]) -> list[float]:
+    return [x for x in xs if math.isfinite(x)]
+
+
+def _no_data(ax: Any, what: str) -> None:
+    ax.text(0.5, 0.5, f"no {what}", ha="center", va="center", transform=ax.transAxes)
+
+
+def _settled_ylim(ax: Any, series: Sequence[Sequence[float]]) -> None:
+    """Y range over the settled part (after the first fifth) so early RLS swings don't hide
+    the convergence."""
+    vals: list[float] = []
+    for s in series:
+        f = _finite(s)
+        vals += f[len(f) // 5 :]
+    if len(vals) >= 2:
+        lo, hi = min(vals), max(vals)
+        pad = 0.1 * (hi - lo) or 0.05 * abs(hi) or 1.0
+        ax.set_ylim(lo - pad, hi + pad)
+
+
+def startup_figure(df: pl.DataFrame, title: str, fmt: str = "png") -> bytes:
+    """The four panels for one start-up's observations ``df``, as PNG or SVG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    if fmt not in PLOT_FORMATS:
+        raise ValueError(f"plot format must be one of {PLOT_FORMATS}, got {fmt!r}")
+    joint, paper = _method(df, JOINT), _method(df, PAPER)
+    # a fixed layout: constrained_layout draws every figure twice
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.9, wspace=0.25, hspace=0.35)
+    try:
+        fig.suptitle(title)
+        ax = axes[0][0]
+        t, w = _col(joint, "t_s"), _col(joint, "speed_rad_s")
+        if t and w:
+            sources = joint["source"].to_list() if "source" in joint.columns else ["?"] * len(t)
+            for src in sorted(set(sources)):
+                idx = [i for i, s in enumerate(sources) if s == src]
+                ax.plot([t[i] for i in idx], [w[i] for i in idx], ".", ms=3, label=f"{src} shaft")
+            ax.legend(fontsize="small")
+        else:
+            _no_data(ax, "joint speed readings")
+        ax.set(title="(a) observed speeds (Figs. 5/9)", xlabel="time t (s)",
+               ylabel="output-shaft speed ω (rad/s)")  # fmt: skip
+
+        ax = axes[0][1]
+        m = _col(paper, "momentum_nms")
+        if m:
+            ax.plot(_col(paper, "observation"), m, ".", ms=3)
+        else:
+            _no_data(ax, "momentum observations")
+        ax.set(title="(b) momentum observations (Figs. 6/10)", xlabel="observation m",
+               ylabel="momentum M_m (N·m·s)")  # fmt: skip
+
+        ax = axes[1][0]
+        jn, jj = _col(joint, "observation"), _col(joint, "inertia_rls_kgm2")
+        pn, pj = _col(paper, "observation"), _col(paper, "inertia_rls_kgm2")
+        if jj:
+            ax.fill_between(jn, _col(joint, "inertia_lo_kgm2"), _col(joint, "inertia_hi_kgm2"),
+                            alpha=0.3, label="joint 95% interval")  # fmt: skip
+            ax.plot(jn, jj, "-", label="joint RLS")
+        if pj:
+            ax.plot(pn, pj, "-", label="paper RLS, eqs. (6)-(9)")
+        if jj or pj:
+            _settled_ylim(ax, [jj, pj])
+            ax.legend(fontsize="small")
+        else:
+            _no_data(ax, "RLS history")
+        ax.set(title="(c) RLS convergence of the inertia (Figs. 7/11)", xlabel="observation m",
+               ylabel="inertia J (kg·m²)")  # fmt: skip
+
+        ax = axes[1][1]
+        drawn = False
+        for name, part in ((JOINT, joint), (PAPER, paper)):
+            n, acc = _col(part, "observation"), _col(part, "estimation_accuracy")
+            pts = [(a, b) for a, b in zip(n, acc, strict=True) if math.isfinite(b) and b > 0]
+            if pts:
+                ax.semilogy([p[0] for p in pts], [p[1] for p in pts], "-", label=name)
+                drawn = True
+        if drawn:
+            # minor log ticks are most of the drawing time and add nothing at this size
+            ax.yaxis.set_minor_locator(NullLocator())
+            ax.yaxis.set_major_locator(LogLocator(numticks=6))
+            ax.legend(fontsize="small")
+        else:
+            _no_data(ax, "estimation accuracy")
+        ax.set(title="(d) estimation accuracy (Figs. 8/12)", xlabel="observation m",
+               ylabel="|J_m − J_(m−1)| / |J_(m−1)| (1)")  # fmt: skip
+        for a in axes.flat:
+            a.grid(True, alpha=0.3)
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=80)
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "recording"
+
+
+@dataclass(frozen=True)
+class Figures:
+    """The figure of every start-up that has observations, drawn once for HTML and files."""
+
+    fmt: str
+    images: dict[tuple[str, str, int], bytes]  # (source, recording, start-up) -> image bytes
+    notes: dict[str, str]  # source -> why it has no figures
+
+
+def draw_figures(rep: Report, fmt: str = "png") -> Figures:
+    """Draw each start-up's figure; a result without (readable) observations gets a note."""
+    images: dict[tuple[str, str, int], bytes] = {}
+    notes: dict[str, str] = {}
+    for src in rep.sources:
+        if src.observations_path is None:
+            notes[src.source] = (
+                f"{src.source}: no observations.parquet beside the results, so no figures "
+                "(give the `amtlog estimate --out` folder for them)"
+            )
+            continue
+        try:
+            obs = read_observations(src.observations_path)
+        except BadInput as exc:
+            notes[src.source] = f"{exc.message}; no figures"
+            continue
+        for r in (r for r in rep.rows if r.source == src.source):
+            title = f"{Path(r.recording).name} start-up {r.index} (gear {r.gear})"
+            df = startup_observations(obs, r.recording, r.index)
+            images[(src.source, r.recording, r.index)] = startup_figure(df, title, fmt)
+    return Figures(fmt, images, notes)
+
+
+def write_plots(figs: Figures, out_dir: str | Path) -> list[Path]:
+    """Each figure as ``<recording>-startup<k>.<fmt>`` in ``out_dir``; returns the files."""
+    d = Path(out_dir)
+    written: list[Path] = []
+    used: set[str] = set()
+    for (_, recording, index), data in figs.images.items():
+        stem = f"{_slug(Path(recording).stem)}-startup{index}"
+        name, k = stem, 1
+        while name in used:
+            k += 1
+            name = f"{stem}-{k}"
+        used.add(name)
+        path = d / f"{name}.{figs.fmt}"
+        atomic_write_bytes(path, data)
+        written.append(path)
+    return written
