@@ -83,11 +83,18 @@ def align(streams: Mapping[str, Stream], dt_s: float) -> pl.DataFrame:
     ends = [float(s.t[-1]) for s in streams.values() if s.t.size]
     t = grid(max(ends) if ends else 0.0, dt_s)
     cols: dict[str, pl.Series] = {units.TIME: pl.Series(units.TIME, t, dtype=pl.Float64)}
+    on_grid: dict[int, bool] = {}  # channels of a CSV share one time array: check it once
     for ch in units.CHANNELS:
         if ch.name not in streams:
             continue
         s = streams[ch.name]
-        if ch.kind == "held":
+        if id(s.t) not in on_grid:
+            on_grid[id(s.t)] = s.t.size == t.size and bool(
+                np.all(np.abs(s.t - t) <= TIME_TOLERANCE_S)
+            )
+        if on_grid[id(s.t)]:
+            v = s.v.astype(np.float64, copy=False)  # sampled on the grid already: nothing to do
+        elif ch.kind == "held":
             first = float(s.v[0]) if s.v.size else 0.0
             v = hold(s, t, first if ch.name == units.GEAR else 0.0)
         else:

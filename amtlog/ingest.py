@@ -66,16 +66,23 @@ def load_recording(path: str | Path, bed: Bed | None = None) -> Recording:
         raise InputNotFound(f"{p}: no such file")
     if p.is_dir():
         raise BadInput(f"{p}: is a directory, not a recording")
-    fmt = _format_of(p)
     counts: dict[str, int] = {}
-    if fmt == "mcap":
-        raws, counts, warnings = _read_mcap(p, bed)
-    else:
-        raws, warnings = _read_csv(p, bed)
+    try:
+        fmt = _format_of(p)
+        if fmt == "mcap":
+            raws, counts, warnings = _read_mcap(p, bed)
+        else:
+            raws, warnings = _read_csv(p, bed)
+    except OSError as exc:
+        raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
     streams = {r.name: r.stream for r in raws}
     infos = []
+    stats: dict[tuple[int, bool], align.GapStats] = {}  # CSV channels share one time array
     for r in raws:
-        g = align.gap_stats(r.stream.t, event=r.name in EVENT_CHANNELS)
+        key = (id(r.stream.t), r.name in EVENT_CHANNELS)
+        if key not in stats:
+            stats[key] = align.gap_stats(r.stream.t, event=key[1])
+        g = stats[key]
         infos.append(
             ChannelInfo(r.name, r.source, r.unit, g.samples, g.rate_hz, g.gaps, g.longest_gap_s)
         )

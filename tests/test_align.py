@@ -86,3 +86,13 @@ def test_held_value_never_comes_from_the_future(steps: list[int], phase_ms: int)
     for gk, vk in zip(g_ms, v, strict=True):
         expected = np.count_nonzero(t_ms <= gk)  # value k+1 is the k-th sample's
         assert vk == float(expected)
+
+
+def test_samples_on_the_grid_pass_through_unchanged() -> None:
+    t = np.arange(50) * 0.01 + 1e-12  # a CSV's times, parsed from text
+    v = np.sin(np.arange(50.0))
+    f = align.align({units.INPUT_SPEED: s(t, v), units.MOTOR_SPEED: s(t, v)}, 0.01)
+    g = f[units.TIME].to_numpy()
+    np.testing.assert_array_equal(f[units.INPUT_SPEED].to_numpy(), v)
+    np.testing.assert_array_equal(align.hold(s(t, v), g, 0.0), v)  # same as the general rule
+    np.testing.assert_allclose(align.interpolate(s(t, v), g), v, atol=1e-9)
