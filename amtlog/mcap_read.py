@@ -495,6 +495,7 @@ class _Reader:
         self.warnings: list[str] = []
         self.counts: dict[int, int] = {}
         self.damaged = False
+        self.damage_notes: list[str] = []
         self.schema, self.paths = _schema_for([r.path for r in self.requests])
         for r in self.requests:
             if r.path not in self.paths:
@@ -637,6 +638,7 @@ class _Reader:
 
     def damage(self, what: str) -> None:
         self.damaged = True
+        self.damage_notes.append(what)
         self.warnings.append(f"{self.path}: {what}")
 
     def result(self, summary: McapSummary | None) -> McapData:
@@ -716,8 +718,7 @@ def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
     finally:
         reader.pool.shutdown(wait=True, cancel_futures=True)
     if reader.damaged and reader.chunks_ok == 0 and not reader.counts:
-        first = reader.warnings[0].split(": ", 1)[1] if reader.warnings else "damaged"
-        raise BadInput(f"{p}: damaged before its first complete chunk ({first})")
+        raise BadInput(f"{p}: damaged before its first complete chunk ({reader.damage_notes[0]})")
     return data
 
 

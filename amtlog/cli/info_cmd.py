@@ -175,14 +175,15 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
         except AmtlogError as exc:
             if len(files) == 1:
                 raise
-            warn(exc.message)
             errors.append(exc)
             continue
         for w in rec.warnings:
             warn(w)
         docs.append(describe(rec, bed))
+    for e in errors[0 if docs else 1 :]:
+        click.echo(f"amtlog: error: {e.message}", err=True)
     if not docs:
-        raise errors[0]
+        raise errors[0]  # every file failed: exit with the first one's code
     if as_json:
         echo_json(
             {
