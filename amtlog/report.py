@@ -370,7 +370,7 @@ def _width_pct(value: float | None, ci: tuple[float, float] | None) -> float | N
 
 def _quality_check(r: StartupRow, lim: Limits) -> Check:
     if r.status != STATUS_OK:
-        return Check(CHECK_QUALITY, FAIL, f"status {r.status}", None, None, "")
+        return Check(CHECK_QUALITY, FAIL, f"estimate status {r.status} (not ok)", None, None, "")
     problems: list[str] = []
     notes: list[str] = []
     worst: float | None = None
@@ -779,8 +779,7 @@ def render_markdown(rep: Report) -> str:
         for r in rep.failed_rows:
             for c in r.failed:
                 out.append(
-                    f"- {_md(names[r.recording])} #{r.index} (gear {r.gear}): "
-                    f"{CHECK_TITLES[c.name]}: {_md(c.detail)}"
+                    f"- {_md(names[r.recording])} #{r.index} (gear {r.gear}): {_md(c.detail)}"
                 )
         out.append("")
     out += ["## Summary per gear", ""]
@@ -1087,7 +1086,7 @@ def render_html(rep: Report, figs: Figures | None = None) -> str:
             for c in r.failed:
                 out.append(
                     f"<li>{html.escape(names[r.recording])} #{r.index} (gear {r.gear}): "
-                    f"{html.escape(CHECK_TITLES[c.name])}: {html.escape(c.detail)}</li>"
+                    f"{html.escape(c.detail)}</li>"
                 )
         out.append("</ul>")
     out.append("<h2>Summary per gear</h2>")
