@@ -17,7 +17,7 @@ docs/clutch.md.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,10 +26,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from amtlog import units
-from amtlog.config import ClutchCurve
+from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import BadInput, FitError, InputNotFound, MissingChannel
 from amtlog.fileio import atomic_write
-from amtlog.recording import Recording
+from amtlog.recording import Recording, Stream
+from amtlog.segment import LOCK_TOL_REL, LOCK_TOL_RPM, Startup, find_startups
 
 FloatArray = NDArray[np.float64]
 
@@ -911,6 +912,357 @@ def find_kiss_tests(
     return KissTests(rec.path, tuple(tests), before, trend, tuple(warnings))
 
 
+# --- recordings with a clutch_torque channel, several recordings ----------------------------
+
+TORQUE_POINTS = ("slipping", "half-engagement")
+# Slipping samples below this measured torque are dropped: the cubic's kiss point is fitted, and
+# a sample at or below the kiss point (torque 0 plus noise) does not belong to the cubic branch.
+SLIP_MIN_TORQUE_NM = 5.0
+# Samples this close to lock-up are dropped: the clutch stops slipping, and the transmitted
+# torque falls below the capacity T_c(x).
+SLIP_LOCK_MARGIN_S = 0.05
+
+
+def clutch_torque_points(
+    rec: Recording,
+    startups: Sequence[Startup],
+    *,
+    mode: str = "slipping",
+    above_mm: float | None = None,
+    min_torque_nm: float | None = SLIP_MIN_TORQUE_NM,
+) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """(clutch position (mm), clutch torque (N*m)) points on the curve T_c(x), from start-ups.
+
+    The clutch_torque channel is the torque the clutch *transmits*; it equals the capacity
+    T_c(x) of eq. (1) only while the clutch slips.  ``mode``:
+
+    - ``"slipping"``: every clutch_torque sample of each start-up from the gear engagement to
+      ``SLIP_LOCK_MARGIN_S`` before lock-up (or the start-up's end) at which the input shaft
+      turns slower than the motor (by more than the lock-up tolerance of
+      :mod:`amtlog.segment`), the measured torque exceeds ``min_torque_nm`` (when given) and
+      the clutch position exceeds ``above_mm`` (when given).  Before breakaway the drive line stands
+      still while the motor turns, so the clutch slips there too: those samples carry the
+      curve from the kiss point up to the breakaway torque.
+    - ``"half-engagement"``: one point per start-up, at its half-engagement event.
+
+    Returns the positions, the torques and the indices of the start-ups that gave points.
+    """
+    if mode not in TORQUE_POINTS:
+        raise ValueError(f"mode must be one of {TORQUE_POINTS}, got {mode!r}")
+    if not rec.has(units.CLUTCH_TORQUE):
+        raise MissingChannel(f"{rec.path}: no {units.CLUTCH_TORQUE} channel")
+    tq = rec.streams[units.CLUTCH_TORQUE]
+    pos = rec.streams[units.CLUTCH_POSITION]
+    xs: list[FloatArray] = []
+    ys: list[FloatArray] = []
+    used: list[int] = []
+    for st in startups:
+        if st.t_half_engagement_s is None:
+            continue
+        if mode == "half-engagement":
+            xs.append(np.interp([st.t_half_engagement_s], pos.t, pos.v))
+            ys.append(np.interp([st.t_half_engagement_s], tq.t, tq.v))
+            used.append(st.index)
+            continue
+        t_end = st.t_end_s if st.t_lockup_s is None else st.t_lockup_s - SLIP_LOCK_MARGIN_S
+        m = (tq.t >= st.t_start_s) & (tq.t <= t_end)
+        t = tq.t[m]
+        if t.size == 0:
+            continue
+        x = np.interp(t, pos.t, pos.v)
+        y = tq.v[m]
+        w_in = _held(rec.streams[units.INPUT_SPEED], t)
+        w_m = np.interp(t, rec.streams[units.MOTOR_SPEED].t, rec.streams[units.MOTOR_SPEED].v)
+        tol = np.maximum(LOCK_TOL_RPM, LOCK_TOL_REL * np.abs(w_m))
+        keep = (w_m - w_in > tol) & np.isfinite(x) & np.isfinite(y)
+        if min_torque_nm is not None:
+            keep &= y > min_torque_nm
+        if above_mm is not None:
+            keep &= x > above_mm
+        if np.any(keep):
+            xs.append(x[keep])
+            ys.append(y[keep])
+            used.append(st.index)
+    if not xs:
+        return np.empty(0), np.empty(0), ()
+    return np.concatenate(xs), np.concatenate(ys), tuple(used)
+
+
+def _fit_torque(
+    rec: Recording,
+    starts: Sequence[Startup],
+    mode: str,
+    new: ClutchCurve,
+    kiss_point_mm: float | None,
+) -> tuple[ClutchFit, FloatArray, FloatArray, tuple[int, ...]]:
+    """The curve through a recording's clutch_torque points; the kiss point fixed when given.
+
+    Slipping samples are chosen by position, not by measured torque: a torque threshold keeps
+    the samples whose noise happens to be high near it, which pulls the fitted kiss point
+    early.  Without a known kiss point a first fit on samples above ``SLIP_MIN_TORQUE_NM``
+    says where the curve reaches it; the fit then uses every sample beyond that position.
+    """
+
+    def points(**kw: Any) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+        x, y, used = clutch_torque_points(rec, starts, mode=mode, **kw)
+        if x.size == 0:
+            raise FitError(f"no {mode} clutch_torque points in any start-up")
+        return x, y, used
+
+    if mode == "half-engagement":
+        x, y, used = points(min_torque_nm=None)
+        return fit_points(x, y, kiss_point_mm=kiss_point_mm), x, y, used
+    if kiss_point_mm is not None:
+        shape = ClutchCurve(new.coefficients, kiss_point_mm=kiss_point_mm)
+        x, y, used = points(above_mm=shape.position_mm(SLIP_MIN_TORQUE_NM), min_torque_nm=None)
+        return fit_points(x, y, kiss_point_mm=kiss_point_mm), x, y, used
+    x, y, _ = points()
+    first = fit_points(x, y)
+    x, y, used = points(above_mm=first.curve().position_mm(SLIP_MIN_TORQUE_NM), min_torque_nm=None)
+    return fit_points(x, y), x, y, used
+
+
+def _held(s: Stream, t: FloatArray) -> FloatArray:
+    """A held (tone-wheel) stream's value at ``t``: the last sample at or before it."""
+    i = np.searchsorted(s.t, t, side="right") - 1
+    return np.where(i >= 0, s.v[np.clip(i, 0, None)], 0.0)
+
+
+@dataclass(frozen=True)
+class WearPoint:
+    """One measurement of the kiss point, placed on the recordings' common axes.
+
+    ``t_s`` is recorded time: the time in its recording plus the durations of the recordings
+    before it on the command line; ``startups`` is how many start-ups came before it, counted
+    the same way.  ``source`` is ``"kiss-test"`` or ``"clutch-torque"`` (a curve fitted to
+    the clutch_torque channel with its kiss point free).
+    """
+
+    path: str
+    source: str
+    t_s: float
+    startups: int
+    kiss_point_mm: float
+    kiss_point_ci95_mm: tuple[float, float] | None
+    wear_offset_mm: float
+
+
+@dataclass(frozen=True)
+class RecordingClutch:
+    """What one recording said about the clutch.
+
+    ``t_offset_s`` / ``startup_offset`` place it after the recordings before it; ``torque_fit``
+    is the curve fitted to its clutch_torque points (``torque_position_mm`` /
+    ``torque_nm``), with the kiss point fixed at its kiss-point test when it has one.
+    """
+
+    path: str
+    t_offset_s: float
+    duration_s: float
+    startup_offset: int
+    startups: int
+    kiss_tests: KissTests | None
+    torque_fit: ClutchFit | None
+    torque_position_mm: FloatArray
+    torque_nm: FloatArray
+    torque_startups: tuple[int, ...]
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RecordingsFit:
+    """Result of :func:`fit_recordings`: the clutch as it is now, and how it got there.
+
+    ``curve`` is the clutch file's content: the new clutch's kiss point, the wear offset of the
+    latest wear point and the coefficients of the latest clutch_torque fit (the bed's without
+    one).  ``fit`` is that latest clutch_torque fit (None without one); ``wear`` every kiss-point
+    measurement in recorded-time order; ``trend`` the linear trend through them (2 or more).
+    """
+
+    curve: ClutchCurve
+    kiss_point_mm: float
+    kiss_point_ci95_mm: tuple[float, float] | None
+    wear_offset_mm: float
+    fit: ClutchFit | None
+    recordings: tuple[RecordingClutch, ...]
+    wear: tuple[WearPoint, ...]
+    trend: WearTrend | None
+    torque_points: str
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def source(self) -> str:
+        """Where the kiss point comes from: ``"kiss-test"`` or ``"clutch-torque"``."""
+        return self.wear[-1].source
+
+
+def fit_recordings(
+    recordings: Sequence[Recording],
+    bed: Bed,
+    *,
+    inertia_kgm2: float | None = None,
+    torque_points: str = "slipping",
+    use_torque: bool = True,
+) -> RecordingsFit:
+    """Kiss point, wear offset and curve from recordings, in the order given.
+
+    Each recording contributes its kiss-point tests (:func:`find_kiss_tests`, with the input
+    inertia ``inertia_kgm2``, default the bed's ``input_inertia_kgm2``) and, with
+    ``use_torque`` and a clutch_torque channel, a curve fitted to its
+    :func:`clutch_torque_points` (kiss point fixed at the recording's latest kiss-point test
+    when it has one, fitted otherwise).  The recordings carry no absolute time, so they are
+    taken in the order given and placed end to end: time and start-up count run on across
+    them.  A recording with neither is skipped with a warning; none with either is a
+    :class:`~amtlog.errors.FitError`.
+    """
+    if torque_points not in TORQUE_POINTS:
+        raise ValueError(f"torque_points must be one of {TORQUE_POINTS}, got {torque_points!r}")
+    j_in = inertia_kgm2 if inertia_kgm2 is not None else bed.input_inertia_kgm2
+    new = bed.clutch
+    warnings: list[str] = []
+    reasons: list[str] = []
+    out: list[RecordingClutch] = []
+    wear: list[WearPoint] = []
+    t_off = 0.0
+    n_off = 0
+    for rec in recordings:
+        rw: list[str] = []
+        starts = find_startups(rec, bed)
+        kt: KissTests | None = None
+        try:
+            kt = find_kiss_tests(
+                rec,
+                new,
+                bed.input_teeth,
+                inertia_kgm2=j_in,
+                startup_times_s=[s.t_start_s for s in starts],
+            )
+            rw.extend(kt.warnings)
+        except FitError as exc:
+            kt_reason = exc.message
+        else:
+            kt_reason = ""
+        fit: ClutchFit | None = None
+        x = y = np.empty(0)
+        used: tuple[int, ...] = ()
+        torque_reason = ""
+        if not use_torque:
+            pass
+        elif not rec.has(units.CLUTCH_TORQUE):
+            torque_reason = f"{rec.path}: no {units.CLUTCH_TORQUE} channel"
+        else:
+            kiss = kt.kiss_point_mm if kt is not None else None
+            try:
+                fit, x, y, used = _fit_torque(rec, starts, torque_points, new, kiss)
+                rw.extend(f"{rec.path}: {w}" for w in fit.warnings)
+            except FitError as exc:
+                torque_reason = f"{rec.path}: clutch_torque fit: {exc.message}"
+        if kt is None and fit is None:
+            why = "; ".join(r for r in (kt_reason, torque_reason) if r)
+            warnings.append(f"{rec.path}: skipped, no kiss-point test and no clutch curve ({why})")
+            reasons.append(why)
+        else:
+            if use_torque and torque_reason:  # a kiss-point test, but no curve from this one
+                rw.append(f"{torque_reason}; kiss-point test only")
+            warnings.extend(rw)
+        if kt is not None:
+            for k, before in zip(kt.tests, kt.startups_before, strict=True):
+                wear.append(
+                    WearPoint(
+                        rec.path,
+                        "kiss-test",
+                        t_off + k.t_kiss_s,
+                        n_off + before,
+                        k.kiss_point_mm,
+                        k.kiss_point_ci95_mm,
+                        k.kiss_point_mm - new.kiss_point_mm,
+                    )
+                )
+        elif fit is not None:
+            first = next(s for s in starts if s.index == used[0])
+            wear.append(
+                WearPoint(
+                    rec.path,
+                    "clutch-torque",
+                    t_off + first.t_start_s,
+                    n_off + first.index,
+                    fit.kiss_point_mm,
+                    fit.kiss_point_ci95_mm,
+                    fit.kiss_point_mm - new.kiss_point_mm,
+                )
+            )
+        out.append(
+            RecordingClutch(
+                rec.path,
+                t_off,
+                rec.duration_s,
+                n_off,
+                len(starts),
+                kt,
+                fit,
+                x,
+                y,
+                used,
+                tuple(rw),
+            )
+        )
+        t_off += rec.duration_s
+        n_off += len(starts)
+    if not wear:
+        what = "kiss-point test" if not use_torque else "kiss-point test nor clutch_torque channel"
+        raise FitError(f"no recording holds a usable {what} ({'; '.join(reasons)})")
+    wear.sort(key=lambda w: w.t_s)
+    trend = None
+    if len({w.t_s for w in wear}) >= 2:
+        trend = fit_wear_trend(
+            [w.t_s for w in wear],
+            [w.wear_offset_mm for w in wear],
+            [w.startups for w in wear],
+            bed.limits.max_wear_offset_mm,
+        )
+    fits = [r.torque_fit for r in out if r.torque_fit is not None]
+    latest_fit = fits[-1] if fits else None
+    now = wear[-1]
+    curve = ClutchCurve(
+        coefficients=latest_fit.coefficients if latest_fit is not None else new.coefficients,
+        kiss_point_mm=new.kiss_point_mm,
+        wear_offset_mm=now.wear_offset_mm,
+    )
+    return RecordingsFit(
+        curve=curve,
+        kiss_point_mm=now.kiss_point_mm,
+        kiss_point_ci95_mm=now.kiss_point_ci95_mm,
+        wear_offset_mm=now.wear_offset_mm,
+        fit=latest_fit,
+        recordings=tuple(out),
+        wear=tuple(wear),
+        trend=trend,
+        torque_points=torque_points,
+        warnings=tuple(warnings),
+    )
+
+
+def is_points_file(path: str | Path) -> bool:
+    """Whether ``path`` is a calibration-points CSV (no ``time`` column) and not a recording."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputNotFound(f"{p}: no such file")
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError as exc:
+        raise BadInput(f"{p}: cannot read: {exc}") from None
+    if head.startswith(b"\x89MCAP"):
+        return False
+    for raw in head.decode("utf-8", errors="replace").splitlines():
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        cols = [c.strip().strip('"') for c in line.split(",")]
+        return units.TIME not in cols
+    return False
+
+
 # --- files ----------------------------------------------------------------------------------
 
 
@@ -965,27 +1317,73 @@ def plot_fit(fit: ClutchFit, x_mm: ArrayLike, torque_nm: ArrayLike, path: str | 
     _save(fig, path)
 
 
-def plot_wear(tests: KissTests, path: str | Path) -> None:
-    """PNG of the wear offset of each kiss-point test against time, with its interval."""
+def plot_wear(res: RecordingsFit, path: str | Path) -> None:
+    """PNG of the wear offsets (95% intervals) and their trend against recorded time and
+    start-up count, and the latest clutch_torque fit with its points when there is one."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = np.array([k.t_kiss_s for k in tests.tests])
-    w = np.array([k.wear_offset_mm or 0.0 for k in tests.tests])
-    err = np.array([(k.kiss_point_ci95_mm[1] - k.kiss_point_ci95_mm[0]) / 2 for k in tests.tests])
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
-    ax.errorbar(t, w, yerr=err, fmt="o", capsize=3, label="kiss-point tests (95%)")
-    tr = tests.trend
-    if tr is not None:
-        ax.plot(t, tr.offset_at_t0_mm + tr.offset_mm_per_s * t, label="trend")
-        if tr.limit_mm is not None:
-            ax.axhline(tr.limit_mm, ls="--", color="red", lw=0.8, label="limit")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("wear offset (mm)")
-    ax.legend()
-    ax.grid(alpha=0.3)
+    rc = next((r for r in reversed(res.recordings) if r.torque_fit is not None), None)
+    panels = 3 if rc is not None else 2
+    fig, axes = plt.subplots(1, panels, figsize=(5.0 * panels, 4.2), dpi=110)
+    tr = res.trend
+    for ax, axis in zip(axes[:2], ("t", "n"), strict=True):
+        for source, fmt in (("kiss-test", "o"), ("clutch-torque", "s")):
+            pts = [w for w in res.wear if w.source == source]
+            if not pts:
+                continue
+            u = np.array([w.t_s if axis == "t" else w.startups for w in pts], dtype=float)
+            v = np.array([w.wear_offset_mm for w in pts])
+            err = np.array(
+                [
+                    0.0
+                    if w.kiss_point_ci95_mm is None
+                    else (w.kiss_point_ci95_mm[1] - w.kiss_point_ci95_mm[0]) / 2
+                    for w in pts
+                ]
+            )
+            ax.errorbar(u, v, yerr=err, fmt=fmt, capsize=3, label=f"{source} (95%)")
+        if tr is not None:
+            if axis == "t":
+                u_end = tr.t_limit_s if tr.t_limit_s is not None else max(w.t_s for w in res.wear)
+                uu = np.linspace(0.0, max(u_end, 1e-9), 50)
+                ax.plot(uu, tr.offset_at_t0_mm + tr.offset_mm_per_s * uu, label="trend")
+            elif tr.offset_mm_per_startup is not None and tr.offset_at_start0_mm is not None:
+                n_end = (
+                    tr.startups_limit
+                    if tr.startups_limit is not None
+                    else max(w.startups for w in res.wear)
+                )
+                uu = np.linspace(0.0, max(n_end, 1.0), 50)
+                ax.plot(uu, tr.offset_at_start0_mm + tr.offset_mm_per_startup * uu, label="trend")
+            if tr.limit_mm is not None:
+                ax.axhline(tr.limit_mm, ls="--", color="red", lw=0.8, label="limit")
+        ax.set_xlabel("recorded time (s)" if axis == "t" else "start-ups before")
+        ax.set_ylabel("wear offset (mm)")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    if rc is not None:
+        ax = axes[2]
+        fit = rc.torque_fit
+        assert fit is not None
+        x = rc.torque_position_mm
+        step = max(1, x.size // 2000)
+        ax.plot(
+            x[::step], rc.torque_nm[::step], ".", ms=2, alpha=0.5, label=f"points ({fit.points})"
+        )
+        grid = np.linspace(min(fit.kiss_point_mm, float(x.min())) - 0.3, float(x.max()) + 0.2, 300)
+        t, b_lo, b_hi = curve_band(fit, grid)
+        ax.fill_between(grid, b_lo, b_hi, alpha=0.25, label="95% band")
+        ax.plot(grid, t, label="fit, eq. (1)")
+        ax.axvline(fit.kiss_point_mm, ls="--", lw=0.8, color="grey")
+        ax.set_xlabel("clutch position (mm)")
+        ax.set_ylabel("clutch torque (N·m)")
+        ax.set_title(Path(rc.path).name, fontsize=9)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
     _save(fig, path)
 
 

@@ -16,14 +16,20 @@ from amtlog.errors import BadInput, ConfigError
 Examples:
   amtlog fit-clutch points.csv --kiss-point-mm 10 --friction 0.25
   amtlog fit-clutch points.csv --json --out clutch.toml
-  amtlog fit-clutch --kiss-test kiss.mcap --bed bed.toml --input-inertia-kgm2 0.135
+  amtlog fit-clutch --kiss-test kiss.mcap --bed bed.toml --out clutch.toml
+  amtlog fit-clutch week1.mcap week2.mcap week3.mcap --bed bed.toml --out clutch.toml
 
 POINTS.csv has columns clutch_position (mm) and clutch_torque (N*m), one row per
-half-engagement point. --out writes a [clutch] table (and a PNG plot beside it) that
+half-engagement point (and no time column). RECORDING... are taken in command-line
+order: their kiss-point tests and clutch_torque channels give the kiss point, the curve
+and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
 `amtlog estimate --clutch` reads. The method and the JSON fields are in docs/clutch.md."""
 )
 @click.argument(
-    "points", required=False, type=click.Path(dir_okay=False, path_type=Path), metavar="POINTS.csv"
+    "inputs",
+    nargs=-1,
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="POINTS.csv | RECORDING...",
 )
 @click.option("--kiss-point-mm", type=float, help="Fix the kiss point (mm) instead of fitting it.")
 @click.option("--friction", type=float, help="Friction coefficient mu'; also report K1..K3.")
@@ -31,7 +37,7 @@ half-engagement point. --out writes a [clutch] table (and a PNG plot beside it) 
     "--kiss-test",
     type=click.Path(dir_okay=False, path_type=Path),
     metavar="RECORDING",
-    help="Find the kiss point from the neutral kiss-point test(s) in this recording.",
+    help="Kiss point from the neutral kiss-point test(s) in this recording only.",
 )
 @click.option(
     "--bed",
@@ -41,7 +47,16 @@ half-engagement point. --out writes a [clutch] table (and a PNG plot beside it) 
 @click.option(
     "--input-inertia-kgm2",
     type=float,
-    help="Input-shaft inertia (kg*m^2): lets --kiss-test separate the shaft's drag.",
+    help="Input-shaft inertia (kg*m^2) for kiss-point tests; default the bed's "
+    "[transmission] input_inertia_kgm2.",
+)
+@click.option(
+    "--torque-points",
+    type=click.Choice(["slipping", "half-engagement"]),
+    default="slipping",
+    show_default=True,
+    help="RECORDING...: fit the curve to every slipping clutch_torque sample, or to one point "
+    "per start-up at half engagement.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option(
@@ -54,12 +69,13 @@ half-engagement point. --out writes a [clutch] table (and a PNG plot beside it) 
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the PNG plot here."
 )
 def fit_clutch(
-    points: Path | None,
+    inputs: tuple[Path, ...],
     kiss_point_mm: float | None,
     friction: float | None,
     kiss_test: Path | None,
     bed: Path | None,
     input_inertia_kgm2: float | None,
+    torque_points: str,
     as_json: bool,
     out: Path | None,
     plot: Path | None,
@@ -68,22 +84,36 @@ def fit_clutch(
     from amtlog import clutch, config
     from amtlog.fileio import atomic_write_text, refuse_overwrite_inputs
 
-    if (points is None) == (kiss_test is None):
-        raise click.UsageError("give either POINTS.csv or --kiss-test RECORDING")
-    inputs = [str(p) for p in (points, kiss_test, bed) if p is not None]
+    if not inputs and kiss_test is None:
+        raise click.UsageError("give POINTS.csv, RECORDING... or --kiss-test RECORDING")
+    if inputs and kiss_test is not None:
+        raise click.UsageError("--kiss-test takes its recording; give no other inputs")
+    names = [str(p) for p in (*inputs, kiss_test, bed) if p is not None]
     plot_path = plot if plot is not None else (out.with_suffix(".png") if out else None)
-    clash = refuse_overwrite_inputs([p for p in (out, plot_path) if p is not None], inputs)
+    clash = refuse_overwrite_inputs([p for p in (out, plot_path) if p is not None], names)
     if clash is not None:
         raise BadInput(f"{clash}: refusing to overwrite an input file")
+    if input_inertia_kgm2 is not None and not input_inertia_kgm2 > 0:
+        raise ConfigError(f"--input-inertia-kgm2 must be > 0, got {input_inertia_kgm2}")
+    points = inputs[0] if len(inputs) == 1 and clutch.is_points_file(inputs[0]) else None
     bed_cfg = config.load_bed(bed) if bed is not None else None
-    if kiss_test is not None:
+    if points is None:
+        recordings = [kiss_test] if kiss_test is not None else list(inputs)
         if bed_cfg is None:
-            raise click.UsageError("--kiss-test needs --bed BED.toml (the new clutch and sensors)")
+            raise click.UsageError("recordings need --bed BED.toml (the new clutch and sensors)")
         if kiss_point_mm is not None or friction is not None:
             raise click.UsageError("--kiss-point-mm and --friction apply to POINTS.csv only")
-        _kiss_test(kiss_test, bed_cfg, input_inertia_kgm2, as_json, out, plot_path)
+        _recordings(
+            recordings,
+            bed_cfg,
+            input_inertia_kgm2,
+            torque_points,
+            kiss_test is None,
+            as_json,
+            out,
+            plot_path,
+        )
         return
-    assert points is not None
     x, y = clutch.read_points(points)
     fit = clutch.fit_points(x, y, kiss_point_mm=kiss_point_mm, friction=friction)
     wear = 0.0 if bed_cfg is None else fit.kiss_point_mm - bed_cfg.clutch.kiss_point_mm
@@ -113,10 +143,12 @@ def fit_clutch(
         _table(doc, f"clutch curve from {points}")
 
 
-def _kiss_test(
-    path: Path,
+def _recordings(
+    paths: list[Path],
     bed: Any,
     inertia_kgm2: float | None,
+    torque_points: str,
+    use_torque: bool,
     as_json: bool,
     out: Path | None,
     plot_path: Path | None,
@@ -125,66 +157,170 @@ def _kiss_test(
     from amtlog.fileio import atomic_write_text
     from amtlog.ingest import load_recording
 
-    if inertia_kgm2 is not None and not inertia_kgm2 > 0:
-        raise ConfigError(f"--input-inertia-kgm2 must be > 0, got {inertia_kgm2}")
-    rec = load_recording(path, bed)
-    for w in rec.warnings:
-        warn(w)
-    res = clutch.find_kiss_tests(
-        rec,
-        bed.clutch,
-        bed.input_teeth,
+    recs = []
+    for p in paths:
+        rec = load_recording(p, bed)
+        for w in rec.warnings:
+            warn(w)
+        recs.append(rec)
+    res = clutch.fit_recordings(
+        recs,
+        bed,
         inertia_kgm2=inertia_kgm2,
-        max_wear_offset_mm=bed.limits.max_wear_offset_mm,
+        torque_points=torque_points,
+        use_torque=use_torque,
     )
     for w in res.warnings:
         warn(w)
-    last = res.tests[-1]
-    curve = config.ClutchCurve(
-        coefficients=bed.clutch.coefficients,
-        kiss_point_mm=bed.clutch.kiss_point_mm,
-        wear_offset_mm=res.wear_offset_mm,
-    )
     if out is not None:
-        atomic_write_text(out, config.clutch_toml(curve))
+        atomic_write_text(out, config.clutch_toml(res.curve))
     if plot_path is not None:
         clutch.plot_wear(res, plot_path)
+    doc = recordings_document(res)
+    if as_json:
+        echo_json(doc)
+        return
+    title = f"clutch from {paths[0]}" + (f" and {len(paths) - 1} more" if len(paths) > 1 else "")
+    _table(doc, title)
+    _wear_table(doc)
+
+
+def recordings_document(res: Any) -> dict[str, Any]:
+    """The stable --json document for recordings (docs/clutch.md lists the fields)."""
+    fit = res.fit
     tr = res.trend
-    doc: dict[str, Any] = {
-        "coefficients": list(curve.coefficients),
-        "kiss_point_mm": last.kiss_point_mm,
-        "kiss_point_ci95_mm": list(last.kiss_point_ci95_mm),
+    tests = []
+    for r in res.recordings:
+        if r.kiss_tests is None:
+            continue
+        for k, before in zip(r.kiss_tests.tests, r.kiss_tests.startups_before, strict=True):
+            tests.append(
+                {
+                    "path": r.path,
+                    "t_kiss_s": k.t_kiss_s,
+                    "t_s": r.t_offset_s + k.t_kiss_s,
+                    "startups_before": r.startup_offset + before,
+                    "kiss_point_mm": k.kiss_point_mm,
+                    "kiss_point_ci95_mm": list(k.kiss_point_ci95_mm),
+                    "wear_offset_mm": k.wear_offset_mm,
+                    "onset_mm": k.onset_mm,
+                    "first_reading_mm": k.first_reading_mm,
+                    "ramp_mm_s": k.ramp_mm_s,
+                    "drag_nm": k.drag_nm,
+                    "inertia_kgm2": k.inertia_kgm2,
+                    "rmse_rpm": k.rmse_rpm,
+                }
+            )
+    return {
+        "coefficients": list(res.curve.coefficients),
+        "kiss_point_mm": res.kiss_point_mm,
+        "kiss_point_ci95_mm": None
+        if res.kiss_point_ci95_mm is None
+        else list(res.kiss_point_ci95_mm),
         "wear_offset_mm": res.wear_offset_mm,
-        "rmse_nm": None,
-        "points": len(res.tests),
+        "rmse_nm": None if fit is None else fit.rmse_nm,
+        "points": len(tests) if fit is None else fit.points,
         "warnings": list(res.warnings),
-        "tests": [
+        "source": res.source,
+        "torque_points": res.torque_points,
+        "recordings": [
             {
-                "t_kiss_s": k.t_kiss_s,
-                "kiss_point_mm": k.kiss_point_mm,
-                "kiss_point_ci95_mm": list(k.kiss_point_ci95_mm),
-                "wear_offset_mm": k.wear_offset_mm,
-                "onset_mm": k.onset_mm,
-                "first_reading_mm": k.first_reading_mm,
-                "ramp_mm_s": k.ramp_mm_s,
-                "drag_nm": k.drag_nm,
-                "inertia_kgm2": k.inertia_kgm2,
-                "rmse_rpm": k.rmse_rpm,
+                "path": r.path,
+                "t_offset_s": r.t_offset_s,
+                "duration_s": r.duration_s,
+                "startup_offset": r.startup_offset,
+                "startups": r.startups,
+                "kiss_tests": 0 if r.kiss_tests is None else len(r.kiss_tests.tests),
+                "torque_points": 0 if r.torque_fit is None else r.torque_fit.points,
+                "torque_fit": None
+                if r.torque_fit is None
+                else {
+                    "coefficients": list(r.torque_fit.coefficients),
+                    "kiss_point_mm": r.torque_fit.kiss_point_mm,
+                    "kiss_point_ci95_mm": None
+                    if r.torque_fit.kiss_point_ci95_mm is None
+                    else list(r.torque_fit.kiss_point_ci95_mm),
+                    "kiss_point_fitted": r.torque_fit.kiss_point_fitted,
+                    "rmse_nm": r.torque_fit.rmse_nm,
+                    "startups_used": list(r.torque_startups),
+                },
             }
-            for k in res.tests
+            for r in res.recordings
+        ],
+        "tests": tests,
+        "wear": [
+            {
+                "path": w.path,
+                "source": w.source,
+                "t_s": w.t_s,
+                "startups_before": w.startups,
+                "kiss_point_mm": w.kiss_point_mm,
+                "kiss_point_ci95_mm": None
+                if w.kiss_point_ci95_mm is None
+                else list(w.kiss_point_ci95_mm),
+                "wear_offset_mm": w.wear_offset_mm,
+            }
+            for w in res.wear
         ],
         "trend": None
         if tr is None
         else {
+            "points": tr.points,
             "offset_mm_per_s": tr.offset_mm_per_s,
+            "offset_at_t0_mm": tr.offset_at_t0_mm,
+            "offset_mm_per_startup": tr.offset_mm_per_startup,
+            "offset_at_start0_mm": tr.offset_at_start0_mm,
             "limit_mm": tr.limit_mm,
             "t_limit_s": tr.t_limit_s,
+            "startups_limit": tr.startups_limit,
         },
     }
-    if as_json:
-        echo_json(doc)
-    else:
-        _table(doc, f"kiss-point tests in {path}")
+
+
+def _wear_table(doc: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="wear offset")
+    for name in ("recording", "source", "t (s)", "start-ups before", "kiss (mm)", "wear (mm)"):
+        table.add_column(name, justify="left" if name in ("recording", "source") else "right")
+    table.add_column("95% (mm)", justify="right")
+    for w in doc["wear"]:
+        ci = w["kiss_point_ci95_mm"]
+        table.add_row(
+            Path(w["path"]).name,
+            w["source"],
+            f"{w['t_s']:.1f}",
+            str(w["startups_before"]),
+            f"{w['kiss_point_mm']:.3f}",
+            f"{w['wear_offset_mm']:.3f}",
+            "-" if ci is None else f"{ci[0]:.3f} - {ci[1]:.3f}",
+        )
+    Console().print(table)
+    tr = doc["trend"]
+    if tr is None:
+        return
+    per_n = tr["offset_mm_per_startup"]
+    click.echo(
+        f"  trend: {tr['offset_mm_per_s'] * 3600:.4g} mm per recorded hour"
+        + ("" if per_n is None else f", {per_n:.4g} mm per start-up")
+    )
+    if tr["limit_mm"] is not None:
+        if tr["t_limit_s"] is None and tr["startups_limit"] is None:
+            click.echo(f"  wear limit {tr['limit_mm']} mm: not approached (offset not rising)")
+        else:
+            when = []
+            if tr["t_limit_s"] is not None:
+                when.append(f"t = {tr['t_limit_s']:.4g} s recorded")
+            if tr["startups_limit"] is not None:
+                when.append(f"after {tr['startups_limit']:.0f} start-ups")
+            click.echo(f"  wear limit {tr['limit_mm']} mm reached at {', '.join(when)}")
+
+
+def _points_label(doc: dict[str, Any]) -> str:
+    if "tests" not in doc:
+        return "points"
+    return "clutch_torque points" if doc["rmse_nm"] is not None else "kiss-point tests"
 
 
 def _table(doc: dict[str, Any], title: str) -> None:
@@ -209,7 +345,7 @@ def _table(doc: dict[str, Any], title: str) -> None:
         ("kiss point 95% (mm)", doc["kiss_point_ci95_mm"]),
         ("wear offset (mm)", doc["wear_offset_mm"]),
         ("RMS residual (N*m)", doc["rmse_nm"]),
-        ("points" if "tests" not in doc else "kiss-point tests", doc["points"]),
+        (_points_label(doc), doc["points"]),
     ]
     if "k_coefficients" in doc:
         rows.append(("K1, K2, K3 (coefficients / mu')", doc["k_coefficients"]))
@@ -218,9 +354,7 @@ def _table(doc: dict[str, Any], title: str) -> None:
     Console().print(table)
     for t in doc.get("tests", []):
         click.echo(
-            f"  test at {t['t_kiss_s']:.2f} s: kiss {t['kiss_point_mm']:.3f} mm, shaft turns "
+            f"  test at {t['t_kiss_s']:.2f} s in {Path(t['path']).name}: "
+            f"kiss {t['kiss_point_mm']:.3f} mm, shaft turns "
             f"{t['onset_mm']:.3f} mm, first reading {t['first_reading_mm']:.3f} mm"
         )
-    tr = doc.get("trend")
-    if tr and tr["t_limit_s"] is not None:
-        click.echo(f"  wear limit {tr['limit_mm']} mm reached at t = {tr['t_limit_s']:.4g} s")
