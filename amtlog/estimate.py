@@ -176,9 +176,16 @@ def paper_inertia(
     return float(j[-1]), df
 
 
-def _paper(
-    rec: Recording, st: Startup, bed: Bed, clutch: ClutchCurve, eta: float, ratio: float
+def paper_estimate(
+    rec: Recording,
+    st: Startup,
+    clutch: ClutchCurve,
+    eta: float,
+    ratio: float,
+    load_nm: float | None = None,
 ) -> PaperResult:
+    """The paper's recipe for one start-up; ``load_nm`` replaces eq. (2) in (3) when given
+    (the accuracy benchmark uses it to separate the two sources of the recipe's bias)."""
     f = rec.frame
     t = f[units.TIME].to_numpy()
     n_out = f[units.OUTPUT_SPEED].fill_null(0.0).to_numpy()
@@ -191,7 +198,8 @@ def _paper(
     seg = n_out[h:end]
     upd = np.nonzero(np.diff(seg) != 0)[0] + 1 + h
     idx = np.concatenate([[h], upd]).astype(np.int64)
-    m, hh = paper_observations(t, tc, n_out, idx, load, eta, ratio, rec.dt_s)
+    m_load = load if load_nm is None else load_nm
+    m, hh = paper_observations(t, tc, n_out, idx, m_load, eta, ratio, rec.dt_s)
     j, hist = paper_inertia(m, hh)
     if hist.height:
         hist = hist.with_columns(pl.Series("t_s", t[idx[1:]]))
@@ -445,7 +453,7 @@ def estimate_startup(
         return StartupEstimate(status=st.status, warnings=tuple(warnings), **base)
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
     ratio, eta = bed.ratios[st.gear], bed.efficiency[st.gear]
-    paper = _paper(rec, st, bed, clutch, eta, ratio)
+    paper = paper_estimate(rec, st, clutch, eta, ratio)
     x_half = float(
         np.interp(
             st.t_half_engagement_s,

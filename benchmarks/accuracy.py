@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from amtlog.config import Bed, ClutchCurve
-from amtlog.estimate import estimate_recording
+from amtlog.estimate import estimate_recording, paper_estimate
+from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, StartupSpec, simulate, to_recording
 
 
@@ -51,7 +52,24 @@ def run_one(cfg: SimConfig, bed_clutch: ClutchCurve | None = None) -> list[dict[
     bed = Bed(
         output_teeth=cfg.output_teeth, input_teeth=cfg.input_teeth, clutch=bed_clutch or cfg.clutch
     )
-    rows = []
+    rows: list[dict[str, Any]] = []
+    # the paper's RLS fed the true load torque: what is left is the regressor-noise bias
+    for st, tr in zip(find_startups(rec, bed), sim.truth["startups"], strict=False):
+        if st.status != "ok" or st.gear not in bed.ratios:
+            continue
+        eta, ratio = bed.efficiency[st.gear], bed.ratios[st.gear]
+        p = paper_estimate(rec, st, bed.clutch, eta, ratio, tr["load_torque_nm"])
+        if p.inertia_kgm2 is not None:
+            rows.append(
+                {
+                    "method": "paper_rls_true_load",
+                    "status": "ok",
+                    "gear": st.gear,
+                    "observations": p.observations,
+                    "inertia_err": p.inertia_kgm2 / tr["inertia_kgm2"] - 1,
+                    "load_err": 0.0,
+                }
+            )
     for method in ("joint", "paper"):
         est = estimate_recording(rec, bed, method)
         for e, tr in zip(est.startups, sim.truth["startups"], strict=False):
@@ -78,8 +96,10 @@ def run_one(cfg: SimConfig, bed_clutch: ClutchCurve | None = None) -> list[dict[
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     out = {}
-    for method in ("paper", "joint"):
+    for method in ("paper", "paper_rls_true_load", "joint"):
         ok = [r for r in rows if r["method"] == method and r["status"] == "ok"]
+        if not ok:
+            continue
         bad = sum(1 for r in rows if r["method"] == method and r["status"] != "ok")
         ji = np.abs([r["inertia_err"] for r in ok]) * 100
         lt = np.abs([r["load_err"] for r in ok]) * 100
@@ -103,12 +123,12 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
 def print_table(title: str, s: dict[str, dict[str, float]]) -> None:
     print(f"\n{title}")
     cols = ["J med %", "J p95 %", "J max %", "T med %", "T p95 %", "T max %", "J cov %", "T cov %"]
-    print(f"{'method':8} {'n':>4} " + " ".join(f"{c:>8}" for c in cols))
+    print(f"{'method':20} {'n':>4} " + " ".join(f"{c:>8}" for c in cols))
     for m, d in s.items():
         cov_j = f"{d['inertia_coverage_pct']:8.1f}" if "inertia_coverage_pct" in d else f"{'-':>8}"
         cov_t = f"{d['load_coverage_pct']:8.1f}" if "load_coverage_pct" in d else f"{'-':>8}"
         print(
-            f"{m:8} {d['startups']:4d} {d['inertia_median_pct']:8.2f} {d['inertia_p95_pct']:8.2f} "
+            f"{m:20} {d['startups']:4d} {d['inertia_median_pct']:8.2f} {d['inertia_p95_pct']:8.2f} "
             f"{d['inertia_max_pct']:8.2f} {d['load_median_pct']:8.2f} {d['load_p95_pct']:8.2f} "
             f"{d['load_max_pct']:8.2f} {cov_j} {cov_t}"
         )
@@ -118,7 +138,7 @@ def paper_scenario() -> list[dict[str, Any]]:
     """1st gear at the paper's 1285.2 N*m, 3rd gear at the same load, tone wheels giving about
     the paper's 18 and 41 output-speed observations."""
     rows = []
-    for gear, teeth in ((1, 16), (3, 16)):
+    for gear, teeth in ((1, 16), (3, 12)):
         cfg = SimConfig(
             startups=(StartupSpec(gear=gear, load_nm=1285.2, ramp_mm_s=1.0),), output_teeth=teeth
         )
