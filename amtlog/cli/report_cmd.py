@@ -9,6 +9,8 @@ import click
 from amtlog import report as rpt
 from amtlog.cli._common import warn
 
+_POSITIVE = click.FloatRange(min=0.0, min_open=True)
+
 
 @click.command(
     epilog="""\b
@@ -45,19 +47,19 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write the report here (atomically) instead of stdout.",
 )
-@click.option("--max-belt-accel", type=float, help="Limit on peak belt acceleration (m/s²).")
-@click.option("--max-start-time", type=float, help="Limit on start time, start to lock-up (s).")
-@click.option("--inertia-nominal", type=float, help="Nominal inertia (kg·m²).")
-@click.option("--load-nominal", type=float, help="Nominal load torque (N·m).")
-@click.option("--tolerance", type=float, help="Tolerance around the nominals (%).")
+@click.option("--max-belt-accel", type=_POSITIVE, help="Limit on peak belt acceleration (m/s²).")
+@click.option("--max-start-time", type=_POSITIVE, help="Limit on start time, start to lock-up (s).")
+@click.option("--inertia-nominal", type=_POSITIVE, help="Nominal inertia (kg·m²).")
+@click.option("--load-nominal", type=_POSITIVE, help="Nominal load torque (N·m).")
+@click.option("--tolerance", type=_POSITIVE, help="Tolerance around the nominals (%).")
 @click.option(
     "--max-ci-width-pct",
-    type=float,
+    type=_POSITIVE,
     help=f"Largest 95%-interval width, % of the value [default: {rpt.DEFAULT_MAX_CI_WIDTH_PCT:g}].",
 )
 @click.option(
     "--min-observations",
-    type=int,
+    type=click.IntRange(min=0),
     help=f"Fewest observations per estimate [default: {rpt.DEFAULT_MIN_OBSERVATIONS}].",
 )
 @click.option(
