@@ -988,7 +988,7 @@ def clutch_torque_points(
     return np.concatenate(xs), np.concatenate(ys), tuple(used)
 
 
-def _fit_torque(
+def fit_clutch_torque(
     rec: Recording,
     starts: Sequence[Startup],
     mode: str,
@@ -1153,7 +1153,7 @@ def fit_recordings(
         else:
             kiss = kt.kiss_point_mm if kt is not None else None
             try:
-                fit, x, y, used = _fit_torque(rec, starts, torque_points, new, kiss)
+                fit, x, y, used = fit_clutch_torque(rec, starts, torque_points, new, kiss)
                 rw.extend(f"{rec.path}: {w}" for w in fit.warnings)
             except FitError as exc:
                 torque_reason = f"{rec.path}: clutch_torque fit: {exc.message}"
