@@ -108,13 +108,25 @@ def test_missing_file_and_usage(tmp_path: Path) -> None:
     assert code == 2  # --bed is required
 
 
-def test_kiss_test_recording(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def kiss_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """A recording with two kiss-point tests (wear 0.25 mm), its bed, and the bed with the
+    input inertia."""
+    d = tmp_path_factory.mktemp("kiss")
     cfg = SimConfig(startups=(), kiss_tests=2, clutch=ClutchCurve(wear_offset_mm=0.25), seed=2)
-    sim = simulate(cfg)
-    rec = tmp_path / "kiss.csv"
-    write_csv(sim, rec)
-    bed = tmp_path / "bed.toml"
+    rec = d / "kiss.csv"
+    write_csv(simulate(cfg), rec)
+    bed = d / "bed.toml"
     bed.write_text(bed_toml(cfg))
+    with_j = d / "bed_j.toml"
+    with_j.write_text(
+        bed_toml(cfg).replace("[transmission]\n", "[transmission]\ninput_inertia_kgm2 = 0.135\n")
+    )
+    return rec, bed, with_j
+
+
+def test_kiss_test_recording(tmp_path: Path, kiss_files: tuple[Path, Path, Path]) -> None:
+    rec, bed, _ = kiss_files
     out = tmp_path / "clutch.toml"
     code, text, exc = run(
         [
@@ -137,3 +149,24 @@ def test_kiss_test_recording(tmp_path: Path) -> None:
     c = load_clutch(out)
     assert c.kiss_point_mm == pytest.approx(10.0)
     assert c.wear_offset_mm == pytest.approx(doc["wear_offset_mm"], abs=1e-5)
+
+
+def test_kiss_test_takes_the_input_inertia_from_the_bed(
+    kiss_files: tuple[Path, Path, Path],
+) -> None:
+    rec, bed, with_j = kiss_files
+    code, text, exc = run(["fit-clutch", "--kiss-test", str(rec), "--bed", str(with_j), "--json"])
+    assert code == 0, (text, exc)
+    doc = json.loads(text[text.index("{") :])
+    assert not any("inertia not given" in w for w in doc["warnings"])
+    assert abs(doc["wear_offset_mm"] - 0.25) < 0.03
+    assert all(t["inertia_kgm2"] == pytest.approx(0.135) for t in doc["tests"])
+    # the bed without it: the shaft-turns fallback, with its warning
+    code, text, _ = run(["fit-clutch", str(rec), "--bed", str(bed), "--json"])
+    assert code == 0
+    doc = json.loads(text[text.index("{") :])
+    assert any("inertia not given" in w for w in doc["warnings"])
+    _, _, exc = run(
+        ["fit-clutch", "--kiss-test", str(rec), "--bed", str(with_j), "--input-inertia-kgm2", "0"]
+    )
+    assert isinstance(exc, AmtlogError) and exc.exit_code == ExitCode.CONFIG
