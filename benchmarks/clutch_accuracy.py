@@ -8,6 +8,10 @@ channel.  The wear offset is found (a) from the kiss-point test, with the bed's 
 (b) from the clutch_torque channel alone (kiss point fitted); the start-ups are then estimated
 (joint estimator) with the new-clutch bed, the kiss-test clutch and the clutch_torque clutch.
 Prints |error| median / 95th percentile / max: wear offset in mm, inertia and load torque in %.
+
+First, the calibration-points fit of the issue (8 points over 50-400 N*m on the paper's curve,
+1 N*m noise): RMS error against the true curve, kiss point given and fitted, over
+--points-seeds seeds, and the coverage of the fitted kiss point's 95% interval.
 """
 
 from __future__ import annotations
@@ -78,12 +82,35 @@ def stats(v: list[float]) -> str:
     return f"{np.median(a):8.3f} {np.percentile(a, 95):8.3f} {a.max():8.3f}{tail}"
 
 
+def calibration_points(seeds: int) -> None:
+    curve = ClutchCurve()
+    x = np.array([curve.position_mm(t) for t in np.linspace(50.0, 400.0, 8)])
+    g = np.linspace(x.min(), x.max(), 400)
+    print(f"calibration points: {seeds} seeds, 8 points, 1 N*m noise")
+    print(f"{'RMS error vs true curve (N*m)':34s} {'mean':>8s} {'p95':>8s} {'max':>8s}")
+    for fixed in (True, False):
+        errs, covered = [], 0
+        for seed in range(seeds):
+            y = curve.torque_nm(x) + np.random.default_rng(seed).normal(0.0, 1.0, x.size)
+            f = clutch.fit_points(x, y, kiss_point_mm=10.0 if fixed else None)
+            errs.append(float(np.sqrt(np.mean((f.torque_nm(g) - curve.torque_nm(g)) ** 2))))
+            ci = f.kiss_point_ci95_mm
+            covered += ci is not None and ci[0] <= 10.0 <= ci[1]
+        e = np.array(errs)
+        tail = "" if fixed else f"   kiss 95% interval covers: {covered / seeds:.1%}"
+        name = "kiss point given" if fixed else "kiss point fitted"
+        print(f"{name:34s} {e.mean():8.3f} {np.percentile(e, 95):8.3f} {e.max():8.3f}{tail}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=8, help="seeds per wear offset")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wear", type=float, nargs="+", default=[0.3, 0.6], help="wear offsets, mm")
+    ap.add_argument("--points-seeds", type=int, default=200, help="0 skips the points fit")
     args = ap.parse_args(argv)
+    if args.points_seeds:
+        calibration_points(args.points_seeds)
     bed = Bed(input_inertia_kgm2=J_IN_KGM2)
     t0 = time.perf_counter()
     for wear in args.wear:

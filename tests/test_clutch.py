@@ -14,6 +14,7 @@ from amtlog.errors import FitError
 from amtlog.simulate import SimConfig, simulate, tone_wheel
 
 PAPER = ClutchCurve()
+SEEDS = 60
 
 
 def calibration(seed: int, noise_nm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
@@ -57,9 +58,10 @@ def test_exact_cubic_and_kiss_point_recovered_when_fitted() -> None:
 
 
 @pytest.mark.parametrize(("fixed", "limit"), [(True, 1.5), (False, 2.0)])
-def test_accuracy_eight_noisy_points_over_200_seeds(fixed: bool, limit: float) -> None:
+def test_accuracy_eight_noisy_points_over_60_seeds(fixed: bool, limit: float) -> None:
+    # 60 seeds keep the file fast; benchmarks/clutch_accuracy.py runs 200 (docs/clutch.md)
     errs, covered = [], 0
-    for seed in range(200):
+    for seed in range(SEEDS):
         x, y = calibration(seed)
         f = clutch.fit_points(x, y, kiss_point_mm=10.0 if fixed else None)
         errs.append(rms_error(f, x))
@@ -69,7 +71,7 @@ def test_accuracy_eight_noisy_points_over_200_seeds(fixed: bool, limit: float) -
     # measured: fixed mean 0.53, 95th pct 0.97, max 1.41; free mean 0.57, 95th 1.01, max 1.39
     assert np.mean(errs_a < limit) >= 0.95
     if not fixed:
-        assert covered / 200 >= 0.9  # measured 0.965
+        assert covered / SEEDS >= 0.9  # measured 0.965 over 200
 
 
 def test_curve_band_brackets_fit_and_is_zero_below_kiss() -> None:
