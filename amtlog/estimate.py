@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from amtlog import units
 from amtlog.config import Bed, ClutchCurve
 from amtlog.recording import Recording, Stream
-from amtlog.rls import rls, t_quantile_975, wls
+from amtlog.rls import rls, t_quantile_975, whiten_random_walk, wls, wls_history
 from amtlog.segment import STATUS_OK, Startup, find_startups
 
 METHODS = ("joint", "paper")
@@ -316,15 +316,13 @@ def _joint(
     walk_rate = (slope * sigma_x) ** 2 * xs.period_s  # (N*m*s)^2 per s
     walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
     s_obs = np.interp(t_obs, tf, walk)
-    cum = s_obs[np.minimum.outer(np.arange(n), np.arange(n))]
     q = np.full(n, 1e-6)
     theta, _, _ = wls(x, y, q)
     for _ in range(3):
         acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
         q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
-        chol = np.linalg.cholesky(np.diag(q) + theta[0] ** 2 * cum)
-        xw = np.asarray(np.linalg.solve(chol, x), dtype=np.float64)
-        yw = np.asarray(np.linalg.solve(chol, y), dtype=np.float64)
+        w = whiten_random_walk(np.column_stack([x, y]), q, theta[0] ** 2 * s_obs)
+        xw, yw = w[:, :3], w[:, 3]
         theta, cov, ssr = wls(xw, yw, np.ones(n))
     dof = n - 3
     s2 = max(1.0, ssr / dof)
@@ -364,7 +362,7 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
     generalised least squares of the first m.
     """
     n = yw.size
-    h = rls(xw, yw, np.ones(n), JOINT_N_INIT)
+    h = wls_history(xw, yw, JOINT_N_INIT)
     a, b = h.theta[:, 0], h.theta[:, 1]
     dof = np.arange(1, n + 1) - 3.0
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -7,6 +7,7 @@ exactly the batch weighted least squares of all observations seen so far (tests 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,3 +83,50 @@ def t_quantile_975(dof: float) -> float:
         + (5 * z5 + 16 * z3 + 3 * z) / (96 * v**2)
         + (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v**3)
     )
+
+
+def wls_history(x: NDArray[np.float64], y: NDArray[np.float64], n_init: int) -> RlsHistory:
+    """The same history as :func:`rls` with unit variances, from cumulative normal equations.
+
+    Vectorised (no Python loop over observations); used for long observation sequences.
+    """
+    n, p = x.shape
+    if n_init < p or n < n_init:
+        raise ValueError(f"need n >= n_init >= {p} observations, got n={n}, n_init={n_init}")
+    xtx = np.cumsum(x[:, :, None] * x[:, None, :], axis=0)
+    xty = np.cumsum(x * y[:, None], axis=0)
+    yty = np.cumsum(y * y)
+    theta = np.full((n, p), np.nan)
+    cov = np.full((n, p, p), np.nan)
+    ssr = np.full(n, np.nan)
+    s = slice(n_init - 1, n)
+    cov[s] = np.linalg.inv(xtx[s])
+    theta[s] = np.einsum("nij,nj->ni", cov[s], xty[s])
+    ssr[s] = np.maximum(yty[s] - np.einsum("ni,ni->n", theta[s], xty[s]), 0.0)
+    return RlsHistory(theta, cov, ssr, n_init)
+
+
+def whiten_random_walk(
+    z: NDArray[np.float64], q: NDArray[np.float64], walk: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """L^-1 z for the covariance  Sigma_jk = q_k [j == k] + walk[min(j, k)]  (walk nondecreasing).
+
+    That is white noise of variance ``q`` plus a random walk whose variance has reached
+    ``walk[k]`` at observation k.  The Kalman filter's normalised innovations are exactly the
+    Cholesky whitening of Sigma, in O(n) instead of O(n^3).  ``z`` is (n,) or (n, m).
+    """
+    n = q.size
+    zz = z.reshape(n, -1)
+    out = np.empty_like(zz, dtype=np.float64)
+    incr = np.diff(walk, prepend=0.0)
+    p_post = 0.0
+    m = np.zeros(zz.shape[1])
+    for k in range(n):
+        p_prior = p_post + incr[k]
+        v = p_prior + q[k]
+        gain = p_prior / v
+        innov = zz[k] - m
+        out[k] = innov / math.sqrt(v)
+        m = m + gain * innov
+        p_post = p_prior * (1.0 - gain)
+    return out.reshape(z.shape)

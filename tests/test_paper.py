@@ -96,3 +96,31 @@ def test_t_quantile() -> None:
     assert_allclose(t_quantile_975(10), 2.228, atol=2e-3)
     assert_allclose(t_quantile_975(30), 2.042, atol=1e-3)
     assert_allclose(t_quantile_975(1e9), 1.960, atol=1e-3)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(min_value=2, max_value=60), seed=st.integers(min_value=0, max_value=10_000))
+def test_kalman_whitening_is_cholesky_whitening(n: int, seed: int) -> None:
+    from amtlog.rls import whiten_random_walk
+
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(0.1, 2.0, n)
+    walk = np.cumsum(rng.uniform(0.0, 1.0, n))
+    sigma = np.diag(q) + walk[np.minimum.outer(np.arange(n), np.arange(n))]
+    z = rng.normal(size=(n, 3))
+    chol = np.linalg.cholesky(sigma)
+    assert_allclose(whiten_random_walk(z, q, walk), np.linalg.solve(chol, z), rtol=1e-8, atol=1e-10)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(min_value=6, max_value=50), seed=st.integers(min_value=0, max_value=10_000))
+def test_vectorised_history_equals_rls(n: int, seed: int) -> None:
+    from amtlog.rls import wls_history
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 3))
+    y = x @ np.array([0.5, 1.0, -1.0]) + rng.normal(0, 0.2, n)
+    a = rls(x, y, np.ones(n), 6)
+    b = wls_history(x, y, 6)
+    assert_allclose(b.theta[5:], a.theta[5:], rtol=1e-7, atol=1e-9)
+    assert_allclose(b.ssr[5:], a.ssr[5:], rtol=1e-6, atol=1e-8)
