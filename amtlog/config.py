@@ -99,6 +99,7 @@ class Limits:
     max_start_time_s: float | None = None
     max_wear_offset_mm: float | None = None
     inertia_nominal_kgm2: float | None = None
+    load_nominal_nm: float | None = None
     tolerance_pct: float | None = None
 
 
@@ -138,6 +139,7 @@ _SCHEMA: dict[str, set[str]] = {
         "max_start_time_s",
         "max_wear_offset_mm",
         "inertia_nominal_kgm2",
+        "load_nominal_nm",
         "tolerance_pct",
     },
 }

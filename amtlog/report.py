@@ -80,6 +80,7 @@ BED_LIMIT_KEYS = (
     "max_belt_accel_m_s2",
     "max_start_time_s",
     "inertia_nominal_kgm2",
+    "load_nominal_nm",
     "tolerance_pct",
 )
 
