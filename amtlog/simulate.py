@@ -649,3 +649,39 @@ def to_recording(sim: Simulation, dt_s: float = 0.01, path: str = "<simulation>"
         streams=streams,
         channels=(),
     )
+
+
+_TIME_KEYS = ("t_start_s", "t_ramp_start_s", "t_kiss_s", "t_input_turns_s")
+
+
+def tile(sim: Simulation, copies: int) -> Simulation:
+    """``copies`` back-to-back repeats of ``sim`` (a long recording without simulating it all).
+
+    Each copy starts one sample period after the previous one ends; the truth lists every
+    start-up and kiss test of every copy with its times shifted.  The recording ends at rest,
+    so the seams are ordinary idle time.
+    """
+    if copies < 1:
+        raise ValueError("copies must be >= 1")
+    dt = sim.config.sample_dt_s
+    span = float(sim.t[-1]) + dt
+    n = sim.t.size
+    t = (np.arange(n * copies) * dt).astype(np.float64)
+    samples = {k: np.tile(v, copies) for k, v in sim.samples.items()}
+    starts: list[dict[str, Any]] = []
+    kisses: list[dict[str, Any]] = []
+    for c in range(copies):
+        off = c * span
+        for st in sim.truth["startups"]:
+            d = dict(st)
+            d["index"] = len(starts)
+            for k, v in st.items():
+                if k.startswith("t_") and v is not None:
+                    d[k] = v + off
+            starts.append(d)
+        for kt in sim.truth["kiss_tests"]:
+            d = {k: (v + off if k in _TIME_KEYS and v is not None else v) for k, v in kt.items()}
+            kisses.append(d)
+    truth = dict(sim.truth)
+    truth.update(startups=starts, kiss_tests=kisses, duration_s=float(t[-1]), tiled_copies=copies)
+    return Simulation(sim.config, t, samples, truth)

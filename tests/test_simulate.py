@@ -58,3 +58,17 @@ def test_wear_moves_breakaway_position() -> None:
     )
     dx = worn.truth["startups"][0]["x_breakaway_mm"] - new.truth["startups"][0]["x_breakaway_mm"]
     assert_allclose(dx, 0.3, atol=1e-9)
+
+
+def test_tile_repeats_samples_and_truth() -> None:
+    from amtlog.simulate import tile
+
+    sim = simulate(SimConfig(startups=(StartupSpec(1, 1285.2),), seed=4))
+    long = tile(sim, 3)
+    assert long.t.size == 3 * sim.t.size
+    assert np.all(np.diff(long.t) > 0)
+    starts = long.truth["startups"]
+    assert [s["index"] for s in starts] == [0, 1, 2]
+    span = sim.t[-1] + sim.config.sample_dt_s
+    assert_allclose(starts[2]["t_breakaway_s"] - starts[0]["t_breakaway_s"], 2 * span)
+    assert starts[1]["inertia_kgm2"] == starts[0]["inertia_kgm2"]

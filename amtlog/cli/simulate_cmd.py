@@ -22,6 +22,7 @@ Examples:
   amtlog simulate run.mcap --startups 4 --gears 1,3 --loads-nm 1285.2,900
   amtlog simulate worn.csv --wear-mm 0.3 --kiss-tests 1 --truth worn.truth.json
   amtlog simulate bed-run.mcap --clutch-torque --bed-out bed.toml --seed 7
+  amtlog simulate long.mcap --startups 20 --gears 1,2,3,4 --tile 24   # 480 start-ups
 
 The format follows the suffix (.mcap or .csv). The truth JSON (--truth, default
 OUT.truth.json) holds per start-up: gear, load torque (N*m), inertia (kg*m^2),
@@ -74,6 +75,12 @@ breakaway time (s) and position (mm), lock-up time (s); and the clutch's wear an
     help="MCAP chunk compression.",
 )
 @click.option(
+    "--tile",
+    default=1,
+    show_default=True,
+    help="Repeat the simulated recording this many times back to back (long files, fast).",
+)
+@click.option(
     "--seed",
     default=0,
     show_default=True,
@@ -104,6 +111,7 @@ def simulate(
     position_noise_mm: float,
     clutch_torque: bool,
     compression: str,
+    tile: int,
     seed: int,
     truth_path: Path | None,
     bed_out: Path | None,
@@ -136,6 +144,8 @@ def simulate(
         result = sim_mod.simulate(cfg)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    if tile > 1:
+        result = sim_mod.tile(result, tile)
     if suffix == ".mcap":
         sim_mod.write_mcap(result, out, compression=compression)
     else:
@@ -144,7 +154,7 @@ def simulate(
     if bed_out is not None:
         atomic_write_text(bed_out, sim_mod.bed_toml(cfg))
     click.echo(
-        f"wrote {out} ({result.truth['duration_s']:.1f} s, {len(plan)} start-ups, "
-        f"{kiss_tests} kiss tests)",
+        f"wrote {out} ({result.truth['duration_s']:.1f} s, "
+        f"{len(result.truth['startups'])} start-ups, {len(result.truth['kiss_tests'])} kiss tests)",
         err=True,
     )
