@@ -35,6 +35,7 @@ MIN_OBSERVATIONS = 6
 FINE_DT_S = 0.001
 LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
 READING_FLOOR_RAD_S = 1e-3  # resolution floor of a tone-wheel reading
+BREAKAWAY_LR_LIMIT = 10.83  # chi-square(1) at p = 0.001
 STATUS_UNKNOWN_GEAR = "unknown_gear"
 STATUS_TOO_FEW = "too_few_observations"
 
@@ -57,6 +58,8 @@ class JointResult:
     clutch_position_breakaway_mm: float
     observations: int
     history: pl.DataFrame
+    constrained: bool = True
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -270,6 +273,19 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     return float(math.sqrt(np.mean(keep) / 6.0))
 
 
+def _crossing(
+    t: NDArray[np.float64], y: NDArray[np.float64], level: float, allowed: NDArray[np.bool_]
+) -> float:
+    """First time where ``y`` reaches ``level`` within ``allowed`` (linear between samples)."""
+    hit = np.nonzero((y >= level) & allowed)[0]
+    if hit.size == 0:
+        return float("nan")
+    i = int(hit[0])
+    if i == 0 or not allowed[i - 1] or y[i] == y[i - 1]:
+        return float(t[i])
+    return float(t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]))
+
+
 def _joint(
     rec: Recording, st: Startup, bed: Bed, clutch: ClutchCurve, eta: float, ratio: float
 ) -> JointResult | str:
@@ -316,33 +332,81 @@ def _joint(
     walk_rate = (slope * sigma_x) ** 2 * xs.period_s  # (N*m*s)^2 per s
     walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
     s_obs = np.interp(t_obs, tf, walk)
-    q = np.full(n, 1e-6)
-    theta, _, _ = wls(x, y, q)
-    for _ in range(3):
-        acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
-        q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
-        w = whiten_random_walk(np.column_stack([x, y]), q, theta[0] ** 2 * s_obs)
-        xw, yw = w[:, :3], w[:, 3]
-        theta, cov, ssr = wls(xw, yw, np.ones(n))
-    dof = n - 3
+
+    def gls(
+        xm: NDArray[np.float64], theta: NDArray[np.float64], walk0: float
+    ) -> tuple[
+        NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64], NDArray[np.float64]
+    ]:
+        # weights depend on the estimate (acceleration, and a in the random walk): iterate
+        for _ in range(3):
+            acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
+            q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
+            wk = theta[0] ** 2 * np.maximum(s_obs - walk0, 0.0)
+            w = whiten_random_walk(np.column_stack([xm, y]), q, wk)
+            xw, yw = w[:, :-1], w[:, -1]
+            theta, cov, ssr = wls(xw, yw, np.ones(n))
+        return theta, cov, ssr, xw, yw
+
+    theta0, _, _ = wls(x, y, np.full(n, 1e-6))
+    th_u, cov_u, ssr_u, xw_u, yw_u = gls(x, theta0, 0.0)
+    # With the breakaway constraint: at t0 the drive torque equals the load (the load is static
+    # until then) and the speed is zero, so c = b t0 - a F(t0): two parameters, not three.
+    lam = th_u[1] / th_u[0] if th_u[0] > 0 else float(np.interp(st.t_half_engagement_s, tf, drive))
+    th_c = th_u[:2]
+    moving = tf >= st.t_start_s
+    t_zero = float("nan")
+    for _ in range(12):
+        t_zero = _crossing(tf, drive, lam, moving)
+        if not math.isfinite(t_zero):
+            break
+        xc = np.column_stack([f_mean - np.interp(t_zero, tf, big_f), -(t_obs - t_zero)])
+        th_c, cov_c, ssr_c, xw_c, yw_c = gls(xc, th_c, float(np.interp(t_zero, tf, walk)))
+        new_lam = th_c[1] / th_c[0] if th_c[0] > 0 else float("nan")
+        if not math.isfinite(new_lam):
+            break
+        done = abs(new_lam - lam) < 1e-7 * abs(lam)
+        lam = new_lam
+        if done:
+            break
+    s2_u = max(1.0, ssr_u / (n - 3))
+    constrained = math.isfinite(t_zero) and th_c[0] > 0
+    warnings: list[str] = []
+    if constrained:
+        # likelihood-ratio test of the constraint: a breakaway torque above the running load
+        # (static friction) shows up here, and then the three-parameter fit is used
+        lr = (ssr_c - ssr_u) / s2_u
+        if lr > BREAKAWAY_LR_LIMIT:
+            constrained = False
+            warnings.append(
+                f"start-up {st.index}: the breakaway does not fit a load that is static until "
+                f"the drive torque reaches it (LR {lr:.0f}); load and inertia from the slip alone"
+            )
+    if constrained:
+        theta, cov, ssr, xw, yw, p = th_c, cov_c, ssr_c, xw_c, yw_c, 2
+    else:
+        theta, cov, ssr, xw, yw, p = th_u, cov_u, ssr_u, xw_u, yw_u, 3
+    dof = n - p
     s2 = max(1.0, ssr / dof)
-    a, b, _c = theta
+    a, b = float(theta[0]), float(theta[1])
     if not a > 0:
         return "fit_failed"
     j = 1.0 / a
     load = b / a
-    cov_s = cov * s2
+    cov_s = cov[:2, :2] * s2
     tq = t_quantile_975(dof)
     sd_j = math.sqrt(cov_s[0, 0]) / a**2
-    grad = np.array([-b / a**2, 1.0 / a, 0.0])
+    grad = np.array([-b / a**2, 1.0 / a])
     sd_l = math.sqrt(float(grad @ cov_s @ grad))
     # breakaway: where the drive torque first reaches the estimated load (the model's dw/dt = 0)
-    reach = np.nonzero((drive >= load) & (tf >= st.t_start_s))[0]
-    ib = int(reach[0]) if reach.size else 0
-    t_break = float(tf[ib])
-    x_break = float(xf[ib])
+    t_break = _crossing(tf, drive, load, moving)
+    if not math.isfinite(t_break):
+        t_break = float(tf[0])
+    x_break = float(np.interp(t_break, tf, xf))
     hist = _joint_history(xw, yw, r)
     return JointResult(
+        constrained=constrained,
+        warnings=tuple(warnings),
         load_torque_nm=load,
         load_torque_ci95_nm=(load - tq * sd_l, load + tq * sd_l),
         inertia_kgm2=j,
@@ -361,10 +425,10 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
     lower-triangular factor keeps them causal, so RLS over them after m observations is the
     generalised least squares of the first m.
     """
-    n = yw.size
+    n, p = xw.shape
     h = wls_history(xw, yw, JOINT_N_INIT)
     a, b = h.theta[:, 0], h.theta[:, 1]
-    dof = np.arange(1, n + 1) - 3.0
+    dof = np.arange(1, n + 1) - float(p)
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = np.maximum(1.0, h.ssr / dof)
         tq = np.array([t_quantile_975(d) if d > 0 else np.nan for d in dof])
@@ -491,6 +555,7 @@ def estimate_startup(
     if isinstance(joint, str):
         warnings.append(f"start-up {st.index}: joint estimate not possible ({joint})")
         return StartupEstimate(status=joint, warnings=tuple(warnings), history=paper_hist, **common)
+    warnings.extend(joint.warnings)
     hist = joint.history.with_columns(pl.lit("joint").alias("method"))
     if paper_hist is not None:
         hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 import json
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -41,17 +42,47 @@ def estimate_file(path: str, bed: Bed, method: str) -> RecordingEstimate:
     return estimate_recording(load_recording(path, bed), bed, method)
 
 
+def _estimate_one(path: str, bed: Bed, method: str) -> RecordingEstimate | AmtlogError:
+    try:
+        return estimate_file(path, bed, method)
+    except AmtlogError as exc:
+        return exc
+
+
 def estimate_files(
-    inputs: list[str], bed: Bed, method: str
+    inputs: list[str],
+    bed: Bed,
+    method: str,
+    jobs: int = 1,
+    progress: Callable[[str], None] | None = None,
 ) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
-    """Estimate every file; a bad file is reported and skipped, the others still run."""
+    """Estimate every file, ``jobs`` at a time in worker processes; results keep the input
+    order.  A bad file is reported and skipped, the others still run.  ``progress(path)`` is
+    called as each file finishes."""
+    paths = expand_inputs(inputs)
+    outcome: dict[str, RecordingEstimate | AmtlogError] = {}
+    if jobs <= 1 or len(paths) <= 1:
+        for path in paths:
+            outcome[path] = _estimate_one(path, bed, method)
+            if progress is not None:
+                progress(path)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
+            futures = {pool.submit(_estimate_one, p, bed, method): p for p in paths}
+            for fut in as_completed(futures):
+                outcome[futures[fut]] = fut.result()
+                if progress is not None:
+                    progress(futures[fut])
     results: list[RecordingEstimate] = []
     failures: list[tuple[str, Exception]] = []
-    for path in expand_inputs(inputs):
-        try:
-            results.append(estimate_file(path, bed, method))
-        except AmtlogError as exc:
-            failures.append((path, exc))
+    for path in paths:
+        r = outcome[path]
+        if isinstance(r, AmtlogError):
+            failures.append((path, r))
+        else:
+            results.append(r)
     return results, failures
 
 

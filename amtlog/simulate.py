@@ -493,7 +493,7 @@ def mcap_messages(sim: Simulation) -> list[tuple[str, int, bytes]]:
     gear = s[units.GEAR]
     change = np.nonzero(np.diff(gear, prepend=np.nan) != 0)[0]
     for g in change.tolist():
-        msgs.append((TOPIC_GEAR, int(ns[g]) + 1000, f'{{"gear":{int(gear[g])}}}'.encode()))
+        msgs.append((TOPIC_GEAR, int(ns[g]), f'{{"gear":{int(gear[g])}}}'.encode()))
     if units.CLUTCH_TORQUE in s:
         for k in range(sim.t.size):
             msgs.append(
@@ -636,7 +636,7 @@ def to_recording(sim: Simulation, dt_s: float = 0.01, path: str = "<simulation>"
             streams[name] = Stream(sim.t + sim.config.clutch_phase_s, v)
         elif name == units.GEAR:
             change = np.nonzero(np.diff(v, prepend=np.nan) != 0)[0]
-            streams[name] = Stream(sim.t[change] + 1e-6, v[change])
+            streams[name] = Stream(sim.t[change], v[change])
         elif name in (units.CLUTCH_TORQUE, units.OUTPUT_TORQUE):
             streams[name] = Stream(sim.t + 0.005, v)
         else:

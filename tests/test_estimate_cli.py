@@ -214,3 +214,23 @@ def test_version_and_help() -> None:
     assert "amtlog" in run("--version").output
     h = run("estimate", "--help").output
     assert "Examples" in h and "--bed" in h
+
+
+def test_many_files_jobs_and_folder(
+    samples: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for i in range(2):
+        shutil.copy(samples / "new_clutch.mcap", tmp_path / f"r{i}.mcap")
+    (tmp_path / "broken.mcap").write_text("not mcap")
+    with pytest.raises(SystemExit) as e:
+        main(
+            ["estimate", str(tmp_path), "--bed", str(samples / "bed.toml"), "--json", "--jobs", "2"]
+        )
+    out = capsys.readouterr()
+    assert e.value.code == ExitCode.PARTIAL
+    doc = json.loads(out.out)
+    paths = [r["path"] for r in doc["recordings"]]
+    assert paths == sorted(paths) and len(paths) == 2  # input order kept
+    a, b = (r["startups"] for r in doc["recordings"])
+    assert [s["inertia_kgm2"] for s in a] == [s["inertia_kgm2"] for s in b]
+    assert "broken.mcap" in out.err

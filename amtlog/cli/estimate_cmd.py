@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import click
 
-from amtlog.cli._common import echo_json, stdout_is_terminal, warn
+from amtlog.cli._common import echo_json, progress_bar, stdout_is_terminal, warn
 
 
 @click.command(
@@ -15,7 +16,8 @@ from amtlog.cli._common import echo_json, stdout_is_terminal, warn
 Examples:
   amtlog estimate run.mcap --bed bed.toml
   amtlog estimate run.mcap --bed bed.toml --json > run.json
-  amtlog estimate nightly/*.mcap --bed bed.toml --out results/
+  amtlog estimate nightly/*.mcap --bed bed.toml --out results/ --jobs 2
+  amtlog estimate 'nightly/**/*.mcap' nightly-csv/ --bed bed.toml --json > night.json
   amtlog estimate worn.mcap --bed bed.toml --clutch clutch.toml --method paper
 
 --out DIR writes startups.csv, startups.parquet, observations.parquet (every observation
@@ -39,6 +41,12 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     show_default=True,
     help="joint: amtlog's estimator; paper: the seed paper's eqs. (2)-(9).",
 )
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Files estimated in parallel (default: the number of cores).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document on stdout.")
 @click.option(
     "--out",
@@ -51,6 +59,7 @@ def estimate(
     bed_path: Path,
     clutch_path: Path | None,
     method: str,
+    jobs: int | None,
     as_json: bool,
     out_dir: Path | None,
 ) -> int:
@@ -63,7 +72,8 @@ def estimate(
     if clutch_path is not None:
         bed = bed.with_clutch(config.load_clutch(clutch_path))
     inputs = [str(p) for p in recordings]
-    results, failures = estimate_files(inputs, bed, method)
+    with progress_bar("estimating", len(inputs)) as step:
+        results, failures = estimate_files(inputs, bed, method, jobs or os.cpu_count() or 1, step)
     for path, err in failures:
         warn(f"{err.message}" if isinstance(err, AmtlogError) else f"{path}: {err}")
     for r in results:
