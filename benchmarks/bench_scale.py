@@ -1,0 +1,215 @@
+"""Benchmark: amtlog estimate on a long recording, against baselines timed in the same run.
+
+Builds (once, cached in ``$TMPDIR/amtlog-bench/scale/``) a recording of ``--hours`` hours at
+100 Hz by tiling a simulated set of 20 start-ups (gears 1-4, loads 500-2000 N*m, ramps
+0.5-1.5 mm/s): as multi-rate JSON MCAP (zstd; speeds, clutch, gear topics) and as CSV.
+Then times whole processes (interpreter start and imports included), the median of ``--runs``,
+with peak memory (max RSS):
+
+- ``mcap bare``     the mcap package's reader iterating every message without decoding;
+- ``json.loads``    a first script: iterate and json.loads each message into lists (1 run);
+- ``polars csv``    a process that only runs polars.read_csv on the CSV;
+- ``amtlog ...``    estimate (MCAP, CSV) end to end, info, and ``--help``.
+
+It prints ratios against the baselines, checks that every start-up was found and estimated
+within the accuracy targets, and the peak-memory curve over recording length
+(``--memory-curve``).
+
+Run:  .venv/bin/python benchmarks/bench_scale.py [--hours 2] [--runs 3] [--memory-curve 0.5,2,8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+BIN = Path(sys.executable).parent
+AMTLOG = str(BIN / "amtlog")
+PY = sys.executable
+
+BARE = """
+import sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    n = sum(1 for _ in make_reader(f).iter_messages())
+print(n)
+"""
+
+NAIVE = """
+import json, sys
+from collections import defaultdict
+from mcap.reader import make_reader
+cols = defaultdict(list)
+with open(sys.argv[1], "rb") as f:
+    for _schema, channel, message in make_reader(f).iter_messages():
+        d = json.loads(message.data)
+        cols[channel.topic + "/time"].append(message.log_time)
+        for k, v in d.items():
+            cols[channel.topic + "/" + k].append(v)
+print(sum(len(v) for v in cols.values()))
+"""
+
+READ_CSV = """
+import sys
+import polars as pl
+print(pl.read_csv(sys.argv[1]).height)
+"""
+
+
+def build(folder: Path, hours: float) -> dict[str, Path]:
+    from amtlog.simulate import (
+        SimConfig,
+        bed_toml,
+        simulate,
+        startup_plan,
+        tile,
+        write_csv,
+        write_mcap,
+        write_truth,
+    )
+
+    tag = f"{hours:g}h"
+    paths = {k: folder / f"run_{tag}.{k}" for k in ("mcap", "csv")}
+    paths["truth"] = folder / f"run_{tag}.truth.json"
+    paths["bed"] = folder / "bed.toml"
+    if all(p.exists() for p in paths.values()):
+        return paths
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg = SimConfig(
+        startups=startup_plan(
+            20,
+            [1, 2, 3, 4, 1],
+            [500.0, 900.0, 1285.2, 1600.0, 2000.0, 1100.0],
+            [0.5, 1.0, 1.5, 0.8],
+        ),
+        seed=7,
+    )
+    base = simulate(cfg)
+    copies = max(1, math.ceil(hours * 3600.0 / (base.t[-1] + cfg.sample_dt_s)))
+    sim = tile(base, copies)
+    print(
+        f"building {tag}: {len(sim.truth['startups'])} start-ups, {sim.t[-1] / 3600:.2f} h",
+        file=sys.stderr,
+    )
+    write_mcap(sim, paths["mcap"], chunk_size=1 << 20)
+    write_csv(sim, paths["csv"])
+    write_truth(sim, paths["truth"])
+    paths["bed"].write_text(bed_toml(cfg))
+    return paths
+
+
+def timed(cmd: list[str], stdout: Path | None = None) -> tuple[float, float]:
+    """(wall seconds, peak RSS MiB) of one whole process, via GNU time."""
+    with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
+        out = stdout.open("w") if stdout else subprocess.DEVNULL
+        try:
+            subprocess.run(
+                ["/usr/bin/time", "-o", tf.name, "-f", "%e %M", *cmd],
+                stdout=out,
+                stderr=subprocess.DEVNULL,
+                check=False,
+            )
+        finally:
+            if stdout:
+                out.close()  # type: ignore[union-attr]
+        wall, kb = Path(tf.name).read_text().split()[-2:]
+    return float(wall), float(kb) / 1024.0
+
+
+def median_of(cmd: list[str], runs: int, stdout: Path | None = None) -> tuple[float, float]:
+    res = [timed(cmd, stdout) for _ in range(runs)]
+    return statistics.median(r[0] for r in res), max(r[1] for r in res)
+
+
+def check_accuracy(estimate_json: Path, truth_json: Path) -> dict[str, Any]:
+    doc = json.loads(estimate_json.read_text())
+    truth = json.loads(truth_json.read_text())["startups"]
+    found = doc["recordings"][0]["startups"]
+    ok = [s for s in found if s["status"] == "ok"]
+    errs_j, errs_t = [], []
+    for s, tr in zip(found, truth, strict=False):
+        if s["status"] == "ok":
+            errs_j.append(abs(s["inertia_kgm2"] / tr["inertia_kgm2"] - 1) * 100)
+            errs_t.append(abs(s["load_torque_nm"] / tr["load_torque_nm"] - 1) * 100)
+    return {
+        "truth": len(truth),
+        "found": len(found),
+        "ok": len(ok),
+        "inertia_max_pct": max(errs_j) if errs_j else float("nan"),
+        "inertia_median_pct": statistics.median(errs_j) if errs_j else float("nan"),
+        "load_max_pct": max(errs_t) if errs_t else float("nan"),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--hours", type=float, default=2.0)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--memory-curve", default="0.5,2", help="hours, comma-separated ('' to skip)")
+    ap.add_argument("--skip-naive", action="store_true", help="skip the slow json.loads baseline")
+    a = ap.parse_args()
+    folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
+    p = build(folder, a.hours)
+    mcap, csv, bed = str(p["mcap"]), str(p["csv"]), str(p["bed"])
+    out_json = folder / "estimate_out.json"
+    rows: list[tuple[str, float, float]] = []
+    rows.append(("mcap bare iteration", *median_of([PY, "-c", BARE, mcap], a.runs)))
+    if not a.skip_naive:
+        rows.append(("json.loads per message", *median_of([PY, "-c", NAIVE, mcap], 1)))
+    rows.append(("polars.read_csv", *median_of([PY, "-c", READ_CSV, csv], a.runs)))
+    est_mcap = median_of([AMTLOG, "estimate", mcap, "--bed", bed, "--json"], a.runs, out_json)
+    rows.append(("amtlog estimate (MCAP)", *est_mcap))
+    acc = check_accuracy(out_json, p["truth"])
+    est_csv = median_of(
+        [AMTLOG, "estimate", csv, "--bed", bed, "--json"], a.runs, folder / "estimate_csv.json"
+    )
+    rows.append(("amtlog estimate (CSV)", *est_csv))
+    acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
+    rows.append(("amtlog info (MCAP)", *median_of([AMTLOG, "info", mcap, "--json"], a.runs)))
+    rows.append(("amtlog --help", *median_of([AMTLOG, "--help"], max(a.runs, 5))))
+    base_mcap = rows[0][1]
+    base_csv = next(r[1] for r in rows if r[0] == "polars.read_csv")
+    size_mb = p["mcap"].stat().st_size / 2**20
+    print(
+        f"\nmachine: {platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.1f}; recording {a.hours:g} h, MCAP {size_mb:.0f} MiB, "
+        f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}"
+    )
+    print(f"{'case':28} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
+    for name, wall, mem in rows:
+        print(f"{name:28} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
+    print(
+        f"\ntargets: estimate(MCAP) <= 0.3 x mcap bare (got {est_mcap[0] / base_mcap:.3f}); "
+        f"estimate(CSV) <= 3 x read_csv (got {est_csv[0] / base_csv:.2f}); "
+        f"peak < 1024 MiB (got {est_mcap[1]:.0f})"
+    )
+    for label, acc_d in (("MCAP", acc), ("CSV", acc_csv)):
+        print(
+            f"accuracy {label}: {acc_d['found']}/{acc_d['truth']} start-ups found, "
+            f"{acc_d['ok']} ok; inertia error median {acc_d['inertia_median_pct']:.2f} %, "
+            f"max {acc_d['inertia_max_pct']:.2f} %; load torque max {acc_d['load_max_pct']:.2f} %"
+        )
+    curve = [float(h) for h in a.memory_curve.split(",") if h.strip()]
+    if curve:
+        print(f"\n{'hours':>6} {'wall s':>8} {'peak MiB':>9} {'MiB / h':>8}")
+        for h in curve:
+            ph = build(folder, h)
+            wall, mem = timed([AMTLOG, "estimate", str(ph["mcap"]), "--bed", bed, "--json"])
+            print(f"{h:6g} {wall:8.2f} {mem:9.0f} {mem / h:8.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

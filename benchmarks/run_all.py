@@ -1,0 +1,30 @@
+"""`make bench`: every benchmark, each printing its own table of ratios against baselines."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BENCHES = [
+    ["accuracy.py", "--runs", "60"],
+    ["clutch_accuracy.py"],
+    ["bench_ingest.py"],
+    ["bench_scale.py", "--hours", "2", "--memory-curve", "0.5,2,8"],
+]
+
+
+def main() -> int:
+    rc = 0
+    for args in BENCHES:
+        script = HERE / args[0]
+        if not script.exists():
+            continue
+        print(f"\n=== {' '.join(args)} ===", flush=True)
+        rc |= subprocess.call([sys.executable, str(script), *args[1:]])
+    return rc
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
