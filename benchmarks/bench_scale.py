@@ -184,7 +184,9 @@ def main() -> int:
     size_mb = p["mcap"].stat().st_size / 2**20
     print(
         f"\nmachine: {platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.1f}; recording {a.hours:g} h, MCAP {size_mb:.0f} MiB, "
+        f"Python {platform.python_version()}, "
+        f"load average {os.getloadavg()[0]:.1f}; recording {a.hours:g} h, "
+        f"MCAP {size_mb:.0f} MiB, "
         f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}"
     )
     print(f"{'case':28} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
