@@ -6,7 +6,8 @@ Per seed: a recording of the simulated bed with a worn clutch, one neutral kiss-
 two start-ups (gears 1-4, loads 500-2000 N*m, ramps 0.5-1.5 mm/s) with the clutch_torque
 channel.  The wear offset is found (a) from the kiss-point test, with the bed's input inertia,
 (b) from the clutch_torque channel alone (kiss point fitted); the start-ups are then estimated
-(joint estimator) with the new-clutch bed, the kiss-test clutch and the clutch_torque clutch.
+(joint estimator) with the true clutch (the baseline: the estimator's own error), the
+new-clutch bed, the kiss-test clutch and the clutch_torque clutch.
 Prints |error| median / 95th percentile / max: wear offset in mm, inertia and load torque in %.
 
 First, the calibration-points fit of the issue (8 points over 50-400 N*m on the paper's curve,
@@ -61,6 +62,7 @@ def one(cfg: SimConfig, bed: Bed) -> dict[str, list[float]]:
     }
     truth = sim.truth["startups"]
     for name, b in (
+        ("true clutch (baseline)", bed.with_clutch(cfg.clutch)),
         ("new-clutch bed", bed),
         ("kiss-test clutch", bed.with_clutch(res.curve)),
         ("clutch-torque clutch", bed.with_clutch(torque_curve)),
@@ -87,7 +89,7 @@ def calibration_points(seeds: int) -> None:
     x = np.array([curve.position_mm(t) for t in np.linspace(50.0, 400.0, 8)])
     g = np.linspace(x.min(), x.max(), 400)
     print(f"calibration points: {seeds} seeds, 8 points, 1 N*m noise")
-    print(f"{'RMS error vs true curve (N*m)':34s} {'mean':>8s} {'p95':>8s} {'max':>8s}")
+    print(f"{'RMS error vs true curve (N*m)':40s} {'mean':>8s} {'p95':>8s} {'max':>8s}")
     for fixed in (True, False):
         errs, covered = [], 0
         for seed in range(seeds):
@@ -99,20 +101,20 @@ def calibration_points(seeds: int) -> None:
         e = np.array(errs)
         tail = "" if fixed else f"   kiss 95% interval covers: {covered / seeds:.1%}"
         name = "kiss point given" if fixed else "kiss point fitted"
-        print(f"{name:34s} {e.mean():8.3f} {np.percentile(e, 95):8.3f} {e.max():8.3f}{tail}")
+        print(f"{name:40s} {e.mean():8.3f} {np.percentile(e, 95):8.3f} {e.max():8.3f}{tail}")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=8, help="seeds per wear offset")
+    ap.add_argument("--runs", type=int, default=20, help="seeds per wear offset")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wear", type=float, nargs="+", default=[0.3, 0.6], help="wear offsets, mm")
     ap.add_argument("--points-seeds", type=int, default=200, help="0 skips the points fit")
     args = ap.parse_args(argv)
+    t0 = time.perf_counter()
     if args.points_seeds:
         calibration_points(args.points_seeds)
     bed = Bed(input_inertia_kgm2=J_IN_KGM2)
-    t0 = time.perf_counter()
     for wear in args.wear:
         rng = np.random.default_rng(args.seed)
         acc: dict[str, list[float]] = {}
@@ -121,10 +123,10 @@ def main(argv: list[str] | None = None) -> int:
                 acc.setdefault(key, []).extend(v)
         n_st = len(acc["inertia new-clutch bed"])
         print(f"\nwear offset {wear} mm: {args.runs} recordings, {n_st} start-ups")
-        print(f"{'|error|':34s} {'median':>8s} {'p95':>8s} {'max':>8s}")
+        print(f"{'|error|':40s} {'median':>8s} {'p95':>8s} {'max':>8s}")
         for key, v in acc.items():
             unit = "mm" if key.startswith("wear") else "%"
-            print(f"{key + ' (' + unit + ')':34s} {stats(v)}")
+            print(f"{key + ' (' + unit + ')':40s} {stats(v)}")
     print(f"\n{time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
 

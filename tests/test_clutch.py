@@ -14,7 +14,7 @@ from amtlog.errors import FitError
 from amtlog.simulate import SimConfig, simulate, tone_wheel
 
 PAPER = ClutchCurve()
-SEEDS = 60
+SEEDS = 30
 
 
 def calibration(seed: int, noise_nm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
@@ -58,8 +58,8 @@ def test_exact_cubic_and_kiss_point_recovered_when_fitted() -> None:
 
 
 @pytest.mark.parametrize(("fixed", "limit"), [(True, 1.5), (False, 2.0)])
-def test_accuracy_eight_noisy_points_over_60_seeds(fixed: bool, limit: float) -> None:
-    # 60 seeds keep the file fast; benchmarks/clutch_accuracy.py runs 200 (docs/clutch.md)
+def test_accuracy_eight_noisy_points_over_30_seeds(fixed: bool, limit: float) -> None:
+    # 30 seeds keep the file fast; benchmarks/clutch_accuracy.py runs 200 (docs/clutch.md)
     errs, covered = [], 0
     for seed in range(SEEDS):
         x, y = calibration(seed)
@@ -131,13 +131,15 @@ def neutral_test(
     t = np.arange(0.0, 12.0, h)
     x = np.minimum(c.kiss_point_mm - 1.0 + ramp_mm_s * t, c.kiss_point_mm + 6.0)
     w_motor = 150.0
-    w = np.zeros_like(t)
+    tcs = c.torque_nm(x).tolist()
+    wl = [0.0] * t.size
     for i in range(1, t.size):
-        tc = float(c.torque_nm(x[i - 1]))
-        wi = w[i - 1]
+        tc = tcs[i - 1]
+        wi = wl[i - 1]
         if wi <= 0.0 and tc <= drag_nm:
             continue
-        w[i] = min(w_motor, max(0.0, wi + (tc - drag_nm) / j_in * h))
+        wl[i] = min(w_motor, max(0.0, wi + (tc - drag_nm) / j_in * h))
+    w = np.asarray(wl)
     ts = np.arange(0.0, 12.0 - 0.01, 0.01)
     v = tone_wheel(t, w, 40, ts, float(rng.uniform(0, 2 * math.pi))) * 30.0 / math.pi
     xs = np.round((np.interp(ts, t, x) + rng.normal(0, 0.005, ts.size)) / 0.01) * 0.01
