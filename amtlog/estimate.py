@@ -85,6 +85,7 @@ class StartupEstimate:
     observations_paper: int = 0
     start_time_s: float | None = None
     max_belt_accel_m_s2: float | None = None
+    breakaway_constrained: bool | None = None  # joint: was the breakaway constraint used
     warnings: tuple[str, ...] = ()
     history: pl.DataFrame | None = field(default=None, repr=False, compare=False)
 
@@ -95,8 +96,8 @@ class StartupEstimate:
             "clutch_position_half_mm", "clutch_torque_half_nm", "clutch_position_breakaway_mm",
             "load_torque_nm", "load_torque_ci95_nm", "load_torque_half_engagement_nm",
             "inertia_kgm2", "inertia_ci95_kgm2", "inertia_paper_rls_kgm2", "observations",
-            "observations_paper", "start_time_s", "max_belt_accel_m_s2", "method", "status",
-            "warnings",
+            "observations_paper", "start_time_s", "max_belt_accel_m_s2", "breakaway_constrained",
+            "method", "status", "warnings",
         ):  # fmt: skip
             v = getattr(self, k)
             if isinstance(v, tuple):
@@ -262,15 +263,20 @@ def _concat(parts: list[Readings]) -> Readings:
 def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     """Noise (1 sigma, mm) of the clutch position samples in [t_lo, t_hi], quantisation included.
 
-    From second differences, which cancel a ramp: var(d2 x) = 6 var(noise).  The largest 2%
-    (the ramp's corners) are trimmed.
+    From second differences, which cancel a ramp: var(d2 x) = 6 var(noise).  The actuator's fast
+    strokes are outliers there; second differences beyond 6 RMS are dropped (twice), which
+    noise alone essentially never reaches, so the estimate is not biased low.
     """
     v = xs.v[(xs.t >= t_lo) & (xs.t <= t_hi)]
     if v.size < 10:
         return 0.0
-    d2 = np.sort(np.diff(v, 2) ** 2)
-    keep = d2[: max(1, int(0.98 * d2.size))]
-    return float(math.sqrt(np.mean(keep) / 6.0))
+    d2 = np.diff(v, 2) ** 2
+    for _ in range(2):
+        rms2 = float(np.mean(d2))
+        if rms2 == 0.0:
+            return 0.0
+        d2 = d2[d2 <= 36.0 * rms2]
+    return float(math.sqrt(np.mean(d2) / 6.0))
 
 
 def _crossing(
@@ -370,7 +376,7 @@ def _joint(
         if done:
             break
     s2_u = max(1.0, ssr_u / (n - 3))
-    constrained = math.isfinite(t_zero) and th_c[0] > 0
+    constrained = bool(math.isfinite(t_zero) and th_c[0] > 0)
     warnings: list[str] = []
     if constrained:
         # likelihood-ratio test of the constraint: a breakaway torque above the running load
@@ -568,6 +574,7 @@ def estimate_startup(
         inertia_kgm2=joint.inertia_kgm2,
         inertia_ci95_kgm2=joint.inertia_ci95_kgm2,
         observations=joint.observations,
+        breakaway_constrained=joint.constrained,
         warnings=tuple(warnings),
         history=hist,
         **common,

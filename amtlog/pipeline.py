@@ -67,9 +67,13 @@ def estimate_files(
             if progress is not None:
                 progress(path)
     else:
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
+        # spawn, not fork: polars and the MCAP reader run threads, and a forked child of a
+        # threaded process can deadlock on a lock some thread held at fork time
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(paths)), mp_context=ctx) as pool:
             futures = {pool.submit(_estimate_one, p, bed, method): p for p in paths}
             for fut in as_completed(futures):
                 outcome[futures[fut]] = fut.result()
@@ -121,6 +125,7 @@ STARTUP_COLUMNS = [
     ("observations_paper", pl.Int64),
     ("start_time_s", pl.Float64),
     ("max_belt_accel_m_s2", pl.Float64),
+    ("breakaway_constrained", pl.Boolean),
     ("warnings", pl.Utf8),
 ]
 

@@ -52,6 +52,7 @@ class StartupSpec:
     ramp_mm_s: float = 1.0
     j_out_kgm2: float = J_OUT_KGM2
     abort_after_s: float | None = None  # open the clutch this long after the ramp starts
+    breakaway_nm: float | None = None  # static friction above the running load (None: = load)
 
 
 @dataclass(frozen=True)
@@ -170,7 +171,9 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         state["t"] += dt
         record(0, tc, 0.0)
 
-    def geared_step(gear: int, load: float, j_eq: float, locked: bool) -> bool:
+    def geared_step(
+        gear: int, load: float, j_eq: float, locked: bool, breakaway: float | None = None
+    ) -> bool:
         """One step in gear; returns whether the clutch is locked after it."""
         i = cfg.ratios[gear]
         eta = cfg.efficiency[gear]
@@ -190,7 +193,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
             locked = False
         tc = cap
         drive = eta * i * cap
-        static = wo <= 0.0 and drive <= load
+        static = wo <= 0.0 and drive <= (load if breakaway is None else breakaway)
         wo = 0.0 if static else max(0.0, wo + (drive - load) / j_eq * dt)
         wm = wm + (tm - cap) / cfg.j_motor_kgm2 * dt
         if cap > 0 and i * wo >= wm:
@@ -247,7 +250,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
 
         def step(sp: StartupSpec = sp, j_eq: float = j_eq) -> None:
             nonlocal locked
-            locked = geared_step(sp.gear, sp.load_nm, j_eq, locked)
+            locked = geared_step(sp.gear, sp.load_nm, j_eq, locked, sp.breakaway_nm)
 
         wait(0.3, step)
         while not move_x(x_approach, fast):
@@ -285,7 +288,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         t_stop = state["t"]
         wait(0.3, step)
         wait(cfg.idle_s, lambda: neutral_step(0.0))
-        torque_break = sp.load_nm / (eta * i)
+        torque_break = (sp.breakaway_nm or sp.load_nm) / (eta * i)
         x_break = c.position_mm(torque_break)
         # the breakaway instant, to sub-step precision: where eta*i*T_c(x(t)) = T_load on the ramp
         t_break_exact = t_ramp + (x_break - x_ramp) / sp.ramp_mm_s if t_break is not None else None
@@ -499,7 +502,7 @@ def mcap_messages(sim: Simulation) -> list[tuple[str, int, bytes]]:
             msgs.append(
                 (
                     TOPIC_TORQUE,
-                    int(ns[k]) + 5_000_000,
+                    int(ns[k]),
                     (
                         f'{{"clutch_torque":{_fmt(s[units.CLUTCH_TORQUE][k])},'
                         f'"output_torque":{_fmt(s[units.OUTPUT_TORQUE][k])}}}'
@@ -578,7 +581,9 @@ def write_truth(sim: Simulation, path: str | Path) -> None:
     atomic_write(path, lambda p: p.write_text(text + "\n", encoding="utf-8"))
 
 
-def bed_toml(cfg: SimConfig, new_clutch: bool = True, extra: str = "") -> str:
+def bed_toml(
+    cfg: SimConfig, new_clutch: bool = True, extra: str = "", input_inertia: bool = True
+) -> str:
     """A bed file for a simulated bed; with ``new_clutch`` its [clutch] is the unworn clutch."""
     c = cfg.clutch
     wear = 0.0 if new_clutch else c.wear_offset_mm
@@ -589,7 +594,8 @@ def bed_toml(cfg: SimConfig, new_clutch: bool = True, extra: str = "") -> str:
         "# test bed of the seed paper (HW19710 AMT), as simulated by `amtlog simulate`\n"
         "[transmission]\n"
         f"ratios = {{ {ratios} }}\n"
-        f"efficiency = {{ {eff} }}\n\n"
+        + (f"input_inertia_kgm2 = {cfg.j_in_kgm2}\n" if input_inertia else "")
+        + f"efficiency = {{ {eff} }}\n\n"
         "[clutch]\n"
         f"coefficients = [{coeffs}]   # mu'*K1, mu'*K2, mu'*K3, N*m/mm^k\n"
         f"kiss_point_mm = {c.kiss_point_mm}\n"
@@ -638,7 +644,7 @@ def to_recording(sim: Simulation, dt_s: float = 0.01, path: str = "<simulation>"
             change = np.nonzero(np.diff(v, prepend=np.nan) != 0)[0]
             streams[name] = Stream(sim.t[change], v[change])
         elif name in (units.CLUTCH_TORQUE, units.OUTPUT_TORQUE):
-            streams[name] = Stream(sim.t + 0.005, v)
+            streams[name] = Stream(sim.t.copy(), v)
         else:
             streams[name] = Stream(sim.t.copy(), v)
     return Recording(
