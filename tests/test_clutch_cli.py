@@ -117,11 +117,9 @@ def kiss_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Pa
     rec = d / "kiss.csv"
     write_csv(simulate(cfg), rec)
     bed = d / "bed.toml"
-    bed.write_text(bed_toml(cfg))
+    bed.write_text(bed_toml(cfg, input_inertia=False))
     with_j = d / "bed_j.toml"
-    with_j.write_text(
-        bed_toml(cfg).replace("[transmission]\n", "[transmission]\ninput_inertia_kgm2 = 0.135\n")
-    )
+    with_j.write_text(bed_toml(cfg, input_inertia=True))
     return rec, bed, with_j
 
 

@@ -139,10 +139,7 @@ def test_cli_recordings_json_out_and_plot(tmp_path: Path, worn_sim: Simulation) 
     rec = tmp_path / "worn.mcap"
     write_mcap(worn_sim, rec)
     bed = tmp_path / "bed.toml"
-    text = bed_toml(worn_sim.config, extra="max_wear_offset_mm = 1.0\n")
-    bed.write_text(
-        text.replace("[transmission]\n", f"[transmission]\ninput_inertia_kgm2 = {J_IN}\n")
-    )
+    bed.write_text(bed_toml(worn_sim.config, extra="max_wear_offset_mm = 1.0\n"))
     out = tmp_path / "clutch.toml"
     res = CliRunner().invoke(
         cli, ["fit-clutch", str(rec), str(rec), "--bed", str(bed), "--json", "--out", str(out)]

@@ -57,6 +57,7 @@ Examples:
   amtlog info run.mcap
   amtlog estimate run.mcap --bed bed.toml --out results/
   amtlog fit-clutch --kiss-test kiss.mcap --bed bed.toml --out clutch.toml
+  amtlog fit-clutch week1.mcap week2.mcap --bed bed.toml --out clutch.toml
   amtlog report results/ --format markdown
 
 Exit codes are listed in docs/exit-codes.md.""",
