@@ -117,7 +117,9 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
     x_approach = c.kiss_point_mm - 0.3  # the TCU approaches the kiss point it knows (new clutch)
     fast = 20.0  # mm/s, actuator's fast stroke
     tr = _Trace()
-    state = {"t": 0.0, "x": x_open, "wm": w_sync - 0.05, "wi": 0.0, "wo": 0.0}
+    # "xp": actuator position at the start of the current step; the clutch torque of a step is
+    # taken at the step's mid position, so the simulated torque does not lead the recorded one
+    state = {"t": 0.0, "x": x_open, "xp": x_open, "wm": w_sync - 0.05, "wi": 0.0, "wo": 0.0}
     truth_starts: list[dict[str, Any]] = []
     truth_kiss: list[dict[str, Any]] = []
 
@@ -140,6 +142,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
     def move_x(target: float, rate: float) -> bool:
         """Move the actuator towards target; True once there."""
         x = state["x"]
+        state["xp"] = x
         step = rate * dt
         if abs(target - x) <= step:
             state["x"] = target
@@ -149,7 +152,8 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
 
     def neutral_step(brake_nm: float) -> None:
         """Gear in neutral: input shaft free with drag (plus a brake), output coasts."""
-        cap = float(c.torque_nm(state["x"]))
+        cap = float(c.torque_nm(0.5 * (state["x"] + state["xp"])))
+        state["xp"] = state["x"]
         drag = 0.3 + 0.01 * state["wi"] + brake_nm
         wm, wi = state["wm"], state["wi"]
         tm = motor_torque(wm)
@@ -177,7 +181,8 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         """One step in gear; returns whether the clutch is locked after it."""
         i = cfg.ratios[gear]
         eta = cfg.efficiency[gear]
-        cap = float(c.torque_nm(state["x"]))
+        cap = float(c.torque_nm(0.5 * (state["x"] + state["xp"])))
+        state["xp"] = state["x"]
         wm, wo = state["wm"], state["wo"]
         tm = motor_torque(wm)
         if locked:
