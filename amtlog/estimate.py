@@ -15,7 +15,7 @@ Two estimators:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -88,6 +88,7 @@ class StartupEstimate:
     breakaway_constrained: bool | None = None  # joint: was the breakaway constraint used
     warnings: tuple[str, ...] = ()
     history: pl.DataFrame | None = field(default=None, repr=False, compare=False)
+    trace: pl.DataFrame | None = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         d: dict[str, Any] = {}
@@ -581,6 +582,26 @@ def estimate_startup(
     )
 
 
+TRACE_COLUMNS = {
+    units.MOTOR_SPEED: "motor_speed_rpm",
+    units.INPUT_SPEED: "input_speed_rpm",
+    units.OUTPUT_SPEED: "output_speed_rpm",
+    units.CLUTCH_POSITION: "clutch_position_mm",
+    units.GEAR: "gear",
+}
+
+
+def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
+    """The aligned signals around a start-up (the data of the paper's Figs. 5 and 9): from
+    0.5 s before gear-in to 2 s after lock-up (or to the end of the start-up)."""
+    t_hi = st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
+    f = rec.frame.filter((pl.col(units.TIME) >= st.t_start_s - 0.5) & (pl.col(units.TIME) <= t_hi))
+    cols = [pl.col(units.TIME).alias("t_s")] + [
+        pl.col(k).alias(v) for k, v in TRACE_COLUMNS.items() if k in f.columns
+    ]
+    return f.select(cols)
+
+
 def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> RecordingEstimate:
     """Every start-up of ``rec``: segmentation, then the chosen estimator (and the paper's)."""
     if method not in METHODS:
@@ -593,5 +614,7 @@ def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> Recor
         warnings.append(
             f"{rec.path}: no complete start-up (statuses: {', '.join(s.status for s in starts)})"
         )
-    ests = tuple(estimate_startup(rec, s, bed, method) for s in starts)
+    ests = tuple(
+        replace(estimate_startup(rec, s, bed, method), trace=startup_trace(rec, s)) for s in starts
+    )
     return RecordingEstimate(rec.path, method, ests, tuple(warnings))

@@ -165,16 +165,29 @@ def observations_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
     return df.select(first + [c for c in df.columns if c not in first])
 
 
+def traces_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
+    parts = [
+        s.trace.with_columns(pl.lit(r.path).alias("recording"), pl.lit(s.index).alias("startup"))
+        for r in results
+        for s in r.startups
+        if s.trace is not None and s.trace.height
+    ]
+    if not parts:
+        return pl.DataFrame({"recording": [], "startup": [], "t_s": []})
+    df = pl.concat(parts, how="diagonal_relaxed")
+    first = ["recording", "startup", "t_s"]
+    return df.select(first + [c for c in df.columns if c not in first])
+
+
 def write_outputs(
     out_dir: Path, results: list[RecordingEstimate], doc: dict[str, Any], inputs: list[str]
 ) -> None:
-    """startups.csv/.parquet, observations.parquet and estimate.json in ``out_dir``, atomically."""
+    """startups.csv/.parquet, observations.parquet, traces.parquet and estimate.json in
+    ``out_dir``, atomically."""
     from amtlog.errors import BadInput
 
-    targets = {
-        n: out_dir / n
-        for n in ("startups.csv", "startups.parquet", "observations.parquet", "estimate.json")
-    }
+    names = ("startups.csv", "startups.parquet", "observations.parquet", "traces.parquet")
+    targets = {n: out_dir / n for n in (*names, "estimate.json")}
     clash = refuse_overwrite_inputs(list(targets.values()), inputs)
     if clash is not None:
         raise BadInput(f"{clash}: refusing to overwrite an input file")
@@ -183,4 +196,6 @@ def write_outputs(
     atomic_write(targets["startups.csv"], lambda p: st.write_csv(p))
     atomic_write(targets["startups.parquet"], lambda p: st.write_parquet(p))
     atomic_write(targets["observations.parquet"], lambda p: obs.write_parquet(p))
+    tr = traces_frame(results)
+    atomic_write(targets["traces.parquet"], lambda p: tr.write_parquet(p))
     atomic_write_text(targets["estimate.json"], json.dumps(doc, indent=2, allow_nan=False) + "\n")

@@ -31,19 +31,23 @@ if TYPE_CHECKING:
     from amtlog.report import Report
 
 PLOT_FORMATS = ("png", "svg")
+TRACES_PARQUET = "traces.parquet"
 JOINT = "joint"
 PAPER = "paper"
 
 
-def read_observations(path: str | Path) -> pl.DataFrame:
-    """observations.parquet as written by ``amtlog estimate --out``; BadInput if unreadable."""
+def read_observations(
+    path: str | Path, required: tuple[str, ...] = ("recording", "startup", "method")
+) -> pl.DataFrame:
+    """observations.parquet (or traces.parquet) as written by ``amtlog estimate --out``;
+    BadInput if unreadable."""
     import polars as pl
 
     try:
         df = pl.read_parquet(path)
     except Exception as exc:  # polars raises several types for a damaged file
         raise BadInput(f"{path}: cannot read observations: {exc}") from None
-    missing = {"recording", "startup", "method"} - set(df.columns)
+    missing = set(required) - set(df.columns)
     if missing:
         raise BadInput(f"{path}: not amtlog observations (no {', '.join(sorted(missing))})")
     return df
@@ -89,8 +93,14 @@ def _settled_ylim(ax: Any, series: Sequence[Sequence[float]]) -> None:
         ax.set_ylim(lo - pad, hi + pad)
 
 
-def startup_figure(df: pl.DataFrame, title: str, fmt: str = "png") -> bytes:
-    """The four panels for one start-up's observations ``df``, as PNG or SVG bytes."""
+def startup_figure(
+    df: pl.DataFrame, title: str, fmt: str = "png", trace: pl.DataFrame | None = None
+) -> bytes:
+    """The four panels for one start-up's observations ``df``, as PNG or SVG bytes.
+
+    With ``trace`` (rows of traces.parquet) panel (a) is the paper's Figs. 5/9: motor, input and
+    output speed against time; without it, the joint estimator's speed readings.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -102,21 +112,36 @@ def startup_figure(df: pl.DataFrame, title: str, fmt: str = "png") -> bytes:
     joint, paper = _method(df, JOINT), _method(df, PAPER)
     # a fixed layout: constrained_layout draws every figure twice
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.9, wspace=0.25, hspace=0.35)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.9, wspace=0.42, hspace=0.35)
     try:
         fig.suptitle(title)
         ax = axes[0][0]
         t, w = _col(joint, "t_s"), _col(joint, "speed_rad_s")
-        if t and w:
+        if trace is not None and trace.height:
+            tt = _col(trace, "t_s")
+            for name, label in (("motor_speed_rpm", "motor n_m"), ("input_speed_rpm", "input n_i")):
+                if name in trace.columns:
+                    ax.plot(tt, _col(trace, name), lw=1, label=label)
+            ax.set(title="(a) transmission speeds (Figs. 5/9)", xlabel="time t (s)",
+                   ylabel="speed n (rpm)")  # fmt: skip
+            if "output_speed_rpm" in trace.columns:
+                ax2 = ax.twinx()
+                ax2.plot(
+                    tt, _col(trace, "output_speed_rpm"), lw=1, color="tab:green", label="output n_o"
+                )
+                ax2.set_ylabel("output speed n_o (rpm)")
+                ax2.legend(fontsize="small", loc="lower right")
+            ax.legend(fontsize="small", loc="upper left")
+        elif t and w:
             sources = joint["source"].to_list() if "source" in joint.columns else ["?"] * len(t)
             for src in sorted(set(sources)):
                 idx = [i for i, s in enumerate(sources) if s == src]
                 ax.plot([t[i] for i in idx], [w[i] for i in idx], ".", ms=3, label=f"{src} shaft")
             ax.legend(fontsize="small")
+            ax.set(title="(a) observed speeds (Figs. 5/9)", xlabel="time t (s)",
+                   ylabel="output-shaft speed ω (rad/s)")  # fmt: skip
         else:
-            _no_data(ax, "joint speed readings")
-        ax.set(title="(a) observed speeds (Figs. 5/9)", xlabel="time t (s)",
-               ylabel="output-shaft speed ω (rad/s)")  # fmt: skip
+            _no_data(ax, "speed data")
 
         ax = axes[0][1]
         m = _col(paper, "momentum_nms")
@@ -199,10 +224,18 @@ def draw_figures(rep: Report, fmt: str = "png") -> Figures:
         except BadInput as exc:
             notes[src.source] = f"{exc.message}; no figures"
             continue
+        traces = None
+        trace_path = Path(src.observations_path).with_name(TRACES_PARQUET)
+        if trace_path.exists():
+            try:
+                traces = read_observations(trace_path, required=("recording", "startup", "t_s"))
+            except BadInput as exc:
+                notes[src.source] = f"{exc.message}; speed panels show the readings only"
         for r in (r for r in rep.rows if r.source == src.source):
             title = f"{Path(r.recording).name} start-up {r.index} (gear {r.gear})"
             df = startup_observations(obs, r.recording, r.index)
-            images[(src.source, r.recording, r.index)] = startup_figure(df, title, fmt)
+            tr = None if traces is None else startup_observations(traces, r.recording, r.index)
+            images[(src.source, r.recording, r.index)] = startup_figure(df, title, fmt, tr)
     return Figures(fmt, images, notes)
 
 

@@ -234,3 +234,21 @@ def test_many_files_jobs_and_folder(
     a, b = (r["startups"] for r in doc["recordings"])
     assert [s["inertia_kgm2"] for s in a] == [s["inertia_kgm2"] for s in b]
     assert "broken.mcap" in out.err
+
+
+def test_traces_written_for_figures(samples: Path, tmp_path: Path) -> None:
+    out = tmp_path / "res"
+    run(
+        "estimate",
+        str(samples / "new_clutch.mcap"),
+        "--bed",
+        str(samples / "bed.toml"),
+        "--out",
+        str(out),
+    )
+    tr = pl.read_parquet(out / "traces.parquet")
+    assert set(tr["startup"].unique()) == {0, 1, 2}
+    one = tr.filter(pl.col("startup") == 0)
+    # from before gear-in to after lock-up: the output starts at rest and ends turning
+    assert one["output_speed_rpm"][0] == 0.0 and one["output_speed_rpm"][-1] > 90
+    assert {"motor_speed_rpm", "input_speed_rpm", "clutch_position_mm", "gear"} <= set(tr.columns)
