@@ -261,6 +261,25 @@ def _concat(parts: list[Readings]) -> Readings:
     return Readings(*(getattr(r, n)[order] for n in Readings.__dataclass_fields__))
 
 
+def output_speed_readings(
+    rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
+) -> Readings:
+    """Both tone wheels' readings in (t_lo, t_hi] as output-shaft speeds, in time order: the
+    output wheel's, and the input wheel's divided by the gear ratio (in gear they turn together)."""
+    parts = [
+        tone_wheel_readings(
+            rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, t_lo, t_hi, "output"
+        )
+    ]
+    if units.INPUT_SPEED in rec.streams:
+        parts.append(
+            tone_wheel_readings(
+                rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, t_lo, t_hi, "input"
+            )
+        )
+    return _concat(parts)
+
+
 def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     """Noise (1 sigma, mm) of the clutch position samples in [t_lo, t_hi], quantisation included.
 
@@ -299,18 +318,7 @@ def _joint(
     """The joint fit, or a status string saying why there is none."""
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
     t_hi = st.t_lockup_s - LOCK_MARGIN_S
-    parts = [
-        tone_wheel_readings(
-            rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, st.t_start_s, t_hi, "output"
-        )
-    ]
-    if units.INPUT_SPEED in rec.streams:
-        parts.append(
-            tone_wheel_readings(
-                rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, st.t_start_s, t_hi, "input"
-            )
-        )
-    r = _concat(parts)
+    r = output_speed_readings(rec, bed, ratio, st.t_start_s, t_hi)
     n = r.speed_rad_s.size
     if n < MIN_OBSERVATIONS:
         return STATUS_TOO_FEW
@@ -473,18 +481,7 @@ def max_belt_accel(rec: Recording, st: Startup, bed: Bed, ratio: float) -> float
     if bed.conveyor is None or st.t_half_engagement_s is None:
         return None
     end = st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
-    parts = [
-        tone_wheel_readings(
-            rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, st.t_start_s, end, "output"
-        )
-    ]
-    if units.INPUT_SPEED in rec.streams:
-        parts.append(
-            tone_wheel_readings(
-                rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, st.t_start_s, end, "input"
-            )
-        )
-    r = _concat(parts)
+    r = output_speed_readings(rec, bed, ratio, st.t_start_s, end)
     if r.speed_rad_s.size < 3:
         return None
     tm = r.t_edge_s - 0.5 * r.window_s

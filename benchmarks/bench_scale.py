@@ -37,27 +37,8 @@ BIN = Path(sys.executable).parent
 AMTLOG = str(BIN / "amtlog")
 PY = sys.executable
 
-BARE = """
-import sys
-from mcap.reader import make_reader
-with open(sys.argv[1], "rb") as f:
-    n = sum(1 for _ in make_reader(f).iter_messages())
-print(n)
-"""
-
-NAIVE = """
-import json, sys
-from collections import defaultdict
-from mcap.reader import make_reader
-cols = defaultdict(list)
-with open(sys.argv[1], "rb") as f:
-    for _schema, channel, message in make_reader(f).iter_messages():
-        d = json.loads(message.data)
-        cols[channel.topic + "/time"].append(message.log_time)
-        for k, v in d.items():
-            cols[channel.topic + "/" + k].append(v)
-print(sum(len(v) for v in cols.values()))
-"""
+# the same baselines as the ingest benchmark (this folder is on sys.path when run as a script)
+from bench_ingest import BARE, NAIVE  # noqa: E402
 
 READ_CSV = """
 import sys
