@@ -25,7 +25,13 @@ from numpy.typing import NDArray
 from amtlog import units
 from amtlog.config import Bed, ClutchCurve
 from amtlog.recording import Recording, Stream
-from amtlog.rls import rls, t_quantile_975, whiten_random_walk, wls, wls_history
+from amtlog.rls import (
+    t_quantile_975,
+    t_quantile_975_array,
+    whiten_random_walk,
+    wls,
+    wls_history,
+)
 from amtlog.segment import STATUS_OK, Startup, find_startups
 
 METHODS = ("joint", "paper")
@@ -165,7 +171,8 @@ def paper_inertia(
     n = momentum.size
     if n < PAPER_N_INIT:
         return None, pl.DataFrame()
-    hist = rls(dspeed[:, None], momentum, np.ones(n), PAPER_N_INIT)
+    # unit weights: the recursion (9) is the cumulative batch estimate (tests/test_paper.py)
+    hist = wls_history(dspeed[:, None], momentum, PAPER_N_INIT)
     j = hist.theta[:, 0]
     prev = np.concatenate([[np.nan], j[:-1]])
     accuracy = np.abs(j - prev) / np.abs(prev)  # the paper's "estimation accuracy"
@@ -348,56 +355,80 @@ def _joint(
     walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
     s_obs = np.interp(t_obs, tf, walk)
 
-    def gls(
-        xm: NDArray[np.float64], theta: NDArray[np.float64], walk0: float
-    ) -> tuple[
-        NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64], NDArray[np.float64]
-    ]:
-        # weights depend on the estimate (acceleration, and a in the random walk): iterate
-        for _ in range(3):
-            acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
-            q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
-            wk = theta[0] ** 2 * np.maximum(s_obs - walk0, 0.0)
-            w = whiten_random_walk(np.column_stack([xm, y]), q, wk)
-            xw, yw = w[:, :-1], w[:, -1]
-            theta, cov, ssr = wls(xw, yw, np.ones(n))
-        return theta, cov, ssr, xw, yw
+    ones = np.ones(n)
+
+    def whiten(
+        theta: NDArray[np.float64], walk0: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # the weights depend on the estimate (acceleration; a scales the random walk)
+        acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
+        q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
+        wk = theta[0] ** 2 * np.maximum(s_obs - walk0, 0.0)
+        w = whiten_random_walk(np.column_stack([x, y]), q, wk)
+        return w[:, :3], w[:, 3]
 
     theta0, _, _ = wls(x, y, np.full(n, 1e-6))
-    th_u, cov_u, ssr_u, xw_u, yw_u = gls(x, theta0, 0.0)
+    # one refinement of the weights is enough for the free fit: it serves as the starting point
+    # and the reference of the likelihood-ratio test
+    xw_u, yw_u = whiten(theta0, 0.0)
+    th_u, cov_u, ssr_u = wls(xw_u, yw_u, ones)
     # With the breakaway constraint: at t0 the drive torque equals the load (the load is static
     # until then) and the speed is zero, so c = b t0 - a F(t0): two parameters, not three.
-    lam = th_u[1] / th_u[0] if th_u[0] > 0 else float(np.interp(st.t_half_engagement_s, tf, drive))
-    th_c = th_u[:2]
+    # The constrained regressors are linear in the free ones, [F - F(t0), -(t - t0)] =
+    # [F, -t_mid, 1] M, so L^-1 of them is L^-1 [F, -t_mid, 1] M: no re-whitening per t0.
     moving = tf >= st.t_start_s
-    t_zero = float("nan")
-    for _ in range(12):
-        t_zero = _crossing(tf, drive, lam, moving)
-        if not math.isfinite(t_zero):
-            break
-        xc = np.column_stack([f_mean - np.interp(t_zero, tf, big_f), -(t_obs - t_zero)])
-        th_c, cov_c, ssr_c, xw_c, yw_c = gls(xc, th_c, float(np.interp(t_zero, tf, walk)))
-        new_lam = th_c[1] / th_c[0] if th_c[0] > 0 else float("nan")
-        if not math.isfinite(new_lam):
-            break
-        done = abs(new_lam - lam) < 1e-7 * abs(lam)
-        lam = new_lam
-        if done:
-            break
+
+    def constrained(
+        xw_b: NDArray[np.float64], yw_b: NDArray[np.float64], lam: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64], float] | None:
+        for _ in range(30):
+            tz = _crossing(tf, drive, lam, moving)
+            if not math.isfinite(tz):
+                return None
+            m = np.array([[1.0, 0.0], [0.0, 1.0], [-float(np.interp(tz, tf, big_f)), tz - t_ref]])
+            xwc = xw_b @ m
+            th, cov, ssr = wls(xwc, yw_b, ones)
+            if not th[0] > 0:
+                return None
+            new_lam = float(th[1] / th[0])
+            done = abs(new_lam - lam) < 1e-7 * abs(lam)
+            lam = new_lam
+            if done:
+                break
+        return th, cov, ssr, xwc, tz
+
+    fit_c = None
+    yw_c = yw_u
+    if th_u[0] > 0:
+        lam = float(th_u[1] / th_u[0])
+        guess = th_u
+        for _ in range(2):
+            tz = _crossing(tf, drive, lam, moving)
+            if not math.isfinite(tz):
+                break
+            xw_b, yw_b = whiten(guess, float(np.interp(tz, tf, walk)))
+            got = constrained(xw_b, yw_b, lam)
+            if got is None:
+                break
+            fit_c, yw_c = got, yw_b
+            guess = got[0]
+            lam = float(guess[1] / guess[0])
+    if fit_c is not None:
+        th_c, cov_c, ssr_c, xw_c, _t_zero = fit_c
     s2_u = max(1.0, ssr_u / (n - 3))
-    constrained = bool(math.isfinite(t_zero) and th_c[0] > 0)
+    use_c = fit_c is not None
     warnings: list[str] = []
-    if constrained:
+    if use_c:
         # likelihood-ratio test of the constraint: a breakaway torque above the running load
         # (static friction) shows up here, and then the three-parameter fit is used
         lr = (ssr_c - ssr_u) / s2_u
         if lr > BREAKAWAY_LR_LIMIT:
-            constrained = False
+            use_c = False
             warnings.append(
                 f"start-up {st.index}: the breakaway does not fit a load that is static until "
                 f"the drive torque reaches it (LR {lr:.0f}); load and inertia from the slip alone"
             )
-    if constrained:
+    if use_c:
         theta, cov, ssr, xw, yw, p = th_c, cov_c, ssr_c, xw_c, yw_c, 2
     else:
         theta, cov, ssr, xw, yw, p = th_u, cov_u, ssr_u, xw_u, yw_u, 3
@@ -420,7 +451,7 @@ def _joint(
     x_break = float(np.interp(t_break, tf, xf))
     hist = _joint_history(xw, yw, r)
     return JointResult(
-        constrained=constrained,
+        constrained=use_c,
         warnings=tuple(warnings),
         load_torque_nm=load,
         load_torque_ci95_nm=(load - tq * sd_l, load + tq * sd_l),
@@ -446,7 +477,7 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
     dof = np.arange(1, n + 1) - float(p)
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = np.maximum(1.0, h.ssr / dof)
-        tq = np.array([t_quantile_975(d) if d > 0 else np.nan for d in dof])
+        tq = np.where(dof > 0, t_quantile_975_array(np.maximum(dof, 1.0)), np.nan)
         sd_j = np.sqrt(h.cov[:, 0, 0] * s2) / a**2
         var_l = (
             (b / a**2) ** 2 * h.cov[:, 0, 0]
@@ -462,7 +493,7 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
         {
             "observation": np.arange(1, n + 1),
             "t_s": r.t_sample_s,
-            "source": r.source.astype(str),
+            "source": pl.Series("source", r.source.tolist(), dtype=pl.Utf8),
             "speed_rad_s": r.speed_rad_s,
             "window_s": r.window_s,
             "inertia_rls_kgm2": j,

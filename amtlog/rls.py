@@ -85,6 +85,26 @@ def t_quantile_975(dof: float) -> float:
     )
 
 
+def t_quantile_975_array(dof: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`t_quantile_975` for an array of degrees of freedom (each >= 1)."""
+    return np.array([t_quantile_975(float(d)) for d in dof]) if dof.size < 8 else _tq_vec(dof)
+
+
+def _tq_vec(dof: NDArray[np.float64]) -> NDArray[np.float64]:
+    z = 1.959963984540054
+    v = np.asarray(dof, dtype=np.float64)
+    z3, z5, z7 = z**3, z**5, z**7
+    out = (
+        z
+        + (z3 + z) / (4 * v)
+        + (5 * z5 + 16 * z3 + 3 * z) / (96 * v**2)
+        + (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v**3)
+    )
+    small = v < 3
+    out[small] = np.where(np.round(v[small]) <= 1, 12.706, 4.303)
+    return np.asarray(out, dtype=np.float64)
+
+
 def wls_history(x: NDArray[np.float64], y: NDArray[np.float64], n_init: int) -> RlsHistory:
     """The same history as :func:`rls` with unit variances, from cumulative normal equations.
 
@@ -116,17 +136,28 @@ def whiten_random_walk(
     Cholesky whitening of Sigma, in O(n) instead of O(n^3).  ``z`` is (n,) or (n, m).
     """
     n = q.size
-    zz = z.reshape(n, -1)
-    out = np.empty_like(zz, dtype=np.float64)
-    incr = np.diff(walk, prepend=0.0)
+    zz = np.asarray(z, dtype=np.float64).reshape(n, -1)
+    incr = np.diff(walk, prepend=0.0).tolist()
+    ql = q.tolist()
+    gains = [0.0] * n
+    scale = [0.0] * n
     p_post = 0.0
-    m = np.zeros(zz.shape[1])
+    # plain floats: a Python loop over numpy scalars would be ten times slower
     for k in range(n):
         p_prior = p_post + incr[k]
-        v = p_prior + q[k]
-        gain = p_prior / v
-        innov = zz[k] - m
-        out[k] = innov / math.sqrt(v)
-        m = m + gain * innov
-        p_post = p_prior * (1.0 - gain)
-    return out.reshape(z.shape)
+        v = p_prior + ql[k]
+        g = p_prior / v
+        gains[k] = g
+        scale[k] = 1.0 / math.sqrt(v)
+        p_post = p_prior * (1.0 - g)
+    out = np.empty_like(zz)
+    for j in range(zz.shape[1]):
+        col = zz[:, j].tolist()
+        o = [0.0] * n
+        m = 0.0
+        for k in range(n):
+            innov = col[k] - m
+            o[k] = innov * scale[k]
+            m += gains[k] * innov
+        out[:, j] = o
+    return out.reshape(np.shape(z))

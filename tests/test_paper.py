@@ -124,3 +124,10 @@ def test_vectorised_history_equals_rls(n: int, seed: int) -> None:
     b = wls_history(x, y, 6)
     assert_allclose(b.theta[5:], a.theta[5:], rtol=1e-7, atol=1e-9)
     assert_allclose(b.ssr[5:], a.ssr[5:], rtol=1e-6, atol=1e-8)
+
+
+def test_t_quantile_array_matches_scalar() -> None:
+    from amtlog.rls import t_quantile_975_array
+
+    dof = np.array([1.0, 2.0, 3.0, 5.0, 10.0, 30.0, 200.0, 1000.0, 4.0, 7.0])
+    assert_allclose(t_quantile_975_array(dof), [t_quantile_975(d) for d in dof], rtol=1e-12)
