@@ -252,3 +252,27 @@ def test_traces_written_for_figures(samples: Path, tmp_path: Path) -> None:
     # from before gear-in to after lock-up: the output starts at rest and ends turning
     assert one["output_speed_rpm"][0] == 0.0 and one["output_speed_rpm"][-1] > 90
     assert {"motor_speed_rpm", "input_speed_rpm", "clutch_position_mm", "gear"} <= set(tr.columns)
+
+
+def test_single_bad_file_one_error_line(
+    tmp_path: Path, samples: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    code, err = _main(["estimate", str(empty), "--bed", str(samples / "bed.toml")], capsys)
+    assert code == ExitCode.BAD_INPUT
+    lines = err.strip().splitlines()
+    assert lines == [f"amtlog: error: {empty}: empty CSV (no header row)"]
+
+
+def test_missing_channel_named(
+    tmp_path: Path, samples: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    src = (samples / "new_clutch.csv").read_text().splitlines()
+    cols = src[0].split(",")
+    keep = [i for i, c in enumerate(cols) if c != "gear"]
+    p = tmp_path / "nogear.csv"
+    p.write_text("\n".join(",".join(r.split(",")[i] for i in keep) for r in src) + "\n")
+    code, err = _main(["estimate", str(p), "--bed", str(samples / "bed.toml")], capsys)
+    assert code == ExitCode.MISSING_CHANNEL
+    assert "gear" in err and str(p) in err and "Traceback" not in err

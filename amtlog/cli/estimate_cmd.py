@@ -75,7 +75,8 @@ def estimate(
     with progress_bar("estimating", len(inputs)) as step:
         results, failures = estimate_files(inputs, bed, method, jobs or os.cpu_count() or 1, step)
     for path, err in failures:
-        warn(f"{err.message}" if isinstance(err, AmtlogError) else f"{path}: {err}")
+        msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"
+        click.echo(f"amtlog: error: {msg}", err=True)
     for r in results:
         for w in r.warnings:
             warn(w)
@@ -87,7 +88,7 @@ def estimate(
         write_outputs(out_dir, results, doc, inputs)
     if as_json:
         echo_json(doc)
-    else:
+    elif results or not failures:
         from rich.console import Console
 
         from amtlog.tables import startups_table
