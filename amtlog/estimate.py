@@ -630,6 +630,16 @@ def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
     return f.select(cols)
 
 
+WINDOW_BEFORE_S = 1.0  # context kept before gear-in (speeds at rest, clutch open)
+
+
+def _estimate_in_window(rec: Recording, st: Startup, bed: Bed, method: str) -> StartupEstimate:
+    # the start-up's own stretch of the recording: the cost of a start-up must not grow with
+    # the length of the recording
+    win = rec.window(st.t_start_s - WINDOW_BEFORE_S, st.t_end_s + 0.05)
+    return replace(estimate_startup(win, st, bed, method), trace=startup_trace(win, st))
+
+
 def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> RecordingEstimate:
     """Every start-up of ``rec``: segmentation, then the chosen estimator (and the paper's)."""
     if method not in METHODS:
@@ -642,7 +652,5 @@ def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> Recor
         warnings.append(
             f"{rec.path}: no complete start-up (statuses: {', '.join(s.status for s in starts)})"
         )
-    ests = tuple(
-        replace(estimate_startup(rec, s, bed, method), trace=startup_trace(rec, s)) for s in starts
-    )
+    ests = tuple(_estimate_in_window(rec, s, bed, method) for s in starts)
     return RecordingEstimate(rec.path, method, ests, tuple(warnings))

@@ -8,7 +8,7 @@ grid holds those values, it does not move them in time.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import polars as pl
@@ -30,6 +30,12 @@ class Stream:
         keep[0] = True
         keep[1:] = self.v[1:] != self.v[:-1]
         return Stream(self.t[keep], self.v[keep])
+
+    def between(self, t0: float, t1: float) -> Stream:
+        """The samples with t0 <= t <= t1 (views, no copy)."""
+        i0 = int(np.searchsorted(self.t, t0, side="left"))
+        i1 = int(np.searchsorted(self.t, t1, side="right"))
+        return Stream(self.t[i0:i1], self.v[i0:i1])
 
     @property
     def period_s(self) -> float:
@@ -70,3 +76,18 @@ class Recording:
 
     def has(self, name: str) -> bool:
         return name in self.streams
+
+    def window(self, t0: float, t1: float) -> Recording:
+        """The part of the recording in [t0, t1]: frame rows and native samples (views).
+
+        Per start-up work on a long recording costs then the start-up's length, not the
+        recording's.
+        """
+        t = self.frame["time"].to_numpy()
+        i0 = int(np.searchsorted(t, t0, side="left"))
+        i1 = int(np.searchsorted(t, t1, side="right"))
+        return replace(
+            self,
+            frame=self.frame.slice(i0, max(i1 - i0, 0)),
+            streams={k: s.between(t0, t1) for k, s in self.streams.items()},
+        )
