@@ -120,7 +120,9 @@ def _one(
             (f"gear {g} engaged at {t_start:.2f} s but the output shaft never turned",),
         )
     h = a + int(moving[0])
-    lock = lockup_index(n_in[:b], n_m[:b], h)
+    # only this start-up's rows: the cost must not grow with the recording
+    rel = lockup_index(n_in[h:b], n_m[h:b], 0)
+    lock = None if rel is None else h + rel
     if lock is None:
         status = STATUS_INCOMPLETE if b == n else STATUS_ABORTED
         what = "the recording ends" if b == n else "the start-up ended"
