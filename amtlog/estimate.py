@@ -232,6 +232,11 @@ class Readings:
     latency_s: NDArray[np.float64]  # spread of the edge instant (uniform width)
     source: NDArray[np.str_]
 
+    @property
+    def t_mid_s(self) -> NDArray[np.float64]:
+        """Middle of each reading's tooth period: the instant its mean speed stands for."""
+        return self.t_edge_s - 0.5 * self.window_s
+
 
 def tone_wheel_readings(
     stream: Stream, teeth: int, scale: float, t_lo: float, t_hi: float, source: str
@@ -264,7 +269,7 @@ def _concat(parts: list[Readings]) -> Readings:
         return np.concatenate([getattr(p, name) for p in parts])
 
     r = Readings(*(cat(n) for n in Readings.__dataclass_fields__))
-    order = np.argsort(r.t_edge_s - 0.5 * r.window_s, kind="stable")
+    order = np.argsort(r.t_mid_s, kind="stable")
     return Readings(*(getattr(r, n)[order] for n in Readings.__dataclass_fields__))
 
 
@@ -343,14 +348,14 @@ def _joint(
     gs = np.interp(w0, tf, big_g)
     f_mean = (ge - gs) / r.window_s
     t_ref = st.t_half_engagement_s
-    t_mid = r.t_edge_s - 0.5 * r.window_s - t_ref
-    # speed = a*F - b*t + c, a = 1/J, b = T_load/J
-    x = np.column_stack([f_mean, -t_mid, np.ones(n)])
+    t_obs = r.t_mid_s
+    # speed = a*F - b*t + c, a = 1/J, b = T_load/J (t from t_ref, for conditioning)
+    x = np.column_stack([f_mean, -(t_obs - t_ref), np.ones(n)])
     y = r.speed_rad_s
-    t_obs = r.t_edge_s - 0.5 * r.window_s
+    drive_obs = np.interp(t_obs, tf, drive)
     # noise of the integrated clutch torque: position noise integrates into a random walk
     sigma_x = position_noise_mm(xs, st.t_half_engagement_s - 1.0, st.t_lockup_s)
-    slope = eta * ratio * clutch.slope_nm_per_mm(xf) * (clutch.torque_nm(xf) > 0)
+    slope = eta * ratio * clutch.slope_nm_per_mm(xf) * (drive > 0)
     walk_rate = (slope * sigma_x) ** 2 * xs.period_s  # (N*m*s)^2 per s
     walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
     s_obs = np.interp(t_obs, tf, walk)
@@ -361,7 +366,7 @@ def _joint(
         theta: NDArray[np.float64], walk0: float
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         # the weights depend on the estimate (acceleration; a scales the random walk)
-        acc = theta[0] * np.interp(t_obs, tf, drive) - theta[1]
+        acc = theta[0] * drive_obs - theta[1]
         q = (acc * r.latency_s) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
         wk = theta[0] ** 2 * np.maximum(s_obs - walk0, 0.0)
         w = whiten_random_walk(np.column_stack([x, y]), q, wk)
@@ -380,7 +385,7 @@ def _joint(
 
     def constrained(
         xw_b: NDArray[np.float64], yw_b: NDArray[np.float64], lam: float
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64], float] | None:
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64]] | None:
         for _ in range(30):
             tz = _crossing(tf, drive, lam, moving)
             if not math.isfinite(tz):
@@ -395,7 +400,7 @@ def _joint(
             lam = new_lam
             if done:
                 break
-        return th, cov, ssr, xwc, tz
+        return th, cov, ssr, xwc
 
     fit_c = None
     yw_c = yw_u
@@ -414,7 +419,7 @@ def _joint(
             guess = got[0]
             lam = float(guess[1] / guess[0])
     if fit_c is not None:
-        th_c, cov_c, ssr_c, xw_c, _t_zero = fit_c
+        th_c, cov_c, ssr_c, xw_c = fit_c
     s2_u = max(1.0, ssr_u / (n - 3))
     use_c = fit_c is not None
     warnings: list[str] = []
@@ -515,7 +520,7 @@ def max_belt_accel(rec: Recording, st: Startup, bed: Bed, ratio: float) -> float
     r = output_speed_readings(rec, bed, ratio, st.t_start_s, end)
     if r.speed_rad_s.size < 3:
         return None
-    tm = r.t_edge_s - 0.5 * r.window_s
+    tm = r.t_mid_s
     o = np.argsort(tm)
     g = np.arange(float(tm[o][0]), float(tm[o][-1]), 0.01)
     if g.size < 21:
