@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from amtlog import units
 from amtlog.config import Bed, ClutchCurve
-from amtlog.recording import Recording, Stream
+from amtlog.recording import Recording, Stream, column
 from amtlog.rls import (
     t_quantile_975,
     t_quantile_975_array,
@@ -51,7 +51,7 @@ class PaperResult:
     load_torque_nm: float
     inertia_kgm2: float | None
     observations: int
-    history: pl.DataFrame  # one row per momentum observation (Figs. 6-8 / 10-12)
+    history: pl.DataFrame | None  # one row per momentum observation (Figs. 6-8 / 10-12)
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ class JointResult:
     t_breakaway_s: float
     clutch_position_breakaway_mm: float
     observations: int
-    history: pl.DataFrame
+    history: pl.DataFrame | None  # None unless asked for (detail=True)
     constrained: bool = True
     warnings: tuple[str, ...] = ()
 
@@ -165,12 +165,18 @@ def paper_observations(
 
 
 def paper_inertia(
-    momentum: NDArray[np.float64], dspeed: NDArray[np.float64]
-) -> tuple[float | None, pl.DataFrame]:
-    """Eqs. (5)-(9): RLS of M = H J with unit weights, started from the first four."""
+    momentum: NDArray[np.float64], dspeed: NDArray[np.float64], detail: bool = True
+) -> tuple[float | None, pl.DataFrame | None]:
+    """Eqs. (5)-(9): RLS of M = H J with unit weights, started from the first four.
+
+    The history (estimate after each observation) only with ``detail``; the final estimate is
+    the batch least squares of all observations, which the recursion ends at.
+    """
     n = momentum.size
     if n < PAPER_N_INIT:
-        return None, pl.DataFrame()
+        return None, None
+    if not detail:
+        return float(np.dot(dspeed, momentum) / np.dot(dspeed, dspeed)), None
     # unit weights: the recursion (9) is the cumulative batch estimate (tests/test_paper.py)
     hist = wls_history(dspeed[:, None], momentum, PAPER_N_INIT)
     j = hist.theta[:, 0]
@@ -195,12 +201,13 @@ def paper_estimate(
     eta: float,
     ratio: float,
     load_nm: float | None = None,
+    detail: bool = True,
 ) -> PaperResult:
     """The paper's recipe for one start-up; ``load_nm`` replaces eq. (2) in (3) when given
     (the accuracy benchmark uses it to separate the two sources of the recipe's bias)."""
     f = rec.frame
     t = f[units.TIME].to_numpy()
-    n_out = f[units.OUTPUT_SPEED].fill_null(0.0).to_numpy()
+    n_out = column(f, units.OUTPUT_SPEED)
     x = f[units.CLUTCH_POSITION].to_numpy()
     assert st.t_half_engagement_s is not None
     h = int(np.searchsorted(t, st.t_half_engagement_s - 1e-9))
@@ -212,8 +219,8 @@ def paper_estimate(
     idx = np.concatenate([[h], upd]).astype(np.int64)
     m_load = load if load_nm is None else load_nm
     m, hh = paper_observations(t, tc, n_out, idx, m_load, eta, ratio, rec.dt_s)
-    j, hist = paper_inertia(m, hh)
-    if hist.height:
+    j, hist = paper_inertia(m, hh, detail)
+    if hist is not None:
         hist = hist.with_columns(pl.Series("t_s", t[idx[1:]]))
     return PaperResult(load, j, int(m.size), hist)
 
@@ -236,6 +243,11 @@ class Readings:
     def t_mid_s(self) -> NDArray[np.float64]:
         """Middle of each reading's tooth period: the instant its mean speed stands for."""
         return self.t_edge_s - 0.5 * self.window_s
+
+    def upto(self, t_hi: float) -> Readings:
+        """The readings sampled at or before ``t_hi`` (time order kept)."""
+        keep = self.t_sample_s <= t_hi
+        return Readings(*(getattr(self, n)[keep] for n in Readings.__dataclass_fields__))
 
 
 def tone_wheel_readings(
@@ -325,12 +337,18 @@ def _crossing(
 
 
 def _joint(
-    rec: Recording, st: Startup, bed: Bed, clutch: ClutchCurve, eta: float, ratio: float
+    rec: Recording,
+    st: Startup,
+    readings: Readings,
+    clutch: ClutchCurve,
+    eta: float,
+    ratio: float,
+    detail: bool = True,
 ) -> JointResult | str:
-    """The joint fit, or a status string saying why there is none."""
+    """The joint fit, or a status string saying why there is none.  ``readings`` are the
+    start-up's (from gear-in on); those up to shortly before lock-up are used."""
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
-    t_hi = st.t_lockup_s - LOCK_MARGIN_S
-    r = output_speed_readings(rec, bed, ratio, st.t_start_s, t_hi)
+    r = readings.upto(st.t_lockup_s - LOCK_MARGIN_S)
     n = r.speed_rad_s.size
     if n < MIN_OBSERVATIONS:
         return STATUS_TOO_FEW
@@ -454,7 +472,7 @@ def _joint(
     if not math.isfinite(t_break):
         t_break = float(tf[0])
     x_break = float(np.interp(t_break, tf, xf))
-    hist = _joint_history(xw, yw, r)
+    hist = _joint_history(xw, yw, r) if detail else None
     return JointResult(
         constrained=use_c,
         warnings=tuple(warnings),
@@ -512,12 +530,16 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
     )
 
 
-def max_belt_accel(rec: Recording, st: Startup, bed: Bed, ratio: float) -> float | None:
-    """Peak belt acceleration (m/s^2) over the start-up, from the speed readings (0.2 s slope)."""
-    if bed.conveyor is None or st.t_half_engagement_s is None:
+def readings_end_s(st: Startup) -> float:
+    """The readings a start-up's estimates use end here: 2 s after lock-up (or at its end)."""
+    return st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
+
+
+def max_belt_accel(r: Readings, bed: Bed) -> float | None:
+    """Peak belt acceleration (m/s^2) over the start-up, from its speed readings (0.2 s
+    slope); ``r`` from gear-in to :func:`readings_end_s`."""
+    if bed.conveyor is None:
         return None
-    end = st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
-    r = output_speed_readings(rec, bed, ratio, st.t_start_s, end)
     if r.speed_rad_s.size < 3:
         return None
     tm = r.t_mid_s
@@ -534,8 +556,9 @@ def max_belt_accel(rec: Recording, st: Startup, bed: Bed, ratio: float) -> float
 
 
 def estimate_startup(
-    rec: Recording, st: Startup, bed: Bed, method: str = "joint"
+    rec: Recording, st: Startup, bed: Bed, method: str = "joint", detail: bool = True
 ) -> StartupEstimate:
+    """One start-up's estimates; its recursive history as well with ``detail``."""
     clutch = bed.clutch
     base: dict[str, Any] = {
         "index": st.index,
@@ -555,7 +578,7 @@ def estimate_startup(
         return StartupEstimate(status=st.status, warnings=tuple(warnings), **base)
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
     ratio, eta = bed.ratios[st.gear], bed.efficiency[st.gear]
-    paper = paper_estimate(rec, st, clutch, eta, ratio)
+    paper = paper_estimate(rec, st, clutch, eta, ratio, detail=detail)
     x_half = float(
         np.interp(
             st.t_half_engagement_s,
@@ -563,6 +586,7 @@ def estimate_startup(
             rec.streams[units.CLUTCH_POSITION].v,
         )
     )
+    readings = output_speed_readings(rec, bed, ratio, st.t_start_s, readings_end_s(st))
     common: dict[str, Any] = {
         **base,
         "clutch_position_half_mm": x_half,
@@ -571,13 +595,13 @@ def estimate_startup(
         "inertia_paper_rls_kgm2": paper.inertia_kgm2,
         "observations_paper": paper.observations,
         "start_time_s": st.t_lockup_s - st.t_start_s,
-        "max_belt_accel_m_s2": max_belt_accel(rec, st, bed, ratio),
+        "max_belt_accel_m_s2": max_belt_accel(readings, bed),
     }
     if paper.inertia_kgm2 is None:
         warnings.append(f"start-up {st.index}: fewer than {PAPER_N_INIT} output-speed updates")
     paper_hist = (
         paper.history.with_columns(pl.lit("paper").alias("method"))
-        if paper.history.height
+        if paper.history is not None
         else None
     )
     if method == "paper":
@@ -591,14 +615,16 @@ def estimate_startup(
             history=paper_hist,
             **common,
         )
-    joint = _joint(rec, st, bed, clutch, eta, ratio)
+    joint = _joint(rec, st, readings, clutch, eta, ratio, detail)
     if isinstance(joint, str):
         warnings.append(f"start-up {st.index}: joint estimate not possible ({joint})")
         return StartupEstimate(status=joint, warnings=tuple(warnings), history=paper_hist, **common)
     warnings.extend(joint.warnings)
-    hist = joint.history.with_columns(pl.lit("joint").alias("method"))
-    if paper_hist is not None:
-        hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
+    hist = paper_hist
+    if joint.history is not None:
+        hist = joint.history.with_columns(pl.lit("joint").alias("method"))
+        if paper_hist is not None:
+            hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
     return StartupEstimate(
         status=STATUS_OK,
         t_breakaway_s=joint.t_breakaway_s,
@@ -638,15 +664,25 @@ def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
 WINDOW_BEFORE_S = 1.0  # context kept before gear-in (speeds at rest, clutch open)
 
 
-def _estimate_in_window(rec: Recording, st: Startup, bed: Bed, method: str) -> StartupEstimate:
+def _estimate_in_window(
+    rec: Recording, st: Startup, bed: Bed, method: str, detail: bool
+) -> StartupEstimate:
     # the start-up's own stretch of the recording: the cost of a start-up must not grow with
     # the length of the recording
     win = rec.window(st.t_start_s - WINDOW_BEFORE_S, st.t_end_s + 0.05)
-    return replace(estimate_startup(win, st, bed, method), trace=startup_trace(win, st))
+    est = estimate_startup(win, st, bed, method, detail)
+    return replace(est, trace=startup_trace(win, st)) if detail else est
 
 
-def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> RecordingEstimate:
-    """Every start-up of ``rec``: segmentation, then the chosen estimator (and the paper's)."""
+def estimate_recording(
+    rec: Recording, bed: Bed, method: str = "joint", detail: bool = True
+) -> RecordingEstimate:
+    """Every start-up of ``rec``: segmentation, then the chosen estimator (and the paper's).
+
+    ``detail`` adds what only the result files carry: each start-up's recursive history
+    (observations.parquet) and its signal trace (traces.parquet).  The estimates themselves
+    are the same without it.
+    """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     starts = find_startups(rec, bed)
@@ -657,5 +693,5 @@ def estimate_recording(rec: Recording, bed: Bed, method: str = "joint") -> Recor
         warnings.append(
             f"{rec.path}: no complete start-up (statuses: {', '.join(s.status for s in starts)})"
         )
-    ests = tuple(_estimate_in_window(rec, s, bed, method) for s in starts)
+    ests = tuple(_estimate_in_window(rec, s, bed, method, detail) for s in starts)
     return RecordingEstimate(rec.path, method, ests, tuple(warnings))

@@ -36,15 +36,17 @@ def expand_inputs(inputs: list[str]) -> list[str]:
     return out
 
 
-def estimate_file(path: str, bed: Bed, method: str) -> RecordingEstimate:
+def estimate_file(path: str, bed: Bed, method: str, detail: bool = True) -> RecordingEstimate:
     from amtlog.ingest import load_recording
 
-    return estimate_recording(load_recording(path, bed), bed, method)
+    return estimate_recording(load_recording(path, bed), bed, method, detail)
 
 
-def _estimate_one(path: str, bed: Bed, method: str) -> RecordingEstimate | AmtlogError:
+def _estimate_one(
+    path: str, bed: Bed, method: str, detail: bool
+) -> RecordingEstimate | AmtlogError:
     try:
-        return estimate_file(path, bed, method)
+        return estimate_file(path, bed, method, detail)
     except AmtlogError as exc:
         return exc
 
@@ -55,6 +57,7 @@ def estimate_files(
     method: str,
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
+    detail: bool = True,
 ) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
     """Estimate every file, ``jobs`` at a time in worker processes; results keep the input
     order.  A bad file is reported and skipped, the others still run.  ``progress(path)`` is
@@ -63,7 +66,7 @@ def estimate_files(
     outcome: dict[str, RecordingEstimate | AmtlogError] = {}
     if jobs <= 1 or len(paths) <= 1:
         for path in paths:
-            outcome[path] = _estimate_one(path, bed, method)
+            outcome[path] = _estimate_one(path, bed, method, detail)
             if progress is not None:
                 progress(path)
     else:
@@ -74,7 +77,7 @@ def estimate_files(
         # threaded process can deadlock on a lock some thread held at fork time
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(jobs, len(paths)), mp_context=ctx) as pool:
-            futures = {pool.submit(_estimate_one, p, bed, method): p for p in paths}
+            futures = {pool.submit(_estimate_one, p, bed, method, detail): p for p in paths}
             for fut in as_completed(futures):
                 outcome[futures[fut]] = fut.result()
                 if progress is not None:

@@ -15,6 +15,15 @@ import polars as pl
 from numpy.typing import NDArray
 
 
+def column(frame: pl.DataFrame, name: str, fill: float = 0.0) -> NDArray[np.float64]:
+    """A frame column as float64 numpy, nulls as ``fill`` (Series.fill_null would run a whole
+    query, about a millisecond, even when there is no null)."""
+    s = frame[name]
+    if s.null_count():
+        s = s.fill_null(fill)
+    return np.asarray(s.to_numpy(), dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class Stream:
     """One channel's native samples: times (s from the recording's start) and values."""

@@ -7,7 +7,6 @@ exactly the batch weighted least squares of all observations seen so far (tests 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,30 +133,36 @@ def whiten_random_walk(
     That is white noise of variance ``q`` plus a random walk whose variance has reached
     ``walk[k]`` at observation k.  The Kalman filter's normalised innovations are exactly the
     Cholesky whitening of Sigma, in O(n) instead of O(n^3).  ``z`` is (n,) or (n, m).
+
+    The variance recursion (Riccati) is a scalar loop over plain floats; the filtered mean,
+    m_{k+1} = (1 - g_k) m_k + g_k z_k, is a first-order linear recurrence, solved for all
+    columns at once by a prefix scan of its affine maps: log2(n) vector steps, no Python loop.
     """
     n = q.size
     zz = np.asarray(z, dtype=np.float64).reshape(n, -1)
     incr = np.diff(walk, prepend=0.0).tolist()
     ql = q.tolist()
-    gains = [0.0] * n
-    scale = [0.0] * n
+    prior = [0.0] * n
     p_post = 0.0
     # plain floats: a Python loop over numpy scalars would be ten times slower
     for k in range(n):
-        p_prior = p_post + incr[k]
-        v = p_prior + ql[k]
-        g = p_prior / v
-        gains[k] = g
-        scale[k] = 1.0 / math.sqrt(v)
-        p_post = p_prior * (1.0 - g)
-    out = np.empty_like(zz)
-    for j in range(zz.shape[1]):
-        col = zz[:, j].tolist()
-        o = [0.0] * n
-        m = 0.0
-        for k in range(n):
-            innov = col[k] - m
-            o[k] = innov * scale[k]
-            m += gains[k] * innov
-        out[:, j] = o
+        p = p_post + incr[k]
+        prior[k] = p
+        qk = ql[k]
+        p_post = p * qk / (p + qk)
+    p_prior = np.asarray(prior)
+    v = p_prior + q
+    gain = p_prior / v
+    # composing x -> a1 x + b1 after x -> a0 x + b0 gives (a1 a0, a1 b0 + b1); |a| <= 1, so
+    # the products only shrink (Hillis-Steele scan)
+    a = 1.0 - gain
+    b = gain[:, None] * zz
+    step = 1
+    while step < n:
+        b[step:] += a[step:, None] * b[:-step]
+        a[step:] *= a[:-step]
+        step *= 2
+    out = zz.copy()
+    out[1:] -= b[:-1]  # b[k] is now the mean predicted for observation k + 1
+    out /= np.sqrt(v)[:, None]
     return out.reshape(np.shape(z))

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from amtlog import units
 from amtlog.config import Bed
-from amtlog.recording import Recording
+from amtlog.recording import Recording, column
 
 # lock-up: input speed within this much of motor speed (the larger of the two), held for
 # LOCK_HOLD samples
@@ -66,10 +66,10 @@ def find_startups(rec: Recording, bed: Bed) -> list[Startup]:
     """Every start-up of ``rec`` in time order, each with a status (never silently dropped)."""
     f = rec.frame
     t = f[units.TIME].to_numpy()
-    gear = f[units.GEAR].fill_null(0).to_numpy().astype(np.int64)
-    n_out = f[units.OUTPUT_SPEED].fill_null(0.0).to_numpy()
-    n_in = f[units.INPUT_SPEED].fill_null(0.0).to_numpy()
-    n_m = f[units.MOTOR_SPEED].fill_null(0.0).to_numpy()
+    gear = column(f, units.GEAR).astype(np.int64)
+    n_out = column(f, units.OUTPUT_SPEED)
+    n_in = column(f, units.INPUT_SPEED)
+    n_m = column(f, units.MOTOR_SPEED)
     out: list[Startup] = []
     # a gear change without passing neutral splits runs too
     edges = np.concatenate([[True], gear[1:] != gear[:-1]])

@@ -67,10 +67,15 @@ def test_paper_inertia_recovers_noiseless() -> None:
     j, hist = paper_inertia(m, h)
     assert j is not None
     assert_allclose(j, 167.53)
-    assert hist.height == 18
+    assert hist is not None and hist.height == 18
     # RLS is started from the batch of the first four: nothing before observation 4
     assert np.isnan(hist["inertia_rls_kgm2"][2])
     assert_allclose(hist["inertia_rls_kgm2"][3], 167.53)
+    # without the history, the same final estimate (the recursion ends at the batch one)
+    j2, none = paper_inertia(m * (1 + 0.01 * np.sin(h * 40)), h, detail=False)
+    j3, _ = paper_inertia(m * (1 + 0.01 * np.sin(h * 40)), h)
+    assert none is None and j2 is not None and j3 is not None
+    assert_allclose(j2, j3, rtol=1e-12)
 
 
 @settings(max_examples=40, deadline=None)

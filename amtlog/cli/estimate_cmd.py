@@ -73,7 +73,10 @@ def estimate(
         bed = bed.with_clutch(config.load_clutch(clutch_path))
     inputs = [str(p) for p in recordings]
     with progress_bar("estimating", len(inputs)) as step:
-        results, failures = estimate_files(inputs, bed, method, jobs or os.cpu_count() or 1, step)
+        # the recursive histories and traces only go to the --out files
+        results, failures = estimate_files(
+            inputs, bed, method, jobs or os.cpu_count() or 1, step, detail=out_dir is not None
+        )
     for path, err in failures:
         msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"
         click.echo(f"amtlog: error: {msg}", err=True)
