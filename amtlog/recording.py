@@ -55,6 +55,23 @@ class Stream:
 
 
 @dataclass(frozen=True)
+class StreamBlock:
+    """A consecutive piece of a recording's native streams, for reading a recording in
+    bounded memory (:func:`amtlog.ingest.iter_blocks`).
+
+    ``streams`` hold the samples with ``t_from_s <= t < t_to_s`` (``final``: up to the end),
+    with the names, units and time origin of :func:`amtlog.ingest.load_recording`; the blocks
+    of a recording concatenated are its streams, sample for sample.
+    """
+
+    streams: dict[str, Stream]
+    t_from_s: float
+    t_to_s: float
+    final: bool
+    warnings: tuple[str, ...] = ()  # about input read since the previous block
+
+
+@dataclass(frozen=True)
 class ChannelInfo:
     """Where a channel came from and what it looked like, for ``amtlog info``."""
 
