@@ -35,8 +35,16 @@ def grid(t_end_s: float, dt_s: float) -> NDArray[np.float64]:
     """The analysis grid ``k * dt_s`` (s), from 0 up to and including ``t_end_s``."""
     if not dt_s > 0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
-    n = int(np.floor(max(t_end_s, 0.0) / dt_s + TIME_TOLERANCE_S / dt_s)) + 1
-    return np.arange(n, dtype=np.float64) * dt_s
+    return np.arange(_grid_size(t_end_s, dt_s), dtype=np.float64) * dt_s
+
+
+def _grid_size(t_end_s: float, dt_s: float) -> int:
+    return int(np.floor(max(t_end_s, 0.0) / dt_s + TIME_TOLERANCE_S / dt_s)) + 1
+
+
+def first_index(t_s: float, dt_s: float) -> int:
+    """Index of the first grid point at or after ``t_s`` (within the time tolerance)."""
+    return int(np.ceil(t_s / dt_s - TIME_TOLERANCE_S / dt_s))
 
 
 def hold(stream: Stream, t: NDArray[np.float64], before: float) -> NDArray[np.float64]:
@@ -56,8 +64,17 @@ def interpolate(stream: Stream, t: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(np.interp(t, stream.t, stream.v), dtype=np.float64)
 
 
-def align(streams: Mapping[str, Stream], dt_s: float) -> pl.DataFrame:
+def align(
+    streams: Mapping[str, Stream],
+    dt_s: float,
+    t_from_s: float | None = None,
+    t_to_s: float | None = None,
+) -> pl.DataFrame:
     """Align native streams onto one grid of step ``dt_s`` (s).
+
+    ``t_from_s`` / ``t_to_s`` restrict the grid to the points ``k * dt_s`` in
+    ``[t_from_s, t_to_s)`` (a block of a longer recording: the values are those the whole
+    recording's grid has there, provided ``streams`` reach one sample beyond both ends).
 
     Parameters
     ----------
@@ -81,7 +98,16 @@ def align(streams: Mapping[str, Stream], dt_s: float) -> pl.DataFrame:
     [1, 1, 2]
     """
     ends = [float(s.t[-1]) for s in streams.values() if s.t.size]
-    t = grid(max(ends) if ends else 0.0, dt_s)
+    if t_from_s is None and t_to_s is None:
+        t = grid(max(ends) if ends else 0.0, dt_s)
+    else:
+        # the points k * dt_s of the whole grid (the same floats: k is exact in float64)
+        lo = 0 if t_from_s is None else max(0, first_index(t_from_s, dt_s))
+        if t_to_s is None:
+            hi = _grid_size(max(ends) if ends else 0.0, dt_s)
+        else:
+            hi = first_index(t_to_s, dt_s)
+        t = np.arange(lo, max(hi, lo), dtype=np.float64) * dt_s
     cols: dict[str, pl.Series] = {units.TIME: pl.Series(units.TIME, t, dtype=pl.Float64)}
     on_grid: dict[int, bool] = {}  # channels of a CSV share one time array: check it once
     for ch in units.CHANNELS:

@@ -33,6 +33,7 @@ from amtlog.rls import (
     wls_history,
 )
 from amtlog.segment import STATUS_OK, Startup, find_startups
+from amtlog.windows import StartupWindow, window_of
 
 METHODS = ("joint", "paper")
 PAPER_N_INIT = 4  # the paper starts its RLS from the first four observations
@@ -530,14 +531,9 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
     )
 
 
-def readings_end_s(st: Startup) -> float:
-    """The readings a start-up's estimates use end here: 2 s after lock-up (or at its end)."""
-    return st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
-
-
 def max_belt_accel(r: Readings, bed: Bed) -> float | None:
     """Peak belt acceleration (m/s^2) over the start-up, from its speed readings (0.2 s
-    slope); ``r`` from gear-in to :func:`readings_end_s`."""
+    slope); ``r`` from gear-in to the start-up's end."""
     if bed.conveyor is None:
         return None
     if r.speed_rad_s.size < 3:
@@ -586,7 +582,7 @@ def estimate_startup(
             rec.streams[units.CLUTCH_POSITION].v,
         )
     )
-    readings = output_speed_readings(rec, bed, ratio, st.t_start_s, readings_end_s(st))
+    readings = output_speed_readings(rec, bed, ratio, st.t_start_s, st.t_end_s)
     common: dict[str, Any] = {
         **base,
         "clutch_position_half_mm": x_half,
@@ -653,7 +649,7 @@ TRACE_COLUMNS = {
 def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
     """The aligned signals around a start-up (the data of the paper's Figs. 5 and 9): from
     0.5 s before gear-in to 2 s after lock-up (or to the end of the start-up)."""
-    t_hi = st.t_end_s if st.t_lockup_s is None else min(st.t_end_s, st.t_lockup_s + 2.0)
+    t_hi = st.t_end_s
     f = rec.frame.filter((pl.col(units.TIME) >= st.t_start_s - 0.5) & (pl.col(units.TIME) <= t_hi))
     cols = [pl.col(units.TIME).alias("t_s")] + [
         pl.col(k).alias(v) for k, v in TRACE_COLUMNS.items() if k in f.columns
@@ -661,37 +657,46 @@ def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
     return f.select(cols)
 
 
-WINDOW_BEFORE_S = 1.0  # context kept before gear-in (speeds at rest, clutch open)
-
-
-def _estimate_in_window(
-    rec: Recording, st: Startup, bed: Bed, method: str, detail: bool
+def estimate_window(
+    w: StartupWindow, bed: Bed, method: str = "joint", detail: bool = True
 ) -> StartupEstimate:
-    # the start-up's own stretch of the recording: the cost of a start-up must not grow with
-    # the length of the recording
-    win = rec.window(st.t_start_s - WINDOW_BEFORE_S, st.t_end_s + 0.05)
-    est = estimate_startup(win, st, bed, method, detail)
-    return replace(est, trace=startup_trace(win, st)) if detail else est
+    """One start-up from its own window of the recording (:mod:`amtlog.windows`)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    est = estimate_startup(w.recording, w.startup, bed, method, detail)
+    return replace(est, trace=startup_trace(w.recording, w.startup)) if detail else est
+
+
+def recording_estimate(
+    path: str,
+    method: str,
+    starts: list[Startup],
+    ests: list[StartupEstimate],
+    warnings: list[str],
+) -> RecordingEstimate:
+    """The recording's result, with a warning when it has no (complete) start-up."""
+    out = list(warnings)
+    if not starts:
+        out.append(f"{path}: no start-up found (no gear was ever engaged)")
+    elif all(s.status != STATUS_OK for s in starts):
+        out.append(
+            f"{path}: no complete start-up (statuses: {', '.join(s.status for s in starts)})"
+        )
+    return RecordingEstimate(path, method, tuple(ests), tuple(out))
 
 
 def estimate_recording(
     rec: Recording, bed: Bed, method: str = "joint", detail: bool = True
 ) -> RecordingEstimate:
-    """Every start-up of ``rec``: segmentation, then the chosen estimator (and the paper's).
+    """Every start-up of ``rec`` (in memory): segmentation, then the chosen estimator (and the
+    paper's), each start-up in its own window.
 
     ``detail`` adds what only the result files carry: each start-up's recursive history
     (observations.parquet) and its signal trace (traces.parquet).  The estimates themselves
     are the same without it.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     starts = find_startups(rec, bed)
-    warnings = list(rec.warnings)
-    if not starts:
-        warnings.append(f"{rec.path}: no start-up found (no gear was ever engaged)")
-    elif all(s.status != STATUS_OK for s in starts):
-        warnings.append(
-            f"{rec.path}: no complete start-up (statuses: {', '.join(s.status for s in starts)})"
-        )
-    ests = tuple(_estimate_in_window(rec, s, bed, method, detail) for s in starts)
-    return RecordingEstimate(rec.path, method, ests, tuple(warnings))
+    ests = [
+        estimate_window(StartupWindow(s, window_of(rec, s)), bed, method, detail) for s in starts
+    ]
+    return recording_estimate(rec.path, method, starts, ests, list(rec.warnings))

@@ -23,6 +23,8 @@ from amtlog.recording import Recording, column
 LOCK_TOL_RPM = 3.0
 LOCK_TOL_REL = 0.003
 LOCK_HOLD = 5
+# a start-up is over this long after lock-up (the conveyor may stay in gear for hours)
+POST_LOCKUP_S = 2.0
 
 STATUS_OK = "ok"
 STATUS_ABORTED = "aborted"  # clutch opened / gear left before lock-up
@@ -36,11 +38,15 @@ class Startup:
     index: int
     gear: int
     t_start_s: float  # gear engaged
-    t_end_s: float  # gear back to neutral, or the end of the recording
+    # gear back to neutral, POST_LOCKUP_S after lock-up, or the end of the recording: the first
+    t_end_s: float
     t_half_engagement_s: float | None  # first output-speed signal (the paper's event)
     t_lockup_s: float | None
     status: str
     warnings: tuple[str, ...] = ()
+    # the gear run was still engaged at the last row: a later part of the recording may
+    # complete it (reading in blocks)
+    run_open: bool = False
 
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -95,6 +101,7 @@ def _one(
     g = int(gear[a])
     t_start = float(t[a])
     t_end = float(t[b - 1])
+    is_open = b == n
     warnings: list[str] = []
     if n_out[a] > 0:
         return Startup(
@@ -106,6 +113,7 @@ def _one(
             None,
             STATUS_NOT_FROM_REST,
             (f"output shaft already turning at {t_start:.2f} s when gear {g} was engaged",),
+            is_open,
         )
     moving = np.nonzero(n_out[a:b] > 0)[0]
     if moving.size == 0:
@@ -118,6 +126,7 @@ def _one(
             None,
             STATUS_NO_BREAKAWAY,
             (f"gear {g} engaged at {t_start:.2f} s but the output shaft never turned",),
+            is_open,
         )
     h = a + int(moving[0])
     # only this start-up's rows: the cost must not grow with the recording
@@ -127,5 +136,7 @@ def _one(
         status = STATUS_INCOMPLETE if b == n else STATUS_ABORTED
         what = "the recording ends" if b == n else "the start-up ended"
         warnings.append(f"start-up at {t_start:.2f} s: {what} before lock-up")
-        return Startup(k, g, t_start, t_end, float(t[h]), None, status, tuple(warnings))
-    return Startup(k, g, t_start, t_end, float(t[h]), float(t[lock]), STATUS_OK, tuple(warnings))
+        return Startup(k, g, t_start, t_end, float(t[h]), None, status, tuple(warnings), is_open)
+    t_lock = float(t[lock])
+    t_end = min(t_end, t_lock + POST_LOCKUP_S)
+    return Startup(k, g, t_start, t_end, float(t[h]), t_lock, STATUS_OK, tuple(warnings), is_open)
