@@ -9,6 +9,7 @@ grid holds those values, it does not move them in time.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 import polars as pl
@@ -30,6 +31,9 @@ class Stream:
 
     t: NDArray[np.float64]
     v: NDArray[np.float64]
+    # the sampling period of the stream this one was cut from (a window's own few samples
+    # would give a noisier median, and recomputing it per start-up costs)
+    period_hint_s: float | None = field(default=None, compare=False, repr=False)
 
     def updates(self) -> Stream:
         """The samples at which the value changed (the first sample always counts)."""
@@ -44,11 +48,14 @@ class Stream:
         """The samples with t0 <= t <= t1 (views, no copy)."""
         i0 = int(np.searchsorted(self.t, t0, side="left"))
         i1 = int(np.searchsorted(self.t, t1, side="right"))
-        return Stream(self.t[i0:i1], self.v[i0:i1])
+        return Stream(self.t[i0:i1], self.v[i0:i1], self.period_s)
 
-    @property
+    @cached_property
     def period_s(self) -> float:
-        """Median sampling period (s); nan for fewer than two samples."""
+        """Median sampling period (s); nan for fewer than two samples.  A window's is the
+        period of the stream it was cut from."""
+        if self.period_hint_s is not None:
+            return self.period_hint_s
         if self.t.size < 2:
             return float("nan")
         return float(np.median(np.diff(self.t)))
