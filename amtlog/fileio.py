@@ -1,11 +1,13 @@
-"""Atomic output: write to a temporary file beside the target, then rename over it."""
+"""Output: atomic writes (a temporary file beside the target, then one rename) and JSON text."""
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def atomic_write(path: str | Path, writer: Callable[[Path], object]) -> None:
@@ -45,3 +47,41 @@ def refuse_overwrite_inputs(outputs: list[Path], inputs: list[str]) -> Path | No
         if o.resolve() in ins:
             return o
     return None
+
+
+def json_text(doc: Any) -> str:
+    """``doc`` as indented JSON, but in a list the flat objects (start-ups, checks, ...) one per
+    line: as readable, greppable line by line, and written by the C encoder (a 2 h recording's
+    560 start-ups: 0.3 s with ``indent=2`` throughout, a tenth of that so).  NaN is refused."""
+    return _json(doc, "") + "\n"
+
+
+def _json(o: Any, pad: str) -> str:
+    inner = pad + "  "
+    if isinstance(o, dict) and o:
+        items = (f"{inner}{_dumps(str(k))}: {_json(v, inner)}" for k, v in o.items())
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(o, list) and o and any(isinstance(x, (dict, list)) for x in o):
+        lines = (inner + (_dumps(x) if _flat(x) else _json(x, inner)) for x in o)
+        return "[\n" + ",\n".join(lines) + "\n" + pad + "]"
+    return _dumps(o)
+
+
+def _flat(o: Any) -> bool:
+    """An object whose values hold no further objects: one line."""
+    return isinstance(o, dict) and not any(
+        isinstance(v, dict) or (isinstance(v, list) and any(isinstance(x, dict) for x in v))
+        for v in o.values()
+    )
+
+
+def _dumps(o: Any) -> str:
+    return json.dumps(o, allow_nan=False, separators=(", ", ": "), default=_json_default)
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

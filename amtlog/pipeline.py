@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import glob
-import json
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, replace
@@ -20,7 +19,7 @@ from amtlog.estimate import (
     estimate_window,
     recording_estimate,
 )
-from amtlog.fileio import atomic_write, atomic_write_text, refuse_overwrite_inputs
+from amtlog.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
 from amtlog.recording import StreamBlock
 from amtlog.segment import Startup
 
@@ -239,4 +238,4 @@ def write_outputs(
     atomic_write(targets["observations.parquet"], lambda p: obs.write_parquet(p))
     tr = traces_frame(results)
     atomic_write(targets["traces.parquet"], lambda p: tr.write_parquet(p))
-    atomic_write_text(targets["estimate.json"], json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    atomic_write_text(targets["estimate.json"], json_text(doc))

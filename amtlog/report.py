@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from amtlog import __version__
 from amtlog.errors import AmtlogError, BadInput, ExitCode, InputNotFound
+from amtlog.fileio import json_text
 
 if TYPE_CHECKING:
     from amtlog.plots import Figures
@@ -891,7 +892,7 @@ def report_document(rep: Report) -> dict[str, Any]:
 
 
 def render_json(rep: Report) -> str:
-    return json.dumps(report_document(rep), indent=2, allow_nan=False) + "\n"
+    return json_text(report_document(rep))
 
 
 CSV_COLUMNS = (

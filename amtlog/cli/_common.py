@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -12,15 +11,9 @@ import click
 
 
 def echo_json(doc: Any) -> None:
-    click.echo(json.dumps(doc, indent=2, allow_nan=False, default=_json_default))
+    from amtlog.fileio import json_text
 
-
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    click.echo(json_text(doc), nl=False)
 
 
 def warn(message: str) -> None:
