@@ -7,7 +7,9 @@ prints: everything a user should know about the input goes to ``Recording.warnin
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +19,17 @@ from numpy.typing import NDArray
 from amtlog import align, units
 from amtlog.config import Bed
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
-from amtlog.mcap_read import MAGIC, FieldRequest, FieldSamples, read_fields
-from amtlog.recording import ChannelInfo, Recording, Stream
+from amtlog.mcap_read import (
+    MAGIC,
+    FieldRequest,
+    FieldSamples,
+    McapScan,
+    PieceReader,
+    count_samples,
+    read_fields,
+    scan,
+)
+from amtlog.recording import ChannelInfo, Recording, Stream, StreamBlock
 
 # channels published only when they change: long intervals between samples are not gaps
 EVENT_CHANNELS: tuple[str, ...] = (units.GEAR,)
@@ -124,13 +135,18 @@ def _missing(p: Path, name: str, where: str) -> MissingChannel:
 # --- MCAP ------------------------------------------------------------------------------------
 
 
-def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]]:
+def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
     wanted: dict[str, FieldRequest] = {}
     for ch in units.CHANNELS:
         cm = bed.channels.get(ch.name)
         topic = cm.topic if cm is not None else None
         fld = cm.field if cm is not None and cm.field else ch.name
         wanted[ch.name] = FieldRequest(fld, topic)
+    return wanted
+
+
+def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]]:
+    wanted = _mcap_requests(bed)
     data = read_fields(p, list(wanted.values()))
     warnings = list(data.warnings)
     counts = dict(data.summary.message_counts) if data.summary else {}
@@ -279,3 +295,467 @@ def _forward(t: NDArray[np.float64]) -> NDArray[np.bool_]:
     if t.size > 1:
         keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
     return keep
+
+
+# --- reading in blocks -----------------------------------------------------------------------
+
+
+def iter_blocks(
+    path: str | Path, bed: Bed | None = None, block_s: float = 600.0
+) -> Iterator[StreamBlock]:
+    """Read a recording in consecutive time blocks, in memory that does not grow with its length.
+
+    The blocks concatenated channel by channel are exactly ``load_recording(path, bed).streams``
+    (same channels, samples, time origin); their warnings together are its warnings.
+
+    Parameters
+    ----------
+    path, bed
+        As :func:`load_recording`.
+    block_s
+        Length of a block (s of recording).  Block edges are at multiples of ``block_s``; a
+        stretch without any sample is one block.
+
+    Yields
+    ------
+    StreamBlock
+        Every channel of the recording in every block (possibly without samples).
+
+    Raises
+    ------
+    InputNotFound, BadInput, MissingChannel
+        As :func:`load_recording`.  Raised when called, before any block, except what only
+        the whole file shows (a CSV whose rows are all bad, a required CSV column holding no
+        number): raised before the first block, since no block can be complete before then.
+    """
+    if not (block_s > 0 and math.isfinite(block_s)):
+        raise ValueError(f"block_s must be a positive number of seconds, not {block_s!r}")
+    bed = Bed() if bed is None else bed
+    p = Path(path)
+    if not p.exists():
+        raise InputNotFound(f"{p}: no such file")
+    if p.is_dir():
+        raise BadInput(f"{p}: is a directory, not a recording")
+    try:
+        if _format_of(p) == "mcap":
+            return _guard(p, _McapBlocks(p, bed, block_s).blocks())
+        return _guard(p, _csv_blocks(p, bed, block_s, _CsvPlan.of(p, bed)))
+    except OSError as exc:
+        raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
+
+
+def _guard(p: Path, blocks: Iterator[StreamBlock]) -> Iterator[StreamBlock]:
+    try:
+        yield from blocks
+    except OSError as exc:
+        raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
+
+
+def _grid_above(t: float, block_s: float) -> float:
+    """The first multiple of block_s above t (strictly)."""
+    k = math.floor(t / block_s) + 1
+    while k * block_s <= t:
+        k += 1
+    while k > 1 and (k - 1) * block_s > t:
+        k -= 1
+    return k * block_s
+
+
+class _Order:
+    """Counts, as read_fields does over the file's order, samples whose log_time is earlier
+    than one before them, while the pieces arrive in another order."""
+
+    def __init__(self, never: set[int]) -> None:
+        self.next = 0
+        self.max: int | None = None
+        self.back = 0
+        self.never = never  # piece numbers that hold no sample of this field
+        self.pending: dict[int, tuple[int | None, NDArray[np.int64], int]] = {}
+
+    def add(self, number: int, lt: NDArray[np.int64]) -> None:
+        if lt.size:
+            pm = np.maximum.accumulate(lt)
+            rec = np.ones(lt.size, dtype=bool)
+            rec[1:] = lt[1:] >= pm[:-1]
+            self.pending[number] = (int(pm[-1]), lt[rec], int(np.count_nonzero(~rec)))
+        else:
+            self.pending[number] = (None, lt, 0)
+        while True:
+            if self.next in self.pending:
+                mx, records, inner = self.pending.pop(self.next)
+                self.back += inner
+                if self.max is not None:
+                    self.back += int(np.searchsorted(records, self.max, side="left"))
+                if mx is not None:
+                    self.max = mx if self.max is None else max(self.max, mx)
+            elif self.next not in self.never:
+                break
+            self.next += 1
+
+
+@dataclass
+class _Buffered:
+    """Samples read and not yet handed out: log_time (ns), value, piece number."""
+
+    lt: list[NDArray[np.int64]] = field(default_factory=list)
+    v: list[NDArray[np.float64]] = field(default_factory=list)
+    piece: list[NDArray[np.int64]] = field(default_factory=list)
+
+    def first(self) -> int | None:
+        m = [int(a.min()) for a in self.lt if a.size]
+        return min(m) if m else None
+
+    def sorted(self) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+        """In load_recording's order: by log_time, ties in the file's order."""
+        if not self.lt:
+            e = np.empty(0, dtype=np.int64)
+            return e, np.empty(0, dtype=np.float64), e
+        lt, v, pc = np.concatenate(self.lt), np.concatenate(self.v), np.concatenate(self.piece)
+        if len(self.lt) > 1 or lt.size > 1:
+            order = np.lexsort((pc, lt))  # stable: within a piece, the message order
+            lt, v, pc = lt[order], v[order], pc[order]
+        self.lt, self.v, self.piece = [lt], [v], [pc]
+        return lt, v, pc
+
+
+class _McapBlocks:
+    """An MCAP file in blocks: a scan (no values) decides channels, then the pieces are read
+    in the order of their earliest log_time, and a block is handed out once no unread piece
+    can hold a sample in it."""
+
+    def __init__(self, p: Path, bed: Bed, block_s: float) -> None:
+        self.p, self.bed, self.block_s = p, bed, block_s
+        self.wanted = _mcap_requests(bed)
+        self.scan: McapScan = scan(p, list(self.wanted.values()))
+        self.warnings = list(self.scan.warnings)
+        self.chosen = self._choose()  # channel name -> (topic, path)
+        self.factor = {n: _unit_of(n, bed, p)[1] for n in self.chosen}
+
+    def _choose(self) -> dict[str, tuple[str, str]]:
+        sc, p = self.scan, self.p
+        topics = sorted({c.topic for c in sc.channels.values()})
+        cands: dict[str, list[tuple[str, str]]] = {}
+        for ch in units.CHANNELS:
+            req = self.wanted[ch.name]
+            cands[ch.name] = sorted(
+                k for k in sc.present if k[1] == req.path and req.topic in (None, k[0])
+            )
+        several = {k for c in cands.values() if len(c) > 1 for k in c}
+        counts = count_samples(p, [FieldRequest(pa, t) for t, pa in sorted(several)])
+        chosen: dict[str, tuple[str, str]] = {}
+        for ch in units.CHANNELS:
+            req = self.wanted[ch.name]
+            c = cands[ch.name]
+            if not c:
+                if ch.required:
+                    if req.topic is not None and req.topic not in topics:
+                        where = f"topic {req.topic} is not in the file; topics: {', '.join(topics)}"
+                    else:
+                        on = f"topic {req.topic}" if req.topic else "any topic"
+                        where = f"no numeric field {req.path!r} on {on}"
+                    raise _missing(p, ch.name, where)
+                continue
+            if len(c) > 1:
+                c = sorted(c, key=lambda k: (-counts.get(k, 0), k[0]))
+                best = c[0]
+                others = ", ".join(f"{t} ({counts.get((t, pa), 0)})" for t, pa in c[1:])
+                self.warnings.append(
+                    f"{p}: channel {ch.name}: field {req.path!r} is on several topics; used"
+                    f" {best[0]} ({counts.get(best, 0)} samples), ignored {others}"
+                    f" (choose with [channels.{ch.name}] topic = ...)"
+                )
+            chosen[ch.name] = c[0]
+        return chosen
+
+    def blocks(self) -> Iterator[StreamBlock]:
+        sc, block_s = self.scan, self.block_s
+        chosen_topics = {t for t, _ in self.chosen.values()}
+        chosen_cids = {c for c, ch in sc.channels.items() if ch.topic in chosen_topics}
+        to_read = [pc for pc in sc.pieces if pc.first_ns]
+        keyed = []
+        for pc in to_read:
+            firsts = [t for c, t in pc.first_ns.items() if c in chosen_cids]
+            keyed.append((min(firsts) if firsts else None, pc))
+        # pieces without a chosen channel are read last (for their count of bad JSON only)
+        keyed.sort(key=lambda kp: (kp[0] is None, kp[0] or 0, kp[1].number))
+        unread = {pc.number for pc in sc.pieces} - {pc.number for pc in to_read}
+        by_key: dict[tuple[str, str], list[str]] = {}
+        for name, k in self.chosen.items():
+            by_key.setdefault(k, []).append(name)
+        orders = {k: _Order(unread) for k in by_key}
+        buf = {name: _Buffered() for name in self.chosen}
+        reader = PieceReader(self.p, list(self.wanted.values()), sc)
+        self.t0: int | None = None
+        self.t_from = 0.0
+        self.first_out = True
+        read_since: list[int] = []
+
+        def absorb() -> None:
+            new: dict[tuple[str, str], list[tuple[NDArray[np.int64], NDArray[np.int64]]]] = {}
+            for (cid, path), parts in reader.sync().items():
+                key = (sc.channels[cid].topic, path)
+                if key not in by_key:
+                    continue
+                for lt, v, pcs in parts:
+                    new.setdefault(key, []).append((lt, pcs))
+                    for name in by_key[key]:
+                        b = buf[name]
+                        b.lt.append(lt)
+                        b.v.append(v)
+                        b.piece.append(pcs)
+            for key, order in orders.items():
+                got = new.get(key, [])
+                lts = np.concatenate([a for a, _ in got]) if got else np.empty(0, np.int64)
+                pcs = np.concatenate([b for _, b in got]) if got else np.empty(0, np.int64)
+                for number in read_since:
+                    order.add(number, lts[pcs == number])
+            read_since.clear()
+
+        try:
+            for i, (_key, piece) in enumerate(keyed):
+                reader.read(piece)
+                read_since.append(piece.number)
+                bound = keyed[i + 1][0] if i + 1 < len(keyed) else None
+                if bound is None:  # nothing unread can hold a sample: the rest is one go
+                    continue
+                if self.t0 is None or self._secs(bound) >= self.t_from + block_s:
+                    absorb()
+                    if self.t0 is None:
+                        firsts = [f for b in buf.values() if (f := b.first()) is not None]
+                        if firsts and min(firsts) <= bound:
+                            self.t0 = min(firsts)
+                    if self.t0 is not None:
+                        yield from self._emit(buf, bound, [])
+            absorb()
+            if self.t0 is None:
+                self.t0 = min((f for b in buf.values() if (f := b.first()) is not None), default=0)
+            final = list(reader.unreadable_warnings)
+            for name, key in self.chosen.items():
+                if orders[key].back:
+                    final.append(
+                        f"{self.p}: channel {name}: {orders[key].back} messages on {key[0]} were"
+                        " out of log_time order; sorted them by log_time"
+                    )
+            yield from self._emit(buf, None, final)
+        finally:
+            reader.close()
+
+    def _secs(self, ns: int) -> float:
+        assert self.t0 is not None
+        return float(np.array([ns - self.t0], dtype=np.int64).astype(np.float64)[0] / 1e9)
+
+    def _emit(
+        self, buf: dict[str, _Buffered], bound: int | None, final_warnings: list[str]
+    ) -> Iterator[StreamBlock]:
+        """Hand out the blocks that no unread piece can add to (all of them: ``bound`` None)."""
+        t0 = self.t0 if self.t0 is not None else 0
+        bound_s = math.inf if bound is None else self._secs(bound)
+        data = {}
+        for name, b in buf.items():
+            lt, v, pc = b.sorted()
+            data[name] = ((lt - t0).astype(np.float64) / 1e9, lt, v, pc)
+        while True:
+            nxt = [d[0][0] for d in data.values() if d[0].size]
+            if not nxt:
+                if bound is not None:
+                    return
+                t_to = _grid_above(self.t_from, self.block_s)
+            else:
+                t_to = _grid_above(max(min(nxt), self.t_from), self.block_s)
+            if t_to > bound_s:
+                return
+            streams, rest = {}, False
+            for name, (t, lt, v, pc) in data.items():
+                i = int(np.searchsorted(t, t_to, side="left"))
+                f = self.factor[name]
+                streams[name] = Stream(t[:i], v[:i] * f if f != 1.0 else v[:i])
+                data[name] = (t[i:], lt[i:], v[i:], pc[i:])
+                rest = rest or i < t.size
+            last = bound is None and not rest
+            warnings: list[str] = []
+            if self.first_out:
+                warnings, self.warnings, self.first_out = self.warnings, [], False
+            if last:
+                warnings = warnings + final_warnings
+            yield StreamBlock(
+                streams={n: streams[n] for n in units.CHANNEL_BY_NAME if n in streams},
+                t_from_s=self.t_from,
+                t_to_s=t_to,
+                final=last,
+                warnings=tuple(warnings),
+            )
+            self.t_from = t_to
+            for name, b in buf.items():
+                _t, lt, v, pc = data[name]
+                b.lt, b.v, b.piece = [lt], [v], [pc]
+            if last:
+                return
+
+
+_CSV_BATCH_ROWS = 250_000
+
+
+@dataclass(frozen=True)
+class _CsvPlan:
+    """What the header (and, for optional columns, a streaming pass) says before any row."""
+
+    columns: dict[str, str]  # canonical -> column, in canonical order
+    use: list[str]
+    warnings: tuple[str, ...]
+
+    @staticmethod
+    def of(p: Path, bed: Bed) -> _CsvPlan:
+        header = _header(p)
+        if units.TIME not in header:
+            raise MissingChannel(f"{p}: no {units.TIME!r} column (columns: {', '.join(header)})")
+        columns: dict[str, str] = {}
+        for ch in units.CHANNELS:
+            cm = bed.channels.get(ch.name)
+            col = cm.column if cm is not None and cm.column else ch.name
+            if col in header:
+                columns[ch.name] = col
+            elif ch.required:
+                raise _missing(p, ch.name, f"no column {col!r}; columns: {', '.join(header)}")
+        use = list(dict.fromkeys([units.TIME, *columns.values()]))
+        # an optional column holding no number is no channel at all: only the whole file says
+        optional = [n for n in columns if not units.CHANNEL_BY_NAME[n].required]
+        warnings: list[str] = []
+        if optional:
+            try:
+                any_number = (
+                    _scan_csv(p, use)
+                    .select([pl.col(columns[n]).is_not_null().any().alias(n) for n in optional])
+                    .collect(engine="streaming")
+                )
+            except (pl.exceptions.PolarsError, OSError) as exc:
+                first = str(exc).splitlines()[0]
+                raise BadInput(f"{p}: not a readable CSV file ({first})") from None
+            for n in optional:
+                if not any_number[n][0]:
+                    col = columns[n]
+                    warnings.append(f"{p}: column {col!r} ({n}) holds no numbers; ignored it")
+                    del columns[n]
+        return _CsvPlan(columns, use, tuple(warnings))
+
+
+def _scan_csv(p: Path, use: list[str]) -> pl.LazyFrame:
+    return pl.scan_csv(
+        p,
+        schema_overrides={c: pl.Float64 for c in use},
+        ignore_errors=True,
+        truncate_ragged_lines=True,
+    ).select(use)
+
+
+def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[StreamBlock]:
+    names = list(plan.columns)
+    factors = {n: _unit_of(n, bed, p)[1] for n in names}
+    lf = _scan_csv(p, plan.use).select(
+        [pl.col(units.TIME)] + [pl.col(c).alias(n) for n, c in plan.columns.items()]
+    )
+    rows = 0
+    any_number: dict[str, bool] = {c: False for c in [units.TIME, *names]}
+    bad, first_bad = 0, 0
+    back, back_note = 0, ""
+    run_max = -math.inf
+    t0: float | None = None
+    buf_t: list[NDArray[np.float64]] = []
+    buf_v: dict[str, list[NDArray[np.float64]]] = {n: [] for n in names}
+    t_from = 0.0
+    pending = list(plan.warnings)
+
+    def emit(last_t: float, final: bool, final_warnings: list[str]) -> Iterator[StreamBlock]:
+        nonlocal t_from, buf_t, pending
+        t = np.concatenate(buf_t) if buf_t else np.empty(0)
+        vs = {n: np.concatenate(buf_v[n]) if buf_v[n] else np.empty(0) for n in names}
+        while True:
+            start = max(float(t[0]), t_from) if t.size else t_from
+            if not t.size and not final:
+                break
+            t_to = _grid_above(start, block_s)
+            if not final and t_to > last_t:
+                break
+            i = int(np.searchsorted(t, t_to, side="left"))
+            last = final and i == t.size
+            streams = {}
+            for n in names:
+                v = vs[n][:i]
+                streams[n] = Stream(t[:i], v * factors[n] if factors[n] != 1.0 else v)
+            w, pending = pending, []
+            if last:
+                w = w + final_warnings
+            yield StreamBlock(streams, t_from, t_to, last, tuple(w))
+            t_from = t_to
+            t, vs = t[i:], {n: a[i:] for n, a in vs.items()}
+            if last:
+                break
+        buf_t = [t]
+        for n in names:
+            buf_v[n] = [vs[n]]
+
+    try:
+        for df in lf.collect_batches(chunk_size=_CSV_BATCH_ROWS):
+            if df.height == 0:
+                continue
+            arrays = {c: df[c].to_numpy().astype(np.float64, copy=False) for c in df.columns}
+            for c in arrays:
+                any_number[c] = any_number[c] or bool(df[c].null_count() < df.height)
+            good = np.ones(df.height, dtype=bool)
+            for a in arrays.values():
+                good &= np.isfinite(a)
+            lines = np.arange(rows, rows + df.height) + 2  # the header is line 1
+            rows += df.height
+            if not good.all():
+                if not bad:
+                    first_bad = int(lines[~good][0])
+                bad += int(np.count_nonzero(~good))
+                arrays = {c: a[good] for c, a in arrays.items()}
+                lines = lines[good]
+            t = arrays[units.TIME]
+            if t.size == 0:
+                continue
+            pm = np.maximum.accumulate(t)
+            before = np.maximum(np.concatenate(([run_max], pm[:-1])), run_max)
+            keep = t > before
+            if not keep.all():
+                if not back:
+                    i = int(np.nonzero(~keep)[0][0])
+                    back_note = (
+                        f"{p}: time runs backwards at line {int(lines[i])} (t = {t[i]:.6g} s after"
+                        f" {float(before[i]):.6g} s)"
+                    )
+                back += int(np.count_nonzero(~keep))
+                arrays = {c: a[keep] for c, a in arrays.items()}
+                t = arrays[units.TIME]
+            run_max = max(run_max, float(pm[-1]))
+            if t.size == 0:
+                continue
+            if t0 is None:
+                t0 = float(t[0])
+            rel = t - t0
+            buf_t.append(rel)
+            for n in names:
+                buf_v[n].append(arrays[n])
+            yield from emit(float(rel[-1]), False, [])
+    except pl.exceptions.PolarsError as exc:
+        raise BadInput(f"{p}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
+    if t0 is None:
+        if rows == 0:
+            raise BadInput(f"{p}: no data rows")
+        if not any_number[units.TIME]:
+            raise BadInput(f"{p}: no usable data rows (no row has a number in the time column)")
+        for n in names:
+            if not any_number[n]:
+                raise _missing(p, n, f"column {plan.columns[n]!r} holds no numbers")
+        raise BadInput(f"{p}: no usable data rows (every row has garbage or NaN values)")
+    final: list[str] = []
+    if bad:
+        final.append(
+            f"{p}: dropped {bad} rows with garbage, empty or NaN values, the first at line"
+            f" {first_bad}"
+        )
+    if back:
+        final.append(
+            f"{back_note}: dropped {back} rows whose time was not later than an earlier row's"
+        )
+    yield from emit(math.inf, True, final)

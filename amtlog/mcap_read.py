@@ -442,6 +442,7 @@ _NONFINITE = re.compile(rb"-?Infinity|NaN")
 
 
 _Parsed = tuple[dict[str, NDArray[np.float64]], int]
+_Part = tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]
 
 
 def _parse_batch(
@@ -502,16 +503,21 @@ class _Reader:
                 self.warnings.append(
                     f"{path}: field {r.path!r} cannot be read (it is also a parent)"
                 )
-        # per (channel id, path): list of (log_times, values)
-        self.parts: dict[tuple[int, str], list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
+        # per (channel id, path): list of (log_times, values, piece of each sample)
+        self.parts: dict[tuple[int, str], list[_Part]] = {}
         self.batch: list[bytes] = []
         self.batch_cids: list[NDArray[np.int64]] = []
         self.batch_lts: list[NDArray[np.int64]] = []
+        self.batch_pieces: list[NDArray[np.int64]] = []
+        self.piece = 0  # number of the piece (chunk / run of loose messages) being read
+        self.pieces_seen = 0  # pieces handed to add_messages, damaged ones excluded
         self.batch_size = 0
         self.batch_n = 0
         self.unreadable = 0
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-ndjson")
-        self.in_flight: tuple[Future[_Parsed], NDArray[np.int64], NDArray[np.int64]] | None = None
+        self.in_flight: (
+            tuple[Future[_Parsed], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None
+        ) = None
         self.chunks_ok = 0
         self.skipped_encodings: dict[str, str] = {}
         self.unknown_channel = 0
@@ -550,9 +556,8 @@ class _Reader:
                 except (struct.error, UnicodeDecodeError):
                     continue
 
-    def add_messages(self, raw: bytes, loc: _Located) -> None:
-        if loc.offsets.size == 0:
-            return
+    def count(self, loc: _Located) -> list[int]:
+        """Count a piece's messages per channel; the channels whose messages are read."""
         self.add_records(loc.others)
         per_channel = np.bincount(loc.channel_ids)
         keep_ids: list[int] = []
@@ -563,6 +568,13 @@ class _Reader:
                 self.unknown_channel += c
             elif self.wanted(cid):
                 keep_ids.append(cid)
+        return keep_ids
+
+    def add_messages(self, raw: bytes, loc: _Located) -> None:
+        if loc.offsets.size == 0:
+            return
+        self.pieces_seen += 1
+        keep_ids = self.count(loc)
         if not keep_ids:
             return
         sel = np.isin(loc.channel_ids, keep_ids) & (loc.lengths > _MSG_HEADER - 9 + 1)
@@ -575,6 +587,7 @@ class _Reader:
         self.batch.append(data)
         self.batch_cids.append(loc.channel_ids[sel])
         self.batch_lts.append(loc.log_times[sel])
+        self.batch_pieces.append(np.full(offs.size, self.piece, dtype=np.int64))
         self.batch_size += len(data)
         self.batch_n += int(offs.size)
         if self.batch_size >= _BATCH_BYTES:
@@ -591,17 +604,18 @@ class _Reader:
         data = b"".join(self.batch)
         cids = np.concatenate(self.batch_cids)
         lts = np.concatenate(self.batch_lts)
+        pieces = np.concatenate(self.batch_pieces)
         n = self.batch_n
-        self.batch, self.batch_cids, self.batch_lts = [], [], []
+        self.batch, self.batch_cids, self.batch_lts, self.batch_pieces = [], [], [], []
         self.batch_size = self.batch_n = 0
         future = self.pool.submit(_parse_batch, data, n, self.schema, self.paths)
         self.collect()
-        self.in_flight = (future, cids, lts)
+        self.in_flight = (future, cids, lts, pieces)
 
     def collect(self) -> None:
         if self.in_flight is None:
             return
-        future, cids, lts = self.in_flight
+        future, cids, lts, pieces = self.in_flight
         self.in_flight = None
         values, bad = future.result()
         self.unreadable += bad
@@ -611,9 +625,31 @@ class _Reader:
                 v = values[p]
                 m = on & ~np.isnan(v)
                 if m.any():
-                    self.parts.setdefault((cid, p), []).append((lts[m], v[m]))
+                    self.parts.setdefault((cid, p), []).append((lts[m], v[m], pieces[m]))
 
-    def chunk(self, body: bytes, index_offsets: list[NDArray[np.int64]], pos: int) -> None:
+    def chunk(
+        self,
+        body: bytes,
+        index_offsets: list[NDArray[np.int64]],
+        pos: int,
+        index_spans: tuple[tuple[int, int], ...] = (),
+    ) -> None:
+        opened = self.open_chunk(body, index_offsets, pos)
+        if opened is not None:
+            self.add_messages(*opened)
+
+    def loose(self, raw: bytes, first: int, end: int) -> None:
+        """A run of messages outside chunks, ``raw`` their records from file bytes
+        ``first`` to ``end`` (other records in that range are not in ``raw``)."""
+        loc = _locate(raw, None)
+        if loc is not None:
+            self.add_messages(raw, loc)
+
+    def open_chunk(
+        self, body: bytes, index_offsets: list[NDArray[np.int64]], pos: int
+    ) -> tuple[bytes, _Located] | None:
+        """Decompress, check and locate the messages of a chunk; None (and a warning) if
+        it is damaged."""
         try:
             _start, _end, usize, ucrc, clen = struct.unpack_from("<QQQII", body, 0)
             comp = bytes(body[32 : 32 + clen]).decode("utf-8")
@@ -624,17 +660,40 @@ class _Reader:
             raw = _decompress(comp, data, usize)
         except Exception as exc:  # any decoder error means the same thing: a damaged chunk
             self.damage(f"chunk at byte {pos} does not decompress ({exc}); skipped it")
-            return
+            return None
         if len(raw) != usize or (ucrc and zlib.crc32(raw) != ucrc):
             self.damage(f"chunk at byte {pos} fails its size or CRC check; skipped it")
-            return
+            return None
         offsets = np.concatenate(index_offsets) if index_offsets else None
         loc = _locate(raw, offsets)
         if loc is None:
             self.damage(f"chunk at byte {pos} has damaged records; skipped it")
-            return
+            return None
         self.chunks_ok += 1
-        self.add_messages(raw, loc)
+        return raw, loc
+
+    def skip_warnings(self) -> list[str]:
+        out = [
+            f"{self.path}: topic {topic} skipped: message encoding {enc!r} is not json"
+            for topic, enc in sorted(self.skipped_encodings.items())
+        ]
+        if self.unknown_channel:
+            out.append(
+                f"{self.path}: {self.unknown_channel} messages on undeclared channels skipped"
+            )
+        return out
+
+    def unreadable_warnings(self) -> list[str]:
+        if self.unreadable:
+            return [f"{self.path}: {self.unreadable} messages are not valid JSON; skipped"]
+        return []
+
+    def topic_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for cid, c in self.counts.items():
+            topic = self.channels[cid].topic if cid in self.channels else f"<channel {cid}>"
+            counts[topic] = counts.get(topic, 0) + c
+        return counts
 
     def damage(self, what: str) -> None:
         self.damaged = True
@@ -644,38 +703,24 @@ class _Reader:
     def result(self, summary: McapSummary | None) -> McapData:
         self.flush()
         self.collect()
-        by_topic: dict[tuple[str, str], list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
+        by_topic: dict[tuple[str, str], list[_Part]] = {}
         for (cid, p), parts in self.parts.items():
             by_topic.setdefault((self.channels[cid].topic, p), []).extend(parts)
         samples: list[FieldSamples] = []
         for (topic, p), parts in sorted(by_topic.items()):
-            lt = np.concatenate([a for a, _ in parts])
-            v = np.concatenate([b for _, b in parts])
+            lt = np.concatenate([a for a, _, _ in parts])
+            v = np.concatenate([b for _, b, _ in parts])
             back = int(np.count_nonzero(lt[1:] < np.maximum.accumulate(lt)[:-1])) if lt.size else 0
             if back:
                 order = np.argsort(lt, kind="stable")
                 lt, v = lt[order], v[order]
             samples.append(FieldSamples(topic, p, lt, v, back))
-        for topic, enc in sorted(self.skipped_encodings.items()):
-            self.warnings.append(
-                f"{self.path}: topic {topic} skipped: message encoding {enc!r} is not json"
-            )
-        if self.unknown_channel:
-            self.warnings.append(
-                f"{self.path}: {self.unknown_channel} messages on undeclared channels skipped"
-            )
-        if self.unreadable:
-            self.warnings.append(
-                f"{self.path}: {self.unreadable} messages are not valid JSON; skipped"
-            )
-        counts: dict[str, int] = {}
-        for cid, c in self.counts.items():
-            topic = self.channels[cid].topic if cid in self.channels else f"<channel {cid}>"
-            counts[topic] = counts.get(topic, 0) + c
+        self.warnings.extend(self.skip_warnings())
+        self.warnings.extend(self.unreadable_warnings())
         return McapData(
             channels=dict(self.channels),
             samples=tuple(samples),
-            message_counts=counts,
+            message_counts=self.topic_counts(),
             warnings=tuple(self.warnings),
             summary=summary,
             damaged=self.damaged,
@@ -722,27 +767,36 @@ def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
     return data
 
 
+def _add_index(index: list[NDArray[np.int64]], body: bytes) -> list[NDArray[np.int64]]:
+    """A message index record's offsets added to a chunk's; a damaged one voids them all."""
+    try:
+        (rl,) = struct.unpack_from("<I", body, 2)
+        entries = np.frombuffer(body, dtype="<u8", count=rl // 8, offset=6)
+        return [*index, entries[1::2].astype(np.int64)]
+    except (struct.error, ValueError):
+        return []
+
+
 def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:
     f.seek(len(MAGIC))
     pos = len(MAGIC)
     pending: tuple[bytes, int] | None = None
     pending_index: list[NDArray[np.int64]] = []
+    pending_spans: list[tuple[int, int]] = []  # (byte, length) of its message index records
     loose: list[bytes] = []  # messages outside chunks (an unchunked file)
     loose_size = 0
+    loose_first = loose_end = 0
 
     def finish_pending() -> None:
-        nonlocal pending, pending_index
+        nonlocal pending, pending_index, pending_spans
         if pending is not None:
-            reader.chunk(pending[0], pending_index, pending[1])
-        pending, pending_index = None, []
+            reader.chunk(pending[0], pending_index, pending[1], tuple(pending_spans))
+        pending, pending_index, pending_spans = None, [], []
 
     def finish_loose() -> None:
         nonlocal loose, loose_size
         if loose:
-            raw = b"".join(loose)
-            loc = _locate(raw, None)
-            if loc is not None:
-                reader.add_messages(raw, loc)
+            reader.loose(b"".join(loose), loose_first, loose_end)
         loose, loose_size = [], 0
 
     while True:
@@ -768,19 +822,17 @@ def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:
             )
             break
         if op == OP_MESSAGE_INDEX and pending is not None:
-            body = f.read(ln)
-            try:
-                (rl,) = struct.unpack_from("<I", body, 2)
-                entries = np.frombuffer(body, dtype="<u8", count=rl // 8, offset=6)
-                pending_index.append(entries[1::2].astype(np.int64))
-            except (struct.error, ValueError):
-                pending_index = []
+            pending_spans.append((pos, ln))
+            pending_index = _add_index(pending_index, f.read(ln))
         elif op == OP_CHUNK:
             finish_pending()
             pending = (f.read(ln), pos)
         elif op == OP_MESSAGE:
+            if not loose:
+                loose_first = pos
             loose.append(head + f.read(ln))
             loose_size += 9 + ln
+            loose_end = pos + 9 + ln
             if loose_size > _BATCH_BYTES:
                 finish_loose()
         elif op == OP_CHANNEL:
@@ -798,3 +850,244 @@ def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:
         pos += 9 + ln
     finish_pending()
     finish_loose()
+
+
+# --- reading in pieces, for bounded memory ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A chunk, or a run of messages outside chunks, that holds messages (found by :func:`scan`).
+
+    ``number`` is the order in which :func:`read_fields` hands the pieces' messages on: the
+    file's order, which decides the order of messages with equal log_time.
+    """
+
+    number: int
+    pos: int  # byte of the chunk record / of the run's first message record
+    end: int  # byte after the chunk record / after the run's last message record
+    chunk: bool
+    index_spans: tuple[tuple[int, int], ...]  # (byte, body length) of its message index records
+    first_ns: dict[int, int]  # per channel id whose messages are read: its earliest log_time
+
+
+@dataclass(frozen=True)
+class McapScan:
+    """What a pass over the file that decodes no values learns (:func:`scan`)."""
+
+    channels: dict[int, McapChannel]  # as at the end of the file
+    pieces: tuple[Piece, ...]  # undamaged, in file order
+    present: frozenset[tuple[str, str]]  # (topic, path) with at least one numeric value
+    message_counts: dict[str, int]  # by topic
+    warnings: tuple[str, ...]  # what read_fields warns about, except unreadable JSON
+    summary: McapSummary | None
+
+
+_FEW = 64  # a channel with fewer messages in a chunk has its payloads joined in Python
+
+
+class _Scanner(_Reader):
+    """Walks the file as read_fields does, but parses no JSON unless needed to prove that a
+    field holds a number: a field whose name is nowhere in a channel's payloads holds none."""
+
+    def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
+        super().__init__(path, requests)
+        self.confirmed: set[tuple[int, str]] = set()
+        self.found: list[Piece] = []
+        self._at: tuple[int, int, bool, tuple[tuple[int, int], ...]] = (0, 0, True, ())
+        self._needles = {p: json.dumps(p.split(".")[-1]).encode() for p in self.paths}
+
+    def chunk(
+        self,
+        body: bytes,
+        index_offsets: list[NDArray[np.int64]],
+        pos: int,
+        index_spans: tuple[tuple[int, int], ...] = (),
+    ) -> None:
+        self._at = (pos, pos + 9 + len(body), True, index_spans)
+        super().chunk(body, index_offsets, pos, index_spans)
+
+    def loose(self, raw: bytes, first: int, end: int) -> None:
+        self._at = (first, end, False, ())
+        super().loose(raw, first, end)
+
+    def add_messages(self, raw: bytes, loc: _Located) -> None:
+        if loc.offsets.size == 0:
+            return
+        number = self.pieces_seen
+        self.pieces_seen += 1
+        first: dict[int, int] = {}
+        todo: dict[int, list[str]] = {}
+        for cid in self.count(loc):
+            first[cid] = int(loc.log_times[loc.channel_ids == cid].min())
+            paths = [p for p in self.wanted(cid) if (cid, p) not in self.confirmed]
+            if paths:
+                todo[cid] = paths
+        if todo:
+            self._prove(raw, loc, todo)
+        pos, end, is_chunk, spans = self._at
+        self.found.append(Piece(number, pos, end, is_chunk, spans, first))
+
+    def _prove(self, raw: bytes, loc: _Located, todo: dict[int, list[str]]) -> None:
+        """Confirm the (channel, path) of ``todo`` that hold a number in this chunk."""
+        # a key may be spelled with escapes: then parse to be sure (binary headers may hold
+        # those two bytes too: a needless parse, never a wrong answer)
+        escaped = b"\\u" in raw
+        needles = {p for ps in todo.values() for p in ps}
+        present = {p for p in needles if escaped or self._needles[p] in raw}
+        todo = {c: [p for p in ps if p in present] for c, ps in todo.items()}
+        todo = {c: ps for c, ps in todo.items() if ps}
+        if not todo:
+            return
+        for cid, paths in todo.items():
+            sel = (loc.channel_ids == cid) & (loc.lengths > _MSG_HEADER - 9 + 1)
+            starts = loc.offsets[sel] + _MSG_HEADER
+            ends = loc.offsets[sel] + 9 + loc.lengths[sel]
+            n = int(starts.size)
+            if n == 0:
+                continue
+            if n < _FEW:
+                text = b"".join(
+                    raw[s:e] + b"\n" for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
+                )
+            else:
+                text = _ndjson(raw, starts, ends)
+            esc = escaped and b"\\u" in text
+            maybe = [p for p in paths if esc or self._needles[p] in text]
+            if not maybe:
+                continue
+            values, _bad = _parse_batch(text, n, self.schema, self.paths)
+            for p in maybe:
+                if not np.isnan(values[p]).all():
+                    self.confirmed.add((cid, p))
+
+
+def scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan:
+    """Walk an MCAP file without keeping any values: its pieces, channels, counts, damage.
+
+    Decompresses every chunk (to find its messages and their earliest log_time per channel)
+    but parses JSON only where a requested field's name occurs, until it has proved that the
+    field holds a number on that channel.  Memory does not grow with the file.
+
+    Raises
+    ------
+    BadInput
+        As :func:`read_fields`.
+    """
+    p = Path(path)
+    scanner = _Scanner(p, requests)
+    try:
+        with p.open("rb") as f:
+            size = _check_magic(f, p)
+            summary = _read_summary(f, size)
+            if summary is not None:
+                for ch in summary.channels.values():
+                    scanner.add_channel(ch)
+            _read_data(f, size, scanner)
+    finally:
+        scanner.pool.shutdown(wait=True, cancel_futures=True)
+    if scanner.damaged and scanner.chunks_ok == 0 and not scanner.counts:
+        raise BadInput(f"{p}: damaged before its first complete chunk ({scanner.damage_notes[0]})")
+    present = frozenset((scanner.channels[c].topic, path) for c, path in scanner.confirmed)
+    return McapScan(
+        channels=dict(scanner.channels),
+        pieces=tuple(scanner.found),
+        present=present,
+        message_counts=scanner.topic_counts(),
+        warnings=(*scanner.warnings, *scanner.skip_warnings()),
+        summary=summary if not scanner.damaged else None,
+    )
+
+
+class _Counter(_Reader):
+    """Counts the numeric values per (channel, path) and keeps none of them."""
+
+    def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
+        super().__init__(path, requests)
+        self.n: dict[tuple[int, str], int] = {}
+
+    def collect(self) -> None:
+        super().collect()
+        for key, parts in self.parts.items():
+            self.n[key] = self.n.get(key, 0) + sum(a.size for a, _, _ in parts)
+        self.parts.clear()
+
+
+def count_samples(path: str | Path, requests: Sequence[FieldRequest]) -> dict[tuple[str, str], int]:
+    """Numeric values per (topic, path) of ``requests`` in the whole file, in bounded memory
+    (a full read of the requested topics: for choosing between topics that share a field)."""
+    p = Path(path)
+    counter = _Counter(p, requests)
+    try:
+        with p.open("rb") as f:
+            size = _check_magic(f, p)
+            summary = _read_summary(f, size)
+            if summary is not None:
+                for ch in summary.channels.values():
+                    counter.add_channel(ch)
+            _read_data(f, size, counter)
+        counter.flush()
+        counter.collect()
+    finally:
+        counter.pool.shutdown(wait=True, cancel_futures=True)
+    out: dict[tuple[str, str], int] = {}
+    for (cid, path_), n in counter.n.items():
+        key = (counter.channels[cid].topic, path_)
+        out[key] = out.get(key, 0) + n
+    return out
+
+
+class PieceReader:
+    """Reads the pieces of a scanned MCAP file in any order, values as read_fields reads them.
+
+    ``read`` hands a piece to the bulk parser (which may still be working on it); ``sync``
+    waits for everything read so far and returns it, per (channel id, path):
+    (log_time ns, value, piece number) in each piece's message order.
+    """
+
+    def __init__(self, path: str | Path, requests: Sequence[FieldRequest], found: McapScan):
+        self.path = Path(path)
+        self._reader = _Reader(self.path, requests)
+        for ch in found.channels.values():
+            self._reader.add_channel(ch)
+        self._f: BinaryIO = self.path.open("rb")
+
+    def read(self, piece: Piece) -> None:
+        r, f = self._reader, self._f
+        r.piece = piece.number
+        f.seek(piece.pos)
+        if piece.chunk:
+            _op, ln = _REC.unpack(f.read(9))
+            body = f.read(ln)
+            index: list[NDArray[np.int64]] = []
+            for pos, n in piece.index_spans:
+                f.seek(pos + 9)
+                index = _add_index(index, f.read(n))
+            r.chunk(body, index, piece.pos)
+            return
+        recs: list[bytes] = []
+        pos = piece.pos
+        while pos < piece.end:
+            head = f.read(9)
+            op, ln = _REC.unpack(head)
+            if op == OP_MESSAGE:
+                recs.append(head + f.read(ln))
+            else:
+                f.seek(ln, 1)
+            pos += 9 + ln
+        r.loose(b"".join(recs), piece.pos, piece.end)
+
+    def sync(self) -> dict[tuple[int, str], list[_Part]]:
+        r = self._reader
+        r.flush()
+        r.collect()
+        parts, r.parts = r.parts, {}
+        return parts
+
+    @property
+    def unreadable_warnings(self) -> list[str]:
+        return self._reader.unreadable_warnings()
+
+    def close(self) -> None:
+        self._f.close()
+        self._reader.pool.shutdown(wait=True, cancel_futures=True)

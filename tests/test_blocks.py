@@ -1,0 +1,267 @@
+"""iter_blocks: a recording read in time blocks is exactly what load_recording reads."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.writer import CompressionType, Writer
+
+from amtlog.config import Bed, ChannelMap
+from amtlog.errors import BadInput, InputNotFound, MissingChannel
+from amtlog.ingest import iter_blocks, load_recording
+from amtlog.recording import StreamBlock
+from amtlog.simulate import SimConfig, StartupSpec, simulate
+from amtlog.simulate import write_csv as sim_csv
+from amtlog.simulate import write_mcap as sim_mcap
+
+T0 = 1_700_000_000_000_000_000
+MS = 1_000_000
+
+
+def check_exact(path: Path, bed: Bed | None = None, block_s: float = 3.0) -> list[StreamBlock]:
+    """The blocks are consecutive, each sample in its block's span, and together they are
+    load_recording's streams and warnings."""
+    rec = load_recording(path, bed)
+    blocks = list(iter_blocks(path, bed, block_s))
+    assert blocks and blocks[-1].final and not any(b.final for b in blocks[:-1])
+    assert blocks[0].t_from_s == 0.0
+    for a, b in itertools.pairwise(blocks):
+        assert b.t_from_s == a.t_to_s
+    for b in blocks:
+        assert list(b.streams) == list(rec.streams)
+        for s in b.streams.values():
+            assert s.t.size == s.v.size
+            if s.t.size:
+                assert b.t_from_s <= s.t[0] and s.t[-1] < b.t_to_s
+    for name, s in rec.streams.items():
+        t = np.concatenate([b.streams[name].t for b in blocks])
+        v = np.concatenate([b.streams[name].v for b in blocks])
+        assert np.array_equal(t, s.t), name
+        assert np.array_equal(v, s.v, equal_nan=True), name
+    got = [w for b in blocks for w in b.warnings]
+    assert sorted(got) == sorted(rec.warnings)
+    return blocks
+
+
+def write_mcap(path: Path, msgs: list[tuple[str, int, Any]], chunk_size: int = 4096) -> Path:
+    """(topic, log_time, message) written in the order given (not sorted)."""
+    with path.open("wb") as f:
+        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        w.start()
+        sid = w.register_schema("m", "jsonschema", b"{}")
+        ids: dict[str, int] = {}
+        for topic, lt, m in msgs:
+            if topic not in ids:
+                ids[topic] = w.register_channel(topic, "json", sid)
+            data = m if isinstance(m, bytes) else json.dumps(m).encode()
+            w.add_message(ids[topic], lt, data, lt)
+        w.finish()
+    return path
+
+
+def multirate(n: int = 2000, t0: int = T0) -> list[tuple[str, int, Any]]:
+    out: list[tuple[str, int, Any]] = []
+    for i in range(n):
+        lt = t0 + i * 10 * MS
+        sp = {"motor_speed": 1480.0 + i, "input_speed": float(i // 4), "output_speed": i / 10}
+        out.append(("/tcu/speeds", lt, sp))
+        out.append(("/tcu/clutch", lt + 3 * MS, {"clutch_position": 0.02 * i}))
+        if i % 500 == 0:
+            out.append(("/tcu/gear", lt + 5 * MS, {"gear": i // 500}))
+    return out
+
+
+# --- samples and simulations -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["new_clutch.mcap", "new_clutch.csv", "worn_clutch.mcap"])
+@pytest.mark.parametrize("block_s", [2.0, 5.0, 600.0])
+def test_samples_exact(samples: Path, name: str, block_s: float) -> None:
+    bed = Bed() if name.endswith(".csv") else None
+    blocks = check_exact(samples / name, bed, block_s)
+    if block_s == 2.0:
+        assert len(blocks) > 5
+
+
+@settings(
+    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    seed=st.integers(0, 1000),
+    block_s=st.floats(0.7, 9.0),
+    chunk_kib=st.sampled_from([4, 16, 256]),
+)
+def test_simulated_exact(tmp_path: Path, seed: int, block_s: float, chunk_kib: int) -> None:
+    cfg = SimConfig(startups=(StartupSpec(1, 1285.2, 1.0), StartupSpec(2, 900.0, 0.8)), seed=seed)
+    sim = simulate(cfg)
+    m = tmp_path / f"s{seed}_{chunk_kib}.mcap"
+    sim_mcap(sim, m, chunk_size=chunk_kib * 1024)
+    c = tmp_path / f"s{seed}.csv"
+    sim_csv(sim, c)
+    assert len(check_exact(m, None, block_s)) > 3
+    check_exact(c, None, block_s)
+
+
+# --- MCAP layouts and damage -----------------------------------------------------------------
+
+
+def test_truncated_mcap(tmp_path: Path) -> None:
+    full = write_mcap(tmp_path / "full.mcap", multirate(3000), chunk_size=30_000)
+    blob = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(blob[: int(len(blob) * 0.7)])
+    blocks = check_exact(cut, None, 2.0)
+    assert any("truncated" in w for w in blocks[0].warnings)
+
+
+def test_chunks_overlapping_in_time(tmp_path: Path) -> None:
+    # each topic written whole, one after the other: every chunk of the clutch topic overlaps
+    # in time chunks of the speeds topic written long before
+    msgs = sorted(multirate(3000), key=lambda m: m[0])
+    p = write_mcap(tmp_path / "o.mcap", msgs, chunk_size=8000)
+    blocks = check_exact(p, None, 2.0)
+    assert len(blocks) > 10
+
+
+def test_out_of_order_messages_across_chunks(tmp_path: Path) -> None:
+    msgs = multirate(1500)
+    random.Random(3).shuffle(msgs)
+    # a few exact ties in log_time on one topic: their order must stay the file's
+    msgs += [("/tcu/speeds", T0 + 100 * 10 * MS, {"motor_speed": -1.0})] * 3
+    p = write_mcap(tmp_path / "r.mcap", msgs, chunk_size=3000)
+    rec = load_recording(p)
+    assert any("out of log_time order" in w for w in rec.warnings)
+    check_exact(p, None, 1.5)
+
+
+def test_field_on_two_topics_and_optional_channel(tmp_path: Path) -> None:
+    msgs = multirate(1200)
+    msgs.append(("/other", T0 + 7, {"gear": 3}))
+    msgs.append(("/bed", T0 + 9_000 * MS, {"clutch_torque": 12.0}))  # only near the end
+    p = write_mcap(tmp_path / "g.mcap", msgs)
+    blocks = check_exact(p, None, 2.0)
+    assert "clutch_torque" in blocks[0].streams and blocks[0].streams["clutch_torque"].t.size == 0
+    assert any("several topics" in w for w in blocks[0].warnings)
+
+
+def test_field_named_but_never_a_number_is_no_channel(tmp_path: Path) -> None:
+    msgs = multirate(800)
+    msgs += [("/bed", T0 + i * MS, {"clutch_torque": None}) for i in range(50)]
+    p = write_mcap(tmp_path / "n.mcap", msgs)
+    blocks = check_exact(p, None, 2.0)
+    assert "clutch_torque" not in blocks[0].streams
+
+
+def test_bad_json_and_unchunked(tmp_path: Path) -> None:
+    msgs = multirate(600)
+    msgs.insert(300, ("/tcu/speeds", T0 + 2_995 * MS, b"{not json"))
+    p = write_mcap(tmp_path / "j.mcap", msgs)
+    check_exact(p, None, 1.0)
+    u = tmp_path / "u.mcap"
+    with u.open("wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start()
+        sid = w.register_schema("m", "jsonschema", b"{}")
+        ids: dict[str, int] = {}
+        for topic, lt, m in multirate(600):
+            if topic not in ids:
+                ids[topic] = w.register_channel(topic, "json", sid)
+            w.add_message(ids[topic], lt, json.dumps(m).encode(), lt)
+        w.finish()
+    check_exact(u, None, 1.0)
+
+
+def test_bed_mapping_and_units(tmp_path: Path) -> None:
+    msgs = [
+        (t, lt, {"x": m["clutch_position"] / 1000.0}) if t == "/tcu/clutch" else (t, lt, m)
+        for t, lt, m in multirate(900)
+    ]
+    bed = Bed(channels={"clutch_position": ChannelMap("clutch_position", field="x", unit="m")})
+    check_exact(write_mcap(tmp_path / "b.mcap", msgs), bed, 2.0)
+
+
+# --- CSV -------------------------------------------------------------------------------------
+
+HEADER = "time,motor_speed,input_speed,output_speed,clutch_position,gear"
+
+
+def csv_rows(n: int) -> list[str]:
+    return [f"{i * 0.01:.2f},{1000 + i},{i},{i / 2},{i * 0.1:.1f},{i // 300}" for i in range(n)]
+
+
+def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import amtlog.ingest as ingest
+
+    monkeypatch.setattr(ingest, "_CSV_BATCH_ROWS", 97)  # line numbers across many batches
+    rows = csv_rows(2000)
+    rows[450] = "4.50,abc,4,2,0.4,0"
+    rows[1203] = "12.03,NaN,9,4.5,0.9,1"
+    rows.insert(1500, "3.00,1,1,1,1,1")  # back to 3 s after 14.99 s
+    rows.insert(1700, "16.00,1,1,1,1,1")  # repeats the time of a later row? no: a jump ahead
+    p = tmp_path / "b.csv"
+    p.write_text(HEADER + "\n" + "\n".join(rows) + "\n")
+    rec = load_recording(p)
+    assert any("line 452" in w for w in rec.warnings)
+    assert any("time runs backwards at line 1502" in w for w in rec.warnings)
+    blocks = check_exact(p, None, 2.0)
+    assert len(blocks) > 5
+
+
+def test_csv_optional_column_without_numbers(tmp_path: Path) -> None:
+    p = tmp_path / "o.csv"
+    p.write_text(HEADER + ",output_torque\n" + "".join(r + ",\n" for r in csv_rows(500)))
+    blocks = check_exact(p, None, 1.0)
+    assert "output_torque" not in blocks[0].streams
+    assert any("output_torque" in w for w in blocks[0].warnings)
+
+
+# --- errors ----------------------------------------------------------------------------------
+
+
+def test_errors_before_any_block(tmp_path: Path) -> None:
+    with pytest.raises(InputNotFound):
+        iter_blocks(tmp_path / "nothere.mcap")
+    fake = tmp_path / "fake.mcap"
+    fake.write_bytes(b"hello\n" * 10)
+    with pytest.raises(BadInput, match="not an MCAP file"):
+        iter_blocks(fake)
+    no_gear = write_mcap(tmp_path / "ng.mcap", [m for m in multirate(300) if m[0] != "/tcu/gear"])
+    with pytest.raises(MissingChannel, match="required channel gear not found"):
+        iter_blocks(no_gear)
+    bed = Bed(channels={"gear": ChannelMap("gear", topic="/nope")})
+    with pytest.raises(MissingChannel, match="topic /nope is not in the file"):
+        iter_blocks(write_mcap(tmp_path / "a.mcap", multirate(300)), bed)
+    m = tmp_path / "m.csv"
+    m.write_text("time,motor_speed,input_speed,output_speed,gear\n0,1,2,3,1\n")
+    with pytest.raises(MissingChannel, match="required channel clutch_position"):
+        iter_blocks(m)
+    with pytest.raises(ValueError):
+        iter_blocks(m, None, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "error", "match"),
+    [
+        ("", BadInput, "empty CSV"),
+        (HEADER + "\n", BadInput, "no data rows"),
+        (HEADER + "\nx,y,z,w,v,u\na,b,c,d,e,f\n", BadInput, "no usable data rows"),
+        (HEADER + "\n0,1,2,3,,1\n1,1,2,3,,1\n", MissingChannel, "clutch_position"),
+    ],
+)
+def test_csv_errors_as_load_recording(
+    tmp_path: Path, text: str, error: type[Exception], match: str
+) -> None:
+    p = tmp_path / "e.csv"
+    p.write_text(text)
+    with pytest.raises(error, match=match):
+        load_recording(p)
+    with pytest.raises(error, match=match):
+        list(iter_blocks(p))
