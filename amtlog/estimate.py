@@ -405,13 +405,15 @@ def _joint(
     def constrained(
         xw_b: NDArray[np.float64], yw_b: NDArray[np.float64], lam: float
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64]] | None:
+        # the iterations need only the 3x3 normal equations: (X M)^T (X M) = M^T (X^T X) M
+        gram, cross = xw_b.T @ xw_b, xw_b.T @ yw_b
         for _ in range(30):
             tz = _crossing(tf, drive, lam, moving)
             if not math.isfinite(tz):
                 return None
             m = np.array([[1.0, 0.0], [0.0, 1.0], [-float(np.interp(tz, tf, big_f)), tz - t_ref]])
-            xwc = xw_b @ m
-            th, cov, ssr = wls(xwc, yw_b, ones)
+            cov = np.linalg.inv(m.T @ gram @ m)
+            th = cov @ (m.T @ cross)
             if not th[0] > 0:
                 return None
             new_lam = float(th[1] / th[0])
@@ -419,7 +421,9 @@ def _joint(
             lam = new_lam
             if done:
                 break
-        return th, cov, ssr, xwc
+        xwc = xw_b @ m
+        res = yw_b - xwc @ th
+        return th, cov, float(res @ res), xwc
 
     fit_c = None
     yw_c = yw_u
