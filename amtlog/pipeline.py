@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import glob
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,6 @@ from amtlog.estimate import (
     recording_estimate,
 )
 from amtlog.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
-from amtlog.recording import StreamBlock
 from amtlog.segment import Startup
 
 RECORDING_SUFFIXES = (".mcap", ".csv")
@@ -56,25 +55,16 @@ def estimate_file(
     workers' imports and the pickling cost more than they save (polars already reads on
     every core); see docs/performance.md.
     """
+    from amtlog.ingest import iter_blocks
     from amtlog.windows import startup_windows
 
     warnings: list[str] = []
     starts: list[Startup] = []
     ests: list[StartupEstimate] = []
-    for w in startup_windows(_read_blocks(path, bed, block_s), bed, path, warnings):
+    for w in startup_windows(iter_blocks(path, bed, block_s), bed, path, warnings):
         starts.append(w.startup)
         ests.append(estimate_window(w, bed, method, detail))
     return recording_estimate(path, method, starts, ests, warnings)
-
-
-def _read_blocks(path: str, bed: Bed, block_s: float) -> Iterator[StreamBlock]:
-    # TODO(block reader): whole file for now, split in memory
-    from amtlog.ingest import load_recording
-    from amtlog.windows import blocks_of
-
-    rec = load_recording(path, bed)
-    for k, b in enumerate(blocks_of(rec.streams, block_s)):
-        yield replace(b, warnings=rec.warnings) if k == 0 else b
 
 
 def _estimate_one(
