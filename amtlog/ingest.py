@@ -592,7 +592,7 @@ class _McapBlocks:
                 return
 
 
-_CSV_BATCH_ROWS = 250_000
+_CSV_BATCH_BYTES = 4 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -647,12 +647,41 @@ def _scan_csv(p: Path, use: list[str]) -> pl.LazyFrame:
     ).select(use)
 
 
+def _csv_batches(p: Path, use: list[str], select: list[pl.Expr]) -> Iterator[pl.DataFrame]:
+    """The file's rows in batches of about _CSV_BATCH_BYTES, parsed as load_recording parses
+    the whole file: each batch is the header line plus whole lines.
+
+    polars' own streaming reader (collect_batches) runs ahead of its consumer and held
+    memory growing with the file; a quoted field may hold a newline, so a file with quotes
+    falls back to it.
+    """
+    with p.open("rb") as f:
+        header = f.readline()
+        rest = b""
+        while True:
+            data = f.read(_CSV_BATCH_BYTES)
+            if b'"' in data or b'"' in header:
+                yield from _scan_csv(p, use).select(select).collect_batches(chunk_size=50_000)
+                return
+            buf = rest + data
+            cut = buf.rfind(b"\n") + 1 if data else len(buf)
+            rest = buf[cut:]
+            if cut:
+                yield pl.read_csv(
+                    header + buf[:cut],
+                    columns=use,
+                    schema_overrides={c: pl.Float64 for c in use},
+                    ignore_errors=True,
+                    truncate_ragged_lines=True,
+                ).select(select)
+            if not data:
+                return
+
+
 def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[StreamBlock]:
     names = list(plan.columns)
     factors = {n: _unit_of(n, bed, p)[1] for n in names}
-    lf = _scan_csv(p, plan.use).select(
-        [pl.col(units.TIME)] + [pl.col(c).alias(n) for n, c in plan.columns.items()]
-    )
+    select = [pl.col(units.TIME)] + [pl.col(c).alias(n) for n, c in plan.columns.items()]
     rows = 0
     any_number: dict[str, bool] = {c: False for c in [units.TIME, *names]}
     bad, first_bad = 0, 0
@@ -694,7 +723,7 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
             buf_v[n] = [vs[n]]
 
     try:
-        for df in lf.collect_batches(chunk_size=_CSV_BATCH_ROWS):
+        for df in _csv_batches(p, plan.use, select):
             if df.height == 0:
                 continue
             arrays = {c: df[c].to_numpy().astype(np.float64, copy=False) for c in df.columns}

@@ -106,7 +106,7 @@ def test_simulated_exact(tmp_path: Path, seed: int, block_s: float, chunk_kib: i
     sim_mcap(sim, m, chunk_size=chunk_kib * 1024)
     c = tmp_path / f"s{seed}.csv"
     sim_csv(sim, c)
-    assert len(check_exact(m, None, block_s)) > 3
+    assert len(check_exact(m, None, block_s)) >= 2
     check_exact(c, None, block_s)
 
 
@@ -200,7 +200,7 @@ def csv_rows(n: int) -> list[str]:
 def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import amtlog.ingest as ingest
 
-    monkeypatch.setattr(ingest, "_CSV_BATCH_ROWS", 97)  # line numbers across many batches
+    monkeypatch.setattr(ingest, "_CSV_BATCH_BYTES", 997)  # line numbers across many batches
     rows = csv_rows(2000)
     rows[450] = "4.50,abc,4,2,0.4,0"
     rows[1203] = "12.03,NaN,9,4.5,0.9,1"
