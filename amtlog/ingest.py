@@ -658,22 +658,29 @@ def _csv_batches(p: Path, use: list[str], select: list[pl.Expr]) -> Iterator[pl.
     with p.open("rb") as f:
         header = f.readline()
         rest = b""
+        done = 0  # rows handed out
         while True:
             data = f.read(_CSV_BATCH_BYTES)
             if b'"' in data or b'"' in header:
-                yield from _scan_csv(p, use).select(select).collect_batches(chunk_size=50_000)
+                for df in _scan_csv(p, use).select(select).collect_batches(chunk_size=50_000):
+                    skip = min(done, df.height)
+                    done -= skip
+                    if skip < df.height:
+                        yield df.slice(skip)
                 return
             buf = rest + data
             cut = buf.rfind(b"\n") + 1 if data else len(buf)
             rest = buf[cut:]
             if cut:
-                yield pl.read_csv(
+                df = pl.read_csv(
                     header + buf[:cut],
                     columns=use,
                     schema_overrides={c: pl.Float64 for c in use},
                     ignore_errors=True,
                     truncate_ragged_lines=True,
                 ).select(select)
+                done += df.height
+                yield df
             if not data:
                 return
 

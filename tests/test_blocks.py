@@ -215,6 +215,17 @@ def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.Mon
     assert len(blocks) > 5
 
 
+def test_csv_quoted_field_late_in_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import amtlog.ingest as ingest
+
+    monkeypatch.setattr(ingest, "_CSV_BATCH_BYTES", 2000)
+    rows = csv_rows(1500)
+    rows[1200] = '12.00,"1200",1200,600,120.0,4'  # a quote only after many batches
+    p = tmp_path / "q.csv"
+    p.write_text(HEADER + "\n" + "\n".join(rows) + "\n")
+    check_exact(p, None, 2.0)
+
+
 def test_csv_optional_column_without_numbers(tmp_path: Path) -> None:
     p = tmp_path / "o.csv"
     p.write_text(HEADER + ",output_torque\n" + "".join(r + ",\n" for r in csv_rows(500)))
