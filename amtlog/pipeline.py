@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import glob
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -20,6 +21,7 @@ from amtlog.estimate import (
     recording_estimate,
 )
 from amtlog.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
+from amtlog.progress import Progress
 from amtlog.segment import Startup
 
 RECORDING_SUFFIXES = (".mcap", ".csv")
@@ -46,10 +48,15 @@ BLOCK_S = 600.0  # recording read this many seconds at a time: memory bounded fo
 
 
 def estimate_file(
-    path: str, bed: Bed, method: str, detail: bool = True, block_s: float = BLOCK_S
+    path: str,
+    bed: Bed,
+    method: str,
+    detail: bool = True,
+    block_s: float = BLOCK_S,
+    on_startup: Callable[[int, float], None] | None = None,
 ) -> RecordingEstimate:
     """One recording, read block by block (:mod:`amtlog.windows`): memory stays bounded
-    however long it is.
+    however long it is.  ``on_startup(count, t_end_s)`` is called as each start-up is done.
 
     One file's start-ups are not spread over processes: measured on 2 cores, the spawned
     workers' imports and the pickling cost more than they save (polars already reads on
@@ -64,14 +71,20 @@ def estimate_file(
     for w in startup_windows(iter_blocks(path, bed, block_s), bed, path, warnings):
         starts.append(w.startup)
         ests.append(estimate_window(w, bed, method, detail))
+        if on_startup is not None:
+            on_startup(len(ests), w.startup.t_end_s)
     return recording_estimate(path, method, starts, ests, warnings)
 
 
 def _estimate_one(
-    path: str, bed: Bed, method: str, detail: bool
+    path: str,
+    bed: Bed,
+    method: str,
+    detail: bool,
+    on_startup: Callable[[int, float], None] | None = None,
 ) -> RecordingEstimate | AmtlogError:
     try:
-        return estimate_file(path, bed, method, detail)
+        return estimate_file(path, bed, method, detail, on_startup=on_startup)
     except AmtlogError as exc:
         return exc
 
@@ -89,26 +102,30 @@ def estimate_files(
     bed: Bed,
     method: str,
     jobs: int = 1,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
     detail: bool = True,
 ) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
     """Estimate every file, ``jobs`` at a time in worker processes; results keep the input
-    order.  A bad file is reported and skipped, the others still run.  ``progress(path)`` is
-    called as each file finishes."""
+    order.  A bad file is reported and skipped, the others still run.  ``progress.step(path)``
+    is called as each file finishes, and ``progress.tick`` as a file read here (not in a
+    worker) yields its start-ups."""
     paths = expand_inputs(inputs)
     outcome: dict[str, RecordingEstimate | AmtlogError] = {}
     if jobs <= 1 or len(paths) <= 1:
         for path in paths:
-            outcome[path] = _estimate_one(path, bed, method, detail)
+            tick = None
             if progress is not None:
-                progress(path)
+                tick = functools.partial(progress.tick, path)
+            outcome[path] = _estimate_one(path, bed, method, detail, tick)
+            if progress is not None:
+                progress.step(path)
     else:
         with _spawn_pool(min(jobs, len(paths))) as pool:
             futures = {pool.submit(_estimate_one, p, bed, method, detail): p for p in paths}
             for fut in as_completed(futures):
                 outcome[futures[fut]] = fut.result()
                 if progress is not None:
-                    progress(futures[fut])
+                    progress.step(futures[fut])
     results: list[RecordingEstimate] = []
     failures: list[tuple[str, Exception]] = []
     for path in paths:

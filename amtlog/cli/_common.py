@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import click
+
+from amtlog.progress import Progress
 
 
 def echo_json(doc: Any) -> None:
@@ -25,18 +27,20 @@ def stdout_is_terminal() -> bool:
 
 
 @contextmanager
-def progress_bar(what: str, total: int) -> Iterator[Callable[[str], None]]:
-    """A rich progress bar on stderr when it is a terminal (and more than one item); else quiet.
+def progress_bar(what: str, total: int) -> Iterator[Progress]:
+    """A rich progress bar on stderr when it is a terminal; quiet otherwise.
 
-    Yields ``step(name)``, to call as each item finishes.
+    Files are counted; within a file, the start-ups found so far and how far into the
+    recording they are (a single long recording otherwise shows nothing for a minute).
     """
-    if total <= 1 or not sys.stderr.isatty():
-        yield lambda _name: None
+    if not sys.stderr.isatty():
+        yield Progress()
         return
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+    from rich.progress import Progress as Bar
 
-    with Progress(
+    with Bar(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -47,7 +51,11 @@ def progress_bar(what: str, total: int) -> Iterator[Callable[[str], None]]:
     ) as bar:
         task = bar.add_task(what, total=total, last="")
 
-        def step(name: str) -> None:
-            bar.update(task, advance=1, last=name)
+        class _Shown(Progress):
+            def step(self, name: str) -> None:
+                bar.update(task, advance=1, last=name)
 
-        yield step
+            def tick(self, name: str, startups: int, t_s: float) -> None:
+                bar.update(task, last=f"{name}: {startups} start-ups, {t_s / 3600:.2f} h in")
+
+        yield _Shown()

@@ -72,10 +72,15 @@ def estimate(
     if clutch_path is not None:
         bed = bed.with_clutch(config.load_clutch(clutch_path))
     inputs = [str(p) for p in recordings]
-    with progress_bar("estimating", len(inputs)) as step:
+    with progress_bar("estimating", len(inputs)) as progress:
         # the recursive histories and traces only go to the --out files
         results, failures = estimate_files(
-            inputs, bed, method, jobs or os.cpu_count() or 1, step, detail=out_dir is not None
+            inputs,
+            bed,
+            method,
+            jobs or os.cpu_count() or 1,
+            progress,
+            detail=out_dir is not None,
         )
     for path, err in failures:
         msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"

@@ -1,0 +1,47 @@
+"""The whole job over files: progress as it goes, and the block size not mattering."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from amtlog.config import load_bed
+from amtlog.pipeline import estimate_file, estimate_files
+from amtlog.progress import Progress
+
+
+class _Seen(Progress):
+    def __init__(self) -> None:
+        self.steps: list[str] = []
+        self.ticks: list[tuple[str, int, float]] = []
+
+    def step(self, name: str) -> None:
+        self.steps.append(name)
+
+    def tick(self, name: str, startups: int, t_s: float) -> None:
+        self.ticks.append((name, startups, t_s))
+
+
+def test_progress_ticks_per_startup_and_steps_per_file(samples: Path, tmp_path: Path) -> None:
+    bed = load_bed(samples / "bed.toml")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file")
+    files = [str(samples / "new_clutch.mcap"), str(bad)]
+    seen = _Seen()
+    results, failures = estimate_files(files, bed, "joint", jobs=1, progress=seen, detail=False)
+    assert seen.steps == files
+    assert [t[1] for t in seen.ticks] == [1, 2, 3]  # the sample's three start-ups, in order
+    times = [t[2] for t in seen.ticks]
+    assert times == sorted(times) and all(t[0] == files[0] for t in seen.ticks)
+    assert len(results) == 1 and [p for p, _ in failures] == [str(bad)]
+
+
+def test_block_size_does_not_change_the_estimates(samples: Path) -> None:
+    bed = load_bed(samples / "bed.toml")
+    path = str(samples / "new_clutch.mcap")
+    ref = estimate_file(path, bed, "joint", detail=False).to_json()
+    for block_s in (3.0, 11.0):
+        got = estimate_file(path, bed, "joint", detail=False, block_s=block_s).to_json()
+        for a, b in zip(got["startups"], ref["startups"], strict=True):
+            assert a["status"] == b["status"]
+            assert abs(a["inertia_kgm2"] / b["inertia_kgm2"] - 1) < 1e-9
+            assert abs(a["load_torque_nm"] / b["load_torque_nm"] - 1) < 1e-9
