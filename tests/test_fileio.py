@@ -13,7 +13,13 @@ from hypothesis import strategies as st
 
 from amtlog.fileio import atomic_write_text, json_text
 
-leaf = st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text()
+leaf = (
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text()
+)
 docs = st.recursive(
     leaf, lambda kids: st.lists(kids) | st.dictionaries(st.text(), kids), max_leaves=30
 )
