@@ -26,6 +26,7 @@ from amtlog.mcap_read import (
     McapScan,
     PieceReader,
     count_samples,
+    index_scan,
     read_fields,
     scan,
 )
@@ -426,7 +427,8 @@ class _McapBlocks:
     def __init__(self, p: Path, bed: Bed, block_s: float) -> None:
         self.p, self.bed, self.block_s = p, bed, block_s
         self.wanted = _mcap_requests(bed)
-        self.scan: McapScan = scan(p, list(self.wanted.values()))
+        requests = list(self.wanted.values())
+        self.scan: McapScan = index_scan(p, requests) or scan(p, requests)
         self.warnings = list(self.scan.warnings)
         self.chosen = self._choose()  # channel name -> (topic, path)
         self.factor = {n: _unit_of(n, bed, p)[1] for n in self.chosen}
@@ -441,7 +443,9 @@ class _McapBlocks:
                 k for k in sc.present if k[1] == req.path and req.topic in (None, k[0])
             )
         several = {k for c in cands.values() if len(c) > 1 for k in c}
-        counts = count_samples(p, [FieldRequest(pa, t) for t, pa in sorted(several)])
+        counts: dict[tuple[str, str], int] = {}
+        if several:  # a full read of those topics: only when a choice depends on it
+            counts = count_samples(p, [FieldRequest(pa, t) for t, pa in sorted(several)])
         chosen: dict[str, tuple[str, str]] = {}
         for ch in units.CHANNELS:
             req = self.wanted[ch.name]
@@ -484,7 +488,7 @@ class _McapBlocks:
             by_key.setdefault(k, []).append(name)
         orders = {k: _Order(unread) for k in by_key}
         buf = {name: _Buffered() for name in self.chosen}
-        reader = PieceReader(self.p, list(self.wanted.values()), sc)
+        reader = PieceReader(self.p, list(self.wanted.values()), sc, set(by_key))
         self.t0: int | None = None
         self.t_from = 0.0
         self.first_out = True
@@ -529,7 +533,7 @@ class _McapBlocks:
             absorb()
             if self.t0 is None:
                 self.t0 = min((f for b in buf.values() if (f := b.first()) is not None), default=0)
-            final = list(reader.unreadable_warnings)
+            final = [*reader.damage_warnings, *reader.unreadable_warnings]
             for name, key in self.chosen.items():
                 if orders[key].back:
                     final.append(

@@ -522,6 +522,7 @@ class _Reader:
         self.skipped_encodings: dict[str, str] = {}
         self.unknown_channel = 0
         self._wanted_cache: dict[int, list[str]] = {}
+        self.keep: set[tuple[str, str]] | None = None  # (topic, path) to keep; None: all
 
     # which paths a channel id is asked for (empty: skip its messages)
     def wanted(self, cid: int) -> list[str]:
@@ -622,6 +623,8 @@ class _Reader:
         for cid in np.unique(cids).tolist():
             on = cids == cid
             for p in self.wanted(cid):
+                if self.keep is not None and (self.channels[cid].topic, p) not in self.keep:
+                    continue  # parsed all the same: its bad JSON is counted
                 v = values[p]
                 m = on & ~np.isnan(v)
                 if m.any():
@@ -1045,9 +1048,16 @@ class PieceReader:
     (log_time ns, value, piece number) in each piece's message order.
     """
 
-    def __init__(self, path: str | Path, requests: Sequence[FieldRequest], found: McapScan):
+    def __init__(
+        self,
+        path: str | Path,
+        requests: Sequence[FieldRequest],
+        found: McapScan,
+        keep: set[tuple[str, str]] | None = None,
+    ):
         self.path = Path(path)
         self._reader = _Reader(self.path, requests)
+        self._reader.keep = keep  # (topic, path) whose values are wanted; None: all
         for ch in found.channels.values():
             self._reader.add_channel(ch)
         self._f: BinaryIO = self.path.open("rb")
@@ -1088,6 +1098,302 @@ class PieceReader:
     def unreadable_warnings(self) -> list[str]:
         return self._reader.unreadable_warnings()
 
+    @property
+    def damage_warnings(self) -> list[str]:
+        """Pieces found damaged while reading (after :func:`index_scan`, which opens only
+        the chunks it must; never after :func:`scan`, which leaves damaged pieces out)."""
+        return [f"{self.path}: {note}" for note in self._reader.damage_notes]
+
     def close(self) -> None:
         self._f.close()
         self._reader.pool.shutdown(wait=True, cancel_futures=True)
+
+
+# --- planning from the summary, without a first pass ------------------------------------------
+
+
+@dataclass(frozen=True)
+class _IndexedChunk:
+    """A chunk as its chunk index and message index records describe it."""
+
+    pos: int  # byte of the chunk record
+    end: int  # byte after it
+    start_ns: int  # message_start_time: no message in the chunk is earlier
+    spans: dict[int, tuple[int, int, int]]  # channel id -> (byte, body length, messages)
+
+
+def _parse_chunk_index(body: bytes) -> tuple[int, int, int, dict[int, int]]:
+    """(message_start_time, chunk_start_offset, chunk_length, message index offsets)."""
+    start, _end, pos, length, n = struct.unpack_from("<QQQQI", body, 0)
+    offsets: dict[int, int] = {}
+    for i in range(n // 10):
+        cid, o = struct.unpack_from("<HQ", body, 36 + 10 * i)
+        offsets[cid] = o
+    return start, pos, length, offsets
+
+
+def _indexed_chunks(f: BinaryIO, size: int) -> list[_IndexedChunk] | None:
+    """The chunks of a file whose summary indexes every message, in file order; ``None``
+    when anything is missing or does not add up (then only a full pass is exact).
+
+    Checked against the records themselves: each chunk index points at a chunk record of its
+    length and start time, each message index offset at a message index record of its
+    channel, and the messages those records index are, channel by channel, the statistics'
+    counts (so no message lies outside the indexed chunks).
+    """
+    stats: tuple[int, int, int, int, dict[int, int]] | None = None
+    index: list[tuple[int, int, int, dict[int, int]]] = []
+    channels: set[int] = set()
+    try:
+        for op, body in _summary_records(f, size):
+            if op == OP_STATISTICS:
+                stats = _parse_statistics(body)
+            elif op == OP_CHUNK_INDEX:
+                index.append(_parse_chunk_index(body))
+            elif op == OP_CHANNEL:
+                channels.add(_parse_channel(body).id)
+        if stats is None or not index or len(index) != stats[1]:
+            return None
+        chunks: list[_IndexedChunk] = []
+        counts: dict[int, int] = {}
+        last = len(MAGIC)
+        for start, pos, length, offsets in sorted(index, key=lambda c: c[1]):
+            if pos < last or pos + length > size:
+                return None
+            f.seek(pos)
+            head = f.read(25)
+            if len(head) < 25:
+                return None
+            op, ln, start_rec = struct.unpack_from("<BQQ", head, 0)
+            if op != OP_CHUNK or 9 + ln != length or start_rec != start:
+                return None
+            spans: dict[int, tuple[int, int, int]] = {}
+            last = pos + length
+            for cid, off in sorted(offsets.items(), key=lambda o: o[1]):
+                f.seek(off)
+                head = f.read(15)
+                if len(head) < 15 or off < last or cid not in channels:
+                    return None
+                op, ln, cid_rec, rl = struct.unpack_from("<BQHI", head, 0)
+                if op != OP_MESSAGE_INDEX or cid_rec != cid or ln != 6 + rl or rl % 16:
+                    return None
+                last = off + 9 + ln
+                if rl:
+                    spans[cid] = (off, ln, rl // 16)
+                    counts[cid] = counts.get(cid, 0) + rl // 16
+            chunks.append(_IndexedChunk(pos, pos + length, start, spans))
+    except (struct.error, UnicodeDecodeError):
+        return None
+    if last > size or sum(counts.values()) != stats[0]:
+        return None
+    if stats[4] and {c: n for c, n in stats[4].items() if n} != counts:
+        return None
+    return chunks
+
+
+class _Prover(_Reader):
+    """Proves which (channel, path) hold a number, reading only what it must.
+
+    A chunk is decompressed only while some (channel, path) in it is unproved.  A field
+    whose name is nowhere in the chunk holds no number there.  Else the payloads of some
+    channels are joined (one per line) and searched: for a channel that may hold the field,
+    directly; for the others by counting.  ``"name`` cannot overlap itself, so its count in
+    the chunk equals the sum of its counts in the payloads, the headers and the bytes that
+    straddle them: when the joined channels account for every occurrence, the rest hold
+    none.  Messages are parsed only where the name occurs in a channel that may hold it.
+    """
+
+    def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
+        super().__init__(path, requests)
+        names = {p: json.dumps(p.split(".")[-1], ensure_ascii=False) for p in self.paths}
+        # searched as "name without its closing quote: frequent in JSON, a poor byte to skip on
+        self._open = {p: n[:-1].encode() for p, n in names.items()}
+        self._countable = {p: '"' not in n[1:-1] and "\\" not in n for p, n in names.items()}
+
+    def prove(self, f: BinaryIO, chunks: Sequence[_IndexedChunk]) -> set[tuple[int, str]] | None:
+        """The (channel id, path) with a number; ``None`` if a chunk it had to open is damaged
+        (the full pass then says what a reader of the whole file says about it)."""
+        todo = {(c, p) for ch in chunks for c in ch.spans for p in self.wanted(c)}
+        present: set[tuple[int, str]] = set()
+        for ch in chunks:
+            if not todo:
+                break
+            here = {c: [p for p in self.wanted(c) if (c, p) in todo] for c in ch.spans}
+            if not any(here.values()):
+                continue
+            f.seek(ch.pos + 9)
+            body = f.read(ch.end - ch.pos - 9)
+            raw = self._decompressed(body)
+            if raw is None:
+                return None
+            found = self._prove_chunk(f, raw, ch, here)
+            if found is None:
+                return None
+            if found:
+                # a number counts only from a chunk the read will keep
+                index = [self._offsets(f, span) for span in ch.spans.values()]
+                if self.open_chunk(body, index, ch.pos) is None:
+                    return None
+                todo -= found
+                present |= found
+        return present
+
+    def _prove_chunk(
+        self, f: BinaryIO, raw: bytes, ch: _IndexedChunk, here: dict[int, list[str]]
+    ) -> set[tuple[int, str]] | None:
+        escaped = b"\\u" in raw  # a key may be spelled with escapes: parse to be sure
+        live = {p for ps in here.values() for p in ps}
+        live = {p for p in live if escaped or self._open[p] in raw}
+        if not live:
+            return set()
+        may = {p: {c for c, ps in here.items() if p in ps} for p in live}  # unproved
+        cids = list(ch.spans)
+        joined = self._choose_joined(cids, may, ch, escaped)
+        texts: dict[int, tuple[bytes, NDArray[np.int64], NDArray[np.int64]]] = {}
+
+        def text(cid: int) -> bool:
+            if cid not in texts:
+                got = self._payloads(f, raw, ch.spans[cid])
+                if got is None:
+                    return False
+                texts[cid] = got
+            return True
+
+        for cid in sorted(joined):
+            if not text(cid):
+                return None
+        search: dict[int, set[str]] = {}  # channel -> paths to look for in its payloads
+        for p, cs in may.items():
+            rest = cs - joined
+            if rest:
+                total = raw.count(self._open[p])
+                if total != sum(texts[c][0].count(self._open[p]) for c in joined):
+                    for c in rest:  # the count does not prove it: look at them too
+                        if not text(c):
+                            return None
+                    rest = set()
+            for c in cs - rest:
+                search.setdefault(c, set()).add(p)
+        found: set[tuple[int, str]] = set()
+        for cid, paths in search.items():
+            t, starts, ends = texts[cid]
+            esc = escaped and b"\\u" in t
+            maybe = sorted(p for p in paths if esc or self._open[p] in t)
+            if maybe:
+                ndjson = _ndjson(raw, starts, ends)
+                values, _bad = _parse_batch(ndjson, int(starts.size), self.schema, self.paths)
+                found |= {(cid, p) for p in maybe if not np.isnan(values[p]).all()}
+        return found
+
+    def _choose_joined(
+        self, cids: list[int], may: dict[str, set[int]], ch: _IndexedChunk, escaped: bool
+    ) -> set[int]:
+        """The fewest messages to join such that every field is, on every channel that may
+        hold it, either looked for or proved absent by counting."""
+        everything = set().union(*may.values())
+        if escaped or len(cids) > 10 or not all(self._countable[p] for p in may):
+            return everything
+        best, best_n = everything, sum(ch.spans[c][2] for c in everything)
+        for mask in range(1 << len(cids)):
+            sub = {c for i, c in enumerate(cids) if mask >> i & 1}
+            n = sum(ch.spans[c][2] for c in sub)
+            if n < best_n and all(cs <= sub or set(cids) - cs <= sub for cs in may.values()):
+                best, best_n = sub, n
+        return best
+
+    def _decompressed(self, body: bytes) -> bytes | None:
+        try:
+            _start, _end, usize, _crc, clen = struct.unpack_from("<QQQII", body, 0)
+            comp = bytes(body[32 : 32 + clen]).decode("utf-8")
+            (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
+            data = body[40 + clen : 40 + clen + dlen]
+            raw = _decompress(comp, data, usize) if len(data) == dlen else b""
+        except Exception:  # any decoder error: a damaged chunk
+            return None
+        # the CRC is checked only in a chunk that proves a field (the read checks the rest)
+        return raw if len(raw) == usize else None
+
+    @staticmethod
+    def _offsets(f: BinaryIO, span: tuple[int, int, int]) -> NDArray[np.int64]:
+        f.seek(span[0] + 9)
+        body = f.read(span[1])
+        entries = np.frombuffer(body, dtype="<u8", count=2 * span[2], offset=6)
+        return entries[1::2].astype(np.int64)
+
+    def _payloads(
+        self, f: BinaryIO, raw: bytes, span: tuple[int, int, int]
+    ) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64]] | None:
+        """A channel's payloads in this chunk, one per line, with their (start, end) bytes
+        (as the read selects them); ``None`` if its message index does not fit the chunk."""
+        offsets = np.sort(self._offsets(f, span))
+        if offsets[0] < 0 or offsets[-1] + _MSG_HEADER > len(raw):
+            return None
+        if np.any(np.frombuffer(raw, dtype=np.uint8)[offsets] != OP_MESSAGE):
+            return None
+        lengths = _gather(raw, offsets + 1, "<u8")
+        ends = offsets + 9 + lengths
+        if np.any(lengths < _MSG_HEADER - 9) or np.any(ends > len(raw)):
+            return None
+        if np.any(ends[:-1] > offsets[1:]):
+            return None
+        sel = lengths > _MSG_HEADER - 9 + 1
+        starts, ends = offsets[sel] + _MSG_HEADER, ends[sel]
+        text = b"\n".join([raw[s:e] for s, e in zip(starts.tolist(), ends.tolist(), strict=True)])
+        return text, starts, ends
+
+
+def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan | None:
+    """What :func:`scan` finds, learnt from the summary section wherever it can be.
+
+    The pieces, their earliest log_time (a chunk index's message_start_time, a lower bound
+    for every message in the chunk), the channels and the message counts come from the
+    summary; which fields hold a number is proved by reading chunks only until every
+    requested (channel, field) is proved (a field that never holds one is looked for in
+    every chunk, but the chunk is only decompressed and searched for the field's name).
+    Damage in a chunk that was not opened is found by the read, not here.
+
+    Returns
+    -------
+    McapScan or None
+        ``None`` when the file has no complete summary with chunk indexes, when the summary
+        and the records disagree, or when a chunk that had to be opened is damaged: then
+        only :func:`scan` is exact.
+    """
+    p = Path(path)
+    prover = _Prover(p, requests)
+    try:
+        with p.open("rb") as f:
+            size = _check_magic(f, p)
+            summary = _read_summary(f, size)
+            chunks = _indexed_chunks(f, size) if summary is not None else None
+            if summary is None or chunks is None:
+                return None
+            for channel in summary.channels.values():
+                prover.add_channel(channel)
+            present = prover.prove(f, chunks)
+            if present is None:
+                return None
+    finally:
+        prover.pool.shutdown(wait=True, cancel_futures=True)
+    pieces = tuple(
+        Piece(
+            number=i,
+            pos=ch.pos,
+            end=ch.end,
+            chunk=True,
+            index_spans=tuple((pos, ln) for pos, ln, _n in ch.spans.values()),
+            first_ns={c: ch.start_ns for c in ch.spans if prover.wanted(c)},
+        )
+        for i, ch in enumerate(chunks)
+    )
+    for ch in chunks:
+        for c, (_pos, _ln, n) in ch.spans.items():
+            prover.counts[c] = prover.counts.get(c, 0) + n
+    return McapScan(
+        channels=dict(prover.channels),
+        pieces=pieces,
+        present=frozenset((prover.channels[c].topic, path_) for c, path_ in present),
+        message_counts=prover.topic_counts(),
+        warnings=(*prover.warnings, *prover.skip_warnings()),
+        summary=summary,
+    )
