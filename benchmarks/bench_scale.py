@@ -9,13 +9,18 @@ with peak memory (max RSS):
 - ``mcap bare``     the mcap package's reader iterating every message without decoding;
 - ``json.loads``    a first script: iterate and json.loads each message into lists (1 run);
 - ``polars csv``    a process that only runs polars.read_csv on the CSV;
-- ``amtlog ...``    estimate (MCAP, CSV) end to end, info, and ``--help``.
+- ``amtlog ...``    estimate (MCAP, CSV; and with ``--out``, which adds every observation's
+                    history and every trace) end to end, info, and ``--help``.
 
 It prints ratios against the baselines, checks that every start-up was found and estimated
 within the accuracy targets, and the peak-memory curve over recording length
-(``--memory-curve``).
+(``--memory-curve``, MCAP and CSV).  ``--huge-hours H`` also estimates an H-hour recording in a
+memory cgroup of ``--cap-mib`` (cgroup v1; skipped where none can be made), and runs
+``amtlog info`` (which reads the whole recording into memory) in the same cgroup: a recording
+several times larger than the memory it is given.
 
 Run:  .venv/bin/python benchmarks/bench_scale.py [--hours 2] [--runs 3] [--memory-curve 0.5,2,8]
+        [--huge-hours 24 --cap-mib 768]
 """
 
 from __future__ import annotations
@@ -132,6 +137,40 @@ def check_accuracy(estimate_json: Path, truth_json: Path) -> dict[str, Any]:
     }
 
 
+CGROUP = Path("/sys/fs/cgroup/memory/amtlog-bench")  # cgroup v1 memory controller
+
+
+def capped(
+    cmd: list[str], cap_mib: int, stdout: Path | None = None
+) -> tuple[float, float, int] | None:
+    """(wall s, peak MiB, exit code) of ``cmd`` in a memory cgroup limited to ``cap_mib``
+    (swap included), or None where no such cgroup can be made here.  (An address-space cap,
+    ``ulimit -v``, does not do: polars' allocator reserves far more than it uses.)"""
+    try:
+        CGROUP.mkdir(exist_ok=True)
+        for name in ("memory.limit_in_bytes", "memory.memsw.limit_in_bytes"):
+            if (CGROUP / name).exists():
+                (CGROUP / name).write_text(str(cap_mib * 2**20))
+    except OSError:
+        return None
+    with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
+        out = stdout.open("w") if stdout else subprocess.DEVNULL
+        try:
+            shell = f'echo $$ > {CGROUP / "cgroup.procs"}; exec "$@"'
+            proc = subprocess.run(
+                ["bash", "-c", shell, "bash", "/usr/bin/time", "-o", tf.name, "-f", "%e %M", *cmd],
+                stdout=out,
+                stderr=subprocess.DEVNULL,
+                check=False,
+            )
+        finally:
+            if stdout:
+                out.close()  # type: ignore[union-attr]
+        text = Path(tf.name).read_text().split()
+    wall, kb = (float(text[-2]), float(text[-1])) if len(text) >= 2 else (math.nan, math.nan)
+    return wall, kb / 1024.0, proc.returncode
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -140,6 +179,13 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--memory-curve", default="0.5,2", help="hours, comma-separated ('' to skip)")
     ap.add_argument("--skip-naive", action="store_true", help="skip the slow json.loads baseline")
+    ap.add_argument(
+        "--huge-hours",
+        type=float,
+        default=0.0,
+        help="also estimate a recording this long in a memory cgroup of --cap-mib (0: skip)",
+    )
+    ap.add_argument("--cap-mib", type=int, default=384)
     a = ap.parse_args()
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
     p = build(folder, a.hours)
@@ -158,6 +204,9 @@ def main() -> int:
     )
     rows.append(("amtlog estimate (CSV)", *est_csv))
     acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
+    with tempfile.TemporaryDirectory() as out_dir:
+        cmd = [AMTLOG, "estimate", mcap, "--bed", bed, "--out", out_dir]
+        rows.append(("amtlog estimate --out (MCAP)", *median_of(cmd, a.runs)))
     rows.append(("amtlog info (MCAP)", *median_of([AMTLOG, "info", mcap, "--json"], a.runs)))
     rows.append(("amtlog --help", *median_of([AMTLOG, "--help"], max(a.runs, 5))))
     base_mcap = rows[0][1]
@@ -170,13 +219,13 @@ def main() -> int:
         f"MCAP {size_mb:.0f} MiB, "
         f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}"
     )
-    print(f"{'case':28} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
+    print(f"{'case':30} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
     for name, wall, mem in rows:
-        print(f"{name:28} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
+        print(f"{name:30} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
     print(
         f"\ntargets: estimate(MCAP) <= 0.3 x mcap bare (got {est_mcap[0] / base_mcap:.3f}); "
         f"estimate(CSV) <= 3 x read_csv (got {est_csv[0] / base_csv:.2f}); "
-        f"peak < 1024 MiB (got {est_mcap[1]:.0f})"
+        f"peak < 1024 MiB (got {max(est_mcap[1], est_csv[1]):.0f})"
     )
     for label, acc_d in (("MCAP", acc), ("CSV", acc_csv)):
         print(
@@ -186,11 +235,41 @@ def main() -> int:
         )
     curve = [float(h) for h in a.memory_curve.split(",") if h.strip()]
     if curve:
-        print(f"\n{'hours':>6} {'wall s':>8} {'peak MiB':>9} {'MiB / h':>8}")
+        print("\npeak memory against recording length (amtlog estimate --json, one run each)")
+        print(f"{'hours':>6} {'MCAP s':>8} {'MCAP MiB':>9} {'CSV s':>8} {'CSV MiB':>8}")
         for h in curve:
             ph = build(folder, h)
-            wall, mem = timed([AMTLOG, "estimate", str(ph["mcap"]), "--bed", bed, "--json"])
-            print(f"{h:6g} {wall:8.2f} {mem:9.0f} {mem / h:8.0f}")
+            wm, mm = timed([AMTLOG, "estimate", str(ph["mcap"]), "--bed", bed, "--json"])
+            wc, mc = timed([AMTLOG, "estimate", str(ph["csv"]), "--bed", bed, "--json"])
+            print(f"{h:6g} {wm:8.2f} {mm:9.0f} {wc:8.2f} {mc:8.0f}")
+    if a.huge_hours > 0:
+        ph = build(folder, a.huge_hours)
+        res = folder / f"estimate_{a.huge_hours:g}h.json"
+        cap = a.cap_mib
+        size = ph["mcap"].stat().st_size / 2**20
+        cmd = [AMTLOG, "estimate", str(ph["mcap"]), "--bed", bed, "--json"]
+        got = capped(cmd, cap, res)
+        if got is None:
+            print(f"\n{a.huge_hours:g} h recording: skipped (no memory cgroup can be made here)")
+            return 0
+        whole = capped([AMTLOG, "info", str(ph["mcap"]), "--json"], cap)
+        print(
+            f"\n{a.huge_hours:g} h recording (MCAP {size:.0f} MiB on disk) in a memory cgroup "
+            f"of {cap} MiB:"
+        )
+        print(f"  amtlog estimate: exit {got[2]}, {got[0]:.1f} s, peak {got[1]:.0f} MiB")
+        if whole is not None:
+            print(
+                f"  amtlog info (reads the whole recording into memory): exit {whole[2]}"
+                f"{' (killed: it does not fit)' if whole[2] else ''}, peak {whole[1]:.0f} MiB"
+            )
+        if got[2] == 0:
+            acc_h = check_accuracy(res, ph["truth"])
+            print(
+                f"  {acc_h['found']}/{acc_h['truth']} start-ups found, {acc_h['ok']} ok; "
+                f"inertia error median {acc_h['inertia_median_pct']:.2f} %, "
+                f"max {acc_h['inertia_max_pct']:.2f} %"
+            )
     return 0
 
 
