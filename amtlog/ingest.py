@@ -517,7 +517,7 @@ class _McapBlocks:
 
         try:
             for i, (_key, piece) in enumerate(keyed):
-                reader.read(piece)
+                reader.read(piece, keyed[i + 1][1] if i + 1 < len(keyed) else None)
                 read_since.append(piece.number)
                 bound = keyed[i + 1][0] if i + 1 < len(keyed) else None
                 if bound is None:  # nothing unread can hold a sample: the rest is one go

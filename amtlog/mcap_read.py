@@ -488,6 +488,27 @@ def _parse_lines(data: bytes, n: int, schema: dict[str, pl.DataType]) -> tuple[p
 # --- the read --------------------------------------------------------------------------------
 
 
+def _inflate(body: bytes, pos: int) -> tuple[bytes | None, str]:
+    """A chunk record's body decompressed and checked: (data, "") or (None, what is wrong).
+
+    Pure, and releases the GIL for most of its time (zstd, lz4, crc32): a thread can run it
+    ahead of the reader.
+    """
+    try:
+        _start, _end, usize, ucrc, clen = struct.unpack_from("<QQQII", body, 0)
+        comp = bytes(body[32 : 32 + clen]).decode("utf-8")
+        (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
+        data = body[40 + clen : 40 + clen + dlen]
+        if len(data) != dlen:
+            raise ValueError("chunk data shorter than its length")
+        raw = _decompress(comp, data, usize)
+    except Exception as exc:  # any decoder error means the same thing: a damaged chunk
+        return None, f"chunk at byte {pos} does not decompress ({exc}); skipped it"
+    if len(raw) != usize or (ucrc and zlib.crc32(raw) != ucrc):
+        return None, f"chunk at byte {pos} fails its size or CRC check; skipped it"
+    return raw, ""
+
+
 class _Reader:
     def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
         self.path = path
@@ -649,23 +670,17 @@ class _Reader:
             self.add_messages(raw, loc)
 
     def open_chunk(
-        self, body: bytes, index_offsets: list[NDArray[np.int64]], pos: int
+        self,
+        body: bytes,
+        index_offsets: list[NDArray[np.int64]],
+        pos: int,
+        inflated: tuple[bytes | None, str] | None = None,
     ) -> tuple[bytes, _Located] | None:
-        """Decompress, check and locate the messages of a chunk; None (and a warning) if
-        it is damaged."""
-        try:
-            _start, _end, usize, ucrc, clen = struct.unpack_from("<QQQII", body, 0)
-            comp = bytes(body[32 : 32 + clen]).decode("utf-8")
-            (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
-            data = body[40 + clen : 40 + clen + dlen]
-            if len(data) != dlen:
-                raise ValueError("chunk data shorter than its length")
-            raw = _decompress(comp, data, usize)
-        except Exception as exc:  # any decoder error means the same thing: a damaged chunk
-            self.damage(f"chunk at byte {pos} does not decompress ({exc}); skipped it")
-            return None
-        if len(raw) != usize or (ucrc and zlib.crc32(raw) != ucrc):
-            self.damage(f"chunk at byte {pos} fails its size or CRC check; skipped it")
+        """Decompress (unless ``inflated`` is :func:`_inflate`'s answer already), check and
+        locate the messages of a chunk; None (and a warning) if it is damaged."""
+        raw, note = _inflate(body, pos) if inflated is None else inflated
+        if raw is None:
+            self.damage(note)
             return None
         offsets = np.concatenate(index_offsets) if index_offsets else None
         loc = _locate(raw, offsets)
@@ -1061,20 +1076,48 @@ class PieceReader:
         for ch in found.channels.values():
             self._reader.add_channel(ch)
         self._f: BinaryIO = self.path.open("rb")
+        self._g: BinaryIO = self.path.open("rb")  # the decompressing thread's own handle
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-inflate")
+        self._ahead: dict[int, Future[tuple[list[NDArray[np.int64]], tuple[bytes | None, str]]]]
+        self._ahead = {}
 
-    def read(self, piece: Piece) -> None:
+    @staticmethod
+    def _fetch(piece: Piece, f: BinaryIO) -> tuple[list[NDArray[np.int64]], bytes]:
+        """A chunk's message index offsets and its record body."""
+        f.seek(piece.pos)
+        _op, ln = _REC.unpack(f.read(9))
+        body = f.read(ln)
+        index: list[NDArray[np.int64]] = []
+        for pos, n in piece.index_spans:
+            f.seek(pos + 9)
+            index = _add_index(index, f.read(n))
+        return index, body
+
+    def _fetch_inflated(
+        self, piece: Piece
+    ) -> tuple[list[NDArray[np.int64]], tuple[bytes | None, str]]:
+        index, body = self._fetch(piece, self._g)
+        return index, _inflate(body, piece.pos)
+
+    def read(self, piece: Piece, then: Piece | None = None) -> None:
+        """Read ``piece``; ``then``, the piece read next, is decompressed meanwhile."""
         r, f = self._reader, self._f
         r.piece = piece.number
-        f.seek(piece.pos)
         if piece.chunk:
-            _op, ln = _REC.unpack(f.read(9))
-            body = f.read(ln)
-            index: list[NDArray[np.int64]] = []
-            for pos, n in piece.index_spans:
-                f.seek(pos + 9)
-                index = _add_index(index, f.read(n))
-            r.chunk(body, index, piece.pos)
+            ahead = self._ahead.pop(piece.number, None)
+            if ahead is not None:
+                index, inflated = ahead.result()
+                body = b""
+            else:
+                index, body = self._fetch(piece, f)
+                inflated = None
+            if then is not None and then.chunk and then.number not in self._ahead:
+                self._ahead[then.number] = self._pool.submit(self._fetch_inflated, then)
+            opened = r.open_chunk(body, index, piece.pos, inflated)
+            if opened is not None:
+                r.add_messages(*opened)
             return
+        f.seek(piece.pos)
         recs: list[bytes] = []
         pos = piece.pos
         while pos < piece.end:
@@ -1105,7 +1148,10 @@ class PieceReader:
         return [f"{self.path}: {note}" for note in self._reader.damage_notes]
 
     def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._ahead.clear()
         self._f.close()
+        self._g.close()
         self._reader.pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -1215,69 +1261,89 @@ class _Prover(_Reader):
         (the full pass then says what a reader of the whole file says about it)."""
         todo = {(c, p) for ch in chunks for c in ch.spans for p in self.wanted(c)}
         present: set[tuple[int, str]] = set()
-        for ch in chunks:
-            if not todo:
-                break
+
+        def unproved(ch: _IndexedChunk) -> dict[int, list[str]]:
             here = {c: [p for p in self.wanted(c) if (c, p) in todo] for c in ch.spans}
-            if not any(here.values()):
-                continue
-            f.seek(ch.pos + 9)
-            body = f.read(ch.end - ch.pos - 9)
-            raw = self._decompressed(body)
-            if raw is None:
-                return None
-            found = self._prove_chunk(f, raw, ch, here)
-            if found is None:
-                return None
-            if found:
-                # a number counts only from a chunk the read will keep
-                index = [self._offsets(f, span) for span in ch.spans.values()]
-                if self.open_chunk(body, index, ch.pos) is None:
+            return {c: ps for c, ps in here.items() if ps}
+
+        def after(i: int) -> int | None:
+            return next((j for j in range(i, len(chunks)) if unproved(chunks[j])), None)
+
+        with self.path.open("rb") as g:  # the worker's own handle: it reads while f is used
+
+            def fetch(ch: _IndexedChunk) -> tuple[bytes, bytes | None]:
+                g.seek(ch.pos + 9)
+                body = g.read(ch.end - ch.pos - 9)
+                return body, self._decompressed(body)
+
+            i = after(0)
+            ahead = self.pool.submit(fetch, chunks[i]) if i is not None else None
+            while i is not None and ahead is not None:
+                body, raw = ahead.result()
+                ch = chunks[i]
+                here = unproved(ch)  # fewer than when it was fetched, maybe none
+                # the next chunk decompresses while this one is searched
+                i = after(i + 1)
+                ahead = self.pool.submit(fetch, chunks[i]) if i is not None else None
+                if not here:
+                    continue
+                if raw is None:
                     return None
-                todo -= found
-                present |= found
+                found = self._prove_chunk(f, raw, ch, here)
+                if found is None:
+                    return None
+                if found:
+                    # a number counts only from a chunk the read will keep
+                    index = [self._offsets(f, span) for span in ch.spans.values()]
+                    if self.open_chunk(body, index, ch.pos) is None:
+                        return None
+                    todo -= found
+                    present |= found
         return present
 
     def _prove_chunk(
         self, f: BinaryIO, raw: bytes, ch: _IndexedChunk, here: dict[int, list[str]]
     ) -> set[tuple[int, str]] | None:
-        escaped = b"\\u" in raw  # a key may be spelled with escapes: parse to be sure
+        spans: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        for cid in ch.spans:
+            got = self._payload_spans(f, raw, ch.spans[cid])
+            if got is None:
+                return None
+            spans[cid] = got
+        escaped = self._escaped(raw, spans)  # a key may be spelled with escapes there
         live = {p for ps in here.values() for p in ps}
-        live = {p for p in live if escaped or self._open[p] in raw}
+        live = {p for p in live if self._open[p] in raw or any(p in here[c] for c in escaped)}
         if not live:
             return set()
         may = {p: {c for c, ps in here.items() if p in ps} for p in live}  # unproved
-        cids = list(ch.spans)
-        joined = self._choose_joined(cids, may, ch, escaped)
-        texts: dict[int, tuple[bytes, NDArray[np.int64], NDArray[np.int64]]] = {}
+        size = {c: int((e - s).sum()) for c, (s, e) in spans.items()}
+        joined = self._choose_joined(size, may, bool(escaped))
+        texts: dict[int, bytes] = {}
 
-        def text(cid: int) -> bool:
+        def text(cid: int) -> bytes:
             if cid not in texts:
-                got = self._payloads(f, raw, ch.spans[cid])
-                if got is None:
-                    return False
-                texts[cid] = got
-            return True
+                s, e = spans[cid]
+                texts[cid] = b"\n".join(
+                    [raw[a:b] for a, b in zip(s.tolist(), e.tolist(), strict=True)]
+                )
+            return texts[cid]
 
-        for cid in sorted(joined):
-            if not text(cid):
-                return None
         search: dict[int, set[str]] = {}  # channel -> paths to look for in its payloads
         for p, cs in may.items():
             rest = cs - joined
+            if rest & escaped:
+                rest = set()  # parsed, not counted
             if rest:
                 total = raw.count(self._open[p])
-                if total != sum(texts[c][0].count(self._open[p]) for c in joined):
-                    for c in rest:  # the count does not prove it: look at them too
-                        if not text(c):
-                            return None
-                    rest = set()
+                if total != sum(text(c).count(self._open[p]) for c in joined):
+                    rest = set()  # the count does not prove it: look at them too
             for c in cs - rest:
                 search.setdefault(c, set()).add(p)
         found: set[tuple[int, str]] = set()
         for cid, paths in search.items():
-            t, starts, ends = texts[cid]
-            esc = escaped and b"\\u" in t
+            t = text(cid)
+            starts, ends = spans[cid]
+            esc = cid in escaped
             maybe = sorted(p for p in paths if esc or self._open[p] in t)
             if maybe:
                 ndjson = _ndjson(raw, starts, ends)
@@ -1285,18 +1351,43 @@ class _Prover(_Reader):
                 found |= {(cid, p) for p in maybe if not np.isnan(values[p]).all()}
         return found
 
-    def _choose_joined(
-        self, cids: list[int], may: dict[str, set[int]], ch: _IndexedChunk, escaped: bool
+    @staticmethod
+    def _escaped(
+        raw: bytes, spans: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]]
     ) -> set[int]:
-        """The fewest messages to join such that every field is, on every channel that may
-        hold it, either looked for or proved absent by counting."""
-        everything = set().union(*may.values())
+        """The channels with a ``\\u`` in a payload: not in the binary headers, where those
+        two bytes turn up by chance."""
+        hit = raw.find(b"\\u")
+        if hit < 0:
+            return set()
+        cids = np.concatenate([np.full(s.size, c, dtype=np.int64) for c, (s, _e) in spans.items()])
+        starts = np.concatenate([s for s, _e in spans.values()])
+        ends = np.concatenate([e for _s, e in spans.values()])
+        order = np.argsort(starts)
+        cids, starts, ends = cids[order], starts[order], ends[order]
+        out: set[int] = set()
+        for _ in range(64):
+            k = int(np.searchsorted(starts, hit, side="right")) - 1
+            if k >= 0 and hit < ends[k]:
+                out.add(int(cids[k]))
+            hit = raw.find(b"\\u", hit + 1)
+            if hit < 0:
+                return out
+        return set(spans)  # many: as good as everywhere
+
+    def _choose_joined(
+        self, size: dict[int, int], may: dict[str, set[int]], escaped: bool
+    ) -> set[int]:
+        """The channels with the fewest payload bytes to join such that every field is, on
+        every channel that may hold it, either looked for or proved absent by counting."""
+        everything: set[int] = set().union(*may.values())
+        cids = list(size)
         if escaped or len(cids) > 10 or not all(self._countable[p] for p in may):
             return everything
-        best, best_n = everything, sum(ch.spans[c][2] for c in everything)
+        best, best_n = everything, sum(size[c] for c in everything)
         for mask in range(1 << len(cids)):
             sub = {c for i, c in enumerate(cids) if mask >> i & 1}
-            n = sum(ch.spans[c][2] for c in sub)
+            n = sum(size[c] for c in sub)
             if n < best_n and all(cs <= sub or set(cids) - cs <= sub for cs in may.values()):
                 best, best_n = sub, n
         return best
@@ -1320,11 +1411,11 @@ class _Prover(_Reader):
         entries = np.frombuffer(body, dtype="<u8", count=2 * span[2], offset=6)
         return entries[1::2].astype(np.int64)
 
-    def _payloads(
+    def _payload_spans(
         self, f: BinaryIO, raw: bytes, span: tuple[int, int, int]
-    ) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64]] | None:
-        """A channel's payloads in this chunk, one per line, with their (start, end) bytes
-        (as the read selects them); ``None`` if its message index does not fit the chunk."""
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+        """(start, end) bytes of a channel's payloads in this chunk, as the read selects
+        them; ``None`` if its message index does not fit the chunk."""
         offsets = np.sort(self._offsets(f, span))
         if offsets[0] < 0 or offsets[-1] + _MSG_HEADER > len(raw):
             return None
@@ -1337,9 +1428,7 @@ class _Prover(_Reader):
         if np.any(ends[:-1] > offsets[1:]):
             return None
         sel = lengths > _MSG_HEADER - 9 + 1
-        starts, ends = offsets[sel] + _MSG_HEADER, ends[sel]
-        text = b"\n".join([raw[s:e] for s, e in zip(starts.tolist(), ends.tolist(), strict=True)])
-        return text, starts, ends
+        return offsets[sel] + _MSG_HEADER, ends[sel]
 
 
 def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan | None:
