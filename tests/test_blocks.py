@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from amtlog.config import Bed, ChannelMap
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
@@ -276,3 +276,126 @@ def test_csv_errors_as_load_recording(
         load_recording(p)
     with pytest.raises(error, match=match):
         list(iter_blocks(p))
+
+
+# --- the plan from the summary (index_scan) ----------------------------------------------------
+
+
+def write_mcap_with(path: Path, msgs: list[tuple[str, int, Any]], **kw: Any) -> Path:
+    with path.open("wb") as f:
+        w = Writer(f, **kw)
+        w.start()
+        sid = w.register_schema("m", "jsonschema", b"{}")
+        ids: dict[str, int] = {}
+        for topic, lt, m in msgs:
+            if topic not in ids:
+                ids[topic] = w.register_channel(topic, "json", sid)
+            data = m if isinstance(m, bytes) else json.dumps(m).encode()
+            w.add_message(ids[topic], lt, data, lt)
+        w.finish()
+    return path
+
+
+def layouts(tmp_path: Path) -> dict[str, Path]:
+    late = multirate(1200)
+    late.append(("/other", T0 + 7, {"gear": 3}))
+    late.append(("/bed", T0 + 9_000 * MS, {"clutch_torque": 12.0}))
+    named = multirate(800) + [("/bed", T0 + i * MS, {"clutch_torque": None}) for i in range(50)]
+    shuffled = multirate(1500)
+    random.Random(5).shuffle(shuffled)
+    # gear on the big channel, late: that channel is counted, not joined, in the plan
+    counted = multirate(1500)
+    speeds = {"motor_speed": 1.0, "input_speed": 1.0, "output_speed": 1.0, "gear": 9}
+    counted.append(("/tcu/speeds", T0 + 9_000 * MS, speeds))
+    return {
+        "plain": write_mcap(tmp_path / "p.mcap", multirate(2000)),
+        "by_topic": write_mcap(
+            tmp_path / "t.mcap", sorted(multirate(3000), key=lambda m: m[0]), chunk_size=8000
+        ),
+        "shuffled": write_mcap(tmp_path / "s.mcap", shuffled, chunk_size=3000),
+        "late_and_two_topics": write_mcap(tmp_path / "l.mcap", late),
+        "named_never_number": write_mcap(tmp_path / "n.mcap", named),
+        "counted_two_topics": write_mcap(tmp_path / "c.mcap", counted, chunk_size=3000),
+    }
+
+
+def test_index_scan_agrees_with_scan(tmp_path: Path) -> None:
+    from amtlog.ingest import _mcap_requests
+    from amtlog.mcap_read import index_scan, scan
+
+    requests = list(_mcap_requests(Bed()).values())
+    for name, p in layouts(tmp_path).items():
+        fast, full = index_scan(p, requests), scan(p, requests)
+        assert fast is not None, name
+        assert fast.present == full.present, name
+        assert fast.channels == full.channels, name
+        assert fast.message_counts == full.message_counts, name
+        assert sorted(fast.warnings) == sorted(full.warnings), name
+        assert [(c.pos, c.end, sorted(c.index_spans)) for c in fast.pieces] == [
+            (c.pos, c.end, sorted(c.index_spans)) for c in full.pieces
+        ], name
+        for a, b in zip(fast.pieces, full.pieces, strict=True):
+            assert a.first_ns.keys() == b.first_ns.keys(), name
+            assert all(a.first_ns[c] <= b.first_ns[c] for c in a.first_ns), name  # a bound
+
+
+def test_blocks_from_the_summary_need_no_first_pass(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import amtlog.ingest as ingest
+
+    def refuse(*_a: Any) -> Any:
+        raise AssertionError("a pass over the whole file")
+
+    monkeypatch.setattr(ingest, "scan", refuse)
+    monkeypatch.setattr(ingest, "count_samples", refuse)  # no field is on two topics
+    for name, p in layouts(tmp_path).items():
+        if "two_topics" not in name:
+            check_exact(p, None, 2.0)
+
+
+def test_field_on_a_counted_channel(tmp_path: Path) -> None:
+    blocks = check_exact(layouts(tmp_path)["counted_two_topics"], None, 2.0)
+    assert any("'gear' is on several topics" in w for w in blocks[0].warnings)
+
+
+def test_field_proved_in_a_chunk_the_parser_would_skip(tmp_path: Path) -> None:
+    # the key spelled with an escape, in the last chunk only: its name never occurs as such
+    msgs = multirate(1500)
+    msgs.append(("/bed", T0 + 14_000 * MS, b'{"clutch_t\\u006frque": 5.0}'))
+    p = write_mcap(tmp_path / "e.mcap", msgs, chunk_size=3000)
+    blocks = check_exact(p, None, 2.0)
+    assert sum(b.streams["clutch_torque"].t.size for b in blocks) == 1
+
+
+def test_damage_the_plan_did_not_open_is_found_by_the_read(tmp_path: Path) -> None:
+    from amtlog.ingest import _mcap_requests
+    from amtlog.mcap_read import index_scan
+
+    msgs = multirate(3000)
+    p = write_mcap_with(
+        tmp_path / "d.mcap", msgs, chunk_size=20_000, compression=CompressionType.NONE
+    )
+    blob = bytearray(p.read_bytes())
+    at = blob.index(b'"clutch_position": 40.0')  # a payload in a middle chunk
+    blob[at + 20] = ord("7")  # still a number: only the CRC tells
+    p.write_bytes(bytes(blob))
+    assert index_scan(p, list(_mcap_requests(Bed()).values())) is not None
+    blocks = check_exact(p, None, 2.0)
+    assert any("CRC" in w for w in blocks[-1].warnings)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"use_summary_offsets": False, "use_statistics": False},  # no statistics: no counts
+        {"index_types": IndexType.NONE},  # no message indexes
+    ],
+)
+def test_summary_without_what_the_plan_needs(tmp_path: Path, kw: dict[str, Any]) -> None:
+    from amtlog.ingest import _mcap_requests
+    from amtlog.mcap_read import index_scan
+
+    p = write_mcap_with(tmp_path / "x.mcap", multirate(1500), chunk_size=8000, **kw)
+    assert index_scan(p, list(_mcap_requests(Bed()).values())) is None
+    check_exact(p, None, 2.0)
