@@ -94,6 +94,18 @@ def build(folder: Path, hours: float) -> dict[str, Path]:
     return paths
 
 
+def topics_toml() -> str:
+    """[channels] tables naming the topic of every channel the simulator writes."""
+    from amtlog import simulate, units
+
+    out = []
+    for ch in units.CHANNELS:
+        topic = next((t for t, fields in simulate._SCHEMAS.items() if ch.name in fields), None)
+        if topic is not None:
+            out.append(f'\n[channels.{ch.name}]\ntopic = "{topic}"\nfield = "{ch.name}"\n')
+    return "".join(out)
+
+
 def timed(cmd: list[str], stdout: Path | None = None) -> tuple[float, float]:
     """(wall seconds, peak RSS MiB) of one whole process, via GNU time."""
     with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
@@ -190,6 +202,8 @@ def main() -> int:
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
     p = build(folder, a.hours)
     mcap, csv, bed = str(p["mcap"]), str(p["csv"]), str(p["bed"])
+    bed_topics = folder / "bed_topics.toml"
+    bed_topics.write_text(p["bed"].read_text() + topics_toml())
     out_json = folder / "estimate_out.json"
     rows: list[tuple[str, float, float]] = []
     rows.append(("mcap bare iteration", *median_of([PY, "-c", BARE, mcap], a.runs)))
@@ -204,6 +218,8 @@ def main() -> int:
     )
     rows.append(("amtlog estimate (CSV)", *est_csv))
     acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
+    cmd = [AMTLOG, "estimate", mcap, "--bed", str(bed_topics), "--json"]
+    rows.append(("amtlog estimate (MCAP, topics)¹", *median_of(cmd, a.runs)))
     with tempfile.TemporaryDirectory() as out_dir:
         cmd = [AMTLOG, "estimate", mcap, "--bed", bed, "--out", out_dir]
         rows.append(("amtlog estimate --out (MCAP)", *median_of(cmd, a.runs)))
@@ -222,6 +238,7 @@ def main() -> int:
     print(f"{'case':30} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
     for name, wall, mem in rows:
         print(f"{name:30} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
+    print("¹ the same, with a bed file that names each channel's topic: nothing to search for")
     print(
         f"\ntargets: estimate(MCAP) <= 0.3 x mcap bare (got {est_mcap[0] / base_mcap:.3f}); "
         f"estimate(CSV) <= 3 x read_csv (got {est_csv[0] / base_csv:.2f}); "
