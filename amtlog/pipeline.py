@@ -6,9 +6,10 @@ import functools
 import glob
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict
+from contextlib import nullcontext
+from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
@@ -23,6 +24,12 @@ from amtlog.estimate import (
 from amtlog.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
 from amtlog.progress import Progress
 from amtlog.segment import Startup
+
+# takes what an estimate carries for the result files, returns the estimate to keep
+Keep = Callable[[str, StartupEstimate], StartupEstimate]
+
+if TYPE_CHECKING:
+    from amtlog.details import DetailSpill
 
 RECORDING_SUFFIXES = (".mcap", ".csv")
 
@@ -54,9 +61,12 @@ def estimate_file(
     detail: bool = True,
     block_s: float = BLOCK_S,
     on_startup: Callable[[int, float], None] | None = None,
+    keep: Keep | None = None,
 ) -> RecordingEstimate:
     """One recording, read block by block (:mod:`amtlog.windows`): memory stays bounded
-    however long it is.  ``on_startup(count, t_end_s)`` is called as each start-up is done.
+    however long it is.  ``on_startup(count, t_end_s)`` is called as each start-up is done,
+    and ``keep(path, estimate)`` may take what the estimate carries for the result files
+    (:class:`amtlog.details.DetailSpill`): it returns the estimate to keep.
 
     One file's start-ups are not spread over processes: measured on 2 cores, the spawned
     workers' imports and the pickling cost more than they save (polars already reads on
@@ -70,7 +80,8 @@ def estimate_file(
     ests: list[StartupEstimate] = []
     for w in startup_windows(iter_blocks(path, bed, block_s), bed, path, warnings):
         starts.append(w.startup)
-        ests.append(estimate_window(w, bed, method, detail))
+        est = estimate_window(w, bed, method, detail)
+        ests.append(est if keep is None else keep(path, est))
         if on_startup is not None:
             on_startup(len(ests), w.startup.t_end_s)
     return recording_estimate(path, method, starts, ests, warnings)
@@ -82,9 +93,10 @@ def _estimate_one(
     method: str,
     detail: bool,
     on_startup: Callable[[int, float], None] | None = None,
+    keep: Keep | None = None,
 ) -> RecordingEstimate | AmtlogError:
     try:
-        return estimate_file(path, bed, method, detail, on_startup=on_startup)
+        return estimate_file(path, bed, method, detail, on_startup=on_startup, keep=keep)
     except AmtlogError as exc:
         return exc
 
@@ -104,6 +116,7 @@ def estimate_files(
     jobs: int = 1,
     progress: Progress | None = None,
     detail: bool = True,
+    keep: Keep | None = None,
 ) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
     """Estimate every file, ``jobs`` at a time in worker processes; results keep the input
     order.  A bad file is reported and skipped, the others still run.  ``progress.step(path)``
@@ -116,14 +129,18 @@ def estimate_files(
             tick = None
             if progress is not None:
                 tick = functools.partial(progress.tick, path)
-            outcome[path] = _estimate_one(path, bed, method, detail, tick)
+            outcome[path] = _estimate_one(path, bed, method, detail, tick, keep)
             if progress is not None:
                 progress.step(path)
     else:
         with _spawn_pool(min(jobs, len(paths))) as pool:
             futures = {pool.submit(_estimate_one, p, bed, method, detail): p for p in paths}
             for fut in as_completed(futures):
-                outcome[futures[fut]] = fut.result()
+                got = fut.result()
+                if keep is not None and isinstance(got, RecordingEstimate):
+                    # one file's details in memory at a time
+                    got = replace(got, startups=tuple(keep(got.path, s) for s in got.startups))
+                outcome[futures[fut]] = got
                 if progress is not None:
                     progress.step(futures[fut])
     results: list[RecordingEstimate] = []
@@ -195,42 +212,17 @@ def startups_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
     )
 
 
-def observations_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
-    parts = []
-    for r in results:
-        for s in r.startups:
-            if s.history is not None and s.history.height:
-                parts.append(
-                    s.history.with_columns(
-                        pl.lit(r.path).alias("recording"), pl.lit(s.index).alias("startup")
-                    )
-                )
-    if not parts:
-        return pl.DataFrame({"recording": [], "startup": [], "method": []})
-    df = pl.concat(parts, how="diagonal_relaxed")
-    first = ["recording", "startup", "method", "observation", "t_s"]
-    return df.select(first + [c for c in df.columns if c not in first])
-
-
-def traces_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
-    parts = [
-        s.trace.with_columns(pl.lit(r.path).alias("recording"), pl.lit(s.index).alias("startup"))
-        for r in results
-        for s in r.startups
-        if s.trace is not None and s.trace.height
-    ]
-    if not parts:
-        return pl.DataFrame({"recording": [], "startup": [], "t_s": []})
-    df = pl.concat(parts, how="diagonal_relaxed")
-    first = ["recording", "startup", "t_s"]
-    return df.select(first + [c for c in df.columns if c not in first])
-
-
 def write_outputs(
-    out_dir: Path, results: list[RecordingEstimate], doc: dict[str, Any], inputs: list[str]
+    out_dir: Path,
+    results: list[RecordingEstimate],
+    doc: dict[str, Any],
+    inputs: list[str],
+    spill: DetailSpill | None = None,
 ) -> None:
     """startups.csv/.parquet, observations.parquet, traces.parquet and estimate.json in
-    ``out_dir``, atomically."""
+    ``out_dir``, atomically.  The histories and traces are those ``spill`` took as the
+    estimates were made, and those still in ``results``."""
+    from amtlog.details import DetailSpill
     from amtlog.errors import BadInput
 
     names = ("startups.csv", "startups.parquet", "observations.parquet", "traces.parquet")
@@ -238,11 +230,12 @@ def write_outputs(
     clash = refuse_overwrite_inputs(list(targets.values()), inputs)
     if clash is not None:
         raise BadInput(f"{clash}: refusing to overwrite an input file")
+    with DetailSpill(out_dir) if spill is None else nullcontext(spill) as sp:
+        for r in results:
+            for s in r.startups:
+                sp.keep(r.path, s)
+        sp.write(targets["observations.parquet"], targets["traces.parquet"])
     st = startups_frame(results)
-    obs = observations_frame(results)
     atomic_write(targets["startups.csv"], lambda p: st.write_csv(p))
     atomic_write(targets["startups.parquet"], lambda p: st.write_parquet(p))
-    atomic_write(targets["observations.parquet"], lambda p: obs.write_parquet(p))
-    tr = traces_frame(results)
-    atomic_write(targets["traces.parquet"], lambda p: tr.write_parquet(p))
     atomic_write_text(targets["estimate.json"], json_text(doc))

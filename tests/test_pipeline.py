@@ -45,3 +45,33 @@ def test_block_size_does_not_change_the_estimates(samples: Path) -> None:
             assert a["status"] == b["status"]
             assert abs(a["inertia_kgm2"] / b["inertia_kgm2"] - 1) < 1e-9
             assert abs(a["load_torque_nm"] / b["load_torque_nm"] - 1) < 1e-9
+
+
+def test_spilled_details_are_the_same_files_and_leave_nothing(
+    samples: Path, tmp_path: Path
+) -> None:
+    import polars as pl
+
+    from amtlog.details import OBSERVATION_SCHEMA, TRACE_SCHEMA, DetailSpill
+
+    bed = load_bed(samples / "bed.toml")
+    path = str(samples / "new_clutch.mcap")
+    frames = {}
+    for rows in (50, 10**9):  # a part file every few start-ups, or one
+        out = tmp_path / f"rows{rows}"
+        with DetailSpill(out, rows=rows) as spill:
+            est = estimate_file(path, bed, "joint", detail=True, keep=spill.keep)
+            assert all(s.history is None and s.trace is None for s in est.startups)
+            parts = len(list(spill.folder.iterdir()))
+            spill.write(out / "observations.parquet", out / "traces.parquet")
+        assert parts == (6 if rows == 50 else 0)  # 3 start-ups x (observations, traces)
+        assert sorted(p.name for p in out.iterdir()) == ["observations.parquet", "traces.parquet"]
+        frames[rows] = [
+            pl.read_parquet(out / n) for n in ("observations.parquet", "traces.parquet")
+        ]
+    for a, b in zip(frames[50], frames[10**9], strict=True):
+        assert a.equals(b) and a.height > 0
+    obs, tr = frames[50]
+    assert dict(obs.schema) == OBSERVATION_SCHEMA and dict(tr.schema) == TRACE_SCHEMA
+    assert set(obs["method"]) == {"joint", "paper"}
+    assert obs["startup"].unique().sort().to_list() == [0, 1, 2]

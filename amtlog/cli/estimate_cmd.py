@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -72,28 +73,35 @@ def estimate(
     if clutch_path is not None:
         bed = bed.with_clutch(config.load_clutch(clutch_path))
     inputs = [str(p) for p in recordings]
-    with progress_bar("estimating", len(inputs)) as progress:
-        # the recursive histories and traces only go to the --out files
-        results, failures = estimate_files(
-            inputs,
-            bed,
-            method,
-            jobs or os.cpu_count() or 1,
-            progress,
-            detail=out_dir is not None,
-        )
-    for path, err in failures:
-        msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"
-        click.echo(f"amtlog: error: {msg}", err=True)
-    for r in results:
-        for w in r.warnings:
-            warn(w)
-        for s in r.startups:
-            for w in s.warnings:
+    with ExitStack() as stack:
+        # the recursive histories and traces only go to the --out files, as they come
+        spill = None
+        if out_dir is not None:
+            from amtlog.details import DetailSpill
+
+            spill = stack.enter_context(DetailSpill(out_dir))
+        with progress_bar("estimating", len(inputs)) as progress:
+            results, failures = estimate_files(
+                inputs,
+                bed,
+                method,
+                jobs or os.cpu_count() or 1,
+                progress,
+                detail=spill is not None,
+                keep=None if spill is None else spill.keep,
+            )
+        for path, err in failures:
+            msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"
+            click.echo(f"amtlog: error: {msg}", err=True)
+        for r in results:
+            for w in r.warnings:
                 warn(w)
-    doc = document(results, bed, clutch_path, failures)
-    if out_dir is not None:
-        write_outputs(out_dir, results, doc, inputs)
+            for s in r.startups:
+                for w in s.warnings:
+                    warn(w)
+        doc = document(results, bed, clutch_path, failures)
+        if out_dir is not None:
+            write_outputs(out_dir, results, doc, inputs, spill)
     if as_json:
         echo_json(doc)
     elif results or not failures:
