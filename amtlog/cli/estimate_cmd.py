@@ -105,12 +105,14 @@ def estimate(
     if as_json:
         echo_json(doc)
     elif results or not failures:
-        from rich.console import Console
+        from amtlog.tables import RICH_MAX_ROWS, startups_table, startups_text
 
-        from amtlog.tables import startups_table
+        if stdout_is_terminal() and sum(len(r.startups) for r in results) <= RICH_MAX_ROWS:
+            from rich.console import Console
 
-        console = Console(soft_wrap=False, width=None if stdout_is_terminal() else 220)
-        console.print(startups_table(results))
+            Console(soft_wrap=False).print(startups_table(results))
+        else:
+            click.echo(startups_text(results), nl=False)
     if failures:
         if not results:
             first = failures[0][1]
