@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
 
+import numpy as np
 import polars as pl
 
 from amtlog.estimate import StartupEstimate
@@ -93,16 +94,16 @@ class DetailSpill:
 
     def keep(self, recording: str, est: StartupEstimate) -> StartupEstimate:
         """Take ``est``'s history and trace; the estimate without them."""
-        tag = [
-            pl.lit(recording).alias("recording"),
-            pl.lit(est.index, dtype=pl.Int64).alias("startup"),
-        ]
-        if est.history is not None and est.history.height:
-            self._obs.append(est.history.with_columns(tag))
-            self._held += est.history.height
-        if est.trace is not None and est.trace.height:
-            self._traces.append(est.trace.with_columns(tag))
-            self._held += est.trace.height
+        for frame, held in ((est.history, self._obs), (est.trace, self._traces)):
+            if frame is not None and frame.height:
+                n = frame.height
+                # eager columns: with_columns would run a query per start-up
+                tag = [
+                    pl.Series("recording", [recording] * n, dtype=pl.Utf8),
+                    pl.Series("startup", np.full(n, est.index, dtype=np.int64)),
+                ]
+                held.append(frame.hstack(tag))
+                self._held += n
         if self._held >= self.rows:
             self._flush()
         return replace(est, history=None, trace=None)

@@ -222,7 +222,7 @@ def paper_estimate(
     m, hh = paper_observations(t, tc, n_out, idx, m_load, eta, ratio, rec.dt_s)
     j, hist = paper_inertia(m, hh, detail)
     if hist is not None:
-        hist = hist.with_columns(pl.Series("t_s", t[idx[1:]]))
+        hist = hist.hstack([pl.Series("t_s", t[idx[1:]])])
     return PaperResult(load, j, int(m.size), hist)
 
 
@@ -599,11 +599,7 @@ def estimate_startup(
     }
     if paper.inertia_kgm2 is None:
         warnings.append(f"start-up {st.index}: fewer than {PAPER_N_INIT} output-speed updates")
-    paper_hist = (
-        paper.history.with_columns(pl.lit("paper").alias("method"))
-        if paper.history is not None
-        else None
-    )
+    paper_hist = None if paper.history is None else _tagged(paper.history, "method", "paper")
     if method == "paper":
         status = STATUS_OK if paper.inertia_kgm2 is not None else STATUS_TOO_FEW
         return StartupEstimate(
@@ -622,7 +618,7 @@ def estimate_startup(
     warnings.extend(joint.warnings)
     hist = paper_hist
     if joint.history is not None:
-        hist = joint.history.with_columns(pl.lit("joint").alias("method"))
+        hist = _tagged(joint.history, "method", "joint")
         if paper_hist is not None:
             hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
     return StartupEstimate(
@@ -653,12 +649,20 @@ TRACE_COLUMNS = {
 def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
     """The aligned signals around a start-up (the data of the paper's Figs. 5 and 9): from
     0.5 s before gear-in to 2 s after lock-up (or to the end of the start-up)."""
-    t_hi = st.t_end_s
-    f = rec.frame.filter((pl.col(units.TIME) >= st.t_start_s - 0.5) & (pl.col(units.TIME) <= t_hi))
-    cols = [pl.col(units.TIME).alias("t_s")] + [
-        pl.col(k).alias(v) for k, v in TRACE_COLUMNS.items() if k in f.columns
+    t = rec.frame[units.TIME].to_numpy()
+    i0 = int(np.searchsorted(t, st.t_start_s - 0.5, side="left"))
+    i1 = int(np.searchsorted(t, st.t_end_s, side="right"))
+    f = rec.frame.slice(i0, max(i1 - i0, 0))
+    # Series by Series: eager, no query per start-up
+    cols = [f[units.TIME].alias("t_s")] + [
+        f[k].alias(v) for k, v in TRACE_COLUMNS.items() if k in f.columns
     ]
-    return f.select(cols)
+    return pl.DataFrame(cols)
+
+
+def _tagged(df: pl.DataFrame, name: str, value: str) -> pl.DataFrame:
+    """``df`` with a constant string column (eager: ``with_columns`` runs a query)."""
+    return df.hstack([pl.Series(name, [value] * df.height, dtype=pl.Utf8)])
 
 
 def estimate_window(
