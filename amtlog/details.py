@@ -20,6 +20,7 @@ from types import TracebackType
 import numpy as np
 import polars as pl
 
+from amtlog.errors import output_error
 from amtlog.estimate import StartupEstimate
 from amtlog.fileio import atomic_write
 
@@ -73,8 +74,11 @@ class DetailSpill:
     removes its part files however it ends."""
 
     def __init__(self, out_dir: Path, rows: int = 200_000) -> None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        self.folder = Path(tempfile.mkdtemp(prefix=".amtlog-parts-", dir=out_dir))
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            self.folder = Path(tempfile.mkdtemp(prefix=".amtlog-parts-", dir=out_dir))
+        except OSError as exc:
+            raise output_error(out_dir, exc) from None
         self.rows = rows
         self._obs: list[pl.DataFrame] = []
         self._traces: list[pl.DataFrame] = []
@@ -115,7 +119,10 @@ class DetailSpill:
         ):
             if held:
                 part = self.folder / f"{name}-{len(self._parts[name]):06d}.parquet"
-                conform(held, schema).write_parquet(part)
+                try:
+                    conform(held, schema).write_parquet(part)
+                except OSError as exc:
+                    raise output_error(part, exc) from None
                 self._parts[name].append(part)
                 held.clear()
         self._held = 0

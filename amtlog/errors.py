@@ -15,6 +15,7 @@ class ExitCode(IntEnum):
     MISSING_CHANNEL = 6  # a required channel is absent from a recording
     FIT_FAILED = 7  # the data cannot support the fit that was asked for
     PARTIAL = 8  # several inputs: some were processed, some failed
+    OUTPUT = 9  # an output cannot be written: its folder cannot be made, the disk is full
     INTERNAL = 70  # a bug: please report it (run with --debug for the traceback)
 
 
@@ -46,3 +47,12 @@ class MissingChannel(AmtlogError):
 
 class FitError(AmtlogError):
     exit_code = ExitCode.FIT_FAILED
+
+
+class OutputError(AmtlogError):
+    exit_code = ExitCode.OUTPUT
+
+
+def output_error(path: object, exc: OSError) -> OutputError:
+    """The one line for an output that cannot be written."""
+    return OutputError(f"{path}: cannot write: {exc.strerror or exc}")

@@ -276,3 +276,15 @@ def test_missing_channel_named(
     code, err = _main(["estimate", str(p), "--bed", str(samples / "bed.toml")], capsys)
     assert code == ExitCode.MISSING_CHANNEL
     assert "gear" in err and str(p) in err and "Traceback" not in err
+
+
+def test_unwritable_out_is_one_line_and_code_9(
+    samples: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")  # a file where the output folder's parent should be
+    out = blocker / "results"
+    args = ["estimate", str(samples / "new_clutch.mcap"), "--bed", str(samples / "bed.toml")]
+    code, err = _main([*args, "--out", str(out)], capsys)
+    assert code == ExitCode.OUTPUT and str(out) in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
