@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import shutil
 import tempfile
+import uuid
 from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
@@ -69,21 +70,48 @@ def conform(parts: list[pl.DataFrame], schema: dict[str, pl.DataType]) -> pl.Dat
     )
 
 
+Parts = dict[str, list[Path]]  # "observations" / "traces" -> part files, in order
+
+
 class DetailSpill:
     """Collects histories and traces out of the estimates, on disk; a context manager that
-    removes its part files however it ends."""
+    removes its part files however it ends.
 
-    def __init__(self, out_dir: Path, rows: int = 200_000) -> None:
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            self.folder = Path(tempfile.mkdtemp(prefix=".amtlog-parts-", dir=out_dir))
-        except OSError as exc:
-            raise output_error(out_dir, exc) from None
+    A worker process spills into the same folder (:meth:`joining`) and hands its part files
+    back (:meth:`parts`, :meth:`adopt`): a file's details never travel between processes.
+    """
+
+    def __init__(self, out_dir: Path, rows: int = 200_000, *, folder: Path | None = None) -> None:
+        self._owner = folder is None
+        if folder is None:
+            try:
+                out_dir.mkdir(parents=True, exist_ok=True)
+                folder = Path(tempfile.mkdtemp(prefix=".amtlog-parts-", dir=out_dir))
+            except OSError as exc:
+                raise output_error(out_dir, exc) from None
+        self.folder = folder
         self.rows = rows
+        self._tag = uuid.uuid4().hex[:12]  # part names unique across processes
         self._obs: list[pl.DataFrame] = []
         self._traces: list[pl.DataFrame] = []
         self._held = 0
-        self._parts: dict[str, list[Path]] = {"observations": [], "traces": []}
+        self._parts: Parts = {"observations": [], "traces": []}
+
+    @classmethod
+    def joining(cls, folder: Path, rows: int = 200_000) -> DetailSpill:
+        """A spill writing into another one's folder (which it does not remove)."""
+        return cls(folder.parent, rows, folder=folder)
+
+    def parts(self) -> Parts:
+        """Everything taken so far, on disk."""
+        self._flush()
+        return {k: list(v) for k, v in self._parts.items()}
+
+    def adopt(self, parts: Parts) -> None:
+        """Part files another spill in this folder wrote, after this one's own."""
+        self._flush()
+        for k, v in parts.items():
+            self._parts[k].extend(v)
 
     def __enter__(self) -> DetailSpill:
         return self
@@ -94,7 +122,8 @@ class DetailSpill:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        shutil.rmtree(self.folder, ignore_errors=True)
+        if self._owner:
+            shutil.rmtree(self.folder, ignore_errors=True)
 
     def keep(self, recording: str, est: StartupEstimate) -> StartupEstimate:
         """Take ``est``'s history and trace; the estimate without them."""
@@ -118,7 +147,7 @@ class DetailSpill:
             ("traces", self._traces, TRACE_SCHEMA),
         ):
             if held:
-                part = self.folder / f"{name}-{len(self._parts[name]):06d}.parquet"
+                part = self.folder / f"{name}-{self._tag}-{len(self._parts[name]):06d}.parquet"
                 try:
                     conform(held, schema).write_parquet(part)
                 except OSError as exc:

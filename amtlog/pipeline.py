@@ -7,7 +7,7 @@ import glob
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import nullcontext
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,7 +29,7 @@ from amtlog.segment import Startup
 Keep = Callable[[str, StartupEstimate], StartupEstimate]
 
 if TYPE_CHECKING:
-    from amtlog.details import DetailSpill
+    from amtlog.details import DetailSpill, Parts
 
 RECORDING_SUFFIXES = (".mcap", ".csv")
 
@@ -101,6 +101,18 @@ def _estimate_one(
         return exc
 
 
+def _estimate_in_worker(
+    path: str, bed: Bed, method: str, detail: bool, folder: Path | None
+) -> tuple[RecordingEstimate | AmtlogError, Parts]:
+    """In a worker: one file; with ``folder``, its details written to part files there."""
+    if folder is None:
+        return _estimate_one(path, bed, method, detail), {}
+    from amtlog.details import DetailSpill
+
+    spill = DetailSpill.joining(folder)
+    return _estimate_one(path, bed, method, True, keep=spill.keep), spill.parts()
+
+
 def _spawn_pool(workers: int) -> ProcessPoolExecutor:
     import multiprocessing
 
@@ -116,12 +128,13 @@ def estimate_files(
     jobs: int = 1,
     progress: Progress | None = None,
     detail: bool = True,
-    keep: Keep | None = None,
+    spill: DetailSpill | None = None,
 ) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
     """Estimate every file, ``jobs`` at a time in worker processes; results keep the input
     order.  A bad file is reported and skipped, the others still run.  ``progress.step(path)``
     is called as each file finishes, and ``progress.tick`` as a file read here (not in a
-    worker) yields its start-ups."""
+    worker) yields its start-ups.  With ``spill`` the details (``detail`` is then implied) go
+    to its part files as they come, in the input order."""
     paths = expand_inputs(inputs)
     outcome: dict[str, RecordingEstimate | AmtlogError] = {}
     if jobs <= 1 or len(paths) <= 1:
@@ -129,20 +142,26 @@ def estimate_files(
             tick = None
             if progress is not None:
                 tick = functools.partial(progress.tick, path)
-            outcome[path] = _estimate_one(path, bed, method, detail, tick, keep)
+            keep = None if spill is None else spill.keep
+            outcome[path] = _estimate_one(path, bed, method, detail or keep is not None, tick, keep)
             if progress is not None:
                 progress.step(path)
     else:
+        folder = None if spill is None else spill.folder
+        parts: dict[str, Parts] = {}
         with _spawn_pool(min(jobs, len(paths))) as pool:
-            futures = {pool.submit(_estimate_one, p, bed, method, detail): p for p in paths}
+            # each worker writes its file's details itself: they never travel back here
+            futures = {
+                pool.submit(_estimate_in_worker, p, bed, method, detail, folder): p for p in paths
+            }
             for fut in as_completed(futures):
-                got = fut.result()
-                if keep is not None and isinstance(got, RecordingEstimate):
-                    # one file's details in memory at a time
-                    got = replace(got, startups=tuple(keep(got.path, s) for s in got.startups))
-                outcome[futures[fut]] = got
+                path = futures[fut]
+                outcome[path], parts[path] = fut.result()
                 if progress is not None:
-                    progress.step(futures[fut])
+                    progress.step(path)
+        if spill is not None:
+            for path in paths:
+                spill.adopt(parts[path])
     results: list[RecordingEstimate] = []
     failures: list[tuple[str, Exception]] = []
     for path in paths:

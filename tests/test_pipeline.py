@@ -75,3 +75,24 @@ def test_spilled_details_are_the_same_files_and_leave_nothing(
     assert dict(obs.schema) == OBSERVATION_SCHEMA and dict(tr.schema) == TRACE_SCHEMA
     assert set(obs["method"]) == {"joint", "paper"}
     assert obs["startup"].unique().sort().to_list() == [0, 1, 2]
+
+
+def test_workers_spill_their_own_details_in_input_order(samples: Path, tmp_path: Path) -> None:
+    import polars as pl
+
+    from amtlog.details import DetailSpill
+
+    bed = load_bed(samples / "bed.toml")
+    files = [str(samples / "new_clutch.mcap"), str(samples / "new_clutch.csv")]
+    got = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        with DetailSpill(out) as spill:
+            results, failures = estimate_files(files, bed, "joint", jobs=jobs, spill=spill)
+            assert not failures and all(s.history is None for r in results for s in r.startups)
+            spill.write(out / "observations.parquet", out / "traces.parquet")
+        got[jobs] = pl.read_parquet(out / "observations.parquet")
+        assert got[jobs]["recording"].unique(maintain_order=True).to_list() == files
+        # the workers' part files are gone with the spill's folder
+        assert sorted(p.name for p in out.iterdir()) == ["observations.parquet", "traces.parquet"]
+    assert got[1].equals(got[2])

@@ -87,8 +87,8 @@ def estimate(
                 method,
                 jobs or os.cpu_count() or 1,
                 progress,
-                detail=spill is not None,
-                keep=None if spill is None else spill.keep,
+                detail=False,  # only the --out files carry the details: spill implies them
+                spill=spill,
             )
         for path, err in failures:
             msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"
