@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -133,6 +133,16 @@ def _missing(p: Path, name: str, where: str) -> MissingChannel:
     return MissingChannel(f"{p}: required channel {name} not found ({where})")
 
 
+def _missing_field(p: Path, name: str, req: FieldRequest, topics: Sequence[str]) -> MissingChannel:
+    """A required MCAP channel whose (topic, field) holds no number."""
+    if req.topic is not None and req.topic not in topics:
+        where = f"topic {req.topic} is not in the file; topics: {', '.join(topics)}"
+    else:
+        on = f"topic {req.topic}" if req.topic else "any topic"
+        where = f"no numeric field {req.path!r} on {on}"
+    return _missing(p, name, where)
+
+
 # --- MCAP ------------------------------------------------------------------------------------
 
 
@@ -165,12 +175,7 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
         ]
         if not cands:
             if ch.required:
-                if req.topic is not None and req.topic not in topics:
-                    where = f"topic {req.topic} is not in the file; topics: {', '.join(topics)}"
-                else:
-                    on = f"topic {req.topic}" if req.topic else "any topic"
-                    where = f"no numeric field {req.path!r} on {on}"
-                raise _missing(p, ch.name, where)
+                raise _missing_field(p, ch.name, req, topics)
             continue
         cands.sort(key=lambda s: (-s.values.size, s.topic))
         best = cands[0]
@@ -452,12 +457,7 @@ class _McapBlocks:
             c = cands[ch.name]
             if not c:
                 if ch.required:
-                    if req.topic is not None and req.topic not in topics:
-                        where = f"topic {req.topic} is not in the file; topics: {', '.join(topics)}"
-                    else:
-                        on = f"topic {req.topic}" if req.topic else "any topic"
-                        where = f"no numeric field {req.path!r} on {on}"
-                    raise _missing(p, ch.name, where)
+                    raise _missing_field(p, ch.name, req, topics)
                 continue
             if len(c) > 1:
                 c = sorted(c, key=lambda k: (-counts.get(k, 0), k[0]))

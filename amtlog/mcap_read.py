@@ -23,6 +23,7 @@ import struct
 import zlib
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -769,6 +770,16 @@ def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
     """
     p = Path(path)
     reader = _Reader(p, requests)
+    with _walking(p, reader) as summary:
+        data = reader.result(summary if not reader.damaged else None)
+    _refuse_unread(p, reader)
+    return data
+
+
+@contextmanager
+def _walking(p: Path, reader: _Reader) -> Iterator[McapSummary | None]:
+    """Every data record of the file through ``reader`` (the summary's channels first);
+    yields the summary, and shuts the reader's pool down however it ends."""
     try:
         with p.open("rb") as f:
             size = _check_magic(f, p)
@@ -777,12 +788,15 @@ def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
                 for ch in summary.channels.values():
                     reader.add_channel(ch)
             _read_data(f, size, reader)
-        data = reader.result(summary if not reader.damaged else None)
+        yield summary
     finally:
         reader.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _refuse_unread(p: Path, reader: _Reader) -> None:
+    """BadInput when the file is damaged before its first complete chunk."""
     if reader.damaged and reader.chunks_ok == 0 and not reader.counts:
         raise BadInput(f"{p}: damaged before its first complete chunk ({reader.damage_notes[0]})")
-    return data
 
 
 def _add_index(index: list[NDArray[np.int64]], body: bytes) -> list[NDArray[np.int64]]:
@@ -994,18 +1008,9 @@ def scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan:
     """
     p = Path(path)
     scanner = _Scanner(p, requests)
-    try:
-        with p.open("rb") as f:
-            size = _check_magic(f, p)
-            summary = _read_summary(f, size)
-            if summary is not None:
-                for ch in summary.channels.values():
-                    scanner.add_channel(ch)
-            _read_data(f, size, scanner)
-    finally:
-        scanner.pool.shutdown(wait=True, cancel_futures=True)
-    if scanner.damaged and scanner.chunks_ok == 0 and not scanner.counts:
-        raise BadInput(f"{p}: damaged before its first complete chunk ({scanner.damage_notes[0]})")
+    with _walking(p, scanner) as summary:
+        pass  # the scanner has seen every record: nothing to collect
+    _refuse_unread(p, scanner)
     present = frozenset((scanner.channels[c].topic, path) for c, path in scanner.confirmed)
     return McapScan(
         channels=dict(scanner.channels),
@@ -1036,18 +1041,9 @@ def count_samples(path: str | Path, requests: Sequence[FieldRequest]) -> dict[tu
     (a full read of the requested topics: for choosing between topics that share a field)."""
     p = Path(path)
     counter = _Counter(p, requests)
-    try:
-        with p.open("rb") as f:
-            size = _check_magic(f, p)
-            summary = _read_summary(f, size)
-            if summary is not None:
-                for ch in summary.channels.values():
-                    counter.add_channel(ch)
-            _read_data(f, size, counter)
+    with _walking(p, counter):
         counter.flush()
         counter.collect()
-    finally:
-        counter.pool.shutdown(wait=True, cancel_futures=True)
     out: dict[tuple[str, str], int] = {}
     for (cid, path_), n in counter.n.items():
         key = (counter.channels[cid].topic, path_)
