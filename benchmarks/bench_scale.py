@@ -108,11 +108,19 @@ def topics_toml() -> str:
 
 def timed(cmd: list[str], stdout: Path | None = None) -> tuple[float, float]:
     """(wall seconds, peak RSS MiB) of one whole process, via GNU time."""
+    wall, mib, _ = _gnu_time(cmd, stdout)
+    return wall, mib
+
+
+def _gnu_time(
+    cmd: list[str], stdout: Path | None = None, prefix: tuple[str, ...] = ()
+) -> tuple[float, float, int]:
+    """(wall s, peak RSS MiB, exit code) of ``prefix + [/usr/bin/time ...] + cmd``."""
     with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
         out = stdout.open("w") if stdout else subprocess.DEVNULL
         try:
-            subprocess.run(
-                ["/usr/bin/time", "-o", tf.name, "-f", "%e %M", *cmd],
+            proc = subprocess.run(
+                [*prefix, "/usr/bin/time", "-o", tf.name, "-f", "%e %M", *cmd],
                 stdout=out,
                 stderr=subprocess.DEVNULL,
                 check=False,
@@ -120,8 +128,9 @@ def timed(cmd: list[str], stdout: Path | None = None) -> tuple[float, float]:
         finally:
             if stdout:
                 out.close()  # type: ignore[union-attr]
-        wall, kb = Path(tf.name).read_text().split()[-2:]
-    return float(wall), float(kb) / 1024.0
+        text = Path(tf.name).read_text().split()
+    wall, kb = (float(text[-2]), float(text[-1])) if len(text) >= 2 else (math.nan, math.nan)
+    return wall, kb / 1024.0, proc.returncode
 
 
 def median_of(cmd: list[str], runs: int, stdout: Path | None = None) -> tuple[float, float]:
@@ -165,22 +174,8 @@ def capped(
                 (CGROUP / name).write_text(str(cap_mib * 2**20))
     except OSError:
         return None
-    with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
-        out = stdout.open("w") if stdout else subprocess.DEVNULL
-        try:
-            shell = f'echo $$ > {CGROUP / "cgroup.procs"}; exec "$@"'
-            proc = subprocess.run(
-                ["bash", "-c", shell, "bash", "/usr/bin/time", "-o", tf.name, "-f", "%e %M", *cmd],
-                stdout=out,
-                stderr=subprocess.DEVNULL,
-                check=False,
-            )
-        finally:
-            if stdout:
-                out.close()  # type: ignore[union-attr]
-        text = Path(tf.name).read_text().split()
-    wall, kb = (float(text[-2]), float(text[-1])) if len(text) >= 2 else (math.nan, math.nan)
-    return wall, kb / 1024.0, proc.returncode
+    shell = f'echo $$ > {CGROUP / "cgroup.procs"}; exec "$@"'
+    return _gnu_time(cmd, stdout, ("bash", "-c", shell, "bash"))
 
 
 def main() -> int:
