@@ -53,18 +53,7 @@ def check_exact(path: Path, bed: Bed | None = None, block_s: float = 3.0) -> lis
 
 def write_mcap(path: Path, msgs: list[tuple[str, int, Any]], chunk_size: int = 4096) -> Path:
     """(topic, log_time, message) written in the order given (not sorted)."""
-    with path.open("wb") as f:
-        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        w.start()
-        sid = w.register_schema("m", "jsonschema", b"{}")
-        ids: dict[str, int] = {}
-        for topic, lt, m in msgs:
-            if topic not in ids:
-                ids[topic] = w.register_channel(topic, "json", sid)
-            data = m if isinstance(m, bytes) else json.dumps(m).encode()
-            w.add_message(ids[topic], lt, data, lt)
-        w.finish()
-    return path
+    return write_mcap_with(path, msgs, chunk_size=chunk_size, compression=CompressionType.ZSTD)
 
 
 def multirate(n: int = 2000, t0: int = T0) -> list[tuple[str, int, Any]]:
@@ -282,6 +271,7 @@ def test_csv_errors_as_load_recording(
 
 
 def write_mcap_with(path: Path, msgs: list[tuple[str, int, Any]], **kw: Any) -> Path:
+    """The same, with the Writer's options ``kw`` (summary, indexes, compression ...)."""
     with path.open("wb") as f:
         w = Writer(f, **kw)
         w.start()
