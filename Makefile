@@ -6,10 +6,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint bench samples clean
 
-$(STAMP): pyproject.toml
+# setup.py builds the C fit (amtlog/_jointfit.c); a changed C file rebuilds it
+$(STAMP): pyproject.toml setup.py amtlog/_jointfit.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 	$(BIN)/python -m pip install -q -e '.[test]'
+	@# bytecode as an installed package has it (pip compiles on install; an editable one is
+	@# compiled on first import, unless PYTHONDONTWRITEBYTECODE is set, as on this machine)
+	$(BIN)/python -m compileall -q amtlog
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -30,4 +34,4 @@ samples: $(STAMP)
 	$(BIN)/python samples/make_samples.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache amtlog/*.so

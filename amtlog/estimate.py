@@ -15,8 +15,9 @@ Two estimators:
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import polars as pl
@@ -229,16 +230,47 @@ def paper_estimate(
 # --- amtlog's joint estimator -----------------------------------------------------------------
 
 
+SOURCES = ("output", "input")  # the tone wheel a reading came from, by its code
+
+
 @dataclass(frozen=True)
 class Readings:
-    """Tone-wheel readings as observations of the output-shaft speed."""
+    """Tone-wheel readings as observations of the output-shaft speed, in time order.
 
-    t_sample_s: NDArray[np.float64]
-    t_edge_s: NDArray[np.float64]  # estimated instant of the tooth edge that made the reading
-    window_s: NDArray[np.float64]  # the tooth period the reading averages over
-    speed_rad_s: NDArray[np.float64]  # output-shaft speed (input readings divided by i_g)
-    latency_s: NDArray[np.float64]  # spread of the edge instant (uniform width)
-    source: NDArray[np.str_]
+    One (6, n) array, a column per reading, so that a start-up's readings are cut and put in
+    order by one indexing instead of six; its rows are the properties below.
+    """
+
+    table: NDArray[np.float64]
+
+    @property
+    def t_sample_s(self) -> NDArray[np.float64]:
+        return cast("NDArray[np.float64]", self.table[0])
+
+    @property
+    def t_edge_s(self) -> NDArray[np.float64]:
+        """Estimated instant of the tooth edge that made the reading."""
+        return cast("NDArray[np.float64]", self.table[1])
+
+    @property
+    def window_s(self) -> NDArray[np.float64]:
+        """The tooth period the reading averages over."""
+        return cast("NDArray[np.float64]", self.table[2])
+
+    @property
+    def speed_rad_s(self) -> NDArray[np.float64]:
+        """Output-shaft speed (input readings divided by i_g)."""
+        return cast("NDArray[np.float64]", self.table[3])
+
+    @property
+    def latency_s(self) -> NDArray[np.float64]:
+        """Spread of the edge instant (uniform width)."""
+        return cast("NDArray[np.float64]", self.table[4])
+
+    @property
+    def source(self) -> NDArray[np.str_]:
+        """ "output" or "input": the wheel each reading came from."""
+        return cast("NDArray[np.str_]", np.array(SOURCES)[self.table[5].astype(np.int64)])
 
     @property
     def t_mid_s(self) -> NDArray[np.float64]:
@@ -247,14 +279,14 @@ class Readings:
 
     def upto(self, t_hi: float) -> Readings:
         """The readings sampled at or before ``t_hi`` (time order kept)."""
-        keep = self.t_sample_s <= t_hi
-        return Readings(*(getattr(self, n)[keep] for n in Readings.__dataclass_fields__))
+        return Readings(self.table[:, self.t_sample_s <= t_hi])
 
 
 def tone_wheel_readings(
     stream: Stream, teeth: int, scale: float, t_lo: float, t_hi: float, source: str
-) -> Readings:
-    """Readings of a tone-wheel speed stream (rpm) that updated in (t_lo, t_hi].
+) -> NDArray[np.float64]:
+    """Readings of a tone-wheel speed stream (rpm) that updated in (t_lo, t_hi], as the
+    columns of a :class:`Readings` table (in sample order).
 
     A reading is the mean speed over the last tooth period tau = 2*pi/(teeth*w); its edge lies
     within the last sample period Delta before the sample, or within tau when tau < Delta
@@ -267,23 +299,14 @@ def tone_wheel_readings(
     w = units.rpm_to_rad_s(upd.v[sel])
     tau = 2.0 * math.pi / (teeth * w)
     spread = np.minimum(tau, period)
-    return Readings(
-        t_sample_s=ts,
-        t_edge_s=ts - 0.5 * spread,
-        window_s=tau,
-        speed_rad_s=w / scale,
-        latency_s=spread,
-        source=np.full(ts.size, source),
-    )
-
-
-def _concat(parts: list[Readings]) -> Readings:
-    def cat(name: str) -> Any:
-        return np.concatenate([getattr(p, name) for p in parts])
-
-    r = Readings(*(cat(n) for n in Readings.__dataclass_fields__))
-    order = np.argsort(r.t_mid_s, kind="stable")
-    return Readings(*(getattr(r, n)[order] for n in Readings.__dataclass_fields__))
+    out = np.empty((6, ts.size))
+    out[0] = ts
+    out[1] = ts - 0.5 * spread
+    out[2] = tau
+    out[3] = w / scale
+    out[4] = spread
+    out[5] = SOURCES.index(source)
+    return out
 
 
 def output_speed_readings(
@@ -291,18 +314,16 @@ def output_speed_readings(
 ) -> Readings:
     """Both tone wheels' readings in (t_lo, t_hi] as output-shaft speeds, in time order: the
     output wheel's, and the input wheel's divided by the gear ratio (in gear they turn together)."""
-    parts = [
-        tone_wheel_readings(
-            rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, t_lo, t_hi, "output"
-        )
-    ]
+    table = tone_wheel_readings(
+        rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, t_lo, t_hi, "output"
+    )
     if units.INPUT_SPEED in rec.streams:
-        parts.append(
-            tone_wheel_readings(
-                rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, t_lo, t_hi, "input"
-            )
+        inp = tone_wheel_readings(
+            rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, t_lo, t_hi, "input"
         )
-    return _concat(parts)
+        table = np.concatenate([table, inp], axis=1)
+    order = np.argsort(table[1] - 0.5 * table[2], kind="stable")
+    return Readings(table[:, order])
 
 
 def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
@@ -312,16 +333,17 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     strokes are outliers there; second differences beyond 6 RMS are dropped (twice), which
     noise alone essentially never reaches, so the estimate is not biased low.
     """
-    v = xs.v[(xs.t >= t_lo) & (xs.t <= t_hi)]
+    v = xs.between(t_lo, t_hi).v
     if v.size < 10:
         return 0.0
-    d2 = np.diff(v, 2) ** 2
+    d1 = v[1:] - v[:-1]
+    d2 = (d1[1:] - d1[:-1]) ** 2  # np.diff(v, 2) ** 2
     for _ in range(2):
-        rms2 = float(np.mean(d2))
+        rms2 = float(d2.sum()) / d2.size  # np.mean's sum, without its wrapper's cost
         if rms2 == 0.0:
             return 0.0
         d2 = d2[d2 <= 36.0 * rms2]
-    return float(math.sqrt(np.mean(d2) / 6.0))
+    return math.sqrt(float(d2.sum()) / d2.size / 6.0)
 
 
 def _crossing(
@@ -337,28 +359,45 @@ def _crossing(
     return float(t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]))
 
 
-def _joint(
-    rec: Recording,
-    st: Startup,
-    readings: Readings,
+@dataclass(frozen=True)
+class CoreFit:
+    """What the joint fit of one start-up gives (:func:`_joint_core_py`, or the C version in
+    amtlog/_jointfit.c): speed = a*F - b*(t - t_half) + c, with or without the breakaway
+    constraint (``p`` = 2 or 3 parameters)."""
+
+    ok: bool  # the slope a is positive (else there is no inertia)
+    a: float
+    b: float
+    cov_ab: NDArray[np.float64]  # (2, 2) of (a, b), unscaled: (X^T X)^-1 of the whitened fit
+    ssr: float
+    p: int
+    lr: float  # likelihood ratio of the constraint; nan when there was no constrained fit
+    t_breakaway_s: float
+    clutch_position_breakaway_mm: float
+    xw: NDArray[np.float64] | None  # the chosen fit's whitened regressors (n, p), with detail
+    yw: NDArray[np.float64] | None
+
+
+def _joint_core_py(
+    r: Readings,
+    xs: Stream,
     clutch: ClutchCurve,
     eta: float,
     ratio: float,
-    detail: bool = True,
-) -> JointResult | str:
-    """The joint fit, or a status string saying why there is none.  ``readings`` are the
-    start-up's (from gear-in on); those up to shortly before lock-up are used."""
-    assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
-    r = readings.upto(st.t_lockup_s - LOCK_MARGIN_S)
+    t_ref: float,
+    t_start: float,
+    sigma_x: float,
+    detail: bool,
+) -> CoreFit:
+    """The joint fit in numpy: the reference for amtlog/_jointfit.c, and what runs when the
+    C module was not built.  ``t_ref`` is the half-engagement instant, ``t_start`` gear-in,
+    ``sigma_x`` the clutch position noise (mm)."""
     n = r.speed_rad_s.size
-    if n < MIN_OBSERVATIONS:
-        return STATUS_TOO_FEW
     # drive torque at the output on a fine grid; its integral F and double integral G
     w0 = r.t_edge_s - r.window_s
-    t0 = float(min(w0.min(), st.t_half_engagement_s)) - 0.5
+    t0 = float(min(w0.min(), t_ref)) - 0.5
     t1 = float(r.t_edge_s.max()) + FINE_DT_S
     tf = np.arange(t0, t1 + FINE_DT_S, FINE_DT_S)
-    xs = rec.streams[units.CLUTCH_POSITION]
     xf = np.interp(tf, xs.t, xs.v)
     drive = eta * ratio * clutch.torque_nm(xf)
     big_f = np.concatenate([[0.0], np.cumsum(0.5 * (drive[1:] + drive[:-1]) * FINE_DT_S)])
@@ -366,14 +405,12 @@ def _joint(
     ge = np.interp(r.t_edge_s, tf, big_g)
     gs = np.interp(w0, tf, big_g)
     f_mean = (ge - gs) / r.window_s
-    t_ref = st.t_half_engagement_s
     t_obs = r.t_mid_s
     # speed = a*F - b*t + c, a = 1/J, b = T_load/J (t from t_ref, for conditioning)
     x = np.column_stack([f_mean, -(t_obs - t_ref), np.ones(n)])
     y = r.speed_rad_s
     drive_obs = np.interp(t_obs, tf, drive)
     # noise of the integrated clutch torque: position noise integrates into a random walk
-    sigma_x = position_noise_mm(xs, st.t_half_engagement_s - 1.0, st.t_lockup_s)
     slope = eta * ratio * clutch.slope_nm_per_mm(xf) * (drive > 0)
     walk_rate = (slope * sigma_x) ** 2 * xs.period_s  # (N*m*s)^2 per s
     walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
@@ -400,7 +437,7 @@ def _joint(
     # until then) and the speed is zero, so c = b t0 - a F(t0): two parameters, not three.
     # The constrained regressors are linear in the free ones, [F - F(t0), -(t - t0)] =
     # [F, -t_mid, 1] M, so L^-1 of them is L^-1 [F, -t_mid, 1] M: no re-whitening per t0.
-    moving = tf >= st.t_start_s
+    moving = tf >= t_start
 
     def constrained(
         xw_b: NDArray[np.float64], yw_b: NDArray[np.float64], lam: float
@@ -441,52 +478,130 @@ def _joint(
             fit_c, yw_c = got, yw_b
             guess = got[0]
             lam = float(guess[1] / guess[0])
-    if fit_c is not None:
-        th_c, cov_c, ssr_c, xw_c = fit_c
     s2_u = max(1.0, ssr_u / (n - 3))
+    lr = float("nan")
     use_c = fit_c is not None
-    warnings: list[str] = []
-    if use_c:
+    if fit_c is not None:
         # likelihood-ratio test of the constraint: a breakaway torque above the running load
         # (static friction) shows up here, and then the three-parameter fit is used
-        lr = (ssr_c - ssr_u) / s2_u
-        if lr > BREAKAWAY_LR_LIMIT:
-            use_c = False
-            warnings.append(
-                f"start-up {st.index}: the breakaway does not fit a load that is static until "
-                f"the drive torque reaches it (LR {lr:.0f}); load and inertia from the slip alone"
-            )
-    if use_c:
-        theta, cov, ssr, xw, yw, p = th_c, cov_c, ssr_c, xw_c, yw_c, 2
+        lr = (fit_c[2] - ssr_u) / s2_u
+        use_c = not lr > BREAKAWAY_LR_LIMIT
+    if fit_c is not None and use_c:
+        theta, cov, ssr, xw, yw, p = fit_c[0], fit_c[1], fit_c[2], fit_c[3], yw_c, 2
     else:
         theta, cov, ssr, xw, yw, p = th_u, cov_u, ssr_u, xw_u, yw_u, 3
-    dof = n - p
-    s2 = max(1.0, ssr / dof)
     a, b = float(theta[0]), float(theta[1])
-    if not a > 0:
+    t_break = x_break = float("nan")
+    if a > 0:
+        # breakaway: where the drive torque first reaches the estimated load (dw/dt = 0)
+        t_break = _crossing(tf, drive, b / a, moving)
+        if not math.isfinite(t_break):
+            t_break = float(tf[0])
+        x_break = float(np.interp(t_break, tf, xf))
+    return CoreFit(
+        a > 0, a, b, cov[:2, :2], ssr, p, lr, t_break, x_break,
+        xw if detail else None, yw if detail else None,
+    )  # fmt: skip
+
+
+def _joint_core_c(
+    r: Readings,
+    xs: Stream,
+    clutch: ClutchCurve,
+    eta: float,
+    ratio: float,
+    t_ref: float,
+    t_start: float,
+    sigma_x: float,
+    detail: bool,
+) -> CoreFit:
+    """:func:`_joint_core_py` in C (amtlog/_jointfit.c)."""
+    assert _jointfit is not None
+    c1, c2, c3 = clutch.coefficients
+    got = _jointfit.fit(
+        *(np.ascontiguousarray(v, dtype=np.float64) for v in (
+            r.t_edge_s, r.window_s, r.speed_rad_s, r.latency_s, xs.t, xs.v,
+        )),
+        float(xs.period_s), float(c1), float(c2), float(c3), float(clutch.engage_mm),
+        float(eta * ratio), float(t_ref), float(t_start), float(sigma_x), FINE_DT_S,
+        BREAKAWAY_LR_LIMIT, detail,
+    )  # fmt: skip
+    ok, a, b, c00, c01, c11, ssr, p, lr, t_break, x_break, xw_b, yw_b = got
+    n = r.speed_rad_s.size
+    xw = None if xw_b is None else np.frombuffer(xw_b, dtype=np.float64).reshape(n, p)
+    yw = None if yw_b is None else np.frombuffer(yw_b, dtype=np.float64)
+    cov = np.array([[c00, c01], [c01, c11]])
+    return CoreFit(ok, a, b, cov, ssr, p, lr, t_break, x_break, xw, yw)
+
+
+def _load_c() -> Any:
+    if os.environ.get("AMTLOG_PURE_PYTHON"):
+        return None
+    try:
+        from amtlog import _jointfit  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return _jointfit
+
+
+_jointfit = _load_c()
+# the C fit when it was built (pip builds it on install), else numpy's
+joint_core = _joint_core_py if _jointfit is None else _joint_core_c
+
+
+def _joint(
+    rec: Recording,
+    st: Startup,
+    readings: Readings,
+    clutch: ClutchCurve,
+    eta: float,
+    ratio: float,
+    detail: bool = True,
+    core: Any = None,
+) -> JointResult | str:
+    """The joint fit, or a status string saying why there is none.  ``readings`` are the
+    start-up's (from gear-in on); those up to shortly before lock-up are used.  ``core``
+    chooses the implementation of the fit (default :data:`joint_core`)."""
+    assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
+    r = readings.upto(st.t_lockup_s - LOCK_MARGIN_S)
+    n = r.speed_rad_s.size
+    if n < MIN_OBSERVATIONS:
+        return STATUS_TOO_FEW
+    xs = rec.streams[units.CLUTCH_POSITION]
+    sigma_x = position_noise_mm(xs, st.t_half_engagement_s - 1.0, st.t_lockup_s)
+    fit: CoreFit = (core or joint_core)(
+        r, xs, clutch, eta, ratio, st.t_half_engagement_s, st.t_start_s, sigma_x, detail
+    )
+    warnings: list[str] = []
+    if math.isfinite(fit.lr) and fit.p == 3:
+        warnings.append(
+            f"start-up {st.index}: the breakaway does not fit a load that is static until "
+            f"the drive torque reaches it (LR {fit.lr:.0f}); load and inertia from the slip alone"
+        )
+    if not fit.ok:
         return "fit_failed"
+    dof = n - fit.p
+    s2 = max(1.0, fit.ssr / dof)
+    a, b = fit.a, fit.b
     j = 1.0 / a
     load = b / a
-    cov_s = cov[:2, :2] * s2
+    cov_s = fit.cov_ab * s2
     tq = t_quantile_975(dof)
     sd_j = math.sqrt(cov_s[0, 0]) / a**2
     grad = np.array([-b / a**2, 1.0 / a])
     sd_l = math.sqrt(float(grad @ cov_s @ grad))
-    # breakaway: where the drive torque first reaches the estimated load (the model's dw/dt = 0)
-    t_break = _crossing(tf, drive, load, moving)
-    if not math.isfinite(t_break):
-        t_break = float(tf[0])
-    x_break = float(np.interp(t_break, tf, xf))
-    hist = _joint_history(xw, yw, r) if detail else None
+    hist = None
+    if detail and fit.xw is not None and fit.yw is not None:
+        hist = _joint_history(fit.xw, fit.yw, r)
     return JointResult(
-        constrained=use_c,
+        constrained=fit.p == 2,
         warnings=tuple(warnings),
         load_torque_nm=load,
         load_torque_ci95_nm=(load - tq * sd_l, load + tq * sd_l),
         inertia_kgm2=j,
         inertia_ci95_kgm2=(j - tq * sd_j, j + tq * sd_j),
-        t_breakaway_s=t_break,
-        clutch_position_breakaway_mm=x_break,
+        t_breakaway_s=fit.t_breakaway_s,
+        clutch_position_breakaway_mm=fit.clutch_position_breakaway_mm,
         observations=n,
         history=hist,
     )
@@ -542,12 +657,11 @@ def max_belt_accel(r: Readings, bed: Bed) -> float | None:
         return None
     if r.speed_rad_s.size < 3:
         return None
-    tm = r.t_mid_s
-    o = np.argsort(tm)
-    g = np.arange(float(tm[o][0]), float(tm[o][-1]), 0.01)
+    tm = r.t_mid_s  # in time order
+    g = np.arange(float(tm[0]), float(tm[-1]), 0.01)
     if g.size < 21:
         return None
-    w = np.interp(g, tm[o], r.speed_rad_s[o])
+    w = np.interp(g, tm, r.speed_rad_s)
     acc = (w[20:] - w[:-20]) / (g[20:] - g[:-20])
     return float(np.max(bed.conveyor.belt_speed_m_s(acc)))
 

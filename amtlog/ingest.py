@@ -11,6 +11,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
@@ -19,18 +20,13 @@ from numpy.typing import NDArray
 from amtlog import align, units
 from amtlog.config import Bed
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
-from amtlog.mcap_read import (
-    MAGIC,
-    FieldRequest,
-    FieldSamples,
-    McapScan,
-    PieceReader,
-    count_samples,
-    index_scan,
-    read_fields,
-    scan,
-)
 from amtlog.recording import ChannelInfo, Recording, Stream, StreamBlock
+
+if TYPE_CHECKING:
+    # imported where an MCAP file is read: a CSV run need not pay for the MCAP reader
+    from amtlog.mcap_read import FieldRequest, FieldSamples, McapScan
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # = mcap_read.MAGIC (tests/test_ingest.py checks)
 
 # channels published only when they change: long intervals between samples are not gaps
 EVENT_CHANNELS: tuple[str, ...] = (units.GEAR,)
@@ -117,7 +113,7 @@ def _format_of(p: Path) -> str:
     if suffix == ".csv":
         return "csv"
     with p.open("rb") as f:
-        return "mcap" if f.read(len(MAGIC)) == MAGIC else "csv"
+        return "mcap" if f.read(len(MCAP_MAGIC)) == MCAP_MAGIC else "csv"
 
 
 def _unit_of(name: str, bed: Bed, p: Path) -> tuple[str, float]:
@@ -147,6 +143,8 @@ def _missing_field(p: Path, name: str, req: FieldRequest, topics: Sequence[str])
 
 
 def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
+    from amtlog.mcap_read import FieldRequest
+
     wanted: dict[str, FieldRequest] = {}
     for ch in units.CHANNELS:
         cm = bed.channels.get(ch.name)
@@ -157,6 +155,8 @@ def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
 
 
 def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]]:
+    from amtlog.mcap_read import read_fields
+
     wanted = _mcap_requests(bed)
     data = read_fields(p, list(wanted.values()))
     warnings = list(data.warnings)
@@ -430,6 +430,8 @@ class _McapBlocks:
     can hold a sample in it."""
 
     def __init__(self, p: Path, bed: Bed, block_s: float) -> None:
+        from amtlog.mcap_read import index_scan, scan
+
         self.p, self.bed, self.block_s = p, bed, block_s
         self.wanted = _mcap_requests(bed)
         requests = list(self.wanted.values())
@@ -439,6 +441,8 @@ class _McapBlocks:
         self.factor = {n: _unit_of(n, bed, p)[1] for n in self.chosen}
 
     def _choose(self) -> dict[str, tuple[str, str]]:
+        from amtlog.mcap_read import FieldRequest, count_samples
+
         sc, p = self.scan, self.p
         topics = sorted({c.topic for c in sc.channels.values()})
         cands: dict[str, list[tuple[str, str]]] = {}
@@ -472,6 +476,8 @@ class _McapBlocks:
         return chosen
 
     def blocks(self) -> Iterator[StreamBlock]:
+        from amtlog.mcap_read import PieceReader
+
         sc, block_s = self.scan, self.block_s
         chosen_topics = {t for t, _ in self.chosen.values()}
         chosen_cids = {c for c, ch in sc.channels.items() if ch.topic in chosen_topics}

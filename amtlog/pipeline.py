@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import glob
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import nullcontext
 from dataclasses import asdict
 from pathlib import Path
@@ -29,6 +28,8 @@ from amtlog.segment import Startup
 Keep = Callable[[str, StartupEstimate], StartupEstimate]
 
 if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
+
     from amtlog.details import DetailSpill, Parts
 
 RECORDING_SUFFIXES = (".mcap", ".csv")
@@ -115,6 +116,7 @@ def _estimate_in_worker(
 
 def _spawn_pool(workers: int) -> ProcessPoolExecutor:
     import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
     # spawn, not fork: polars and the MCAP reader run threads, and a forked child of a
     # threaded process can deadlock on a lock some thread held at fork time
@@ -148,6 +150,8 @@ def estimate_files(
                 progress.step(path)
     else:
         folder = None if spill is None else spill.folder
+        from concurrent.futures import as_completed
+
         parts: dict[str, Parts] = {}
         with _spawn_pool(min(jobs, len(paths))) as pool:
             # each worker writes its file's details itself: they never travel back here

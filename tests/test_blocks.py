@@ -332,13 +332,13 @@ def test_index_scan_agrees_with_scan(tmp_path: Path) -> None:
 def test_blocks_from_the_summary_need_no_first_pass(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import amtlog.ingest as ingest
+    import amtlog.mcap_read as mcap_read  # ingest imports from it where it reads an MCAP file
 
     def refuse(*_a: Any) -> Any:
         raise AssertionError("a pass over the whole file")
 
-    monkeypatch.setattr(ingest, "scan", refuse)
-    monkeypatch.setattr(ingest, "count_samples", refuse)  # no field is on two topics
+    monkeypatch.setattr(mcap_read, "scan", refuse)
+    monkeypatch.setattr(mcap_read, "count_samples", refuse)  # no field is on two topics
     for name, p in layouts(tmp_path).items():
         if "two_topics" not in name:
             check_exact(p, None, 2.0)

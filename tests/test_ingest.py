@@ -293,3 +293,16 @@ def test_csv_empty_optional_column_is_ignored(tmp_path: Path) -> None:
     )
     assert "output_torque" not in rec.frame.columns
     assert any("output_torque" in w for w in rec.warnings)
+
+
+def test_format_is_told_by_the_mcap_magic_without_the_mcap_reader() -> None:
+    import subprocess
+    import sys
+
+    from amtlog import ingest, mcap_read
+
+    assert ingest.MCAP_MAGIC == mcap_read.MAGIC
+    # a CSV run does not import the MCAP reader (its import is a fixed cost of every run)
+    code = "import sys, amtlog.ingest, amtlog.pipeline; print('amtlog.mcap_read' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -1,0 +1,528 @@
+/* The joint estimator's fit for one start-up, in C: amtlog.estimate._joint_core_py line by line.
+ *
+ * Why C: the fit is a few hundred small array operations and three scalar Kalman (Riccati)
+ * loops per start-up; numpy's per-call overhead, not arithmetic, made it 2.9 ms a start-up
+ * (docs/performance.md).  Here it is about 0.1 ms.  The Python version stays the reference:
+ * tests/test_jointfit.py checks that both give the same fit, and amtlog falls back to it when
+ * this module was not built (AMTLOG_PURE_PYTHON=1 forces it).
+ *
+ * Only the CPython API and the buffer protocol are used (no numpy headers): arrays arrive as
+ * contiguous float64 buffers.  Built with -ffp-contract=off so that no multiply-add is fused and
+ * the arithmetic is numpy's, operation by operation.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define READING_FLOOR_RAD_S 1e-3
+#define CONSTRAINT_ITERATIONS 30
+#define WEIGHT_REFINEMENTS 2
+
+typedef Py_ssize_t idx;
+
+/* numpy.interp at one point (its binary search, end values and exact-hit rule) */
+static double interp1(double x, const double *xp, const double *fp, idx n)
+{
+    if (isnan(x))
+        return x;
+    if (x < xp[0])
+        return fp[0];
+    if (x >= xp[n - 1])
+        return fp[n - 1];
+    idx lo = 0, hi = n - 1; /* xp[lo] <= x < xp[hi] */
+    while (hi - lo > 1) {
+        idx mid = lo + (hi - lo) / 2;
+        if (xp[mid] <= x)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    if (xp[lo] == x)
+        return fp[lo];
+    double slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
+    double r = slope * (x - xp[lo]) + fp[lo];
+    if (isnan(r)) {
+        r = slope * (x - xp[lo + 1]) + fp[lo + 1];
+        if (isnan(r) && fp[lo] == fp[lo + 1])
+            r = fp[lo];
+    }
+    return r;
+}
+
+/* the first time where y reaches level at or after index i_from (linear between samples);
+ * estimate._crossing with allowed = (t >= t_start), which is a suffix of the grid */
+static double crossing(const double *t, const double *y, idx n, double level, idx i_from)
+{
+    for (idx i = i_from; i < n; i++) {
+        if (y[i] >= level) {
+            if (i == 0 || i == i_from || y[i] == y[i - 1])
+                return t[i];
+            return t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]);
+        }
+    }
+    return NAN;
+}
+
+/* inverse of a p x p matrix (p <= 3) by Gauss-Jordan with partial pivoting; 0 if singular */
+static int invert(const double *a, double *inv, int p)
+{
+    double m[3][6];
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < 2 * p; j++)
+            m[i][j] = j < p ? a[i * p + j] : (j - p == i ? 1.0 : 0.0);
+    for (int c = 0; c < p; c++) {
+        int piv = c;
+        for (int i = c + 1; i < p; i++)
+            if (fabs(m[i][c]) > fabs(m[piv][c]))
+                piv = i;
+        if (m[piv][c] == 0.0)
+            return 0;
+        if (piv != c)
+            for (int j = 0; j < 2 * p; j++) {
+                double tmp = m[c][j];
+                m[c][j] = m[piv][j];
+                m[piv][j] = tmp;
+            }
+        double d = m[c][c];
+        for (int j = 0; j < 2 * p; j++)
+            m[c][j] /= d;
+        for (int i = 0; i < p; i++) {
+            if (i == c)
+                continue;
+            double f = m[i][c];
+            for (int j = 0; j < 2 * p; j++)
+                m[i][j] -= f * m[c][j];
+        }
+    }
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++)
+            inv[i * p + j] = m[i][p + j];
+    return 1;
+}
+
+/* normal equations of z = [X | y] (n x 4, row-major): gram = X^T X, cross = X^T y */
+static void normal_equations(const double *z, idx n, double gram[9], double cross[3])
+{
+    memset(gram, 0, 9 * sizeof(double));
+    memset(cross, 0, 3 * sizeof(double));
+    for (idx k = 0; k < n; k++) {
+        const double *r = z + 4 * k;
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++)
+                gram[3 * i + j] += r[i] * r[j];
+            cross[i] += r[i] * r[3];
+        }
+    }
+}
+
+/* least squares of z = [X | y]: theta, cov = (X^T X)^-1 and the sum of squared residuals */
+static int least_squares(const double *z, idx n, double theta[3], double cov[9], double *ssr)
+{
+    double gram[9], cross[3];
+    normal_equations(z, n, gram, cross);
+    if (!invert(gram, cov, 3))
+        return 0;
+    for (int i = 0; i < 3; i++)
+        theta[i] = cov[3 * i] * cross[0] + cov[3 * i + 1] * cross[1] + cov[3 * i + 2] * cross[2];
+    double s = 0.0;
+    for (idx k = 0; k < n; k++) {
+        const double *r = z + 4 * k;
+        double e = r[3] - (r[0] * theta[0] + r[1] * theta[1] + r[2] * theta[2]);
+        s += e * e;
+    }
+    *ssr = s;
+    return 1;
+}
+
+typedef struct {
+    idx n, nf, i_moving;
+    const double *lat, *t_obs;
+    double t_half;
+    double *z;        /* n x 4: [f_mean, -(t_obs - t_half), 1, speed] */
+    double *drive_obs, *s_obs;
+    double *tf, *xf, *drive, *big_f, *walk;
+} Problem;
+
+/* rls.whiten_random_walk of z with the weights estimate._joint_core_py's whiten gives for theta */
+static void whiten(const Problem *pb, const double theta[3], double walk0, double *out)
+{
+    idx n = pb->n;
+    double p_post = 0.0, wk_prev = 0.0;
+    double mean[4] = {0.0, 0.0, 0.0, 0.0};
+    for (idx k = 0; k < n; k++) {
+        double acc = theta[0] * pb->drive_obs[k] - theta[1];
+        double al = acc * pb->lat[k];
+        double q = al * al / 12.0 + READING_FLOOR_RAD_S * READING_FLOOR_RAD_S;
+        double ds = pb->s_obs[k] - walk0;
+        double wk = theta[0] * theta[0] * (ds > 0.0 ? ds : 0.0);
+        double p = p_post + (wk - wk_prev);
+        wk_prev = wk;
+        p_post = p * q / (p + q);
+        double v = p + q;
+        double gain = p / v;
+        double sv = sqrt(v);
+        const double *zk = pb->z + 4 * k;
+        double *ok = out + 4 * k;
+        for (int c = 0; c < 4; c++) {
+            ok[c] = (zk[c] - mean[c]) / sv;
+            mean[c] = (1.0 - gain) * mean[c] + gain * zk[c];
+        }
+    }
+}
+
+typedef struct {
+    double theta[2], cov[4], ssr, m_last;  /* m_last: F(t0) of the constraint, row 3 of M */
+    double m_t;                            /* t0 - t_half, row 3 of M */
+} Constrained;
+
+/* the breakaway-constrained fit on whitened z (estimate._joint_core_py's constrained) */
+static int constrained(const Problem *pb, const double *zw, double lam, Constrained *out)
+{
+    double gram[9], cross[3];
+    normal_equations(zw, pb->n, gram, cross);
+    double th[2] = {NAN, NAN}, cov[4] = {NAN, NAN, NAN, NAN}, f0 = NAN, dt0 = NAN;
+    for (int it = 0; it < CONSTRAINT_ITERATIONS; it++) {
+        double tz = crossing(pb->tf, pb->drive, pb->nf, lam, pb->i_moving);
+        if (!isfinite(tz))
+            return 0;
+        f0 = -interp1(tz, pb->tf, pb->big_f, pb->nf);
+        dt0 = tz - pb->t_half;
+        /* M = [[1, 0], [0, 1], [f0, dt0]]: A = M^T gram M, c = M^T cross */
+        double g[3][3];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                g[i][j] = gram[3 * i + j];
+        double gm[3][2];
+        for (int i = 0; i < 3; i++) {
+            gm[i][0] = g[i][0] + g[i][2] * f0;
+            gm[i][1] = g[i][1] + g[i][2] * dt0;
+        }
+        double a[4];
+        for (int j = 0; j < 2; j++) {
+            a[0 * 2 + j] = gm[0][j] + f0 * gm[2][j];
+            a[1 * 2 + j] = gm[1][j] + dt0 * gm[2][j];
+        }
+        double c0 = cross[0] + f0 * cross[2], c1 = cross[1] + dt0 * cross[2];
+        if (!invert(a, cov, 2))
+            return 0;
+        th[0] = cov[0] * c0 + cov[1] * c1;
+        th[1] = cov[2] * c0 + cov[3] * c1;
+        if (!(th[0] > 0))
+            return 0;
+        double new_lam = th[1] / th[0];
+        int done = fabs(new_lam - lam) < 1e-7 * fabs(lam);
+        lam = new_lam;
+        if (done)
+            break;
+    }
+    double s = 0.0;
+    for (idx k = 0; k < pb->n; k++) {
+        const double *r = zw + 4 * k;
+        double x0 = r[0] + r[2] * f0, x1 = r[1] + r[2] * dt0;
+        double e = r[3] - (x0 * th[0] + x1 * th[1]);
+        s += e * e;
+    }
+    memcpy(out->theta, th, sizeof th);
+    memcpy(out->cov, cov, sizeof cov);
+    out->ssr = s;
+    out->m_last = f0;
+    out->m_t = dt0;
+    return 1;
+}
+
+static int get_buffer(PyObject *obj, Py_buffer *view, const char *name, idx *len)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return 0;
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
+        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 array", name);
+        PyBuffer_Release(view);
+        return 0;
+    }
+    *len = view->len / 8;
+    return 1;
+}
+
+PyDoc_STRVAR(fit_doc,
+"fit(t_edge, window, speed, latency, x_t, x_v, x_period_s, c1, c2, c3, engage_mm,\n"
+"    eta_ratio, t_half_s, t_start_s, sigma_x_mm, fine_dt_s, lr_limit, detail)\n"
+"--\n\n"
+"The joint fit of one start-up; see amtlog.estimate._joint_core_py for the meaning.\n"
+"Returns (ok, a, b, cov00, cov01, cov11, ssr, p, lr, t_break_s, x_break_mm, xw, yw):\n"
+"ok is False when the slope a is not positive; xw (n x p) and yw are bytes of float64\n"
+"with detail, else None.");
+
+static PyObject *fit(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o_te, *o_win, *o_y, *o_lat, *o_xt, *o_xv;
+    double x_period, c1, c2, c3, engage, er, t_half, t_start, sigma_x, fdt, lr_limit;
+    int detail;
+    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddp", &o_te, &o_win, &o_y, &o_lat, &o_xt, &o_xv,
+                          &x_period, &c1, &c2, &c3, &engage, &er, &t_half, &t_start, &sigma_x,
+                          &fdt, &lr_limit, &detail))
+        return NULL;
+    Py_buffer b[6];
+    PyObject *objs[6] = {o_te, o_win, o_y, o_lat, o_xt, o_xv};
+    const char *names[6] = {"t_edge", "window", "speed", "latency", "x_t", "x_v"};
+    idx lens[6];
+    int got = 0;
+    for (; got < 6; got++)
+        if (!get_buffer(objs[got], &b[got], names[got], &lens[got]))
+            break;
+    PyObject *result = NULL;
+    double *work = NULL;
+    if (got < 6)
+        goto done;
+    idx n = lens[0], nx = lens[4];
+    if (lens[1] != n || lens[2] != n || lens[3] != n || lens[5] != nx || n < 4 || nx < 1) {
+        PyErr_SetString(PyExc_ValueError, "fit: array lengths do not match");
+        goto done;
+    }
+    const double *te = b[0].buf, *win = b[1].buf, *y = b[2].buf, *lat = b[3].buf;
+    const double *xt = b[4].buf, *xv = b[5].buf;
+
+    /* the fine grid: t0 .. t1 as numpy.arange(t0, t1 + dt, dt) lays it */
+    double t0 = t_half, tmax = te[0];
+    for (idx k = 0; k < n; k++) {
+        double w0 = te[k] - win[k];
+        if (w0 < t0)
+            t0 = w0;
+        if (te[k] > tmax)
+            tmax = te[k];
+    }
+    t0 -= 0.5;
+    double t1 = tmax + fdt, stop = t1 + fdt;
+    idx nf = (idx)ceil((stop - t0) / fdt);
+    if (nf < 2) {
+        PyErr_SetString(PyExc_ValueError, "fit: empty fine grid");
+        goto done;
+    }
+    /* tf xf drive big_f big_g walk | t_obs drive_obs s_obs | z zw zbest zc (n x 4 each) */
+    work = malloc(sizeof(double) * (size_t)(6 * nf + 3 * n + 16 * n));
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Problem pb;
+    pb.n = n;
+    pb.nf = nf;
+    pb.lat = lat;
+    pb.t_half = t_half;
+    pb.tf = work;
+    pb.xf = pb.tf + nf;
+    pb.drive = pb.xf + nf;
+    pb.big_f = pb.drive + nf;
+    double *big_g = pb.big_f + nf;
+    pb.walk = big_g + nf;
+    double *t_obs = pb.walk + nf;
+    pb.drive_obs = t_obs + n;
+    pb.s_obs = pb.drive_obs + n;
+    pb.z = pb.s_obs + n;
+    /* zw: the constrained fit's whitened data; zbest: the free fit's; zc: the accepted zw */
+    double *zw = pb.z + 4 * n, *zbest = zw + 4 * n, *zc = zbest + 4 * n;
+    pb.t_obs = t_obs;
+
+    double *tf = pb.tf, *xf = pb.xf, *drive = pb.drive, *big_f = pb.big_f, *walk = pb.walk;
+    double delta = (t0 + fdt) - t0;
+    tf[0] = t0;
+    tf[1] = t0 + fdt;
+    for (idx i = 2; i < nf; i++)
+        tf[i] = t0 + (double)i * delta;
+    /* clutch position on the grid (tf is sorted: a walking index), drive torque and slope */
+    idx j = 0;
+    pb.i_moving = nf;
+    for (idx i = 0; i < nf; i++) {
+        double x = tf[i];
+        if (pb.i_moving == nf && x >= t_start)
+            pb.i_moving = i;
+        double v;
+        if (x < xt[0])
+            v = xv[0];
+        else if (x >= xt[nx - 1])
+            v = xv[nx - 1];
+        else {
+            while (j + 1 < nx && xt[j + 1] <= x)
+                j++;
+            if (xt[j] == x)
+                v = xv[j];
+            else {
+                double slope = (xv[j + 1] - xv[j]) / (xt[j + 1] - xt[j]);
+                v = slope * (x - xt[j]) + xv[j];
+            }
+        }
+        xf[i] = v;
+        double d = v - engage;
+        if (d < 0.0)
+            d = 0.0;
+        drive[i] = er * (d * (c1 + d * (c2 + d * c3)));
+    }
+    /* integrals of the drive torque (F, G) and of the position noise's random walk */
+    big_f[0] = 0.0;
+    big_g[0] = 0.0;
+    walk[0] = 0.0;
+    double rate_prev = 0.0;
+    for (idx i = 0; i < nf; i++) {
+        double d = xf[i] - engage;
+        if (d < 0.0)
+            d = 0.0;
+        double slope = er * (c1 + d * (2 * c2 + d * 3 * c3)) * (drive[i] > 0 ? 1.0 : 0.0);
+        double ss = slope * sigma_x;
+        double rate = ss * ss * x_period;
+        if (i > 0) {
+            big_f[i] = big_f[i - 1] + 0.5 * (drive[i] + drive[i - 1]) * fdt;
+            big_g[i] = big_g[i - 1] + 0.5 * (big_f[i] + big_f[i - 1]) * fdt;
+            walk[i] = walk[i - 1] + 0.5 * (rate + rate_prev) * fdt;
+        }
+        rate_prev = rate;
+    }
+    /* the observations: speed = a*F_mean - b*(t - t_half) + c */
+    for (idx k = 0; k < n; k++) {
+        double w0 = te[k] - win[k];
+        double ge = interp1(te[k], tf, big_g, nf), gs = interp1(w0, tf, big_g, nf);
+        t_obs[k] = te[k] - 0.5 * win[k];
+        double *zk = pb.z + 4 * k;
+        zk[0] = (ge - gs) / win[k];
+        zk[1] = -(t_obs[k] - t_half);
+        zk[2] = 1.0;
+        zk[3] = y[k];
+        pb.drive_obs[k] = interp1(t_obs[k], tf, drive, nf);
+        pb.s_obs[k] = interp1(t_obs[k], tf, walk, nf);
+    }
+
+    /* the free fit: plain least squares (every reading alike), then one refinement of weights */
+    double th0[3], cov_u[9], ssr_u, th_u[3];
+    if (!least_squares(pb.z, n, th0, cov_u, &ssr_u)) {
+        PyErr_SetString(PyExc_ArithmeticError, "fit: singular normal equations");
+        goto done;
+    }
+    whiten(&pb, th0, 0.0, zbest);
+    if (!least_squares(zbest, n, th_u, cov_u, &ssr_u)) {
+        PyErr_SetString(PyExc_ArithmeticError, "fit: singular normal equations");
+        goto done;
+    }
+    /* the breakaway-constrained fit, its weights refined twice */
+    Constrained fc, trial;
+    memset(&fc, 0, sizeof fc);
+    int have_c = 0;
+    if (th_u[0] > 0) {
+        double lam = th_u[1] / th_u[0];
+        double guess[3] = {th_u[0], th_u[1], th_u[2]};
+        for (int r = 0; r < WEIGHT_REFINEMENTS; r++) {
+            double tz = crossing(tf, drive, nf, lam, pb.i_moving);
+            if (!isfinite(tz))
+                break;
+            whiten(&pb, guess, interp1(tz, tf, walk, nf), zw);
+            if (!constrained(&pb, zw, lam, &trial))
+                break;
+            fc = trial;
+            have_c = 1;
+            if (detail)
+                memcpy(zc, zw, sizeof(double) * 4 * (size_t)n);
+            guess[0] = fc.theta[0];
+            guess[1] = fc.theta[1];
+            lam = guess[1] / guess[0];
+        }
+    }
+    double s2_u = ssr_u / (double)(n - 3);
+    if (s2_u < 1.0)
+        s2_u = 1.0;
+    double lr = NAN;
+    int use_c = have_c;
+    if (have_c) {
+        lr = (fc.ssr - ssr_u) / s2_u;
+        if (lr > lr_limit)
+            use_c = 0;
+    }
+    double a, bb, c00, c01, c11, ssr;
+    int p;
+    if (use_c) {
+        a = fc.theta[0];
+        bb = fc.theta[1];
+        c00 = fc.cov[0];
+        c01 = fc.cov[1];
+        c11 = fc.cov[3];
+        ssr = fc.ssr;
+        p = 2;
+    } else {
+        a = th_u[0];
+        bb = th_u[1];
+        c00 = cov_u[0];
+        c01 = cov_u[1];
+        c11 = cov_u[4];
+        ssr = ssr_u;
+        p = 3;
+    }
+    int ok = a > 0;
+    double t_break = NAN, x_break = NAN;
+    if (ok) {
+        t_break = crossing(tf, drive, nf, bb / a, pb.i_moving);
+        if (!isfinite(t_break))
+            t_break = tf[0];
+        x_break = interp1(t_break, tf, xf, nf);
+    }
+    PyObject *xw_b = Py_None, *yw_b = Py_None;
+    Py_INCREF(Py_None);
+    Py_INCREF(Py_None);
+    if (detail) {
+        const double *src = use_c ? zc : zbest;
+        double *xw = malloc(sizeof(double) * (size_t)(n * p)), *yw = malloc(sizeof(double) * (size_t)n);
+        if (xw == NULL || yw == NULL) {
+            free(xw);
+            free(yw);
+            Py_DECREF(xw_b);
+            Py_DECREF(yw_b);
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (idx k = 0; k < n; k++) {
+            const double *r = src + 4 * k;
+            if (use_c) {
+                xw[2 * k] = r[0] + r[2] * fc.m_last;
+                xw[2 * k + 1] = r[1] + r[2] * fc.m_t;
+            } else {
+                xw[3 * k] = r[0];
+                xw[3 * k + 1] = r[1];
+                xw[3 * k + 2] = r[2];
+            }
+            yw[k] = r[3];
+        }
+        Py_DECREF(xw_b);
+        Py_DECREF(yw_b);
+        xw_b = PyBytes_FromStringAndSize((const char *)xw, (Py_ssize_t)(sizeof(double) * (size_t)(n * p)));
+        yw_b = PyBytes_FromStringAndSize((const char *)yw, (Py_ssize_t)(sizeof(double) * (size_t)n));
+        free(xw);
+        free(yw);
+        if (xw_b == NULL || yw_b == NULL) {
+            Py_XDECREF(xw_b);
+            Py_XDECREF(yw_b);
+            goto done;
+        }
+    }
+    result = Py_BuildValue("(OddddddidddNN)", ok ? Py_True : Py_False, a, bb, c00, c01, c11, ssr,
+                           p, lr, t_break, x_break, xw_b, yw_b);
+
+done:
+    free(work);
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(&b[i]);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"fit", fit, METH_VARARGS, fit_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_jointfit",
+    "The joint estimator's per-start-up fit in C (see amtlog/_jointfit.c).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__jointfit(void)
+{
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,100 @@
+"""The joint fit in C (amtlog/_jointfit.c) against its numpy reference (_joint_core_py)."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from amtlog import estimate
+from amtlog.config import Bed
+from amtlog.estimate import StartupEstimate, estimate_recording
+from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
+
+if estimate._jointfit is None:
+    # the build is optional (setup.py) only for machines without a C compiler; where there is
+    # one, a C fit that was not built is a fault to see, not to skip
+    if shutil.which("cc") or shutil.which("gcc"):
+        raise AssertionError(
+            "amtlog._jointfit was not built though a C compiler is here: "
+            "reinstall with `pip install -e .` and read its build log"
+        )
+    pytest.skip("no C compiler: the numpy fit runs instead", allow_module_level=True)
+
+
+def _both(
+    sim: Simulation, bed: Bed, monkeypatch: pytest.MonkeyPatch, detail: bool
+) -> list[tuple[StartupEstimate, StartupEstimate]]:
+    rec = to_recording(sim)
+    monkeypatch.setattr(estimate, "joint_core", estimate._joint_core_py)
+    py = estimate_recording(rec, bed, detail=detail)
+    monkeypatch.setattr(estimate, "joint_core", estimate._joint_core_c)
+    c = estimate_recording(rec, bed, detail=detail)
+    return list(zip(py.startups, c.startups, strict=True))
+
+
+FIELDS = (
+    "inertia_kgm2", "load_torque_nm", "t_breakaway_s", "clutch_position_breakaway_mm",
+)  # fmt: skip
+
+
+def _same(a: StartupEstimate, b: StartupEstimate) -> None:
+    assert a.status == b.status == "ok"
+    assert a.breakaway_constrained == b.breakaway_constrained
+    assert a.observations == b.observations
+    assert a.warnings == b.warnings
+    for f in FIELDS:
+        assert getattr(b, f) == pytest.approx(getattr(a, f), rel=1e-9, abs=1e-12), f
+    assert b.inertia_ci95_kgm2 == pytest.approx(a.inertia_ci95_kgm2, rel=1e-9)
+    assert b.load_torque_ci95_nm == pytest.approx(a.load_torque_ci95_nm, rel=1e-9)
+
+
+def test_c_fit_is_the_numpy_fit(
+    two_gear_sim: Simulation, default_bed: Bed, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pairs = _both(two_gear_sim, default_bed, monkeypatch, detail=False)
+    assert len(pairs) == 2
+    for a, b in pairs:
+        assert a.breakaway_constrained  # the constrained branch
+        _same(a, b)
+
+
+def test_c_fit_is_the_numpy_fit_when_the_constraint_is_refused(
+    default_bed: Bed, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # static friction 30 % above the running load: the likelihood-ratio test refuses the
+    # breakaway constraint, and the three-parameter fit is the one returned
+    sim = simulate(SimConfig(startups=(StartupSpec(1, 1285.2, breakaway_nm=1285.2 * 1.3),), seed=2))
+    [(a, b)] = _both(sim, default_bed, monkeypatch, detail=False)
+    assert a.breakaway_constrained is False
+    assert any("breakaway does not fit" in w for w in a.warnings)
+    _same(a, b)
+
+
+def test_c_fit_gives_the_same_history(
+    two_gear_sim: Simulation, default_bed: Bed, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    for a, b in _both(two_gear_sim, default_bed, monkeypatch, detail=True):
+        assert a.history is not None and b.history is not None
+        assert a.history.columns == b.history.columns
+        assert a.history.height == b.history.height
+        for col in ("inertia_rls_kgm2", "load_torque_rls_nm", "inertia_lo_kgm2"):
+            x, y = a.history[col].to_numpy(), b.history[col].to_numpy()
+            ok = np.isfinite(x)
+            assert np.array_equal(ok, np.isfinite(y)), col
+            np.testing.assert_allclose(y[ok], x[ok], rtol=1e-8, err_msg=col)
+
+
+def test_c_fit_refuses_what_is_not_a_float64_array() -> None:
+    ok = np.ones(8)
+    args: list[object] = [ok, ok, ok, ok, ok, ok, *([1.0] * 11), False]
+    assert estimate._jointfit is not None
+    bad = list(args)
+    bad[0] = np.ones(8, dtype=np.float32)
+    with pytest.raises(TypeError, match="t_edge"):
+        estimate._jointfit.fit(*bad)
+    short = list(args)
+    short[2] = np.ones(7)
+    with pytest.raises(ValueError, match="lengths"):
+        estimate._jointfit.fit(*short)
