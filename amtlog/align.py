@@ -64,6 +64,21 @@ def interpolate(stream: Stream, t: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(np.interp(t, stream.t, stream.v), dtype=np.float64)
 
 
+def _grid_offset(ts: NDArray[np.float64], t: NDArray[np.float64]) -> int | None:
+    """Where the grid ``t`` begins in the sample times ``ts``, if it is a run of them (a CSV
+    recorded on the grid, a block of one with the carry's samples before it); else None."""
+    if ts.size < t.size:
+        return None
+    i0 = int(np.searchsorted(ts, t[0] - TIME_TOLERANCE_S)) if t.size else 0
+    i1 = i0 + t.size
+    seg = ts[i0:i1]
+    ok = seg.size == t.size and bool(np.all(np.abs(seg - t) <= TIME_TOLERANCE_S))
+    # a repeated last instant: a held channel takes the later sample (hold() does it)
+    if ok and i1 < ts.size and t.size and ts[i1] <= t[-1] + TIME_TOLERANCE_S:
+        return None
+    return i0 if ok else None
+
+
 def align(
     streams: Mapping[str, Stream],
     dt_s: float,
@@ -109,17 +124,17 @@ def align(
             hi = first_index(t_to_s, dt_s)
         t = np.arange(lo, max(hi, lo), dtype=np.float64) * dt_s
     cols: dict[str, pl.Series] = {units.TIME: pl.Series(units.TIME, t, dtype=pl.Float64)}
-    on_grid: dict[int, bool] = {}  # channels of a CSV share one time array: check it once
+    on_grid: dict[int, int | None] = {}  # channels of a CSV share one time array: check once
     for ch in units.CHANNELS:
         if ch.name not in streams:
             continue
         s = streams[ch.name]
         if id(s.t) not in on_grid:
-            on_grid[id(s.t)] = s.t.size == t.size and bool(
-                np.all(np.abs(s.t - t) <= TIME_TOLERANCE_S)
-            )
-        if on_grid[id(s.t)]:
-            v = s.v.astype(np.float64, copy=False)  # sampled on the grid already: nothing to do
+            on_grid[id(s.t)] = _grid_offset(s.t, t)
+        i0 = on_grid[id(s.t)]
+        if i0 is not None:
+            # sampled on the grid already: nothing to do
+            v = s.v[i0 : i0 + t.size].astype(np.float64, copy=False)
         elif ch.kind == "held":
             first = float(s.v[0]) if s.v.size else 0.0
             v = hold(s, t, first if ch.name == units.GEAR else 0.0)

@@ -17,6 +17,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from amtlog import align
 from amtlog.config import Bed
@@ -46,19 +47,27 @@ def _tail(streams: dict[str, Stream], t_from: float) -> dict[str, Stream]:
     """The samples at or after ``t_from``, and the one before it (the value held there, and
     the left end of an interpolation), copied so the block they came from can be freed."""
     out = {}
+    times: dict[tuple[int, int], NDArray[np.float64]] = {}
     for name, s in streams.items():
         i = max(int(np.searchsorted(s.t, t_from, side="left")) - 1, 0)
-        out[name] = Stream(s.t[i:].copy(), s.v[i:].copy())
+        if (id(s.t), i) not in times:
+            times[(id(s.t), i)] = s.t[i:].copy()
+        out[name] = Stream(times[(id(s.t), i)], s.v[i:].copy())
     return out
 
 
 def _join(a: dict[str, Stream], b: dict[str, Stream]) -> dict[str, Stream]:
     if not a:
         return b
-    return {
-        k: Stream(np.concatenate([a[k].t, s.t]), np.concatenate([a[k].v, s.v]))
-        for k, s in b.items()
-    }
+    # streams that share one time array (a CSV's) keep sharing it: align checks it once
+    times: dict[tuple[int, int], NDArray[np.float64]] = {}
+    out = {}
+    for k, s in b.items():
+        key = (id(a[k].t), id(s.t))
+        if key not in times:
+            times[key] = np.concatenate([a[k].t, s.t])
+        out[k] = Stream(times[key], np.concatenate([a[k].v, s.v]))
+    return out
 
 
 def startup_windows(

@@ -106,9 +106,11 @@ def topics_toml() -> str:
     return "".join(out)
 
 
-def timed(cmd: list[str], stdout: Path | None = None) -> tuple[float, float]:
+def timed(
+    cmd: list[str], stdout: Path | None = None, prefix: tuple[str, ...] = ()
+) -> tuple[float, float]:
     """(wall seconds, peak RSS MiB) of one whole process, via GNU time."""
-    wall, mib, _ = _gnu_time(cmd, stdout)
+    wall, mib, _ = _gnu_time(cmd, stdout, prefix)
     return wall, mib
 
 
@@ -133,8 +135,10 @@ def _gnu_time(
     return wall, kb / 1024.0, proc.returncode
 
 
-def median_of(cmd: list[str], runs: int, stdout: Path | None = None) -> tuple[float, float]:
-    res = [timed(cmd, stdout) for _ in range(runs)]
+def median_of(
+    cmd: list[str], runs: int, stdout: Path | None = None, prefix: tuple[str, ...] = ()
+) -> tuple[float, float]:
+    res = [timed(cmd, stdout, prefix) for _ in range(runs)]
     return statistics.median(r[0] for r in res), max(r[1] for r in res)
 
 
@@ -194,6 +198,11 @@ def main() -> int:
     )
     ap.add_argument("--cap-mib", type=int, default=384)
     a = ap.parse_args()
+    # amtlog timed as installed: its bytecode compiled (pip compiles an installed package; an
+    # editable install is compiled on first import, unless PYTHONDONTWRITEBYTECODE is set)
+    subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
+    probe = "import amtlog.estimate as e; print('C' if e._jointfit else 'numpy')"
+    fit_impl = subprocess.run([PY, "-c", probe], capture_output=True, text=True).stdout.strip()
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
     p = build(folder, a.hours)
     mcap, csv, bed = str(p["mcap"]), str(p["csv"]), str(p["bed"])
@@ -213,6 +222,9 @@ def main() -> int:
     )
     rows.append(("amtlog estimate (CSV)", *est_csv))
     acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
+    cmd = [AMTLOG, "estimate", csv, "--bed", bed, "--json"]
+    pure = ("env", "AMTLOG_PURE_PYTHON=1")
+    rows.append(("amtlog estimate (CSV, numpy fit)²", *median_of(cmd, a.runs, prefix=pure)))
     cmd = [AMTLOG, "estimate", mcap, "--bed", str(bed_topics), "--json"]
     rows.append(("amtlog estimate (MCAP, topics)¹", *median_of(cmd, a.runs)))
     with tempfile.TemporaryDirectory() as out_dir:
@@ -228,12 +240,14 @@ def main() -> int:
         f"Python {platform.python_version()}, "
         f"load average {os.getloadavg()[0]:.1f}; recording {a.hours:g} h, "
         f"MCAP {size_mb:.0f} MiB, "
-        f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}"
+        f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}; "
+        f"joint fit in {fit_impl}, bytecode compiled"
     )
-    print(f"{'case':30} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
+    print(f"{'case':34} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
     for name, wall, mem in rows:
-        print(f"{name:30} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
+        print(f"{name:34} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
     print("¹ the same, with a bed file that names each channel's topic: nothing to search for")
+    print("² AMTLOG_PURE_PYTHON=1: the joint fit in numpy (what runs where the C one is not built)")
     print(
         f"\ntargets: estimate(MCAP) <= 0.3 x mcap bare (got {est_mcap[0] / base_mcap:.3f}); "
         f"estimate(CSV) <= 3 x read_csv (got {est_csv[0] / base_csv:.2f}); "
