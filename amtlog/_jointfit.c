@@ -511,8 +511,127 @@ done:
     return result;
 }
 
+
+/* --- tone-wheel readings (estimate.output_speed_readings_py) ----------------------------- */
+
+typedef struct {
+    double row[6];
+    double key; /* t_mid: the order of the table */
+} Reading;
+
+/* the readings of one wheel that updated in (t_lo, t_hi], appended at out[*n] */
+static void wheel_readings(const double *t, const double *v, idx m, double period, double teeth,
+                           double scale, double rpm_per_rad_s, double t_lo, double t_hi,
+                           double code, Reading *out, idx *n)
+{
+    for (idx k = 0; k < m; k++) {
+        if (k > 0 && !(v[k] != v[k - 1]))
+            continue; /* not an update */
+        if (!(t[k] > t_lo && t[k] <= t_hi && v[k] > 0))
+            continue;
+        double w = v[k] / rpm_per_rad_s;
+        double tau = 2.0 * M_PI / (teeth * w);
+        double spread = (isnan(tau) || isnan(period)) ? NAN : (tau < period ? tau : period);
+        Reading *r = out + (*n)++;
+        r->row[0] = t[k];
+        r->row[1] = t[k] - 0.5 * spread;
+        r->row[2] = tau;
+        r->row[3] = w / scale;
+        r->row[4] = spread;
+        r->row[5] = code;
+        r->key = r->row[1] - 0.5 * r->row[2];
+    }
+}
+
+/* stable merge sort by key (numpy's argsort(kind="stable") order; nan last) */
+static int before(const Reading *a, const Reading *b)
+{
+    if (isnan(b->key))
+        return !isnan(a->key);
+    return a->key < b->key;
+}
+
+static void merge_sort(Reading *a, Reading *tmp, idx n)
+{
+    if (n < 2)
+        return;
+    idx h = n / 2;
+    merge_sort(a, tmp, h);
+    merge_sort(a + h, tmp, n - h);
+    if (!before(a + h, a + h - 1))
+        return; /* already in order: the usual case */
+    idx i = 0, j = h, k = 0;
+    while (i < h && j < n)
+        tmp[k++] = before(a + j, a + i) ? a[j++] : a[i++];
+    while (i < h)
+        tmp[k++] = a[i++];
+    while (j < n)
+        tmp[k++] = a[j++];
+    memcpy(a, tmp, sizeof(Reading) * (size_t)n);
+}
+
+PyDoc_STRVAR(readings_doc,
+"readings(out_t, out_v, out_period_s, out_teeth, in_t, in_v, in_period_s, in_teeth, ratio,\n"
+"         rpm_per_rad_s, t_lo_s, t_hi_s)\n"
+"--\n\n"
+"Both tone wheels' readings in (t_lo, t_hi]: the bytes of a (6, n) float64 table, the columns\n"
+"in time order (see amtlog.estimate.Readings).  in_t and in_v may be None (no input wheel).");
+
+static PyObject *readings(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[4];
+    double out_period, out_teeth, in_period, in_teeth, ratio, rpm_per, t_lo, t_hi;
+    if (!PyArg_ParseTuple(args, "OOddOOdddddd", &o[0], &o[1], &out_period, &out_teeth, &o[2],
+                          &o[3], &in_period, &in_teeth, &ratio, &rpm_per, &t_lo, &t_hi))
+        return NULL;
+    int wheels = o[2] == Py_None ? 1 : 2;
+    Py_buffer b[4];
+    const char *names[4] = {"out_t", "out_v", "in_t", "in_v"};
+    idx lens[4];
+    int got = 0;
+    for (; got < 2 * wheels; got++)
+        if (!get_buffer(o[got], &b[got], names[got], &lens[got]))
+            break;
+    PyObject *result = NULL;
+    Reading *rs = NULL;
+    double *table = NULL;
+    if (got < 2 * wheels)
+        goto done;
+    if (lens[0] != lens[1] || (wheels == 2 && lens[2] != lens[3])) {
+        PyErr_SetString(PyExc_ValueError, "readings: array lengths do not match");
+        goto done;
+    }
+    idx cap = lens[0] + (wheels == 2 ? lens[2] : 0);
+    rs = malloc(sizeof(Reading) * (size_t)(2 * cap + 1));
+    table = malloc(sizeof(double) * (size_t)(6 * cap + 1));
+    if (rs == NULL || table == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    idx n = 0;
+    wheel_readings(b[0].buf, b[1].buf, lens[0], out_period, out_teeth, 1.0, rpm_per, t_lo, t_hi,
+                   0.0, rs, &n);
+    if (wheels == 2)
+        wheel_readings(b[2].buf, b[3].buf, lens[2], in_period, in_teeth, ratio, rpm_per, t_lo,
+                       t_hi, 1.0, rs, &n);
+    merge_sort(rs, rs + cap, n);
+    for (idx k = 0; k < n; k++)
+        for (int r = 0; r < 6; r++)
+            table[r * n + k] = rs[k].row[r];
+    result = PyBytes_FromStringAndSize((const char *)table, (Py_ssize_t)(sizeof(double) * (size_t)(6 * n)));
+
+done:
+    free(rs);
+    free(table);
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(&b[i]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"fit", fit, METH_VARARGS, fit_doc},
+    {"readings", readings, METH_VARARGS, readings_doc},
     {NULL, NULL, 0, NULL},
 };
 

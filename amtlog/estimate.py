@@ -48,6 +48,21 @@ STATUS_UNKNOWN_GEAR = "unknown_gear"
 STATUS_TOO_FEW = "too_few_observations"
 
 
+def _load_c() -> Any:
+    """amtlog/_jointfit.c, built by setup.py; None where it was not built, or with
+    AMTLOG_PURE_PYTHON=1 (the benchmark's and tests' way to run the numpy versions)."""
+    if os.environ.get("AMTLOG_PURE_PYTHON"):
+        return None
+    try:
+        from amtlog import _jointfit  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return _jointfit
+
+
+_jointfit = _load_c()
+
+
 @dataclass(frozen=True)
 class PaperResult:
     load_torque_nm: float
@@ -313,7 +328,32 @@ def output_speed_readings(
     rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
 ) -> Readings:
     """Both tone wheels' readings in (t_lo, t_hi] as output-shaft speeds, in time order: the
-    output wheel's, and the input wheel's divided by the gear ratio (in gear they turn together)."""
+    output wheel's, and the input wheel's divided by the gear ratio (in gear they turn together).
+
+    In C (amtlog/_jointfit.c) where it was built; :func:`output_speed_readings_py` is the
+    reference."""
+    if _jointfit is None:
+        return output_speed_readings_py(rec, bed, ratio, t_lo, t_hi)
+    out = rec.streams[units.OUTPUT_SPEED]
+    inp = rec.streams.get(units.INPUT_SPEED)
+    table = _jointfit.readings(
+        *_f64(out.t, out.v), float(out.period_s), float(bed.output_teeth),
+        *((None, None) if inp is None else _f64(inp.t, inp.v)),
+        float("nan") if inp is None else float(inp.period_s), float(bed.input_teeth),
+        float(ratio), units.RPM_PER_RAD_S, float(t_lo), float(t_hi),
+    )  # fmt: skip
+    return Readings(np.frombuffer(table, dtype=np.float64).reshape(6, -1))
+
+
+def _f64(*arrays: NDArray[Any]) -> tuple[NDArray[np.float64], ...]:
+    """Contiguous float64 arrays, as the C functions take them (no copy when they are)."""
+    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
+
+
+def output_speed_readings_py(
+    rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
+) -> Readings:
+    """:func:`output_speed_readings` in numpy."""
     table = tone_wheel_readings(
         rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, t_lo, t_hi, "output"
     )
@@ -519,9 +559,7 @@ def _joint_core_c(
     assert _jointfit is not None
     c1, c2, c3 = clutch.coefficients
     got = _jointfit.fit(
-        *(np.ascontiguousarray(v, dtype=np.float64) for v in (
-            r.t_edge_s, r.window_s, r.speed_rad_s, r.latency_s, xs.t, xs.v,
-        )),
+        *_f64(r.t_edge_s, r.window_s, r.speed_rad_s, r.latency_s, xs.t, xs.v),
         float(xs.period_s), float(c1), float(c2), float(c3), float(clutch.engage_mm),
         float(eta * ratio), float(t_ref), float(t_start), float(sigma_x), FINE_DT_S,
         BREAKAWAY_LR_LIMIT, detail,
@@ -534,17 +572,6 @@ def _joint_core_c(
     return CoreFit(ok, a, b, cov, ssr, p, lr, t_break, x_break, xw, yw)
 
 
-def _load_c() -> Any:
-    if os.environ.get("AMTLOG_PURE_PYTHON"):
-        return None
-    try:
-        from amtlog import _jointfit  # type: ignore[attr-defined]
-    except ImportError:
-        return None
-    return _jointfit
-
-
-_jointfit = _load_c()
 # the C fit when it was built (pip builds it on install), else numpy's
 joint_core = _joint_core_py if _jointfit is None else _joint_core_c
 

@@ -58,6 +58,7 @@ TONE_WHEEL_CHANNELS: Final[tuple[str, ...]] = (INPUT_SPEED, OUTPUT_SPEED)
 
 # Unit spelling accepted in a bed file -> (canonical unit, factor to canonical)
 _RPM_PER_RAD_S: Final = 30.0 / math.pi
+RPM_PER_RAD_S: Final = _RPM_PER_RAD_S  # for code that converts without numpy (amtlog/_jointfit.c)
 UNIT_FACTORS: Final[dict[str, tuple[str, float]]] = {
     RPM: (RPM, 1.0),
     RAD_S: (RPM, _RPM_PER_RAD_S),

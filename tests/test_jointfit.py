@@ -5,11 +5,16 @@ from __future__ import annotations
 import shutil
 
 import numpy as np
+import polars as pl
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from amtlog import estimate
+from amtlog import estimate, units
 from amtlog.config import Bed
-from amtlog.estimate import StartupEstimate, estimate_recording
+from amtlog.estimate import Readings, StartupEstimate, estimate_recording
+from amtlog.recording import Recording, Stream
+from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
 
 if estimate._jointfit is None:
@@ -98,3 +103,48 @@ def test_c_fit_refuses_what_is_not_a_float64_array() -> None:
     short[2] = np.ones(7)
     with pytest.raises(ValueError, match="lengths"):
         estimate._jointfit.fit(*short)
+
+
+def _rec_with(streams: dict[str, Stream]) -> Recording:
+    return Recording("<test>", "csv", 0.01, pl.DataFrame(), streams, ())
+
+
+def _same_table(a: Readings, b: Readings) -> None:
+    assert a.table.shape == b.table.shape
+    np.testing.assert_array_equal(a.table, b.table)  # nan where nan: the same readings
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    with_input=st.booleans(),
+    lo=st.floats(0.0, 1.0),
+    span=st.floats(0.0, 2.0),
+)
+def test_c_readings_are_the_numpy_readings(
+    seed: int, with_input: bool, lo: float, span: float
+) -> None:
+    # speeds that rise and fall, repeat, stop: the readings' time order is not the sample order
+    rng = np.random.default_rng(seed)
+    streams = {}
+    for name in (units.OUTPUT_SPEED, units.INPUT_SPEED)[: 1 + with_input]:
+        n = int(rng.integers(0, 200))
+        t = np.cumsum(rng.uniform(0.001, 0.03, n))
+        v = np.round(rng.choice([0.0, 1.0, 50.0, 800.0], n) * rng.uniform(0, 1, n), 1)
+        v[rng.uniform(0, 1, n) < 0.3] = 0.0
+        streams[name] = Stream(t, np.repeat(v[::2], 2)[:n] if n % 3 == 0 else v)
+    rec = _rec_with(streams)
+    bed = Bed()
+    a = estimate.output_speed_readings_py(rec, bed, 14.28, lo, lo + span)
+    b = estimate.output_speed_readings(rec, bed, 14.28, lo, lo + span)
+    _same_table(a, b)
+
+
+def test_c_readings_of_a_simulated_startup(two_gear_sim: Simulation, default_bed: Bed) -> None:
+    rec = to_recording(two_gear_sim)
+    for s in find_startups(rec, default_bed):
+        a = estimate.output_speed_readings_py(rec, default_bed, 14.28, s.t_start_s, s.t_end_s)
+        b = estimate.output_speed_readings(rec, default_bed, 14.28, s.t_start_s, s.t_end_s)
+        assert a.table.shape[1] > 100
+        _same_table(a, b)
+        assert set(b.source.tolist()) == {"output", "input"}
