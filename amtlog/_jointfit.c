@@ -51,18 +51,52 @@ static double interp1(double x, const double *xp, const double *fp, idx n)
     return r;
 }
 
-/* the first time where y reaches level at or after index i_from (linear between samples);
- * estimate._crossing with allowed = (t >= t_start), which is a suffix of the grid */
-static double crossing(const double *t, const double *y, idx n, double level, idx i_from)
+/* interp1 on the fine grid, whose points are t0 + i*delta (nearly: numpy.arange's rounding):
+ * the bracketing index is computed, then corrected against the grid's own values, so the
+ * result is interp1's exactly */
+static double interp_grid(double x, const double *xp, const double *fp, idx n, double delta)
 {
-    for (idx i = i_from; i < n; i++) {
-        if (y[i] >= level) {
-            if (i == 0 || i == i_from || y[i] == y[i - 1])
-                return t[i];
-            return t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]);
-        }
+    if (isnan(x) || x < xp[0] || x >= xp[n - 1])
+        return interp1(x, xp, fp, n);
+    double g = floor((x - xp[0]) / delta);
+    idx lo = g < 0 ? 0 : (g > (double)(n - 2) ? n - 2 : (idx)g);
+    while (lo > 0 && xp[lo] > x)
+        lo--;
+    while (lo + 1 < n - 1 && xp[lo + 1] <= x)
+        lo++;
+    if (xp[lo] == x)
+        return fp[lo];
+    double slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
+    double r = slope * (x - xp[lo]) + fp[lo];
+    if (isnan(r)) {
+        r = slope * (x - xp[lo + 1]) + fp[lo + 1];
+        if (isnan(r) && fp[lo] == fp[lo + 1])
+            r = fp[lo];
     }
-    return NAN;
+    return r;
+}
+
+/* the first time where y reaches level at or after index i_from (linear between samples);
+ * estimate._crossing with allowed = (t >= t_start), which is a suffix of the grid.
+ * ``peak`` is the running maximum of y from i_from: the first index where it reaches level is
+ * the first where y does, and it is nondecreasing, so a bisection finds it */
+static double crossing(const double *t, const double *y, const double *peak, idx n, double level,
+                       idx i_from)
+{
+    if (i_from >= n || !(peak[n - 1] >= level))
+        return NAN;
+    idx lo = i_from, hi = n - 1; /* the answer lies in [lo, hi] */
+    while (lo < hi) {
+        idx mid = lo + (hi - lo) / 2;
+        if (peak[mid] >= level)
+            hi = mid;
+        else
+            lo = mid + 1;
+    }
+    idx i = lo;
+    if (i == 0 || i == i_from || y[i] == y[i - 1])
+        return t[i];
+    return t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]);
 }
 
 /* inverse of a p x p matrix (p <= 3) by Gauss-Jordan with partial pivoting; 0 if singular */
@@ -142,7 +176,8 @@ typedef struct {
     double t_half;
     double *z;        /* n x 4: [f_mean, -(t_obs - t_half), 1, speed] */
     double *drive_obs, *s_obs;
-    double *tf, *xf, *drive, *big_f, *walk;
+    double *tf, *xf, *drive, *big_f, *walk, *peak;
+    double delta; /* the grid's step as numpy.arange takes it */
 } Problem;
 
 /* rls.whiten_random_walk of z with the weights estimate._joint_core_py's whiten gives for theta */
@@ -184,10 +219,10 @@ static int constrained(const Problem *pb, const double *zw, double lam, Constrai
     normal_equations(zw, pb->n, gram, cross);
     double th[2] = {NAN, NAN}, cov[4] = {NAN, NAN, NAN, NAN}, f0 = NAN, dt0 = NAN;
     for (int it = 0; it < CONSTRAINT_ITERATIONS; it++) {
-        double tz = crossing(pb->tf, pb->drive, pb->nf, lam, pb->i_moving);
+        double tz = crossing(pb->tf, pb->drive, pb->peak, pb->nf, lam, pb->i_moving);
         if (!isfinite(tz))
             return 0;
-        f0 = -interp1(tz, pb->tf, pb->big_f, pb->nf);
+        f0 = -interp_grid(tz, pb->tf, pb->big_f, pb->nf, pb->delta);
         dt0 = tz - pb->t_half;
         /* M = [[1, 0], [0, 1], [f0, dt0]]: A = M^T gram M, c = M^T cross */
         double g[3][3];
@@ -300,8 +335,8 @@ static PyObject *fit(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "fit: empty fine grid");
         goto done;
     }
-    /* tf xf drive big_f big_g walk | t_obs drive_obs s_obs | z zw zbest zc (n x 4 each) */
-    work = malloc(sizeof(double) * (size_t)(6 * nf + 3 * n + 16 * n));
+    /* tf xf drive big_f big_g walk peak | t_obs drive_obs s_obs | z zw zbest zc (n x 4) */
+    work = malloc(sizeof(double) * (size_t)(7 * nf + 3 * n + 16 * n));
     if (work == NULL) {
         PyErr_NoMemory();
         goto done;
@@ -317,7 +352,8 @@ static PyObject *fit(PyObject *self, PyObject *args)
     pb.big_f = pb.drive + nf;
     double *big_g = pb.big_f + nf;
     pb.walk = big_g + nf;
-    double *t_obs = pb.walk + nf;
+    pb.peak = pb.walk + nf;
+    double *t_obs = pb.peak + nf;
     pb.drive_obs = t_obs + n;
     pb.s_obs = pb.drive_obs + n;
     pb.z = pb.s_obs + n;
@@ -327,6 +363,7 @@ static PyObject *fit(PyObject *self, PyObject *args)
 
     double *tf = pb.tf, *xf = pb.xf, *drive = pb.drive, *big_f = pb.big_f, *walk = pb.walk;
     double delta = (t0 + fdt) - t0;
+    pb.delta = delta;
     tf[0] = t0;
     tf[1] = t0 + fdt;
     for (idx i = 2; i < nf; i++)
@@ -378,18 +415,23 @@ static PyObject *fit(PyObject *self, PyObject *args)
         }
         rate_prev = rate;
     }
+    for (idx i = pb.i_moving; i < nf; i++) {
+        double before = i == pb.i_moving ? -INFINITY : pb.peak[i - 1];
+        pb.peak[i] = drive[i] > before ? drive[i] : before; /* a nan never reaches a level */
+    }
     /* the observations: speed = a*F_mean - b*(t - t_half) + c */
     for (idx k = 0; k < n; k++) {
         double w0 = te[k] - win[k];
-        double ge = interp1(te[k], tf, big_g, nf), gs = interp1(w0, tf, big_g, nf);
+        double ge = interp_grid(te[k], tf, big_g, nf, delta);
+        double gs = interp_grid(w0, tf, big_g, nf, delta);
         t_obs[k] = te[k] - 0.5 * win[k];
         double *zk = pb.z + 4 * k;
         zk[0] = (ge - gs) / win[k];
         zk[1] = -(t_obs[k] - t_half);
         zk[2] = 1.0;
         zk[3] = y[k];
-        pb.drive_obs[k] = interp1(t_obs[k], tf, drive, nf);
-        pb.s_obs[k] = interp1(t_obs[k], tf, walk, nf);
+        pb.drive_obs[k] = interp_grid(t_obs[k], tf, drive, nf, delta);
+        pb.s_obs[k] = interp_grid(t_obs[k], tf, walk, nf, delta);
     }
 
     /* the free fit: plain least squares (every reading alike), then one refinement of weights */
@@ -411,10 +453,10 @@ static PyObject *fit(PyObject *self, PyObject *args)
         double lam = th_u[1] / th_u[0];
         double guess[3] = {th_u[0], th_u[1], th_u[2]};
         for (int r = 0; r < WEIGHT_REFINEMENTS; r++) {
-            double tz = crossing(tf, drive, nf, lam, pb.i_moving);
+            double tz = crossing(tf, drive, pb.peak, nf, lam, pb.i_moving);
             if (!isfinite(tz))
                 break;
-            whiten(&pb, guess, interp1(tz, tf, walk, nf), zw);
+            whiten(&pb, guess, interp_grid(tz, tf, walk, nf, delta), zw);
             if (!constrained(&pb, zw, lam, &trial))
                 break;
             fc = trial;
@@ -458,10 +500,10 @@ static PyObject *fit(PyObject *self, PyObject *args)
     int ok = a > 0;
     double t_break = NAN, x_break = NAN;
     if (ok) {
-        t_break = crossing(tf, drive, nf, bb / a, pb.i_moving);
+        t_break = crossing(tf, drive, pb.peak, nf, bb / a, pb.i_moving);
         if (!isfinite(t_break))
             t_break = tf[0];
-        x_break = interp1(t_break, tf, xf, nf);
+        x_break = interp_grid(t_break, tf, xf, nf, delta);
     }
     PyObject *xw_b = Py_None, *yw_b = Py_None;
     Py_INCREF(Py_None);
