@@ -25,6 +25,10 @@ LOCK_TOL_REL = 0.003
 LOCK_HOLD = 5
 # a start-up is over this long after lock-up (the conveyor may stay in gear for hours)
 POST_LOCKUP_S = 2.0
+# and at the latest this long after gear-in: a start-up that has not locked up by then is
+# aborted, and one that is not estimated (not from rest, no breakaway) ends there too, so
+# reading in blocks never carries an hour-long gear run (docs/method.md)
+MAX_STARTUP_S = 600.0
 
 STATUS_OK = "ok"
 STATUS_ABORTED = "aborted"  # clutch opened / gear left before lock-up
@@ -100,8 +104,12 @@ def _one(
 ) -> Startup:
     g = int(gear[a])
     t_start = float(t[a])
+    cut = int(np.searchsorted(t, t_start + MAX_STARTUP_S, side="right"))
+    capped = cut < b
+    if capped:
+        b = cut  # rows after t_start + MAX_STARTUP_S are not this start-up's
     t_end = float(t[b - 1])
-    is_open = b == n
+    is_open = bool(b == n)
     warnings: list[str] = []
     if n_out[a] > 0:
         return Startup(
@@ -135,6 +143,8 @@ def _one(
     if lock is None:
         status = STATUS_INCOMPLETE if b == n else STATUS_ABORTED
         what = "the recording ends" if b == n else "the start-up ended"
+        if capped:
+            what = f"{MAX_STARTUP_S:g} s after gear-in it has still not locked up; it ended"
         warnings.append(f"start-up at {t_start:.2f} s: {what} before lock-up")
         return Startup(k, g, t_start, t_end, float(t[h]), None, status, tuple(warnings), is_open)
     t_lock = float(t[lock])

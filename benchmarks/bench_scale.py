@@ -135,13 +135,6 @@ def _gnu_time(
     return wall, kb / 1024.0, proc.returncode
 
 
-def median_of(
-    cmd: list[str], runs: int, stdout: Path | None = None, prefix: tuple[str, ...] = ()
-) -> tuple[float, float]:
-    res = [timed(cmd, stdout, prefix) for _ in range(runs)]
-    return statistics.median(r[0] for r in res), max(r[1] for r in res)
-
-
 def check_accuracy(estimate_json: Path, truth_json: Path) -> dict[str, Any]:
     doc = json.loads(estimate_json.read_text())
     truth = json.loads(truth_json.read_text())["startups"]
@@ -209,30 +202,48 @@ def main() -> int:
     bed_topics = folder / "bed_topics.toml"
     bed_topics.write_text(p["bed"].read_text() + topics_toml())
     out_json = folder / "estimate_out.json"
-    rows: list[tuple[str, float, float]] = []
-    rows.append(("mcap bare iteration", *median_of([PY, "-c", BARE, mcap], a.runs)))
-    if not a.skip_naive:
-        rows.append(("json.loads per message", *median_of([PY, "-c", NAIVE, mcap], 1)))
-    rows.append(("polars.read_csv", *median_of([PY, "-c", READ_CSV, csv], a.runs)))
-    est_mcap = median_of([AMTLOG, "estimate", mcap, "--bed", bed, "--json"], a.runs, out_json)
-    rows.append(("amtlog estimate (MCAP)", *est_mcap))
-    acc = check_accuracy(out_json, p["truth"])
-    est_csv = median_of(
-        [AMTLOG, "estimate", csv, "--bed", bed, "--json"], a.runs, folder / "estimate_csv.json"
-    )
-    rows.append(("amtlog estimate (CSV)", *est_csv))
-    acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
-    cmd = [AMTLOG, "estimate", csv, "--bed", bed, "--json"]
     pure = ("env", "AMTLOG_PURE_PYTHON=1")
-    rows.append(("amtlog estimate (CSV, numpy fit)²", *median_of(cmd, a.runs, prefix=pure)))
-    cmd = [AMTLOG, "estimate", mcap, "--bed", str(bed_topics), "--json"]
-    rows.append(("amtlog estimate (MCAP, topics)¹", *median_of(cmd, a.runs)))
+    est = [AMTLOG, "estimate"]
     with tempfile.TemporaryDirectory() as out_dir:
-        cmd = [AMTLOG, "estimate", mcap, "--bed", bed, "--out", out_dir]
-        rows.append(("amtlog estimate --out (MCAP)", *median_of(cmd, a.runs)))
-    rows.append(("amtlog info (MCAP)", *median_of([AMTLOG, "info", mcap, "--json"], a.runs)))
-    rows.append(("amtlog --help", *median_of([AMTLOG, "--help"], max(a.runs, 5))))
-    base_mcap = rows[0][1]
+        # (name, command, stdout, prefix, runs)
+        cases: list[tuple[str, list[str], Path | None, tuple[str, ...], int]] = [
+            ("mcap bare iteration", [PY, "-c", BARE, mcap], None, (), a.runs),
+            ("polars.read_csv", [PY, "-c", READ_CSV, csv], None, (), a.runs),
+            ("amtlog estimate (MCAP)", [*est, mcap, "--bed", bed, "--json"], out_json, (), a.runs),
+            (
+                "amtlog estimate (CSV)",
+                [*est, csv, "--bed", bed, "--json"],
+                folder / "estimate_csv.json",
+                (),
+                a.runs,
+            ),
+            ("amtlog estimate (CSV, numpy fit)²", [*est, csv, "--bed", bed, "--json"], None, pure,
+             a.runs),
+            ("amtlog estimate (MCAP, topics)¹", [*est, mcap, "--bed", str(bed_topics), "--json"],
+             None, (), a.runs),
+            ("amtlog estimate --out (MCAP)", [*est, mcap, "--bed", bed, "--out", out_dir], None,
+             (), a.runs),
+            ("amtlog info (MCAP)", [AMTLOG, "info", mcap, "--json"], None, (), a.runs),
+            ("amtlog --help", [AMTLOG, "--help"], None, (), max(a.runs, 5)),
+        ]  # fmt: skip
+        if not a.skip_naive:
+            cases.insert(1, ("json.loads per message", [PY, "-c", NAIVE, mcap], None, (), 1))
+        # in rounds, every case once per round: a stretch of load on the shared machine then
+        # falls on all of them alike, not on one case's runs (and its ratio)
+        got: dict[str, list[tuple[float, float]]] = {c[0]: [] for c in cases}
+        for r in range(max(c[4] for c in cases)):
+            for name, cmd, stdout, prefix, runs in cases:
+                if r < runs:
+                    got[name].append(timed(cmd, stdout, prefix))
+    rows = [
+        (name, statistics.median(w for w, _ in res), max(m for _, m in res))
+        for name, res in got.items()
+    ]
+    est_mcap = next(r[1:] for r in rows if r[0] == "amtlog estimate (MCAP)")
+    est_csv = next(r[1:] for r in rows if r[0] == "amtlog estimate (CSV)")
+    acc = check_accuracy(out_json, p["truth"])
+    acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
+    base_mcap = next(r[1] for r in rows if r[0] == "mcap bare iteration")
     base_csv = next(r[1] for r in rows if r[0] == "polars.read_csv")
     size_mb = p["mcap"].stat().st_size / 2**20
     print(
@@ -240,7 +251,7 @@ def main() -> int:
         f"Python {platform.python_version()}, "
         f"load average {os.getloadavg()[0]:.1f}; recording {a.hours:g} h, "
         f"MCAP {size_mb:.0f} MiB, "
-        f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}; "
+        f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}, in rounds; "
         f"joint fit in {fit_impl}, bytecode compiled"
     )
     print(f"{'case':34} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")

@@ -97,3 +97,47 @@ def test_blocks_split_streams_exactly(mixed: Recording) -> None:
         assert np.array_equal(t, s.t)
     for a, b in itertools.pairwise(blocks):
         assert a.t_to_s == b.t_from_s
+
+
+@pytest.mark.parametrize(
+    ("case", "status"),
+    [("standing", "no_breakaway"), ("slipping", "aborted"), ("turning", "not_from_rest")],
+)
+def test_a_long_gear_run_that_is_no_startup_is_not_carried(
+    case: str, status: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """In gear for over 20 minutes without a lock-up: the start-up ends MAX_STARTUP_S after
+    gear-in, and reading in blocks carries no more than that (it used to carry the whole run)."""
+    import amtlog.windows as windows
+    from amtlog.segment import MAX_STARTUP_S
+
+    t = np.arange(0.0, 1500.0, 0.01)
+    gear = Stream(np.array([0.0, 10.0, 1400.0]), np.array([0.0, 1.0, 0.0]))
+    motor = np.full(t.size, 1500.0)
+    turning = {"standing": 0.0, "slipping": 20.0, "turning": 20.0}[case]
+    out = np.where(t > (0.0 if case == "turning" else 20.0), turning, 0.0)
+    streams = {
+        units.MOTOR_SPEED: Stream(t, motor),
+        units.INPUT_SPEED: Stream(t, out * 14.28),
+        units.OUTPUT_SPEED: Stream(t, out),
+        units.CLUTCH_POSITION: Stream(t, np.full(t.size, 12.0)),
+        units.GEAR: gear,
+    }
+    rec = _rebuilt(Recording("<long run>", "csv", 0.01, None, {}, ()), streams)  # type: ignore[arg-type]
+    bed = Bed()
+    whole = [s.to_json() for s in estimate_recording(rec, bed).startups]
+    assert [s["status"] for s in whole] == [status]
+    assert whole[0]["t_start_s"] == pytest.approx(10.0)
+    spans: list[float] = []
+    tail = windows._tail
+
+    def recorded(streams: dict[str, Stream], t_from: float) -> dict[str, Stream]:
+        out = tail(streams, t_from)
+        spans.append(max(float(s.t[-1] - s.t[0]) for s in out.values() if s.t.size))
+        return out
+
+    monkeypatch.setattr(windows, "_tail", recorded)
+    _same(_in_blocks(rec, bed, 100.0), whole)
+    assert max(spans) < MAX_STARTUP_S + 100.0 + 5.0
+    if status == "aborted":
+        assert any("still not locked up" in w for w in whole[0]["warnings"])  # type: ignore[attr-defined]
