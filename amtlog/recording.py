@@ -119,8 +119,15 @@ class Recording:
         t = self.frame["time"].to_numpy()
         i0 = int(np.searchsorted(t, t0, side="left"))
         i1 = int(np.searchsorted(t, t1, side="right"))
-        return replace(
-            self,
-            frame=self.frame.slice(i0, max(i1 - i0, 0)),
-            streams={k: s.between(t0, t1) for k, s in self.streams.items()},
-        )
+        # streams that share one time array (a CSV's) share its search too
+        spans: dict[int, tuple[int, int]] = {}
+        streams = {}
+        for k, s in self.streams.items():
+            if id(s.t) not in spans:
+                spans[id(s.t)] = (
+                    int(np.searchsorted(s.t, t0, side="left")),
+                    int(np.searchsorted(s.t, t1, side="right")),
+                )
+            j0, j1 = spans[id(s.t)]
+            streams[k] = Stream(s.t[j0:j1], s.v[j0:j1], s.period_s)
+        return replace(self, frame=self.frame.slice(i0, max(i1 - i0, 0)), streams=streams)

@@ -53,13 +53,6 @@ class Startup:
     run_open: bool = False
 
 
-def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    """[start, stop) index pairs of the True runs of ``mask``."""
-    m = np.concatenate([[False], mask, [False]])
-    d = np.diff(m.astype(np.int8))
-    return list(zip(np.nonzero(d == 1)[0].tolist(), np.nonzero(d == -1)[0].tolist(), strict=True))
-
-
 def lockup_index(n_in: NDArray[np.float64], n_m: NDArray[np.float64], start: int) -> int | None:
     """First index >= start where input speed stays within tolerance of motor speed."""
     tol = np.maximum(LOCK_TOL_RPM, LOCK_TOL_REL * np.abs(n_m))
@@ -81,13 +74,15 @@ def find_startups(rec: Recording, bed: Bed) -> list[Startup]:
     n_in = column(f, units.INPUT_SPEED)
     n_m = column(f, units.MOTOR_SPEED)
     out: list[Startup] = []
-    # a gear change without passing neutral splits runs too
-    edges = np.concatenate([[True], gear[1:] != gear[:-1]])
-    run_id = np.cumsum(edges)
-    for a, b in _runs(gear != 0):
-        for rid in np.unique(run_id[a:b]):
-            idx = np.nonzero(run_id[a:b] == rid)[0] + a
-            out.append(_one(len(out), idx[0], idx[-1] + 1, t, gear, n_out, n_in, n_m, len(t)))
+    # runs of one engaged gear: a gear change without passing neutral splits runs too
+    n = len(t)
+    change = np.ones(n + 1, dtype=bool)
+    change[1:n] = gear[1:] != gear[:-1]
+    bounds = np.nonzero(change)[0].tolist()  # every run of one gear value: [bounds[i], bounds[i+1])
+    engaged = (gear[bounds[:-1]] != 0).tolist() if n else []
+    for a, b, on in zip(bounds[:-1], bounds[1:], engaged, strict=True):
+        if on:
+            out.append(_one(len(out), a, b, t, gear, n_out, n_in, n_m, n))
     return out
 
 

@@ -70,6 +70,18 @@ def _join(a: dict[str, Stream], b: dict[str, Stream]) -> dict[str, Stream]:
     return out
 
 
+def _with_periods(streams: dict[str, Stream]) -> dict[str, Stream]:
+    """The streams with their sampling periods worked out, once per time array they share
+    (each is a median over the block: a CSV's five channels need it once)."""
+    periods: dict[int, float] = {}
+    out = {}
+    for k, s in streams.items():
+        if id(s.t) not in periods:
+            periods[id(s.t)] = s.period_s
+        out[k] = Stream(s.t, s.v, periods[id(s.t)])
+    return out
+
+
 def startup_windows(
     blocks: Iterable[StreamBlock],
     bed: Bed,
@@ -87,7 +99,7 @@ def startup_windows(
     for block in blocks:
         if warnings is not None:
             warnings.extend(block.warnings)
-        streams = _join(carry, block.streams)
+        streams = _with_periods(_join(carry, block.streams))
         t_to = None if block.final else block.t_to_s
         frame = align.align(streams, bed.dt_s, t_carry, t_to)
         rec = Recording(path, "block", bed.dt_s, frame, streams, ())
