@@ -671,9 +671,86 @@ done:
     return result;
 }
 
+/* --- the paper's recipe (estimate.paper_estimate_py, without its history) ---------------- */
+
+/* eq. (1): the clutch torque (N*m) at actuator position x (mm), ClutchCurve.torque_nm */
+static double clutch_torque(double x, double c1, double c2, double c3, double engage)
+{
+    double d = x - engage;
+    if (d < 0.0)
+        d = 0.0;
+    return d * (c1 + d * (c2 + d * c3));
+}
+
+PyDoc_STRVAR(paper_doc,
+"paper(t, n_out, x, h, end, c1, c2, c3, engage_mm, eta, ratio, dt_s, load_nm)\n"
+"--\n\n"
+"Eqs. (2)-(9) on the aligned grid rows [h, end): returns (load_nm, inertia_kgm2, m), the\n"
+"eq. (2) load, the batch least-squares inertia of the m momentum observations (nan for\n"
+"fewer than four) and m.  load_nm, when not nan, replaces eq. (2) in eq. (3).");
+
+static PyObject *paper(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[3];
+    Py_ssize_t h, end;
+    double c1, c2, c3, engage, eta, ratio, dt, load_in;
+    if (!PyArg_ParseTuple(args, "OOOnndddddddd", &o[0], &o[1], &o[2], &h, &end, &c1, &c2, &c3,
+                          &engage, &eta, &ratio, &dt, &load_in))
+        return NULL;
+    Py_buffer b[3];
+    const char *names[3] = {"t", "n_out", "x"};
+    idx lens[3];
+    int got = 0;
+    for (; got < 3; got++)
+        if (!get_buffer(o[got], &b[got], names[got], &lens[got]))
+            break;
+    PyObject *result = NULL;
+    if (got < 3)
+        goto done;
+    idx n = lens[0];
+    if (lens[1] != n || lens[2] != n || h < 0 || h >= n || end < h || end > n) {
+        PyErr_SetString(PyExc_ValueError, "paper: array lengths or rows do not match");
+        goto done;
+    }
+    const double *n_out = b[1].buf, *x = b[2].buf;
+    /* numpy takes the sums of the clutch torque between updates as differences of its
+     * cumulative sum from row 0; here they are summed between the updates themselves */
+    double tc_h = clutch_torque(x[h], c1, c2, c3, engage);
+    double load = tc_h * eta * ratio;
+    double m_load = isnan(load_in) ? load : load_in;
+    double hm = 0.0, hh = 0.0;
+    idx m = 0, k = h;
+    double tc_k = tc_h, sum_between = 0.0; /* sum of tc over rows k+1 .. l-1 */
+    for (idx l = h + 1; l < end; l++) {
+        double tc_l = clutch_torque(x[l], c1, c2, c3, engage);
+        if (n_out[l] != n_out[l - 1]) {
+            double trap = 0.5 * (tc_k + tc_l) + sum_between;
+            double mom = (trap * eta * ratio - m_load * (double)(l - k)) * dt;
+            double dh = M_PI * (n_out[l] - n_out[k]) / 30.0;
+            hm += dh * mom;
+            hh += dh * dh;
+            m++;
+            k = l;
+            tc_k = tc_l;
+            sum_between = 0.0;
+        } else {
+            sum_between += tc_l;
+        }
+    }
+    double j = m < 4 ? NAN : hm / hh;
+    result = Py_BuildValue("(ddn)", load, j, (Py_ssize_t)m);
+
+done:
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(&b[i]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"fit", fit, METH_VARARGS, fit_doc},
     {"readings", readings, METH_VARARGS, readings_doc},
+    {"paper", paper, METH_VARARGS, paper_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -229,6 +229,14 @@ def paper_estimate(
     assert st.t_half_engagement_s is not None
     h = int(np.searchsorted(t, st.t_half_engagement_s - 1e-9))
     end = len(t) if st.t_lockup_s is None else int(np.searchsorted(t, st.t_lockup_s + 1e-9))
+    if not detail and _jointfit is not None:
+        # the same in C (amtlog/_jointfit.c), but for the history
+        c1, c2, c3 = clutch.coefficients
+        load_c, j_c, m_c = _jointfit.paper(
+            *_f64(t, n_out, x), h, end, c1, c2, c3, clutch.engage_mm, eta, ratio, rec.dt_s,
+            float("nan") if load_nm is None else load_nm,
+        )  # fmt: skip
+        return PaperResult(load_c, None if math.isnan(j_c) else j_c, m_c, None)
     tc = clutch.torque_nm(x)
     load = paper_load_torque(float(tc[h]), eta, ratio)
     seg = n_out[h:end]

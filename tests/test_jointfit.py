@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import polars as pl
@@ -148,3 +149,33 @@ def test_c_readings_of_a_simulated_startup(two_gear_sim: Simulation, default_bed
         assert a.table.shape[1] > 100
         _same_table(a, b)
         assert set(b.source.tolist()) == {"output", "input"}
+
+
+@pytest.mark.parametrize("load_nm", [None, 1285.2])
+def test_c_paper_recipe_is_the_numpy_one(
+    two_gear_sim: Simulation, default_bed: Bed, load_nm: float | None
+) -> None:
+    # without the history the recipe runs in C; with it, in numpy
+    rec = to_recording(two_gear_sim)
+    clutch = default_bed.clutch
+    for s in find_startups(rec, default_bed):
+        ratio, eta = default_bed.ratios[s.gear], default_bed.efficiency[s.gear]
+        w = rec.window(s.t_start_s - 1.0, s.t_end_s)
+        py = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, detail=True)
+        c = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, detail=False)
+        assert c.history is None and py.history is not None
+        assert c.observations == py.observations > 20
+        assert c.load_torque_nm == pytest.approx(py.load_torque_nm, rel=1e-12)
+        assert c.inertia_kgm2 == pytest.approx(py.inertia_kgm2, rel=1e-9)
+
+
+def test_c_paper_recipe_with_too_few_updates(two_gear_sim: Simulation, default_bed: Bed) -> None:
+    rec = to_recording(two_gear_sim)
+    s = find_startups(rec, default_bed)[0]
+    assert s.t_half_engagement_s is not None
+    # lock-up moved to just after the half-engagement event: fewer than four speed updates
+    short = replace(s, t_lockup_s=s.t_half_engagement_s + 0.02)
+    w = rec.window(s.t_start_s - 1.0, s.t_end_s)
+    for detail in (False, True):
+        got = estimate.paper_estimate(w, short, default_bed.clutch, 0.9, 14.28, detail=detail)
+        assert got.inertia_kgm2 is None and got.observations < 4
