@@ -22,6 +22,24 @@
 
 typedef Py_ssize_t idx;
 
+/* One scratch area, kept between calls and grown as needed: a start-up's fit needs a few
+ * hundred kB, which malloc would map and unmap (and the kernel zero) on every call.  The
+ * functions hold the GIL throughout, so one area serves them all. */
+static void *scratch = NULL;
+static size_t scratch_bytes = 0;
+
+static void *scratch_of(size_t bytes)
+{
+    if (bytes > scratch_bytes) {
+        void *p = realloc(scratch, bytes);
+        if (p == NULL)
+            return NULL;
+        scratch = p;
+        scratch_bytes = bytes;
+    }
+    return scratch;
+}
+
 /* numpy.interp at one point (its binary search, end values and exact-hit rule) */
 static double interp1(double x, const double *xp, const double *fp, idx n)
 {
@@ -139,16 +157,24 @@ static int invert(const double *a, double *inv, int p)
 /* normal equations of z = [X | y] (n x 4, row-major): gram = X^T X, cross = X^T y */
 static void normal_equations(const double *z, idx n, double gram[9], double cross[3])
 {
-    memset(gram, 0, 9 * sizeof(double));
-    memset(cross, 0, 3 * sizeof(double));
+    /* in locals: sums through the output pointers would be stored and reloaded every row */
+    double g00 = 0, g01 = 0, g02 = 0, g11 = 0, g12 = 0, g22 = 0, c0 = 0, c1 = 0, c2 = 0;
     for (idx k = 0; k < n; k++) {
         const double *r = z + 4 * k;
-        for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++)
-                gram[3 * i + j] += r[i] * r[j];
-            cross[i] += r[i] * r[3];
-        }
+        g00 += r[0] * r[0];
+        g01 += r[0] * r[1];
+        g02 += r[0] * r[2];
+        g11 += r[1] * r[1];
+        g12 += r[1] * r[2];
+        g22 += r[2] * r[2];
+        c0 += r[0] * r[3];
+        c1 += r[1] * r[3];
+        c2 += r[2] * r[3];
     }
+    gram[0] = g00, gram[1] = g01, gram[2] = g02;
+    gram[3] = g01, gram[4] = g11, gram[5] = g12;
+    gram[6] = g02, gram[7] = g12, gram[8] = g22;
+    cross[0] = c0, cross[1] = c1, cross[2] = c2;
 }
 
 /* least squares of z = [X | y]: theta, cov = (X^T X)^-1 and the sum of squared residuals */
@@ -336,7 +362,7 @@ static PyObject *fit(PyObject *self, PyObject *args)
         goto done;
     }
     /* tf xf drive big_f big_g walk peak | t_obs drive_obs s_obs | z zw zbest zc (n x 4) */
-    work = malloc(sizeof(double) * (size_t)(7 * nf + 3 * n + 16 * n));
+    work = scratch_of(sizeof(double) * (size_t)(7 * nf + 3 * n + 16 * n));
     if (work == NULL) {
         PyErr_NoMemory();
         goto done;
@@ -369,7 +395,8 @@ static PyObject *fit(PyObject *self, PyObject *args)
     for (idx i = 2; i < nf; i++)
         tf[i] = t0 + (double)i * delta;
     /* clutch position on the grid (tf is sorted: a walking index), drive torque and slope */
-    idx j = 0;
+    idx j = 0, j_slope = -1;
+    double x_slope = 0.0; /* of the clutch stream's segment j_slope (a division per segment) */
     pb.i_moving = nf;
     for (idx i = 0; i < nf; i++) {
         double x = tf[i];
@@ -386,8 +413,11 @@ static PyObject *fit(PyObject *self, PyObject *args)
             if (xt[j] == x)
                 v = xv[j];
             else {
-                double slope = (xv[j + 1] - xv[j]) / (xt[j + 1] - xt[j]);
-                v = slope * (x - xt[j]) + xv[j];
+                if (j != j_slope) {
+                    x_slope = (xv[j + 1] - xv[j]) / (xt[j + 1] - xt[j]);
+                    j_slope = j;
+                }
+                v = x_slope * (x - xt[j]) + xv[j];
             }
         }
         xf[i] = v;
@@ -396,11 +426,9 @@ static PyObject *fit(PyObject *self, PyObject *args)
             d = 0.0;
         drive[i] = er * (d * (c1 + d * (c2 + d * c3)));
     }
-    /* integrals of the drive torque (F, G) and of the position noise's random walk */
-    big_f[0] = 0.0;
-    big_g[0] = 0.0;
-    walk[0] = 0.0;
-    double rate_prev = 0.0;
+    /* integrals of the drive torque (F, G) and of the position noise's random walk; the
+     * running values in locals (through the arrays, each step would wait on a reload) */
+    double rate_prev = 0.0, f_run = 0.0, g_run = 0.0, w_run = 0.0, drive_prev = 0.0;
     for (idx i = 0; i < nf; i++) {
         double d = xf[i] - engage;
         if (d < 0.0)
@@ -409,15 +437,22 @@ static PyObject *fit(PyObject *self, PyObject *args)
         double ss = slope * sigma_x;
         double rate = ss * ss * x_period;
         if (i > 0) {
-            big_f[i] = big_f[i - 1] + 0.5 * (drive[i] + drive[i - 1]) * fdt;
-            big_g[i] = big_g[i - 1] + 0.5 * (big_f[i] + big_f[i - 1]) * fdt;
-            walk[i] = walk[i - 1] + 0.5 * (rate + rate_prev) * fdt;
+            double f_new = f_run + 0.5 * (drive[i] + drive_prev) * fdt;
+            g_run = g_run + 0.5 * (f_new + f_run) * fdt;
+            f_run = f_new;
+            w_run = w_run + 0.5 * (rate + rate_prev) * fdt;
         }
+        big_f[i] = f_run;
+        big_g[i] = g_run;
+        walk[i] = w_run;
         rate_prev = rate;
+        drive_prev = drive[i];
     }
+    double peak_run = -INFINITY; /* a nan never reaches a level */
     for (idx i = pb.i_moving; i < nf; i++) {
-        double before = i == pb.i_moving ? -INFINITY : pb.peak[i - 1];
-        pb.peak[i] = drive[i] > before ? drive[i] : before; /* a nan never reaches a level */
+        if (drive[i] > peak_run)
+            peak_run = drive[i];
+        pb.peak[i] = peak_run;
     }
     /* the observations: speed = a*F_mean - b*(t - t_half) + c */
     for (idx k = 0; k < n; k++) {
@@ -547,7 +582,6 @@ static PyObject *fit(PyObject *self, PyObject *args)
                            p, lr, t_break, x_break, xw_b, yw_b);
 
 done:
-    free(work);
     for (int i = 0; i < got; i++)
         PyBuffer_Release(&b[i]);
     return result;
@@ -645,9 +679,9 @@ static PyObject *readings(PyObject *self, PyObject *args)
         goto done;
     }
     idx cap = lens[0] + (wheels == 2 ? lens[2] : 0);
-    rs = malloc(sizeof(Reading) * (size_t)(2 * cap + 1));
-    table = malloc(sizeof(double) * (size_t)(6 * cap + 1));
-    if (rs == NULL || table == NULL) {
+    rs = scratch_of(sizeof(Reading) * (size_t)(2 * cap + 1) + sizeof(double) * (size_t)(6 * cap + 1));
+    table = rs == NULL ? NULL : (double *)(rs + 2 * cap + 1);
+    if (rs == NULL) {
         PyErr_NoMemory();
         goto done;
     }
@@ -664,8 +698,6 @@ static PyObject *readings(PyObject *self, PyObject *args)
     result = PyBytes_FromStringAndSize((const char *)table, (Py_ssize_t)(sizeof(double) * (size_t)(6 * n)));
 
 done:
-    free(rs);
-    free(table);
     for (int i = 0; i < got; i++)
         PyBuffer_Release(&b[i]);
     return result;
