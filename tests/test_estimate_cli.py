@@ -210,8 +210,13 @@ def test_inputs_never_written(samples: Path, tmp_path: Path) -> None:
     assert r.exit_code != 0
 
 
-def test_version_and_help() -> None:
-    assert "amtlog" in run("--version").output
+def test_version_and_help(monkeypatch: pytest.MonkeyPatch) -> None:
+    from amtlog import __version__, estimate
+
+    fit = "numpy" if estimate._jointfit is None else "C"
+    assert run("--version").output == f"amtlog {__version__} (joint fit in {fit})\n"
+    monkeypatch.setenv("AMTLOG_PURE_PYTHON", "1")
+    assert run("-V").output.endswith("(joint fit in numpy)\n")
     h = run("estimate", "--help").output
     assert "Examples" in h and "--bed" in h
 

@@ -48,6 +48,23 @@ class LazyGroup(click.Group):
                 formatter.write_dl(rows)
 
 
+def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    if not value or ctx.resilient_parsing:
+        return
+    import os
+
+    # where the C fit (amtlog/_jointfit.c) was not built, the same fit runs in numpy, slower;
+    # importing it is cheap (it needs no numpy)
+    try:
+        importlib.import_module("amtlog._jointfit")
+        built = True
+    except ImportError:
+        built = False
+    fit = "C" if built and not os.environ.get("AMTLOG_PURE_PYTHON") else "numpy"
+    click.echo(f"amtlog {__version__} (joint fit in {fit})")
+    ctx.exit()
+
+
 @click.group(
     cls=LazyGroup,
     context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
@@ -62,7 +79,15 @@ Examples:
 
 Exit codes are listed in docs/exit-codes.md.""",
 )
-@click.version_option(__version__, "-V", "--version", prog_name="amtlog")
+@click.option(
+    "-V",
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show the version, and whether the joint fit runs in C or numpy, and exit.",
+)
 @click.option("--debug", is_flag=True, help="Show the traceback of an error.")
 @click.pass_context
 def cli(ctx: click.Context, debug: bool) -> None:
