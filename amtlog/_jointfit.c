@@ -40,6 +40,21 @@ static void *scratch_of(size_t bytes)
     return scratch;
 }
 
+/* numpy.interp's value at x in [xp[lo], xp[lo + 1]) (its exact-hit and nan rules) */
+static double between(double x, const double *xp, const double *fp, idx lo)
+{
+    if (xp[lo] == x)
+        return fp[lo];
+    double slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
+    double r = slope * (x - xp[lo]) + fp[lo];
+    if (isnan(r)) {
+        r = slope * (x - xp[lo + 1]) + fp[lo + 1];
+        if (isnan(r) && fp[lo] == fp[lo + 1])
+            r = fp[lo];
+    }
+    return r;
+}
+
 /* numpy.interp at one point (its binary search, end values and exact-hit rule) */
 static double interp1(double x, const double *xp, const double *fp, idx n)
 {
@@ -57,16 +72,7 @@ static double interp1(double x, const double *xp, const double *fp, idx n)
         else
             hi = mid;
     }
-    if (xp[lo] == x)
-        return fp[lo];
-    double slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
-    double r = slope * (x - xp[lo]) + fp[lo];
-    if (isnan(r)) {
-        r = slope * (x - xp[lo + 1]) + fp[lo + 1];
-        if (isnan(r) && fp[lo] == fp[lo + 1])
-            r = fp[lo];
-    }
-    return r;
+    return between(x, xp, fp, lo);
 }
 
 /* interp1 on the fine grid, whose points are t0 + i*delta (nearly: numpy.arange's rounding):
@@ -82,16 +88,7 @@ static double interp_grid(double x, const double *xp, const double *fp, idx n, d
         lo--;
     while (lo + 1 < n - 1 && xp[lo + 1] <= x)
         lo++;
-    if (xp[lo] == x)
-        return fp[lo];
-    double slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
-    double r = slope * (x - xp[lo]) + fp[lo];
-    if (isnan(r)) {
-        r = slope * (x - xp[lo + 1]) + fp[lo + 1];
-        if (isnan(r) && fp[lo] == fp[lo + 1])
-            r = fp[lo];
-    }
-    return r;
+    return between(x, xp, fp, lo);
 }
 
 /* the first time where y reaches level at or after index i_from (linear between samples);
