@@ -3,14 +3,18 @@
 Builds (once, cached in ``$TMPDIR/amtlog-bench/scale/``) a recording of ``--hours`` hours at
 100 Hz by tiling a simulated set of 20 start-ups (gears 1-4, loads 500-2000 N*m, ramps
 0.5-1.5 mm/s): as multi-rate JSON MCAP (zstd; speeds, clutch, gear topics) and as CSV.
-Then times whole processes (interpreter start and imports included), the median of ``--runs``,
-with peak memory (max RSS):
+Then times whole processes (interpreter start and imports included), the median of ``--runs``
+taken in rounds (every case once a round, so a stretch of load on the shared machine falls on
+all cases alike), with peak memory (max RSS).  amtlog's bytecode is compiled first, as an
+installed package has it.  The cases:
 
 - ``mcap bare``     the mcap package's reader iterating every message without decoding;
 - ``json.loads``    a first script: iterate and json.loads each message into lists (1 run);
 - ``polars csv``    a process that only runs polars.read_csv on the CSV;
 - ``amtlog ...``    estimate (MCAP, CSV; and with ``--out``, which adds every observation's
-                    history and every trace) end to end, info, and ``--help``.
+                    history and every trace) end to end, info, and ``--help``;
+- ``numpy fit``     estimate of the CSV with AMTLOG_PURE_PYTHON=1: the joint fit in numpy, as
+                    where amtlog/_jointfit.c was not built.
 
 It prints ratios against the baselines, checks that every start-up was found and estimated
 within the accuracy targets, and the peak-memory curve over recording length
