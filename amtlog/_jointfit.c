@@ -353,11 +353,12 @@ static PyObject *fit(PyObject *self, PyObject *args)
     }
     t0 -= 0.5;
     double t1 = tmax + fdt, stop = t1 + fdt;
-    idx nf = (idx)ceil((stop - t0) / fdt);
-    if (nf < 2) {
-        PyErr_SetString(PyExc_ValueError, "fit: empty fine grid");
+    double span = ceil((stop - t0) / fdt);
+    if (!(span >= 2 && span < 1e8)) { /* nan too */
+        PyErr_SetString(PyExc_ValueError, "fit: the readings span no usable fine grid");
         goto done;
     }
+    idx nf = (idx)span;
     /* tf xf drive big_f big_g walk peak | t_obs drive_obs s_obs | z zw zbest zc (n x 4) */
     work = scratch_of(sizeof(double) * (size_t)(7 * nf + 3 * n + 16 * n));
     if (work == NULL) {
