@@ -16,6 +16,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#ifndef M_PI /* POSIX, not C99 */
+#define M_PI 3.14159265358979323846
+#endif
+
 #define READING_FLOOR_RAD_S 1e-3
 #define CONSTRAINT_ITERATIONS 30
 #define WEIGHT_REFINEMENTS 2
