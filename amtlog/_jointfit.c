@@ -23,6 +23,10 @@
 #define READING_FLOOR_RAD_S 1e-3
 #define CONSTRAINT_ITERATIONS 30
 #define WEIGHT_REFINEMENTS 2
+/* 10^4 s of fine grid: a start-up ends 600 s after gear-in at the latest (segment.py) */
+#define MAX_FINE_POINTS 1e7
+/* a scratch area grown beyond this is given back after the call */
+#define SCRATCH_KEPT_BYTES (16u << 20)
 
 typedef Py_ssize_t idx;
 
@@ -42,6 +46,16 @@ static void *scratch_of(size_t bytes)
         scratch_bytes = bytes;
     }
     return scratch;
+}
+
+/* after a call: an area grown past SCRATCH_KEPT_BYTES (a pathological start-up) is freed */
+static void scratch_trim(void)
+{
+    if (scratch_bytes > SCRATCH_KEPT_BYTES) {
+        free(scratch);
+        scratch = NULL;
+        scratch_bytes = 0;
+    }
 }
 
 /* numpy.interp's value at x in [xp[lo], xp[lo + 1]) (its exact-hit and nan rules) */
@@ -218,7 +232,7 @@ static void whiten(const Problem *pb, const double theta[3], double walk0, doubl
         double al = acc * pb->lat[k];
         double q = al * al / 12.0 + READING_FLOOR_RAD_S * READING_FLOOR_RAD_S;
         double ds = pb->s_obs[k] - walk0;
-        double wk = theta[0] * theta[0] * (ds > 0.0 ? ds : 0.0);
+        double wk = theta[0] * theta[0] * (ds > 0.0 || isnan(ds) ? ds : 0.0); /* np.maximum */
         double p = p_post + (wk - wk_prev);
         wk_prev = wk;
         p_post = p * q / (p + q);
@@ -340,7 +354,8 @@ static PyObject *fit(PyObject *self, PyObject *args)
         goto done;
     idx n = lens[0], nx = lens[4];
     if (lens[1] != n || lens[2] != n || lens[3] != n || lens[5] != nx || n < 4 || nx < 1) {
-        PyErr_SetString(PyExc_ValueError, "fit: array lengths do not match");
+        PyErr_SetString(PyExc_ValueError,
+                        "fit: fewer than 4 readings, or arrays whose lengths do not match");
         goto done;
     }
     const double *te = b[0].buf, *win = b[1].buf, *y = b[2].buf, *lat = b[3].buf;
@@ -350,15 +365,15 @@ static PyObject *fit(PyObject *self, PyObject *args)
     double t0 = t_half, tmax = te[0];
     for (idx k = 0; k < n; k++) {
         double w0 = te[k] - win[k];
-        if (w0 < t0)
-            t0 = w0;
-        if (te[k] > tmax)
-            tmax = te[k];
+        if (w0 < t0 || isnan(w0))
+            t0 = isnan(t0) ? t0 : w0; /* a nan, as numpy's min and max keep it */
+        if (te[k] > tmax || isnan(te[k]))
+            tmax = isnan(tmax) ? tmax : te[k];
     }
     t0 -= 0.5;
     double t1 = tmax + fdt, stop = t1 + fdt;
     double span = ceil((stop - t0) / fdt);
-    if (!(span >= 2 && span < 1e8)) { /* nan too */
+    if (!(span >= 2 && span <= MAX_FINE_POINTS)) { /* nan too */
         PyErr_SetString(PyExc_ValueError, "fit: the readings span no usable fine grid");
         goto done;
     }
@@ -420,6 +435,11 @@ static PyObject *fit(PyObject *self, PyObject *args)
                     j_slope = j;
                 }
                 v = x_slope * (x - xt[j]) + xv[j];
+                if (isnan(v)) { /* numpy.interp's retry from the other end (inf samples) */
+                    v = x_slope * (x - xt[j + 1]) + xv[j + 1];
+                    if (isnan(v) && xv[j] == xv[j + 1])
+                        v = xv[j];
+                }
             }
         }
         xf[i] = v;
@@ -473,13 +493,14 @@ static PyObject *fit(PyObject *self, PyObject *args)
 
     /* the free fit: plain least squares (every reading alike), then one refinement of weights */
     double th0[3], cov_u[9], ssr_u, th_u[3];
-    if (!least_squares(pb.z, n, th0, cov_u, &ssr_u)) {
-        PyErr_SetString(PyExc_ArithmeticError, "fit: singular normal equations");
-        goto done;
+    int singular = !least_squares(pb.z, n, th0, cov_u, &ssr_u);
+    if (!singular) {
+        whiten(&pb, th0, 0.0, zbest);
+        singular = !least_squares(zbest, n, th_u, cov_u, &ssr_u);
     }
-    whiten(&pb, th0, 0.0, zbest);
-    if (!least_squares(zbest, n, th_u, cov_u, &ssr_u)) {
-        PyErr_SetString(PyExc_ArithmeticError, "fit: singular normal equations");
+    if (singular) { /* no fit (a clutch that never moved): ok is False, as numpy says it */
+        result = Py_BuildValue("(OddddddidddOO)", Py_False, NAN, NAN, NAN, NAN, NAN, NAN, 3, NAN,
+                               NAN, NAN, Py_None, Py_None);
         goto done;
     }
     /* the breakaway-constrained fit, its weights refined twice */
@@ -584,6 +605,7 @@ static PyObject *fit(PyObject *self, PyObject *args)
                            p, lr, t_break, x_break, xw_b, yw_b);
 
 done:
+    scratch_trim();
     for (int i = 0; i < got; i++)
         PyBuffer_Release(&b[i]);
     return result;
@@ -700,6 +722,7 @@ static PyObject *readings(PyObject *self, PyObject *args)
     result = PyBytes_FromStringAndSize((const char *)table, (Py_ssize_t)(sizeof(double) * (size_t)(6 * n)));
 
 done:
+    scratch_trim();
     for (int i = 0; i < got; i++)
         PyBuffer_Release(&b[i]);
     return result;
@@ -743,7 +766,8 @@ static PyObject *paper(PyObject *self, PyObject *args)
     if (got < 3)
         goto done;
     idx n = lens[0];
-    if (lens[1] != n || lens[2] != n || h < 0 || h >= n || end < h || end > n) {
+    /* end < h (lock-up before half-engagement) is no observation, as in numpy */
+    if (lens[1] != n || lens[2] != n || h < 0 || h >= n || end > n) {
         PyErr_SetString(PyExc_ValueError, "paper: array lengths or rows do not match");
         goto done;
     }

@@ -236,7 +236,7 @@ def paper_estimate(
             *_f64(t, n_out, x), h, end, c1, c2, c3, clutch.engage_mm, eta, ratio, rec.dt_s,
             float("nan") if load_nm is None else load_nm,
         )  # fmt: skip
-        return PaperResult(load_c, None if math.isnan(j_c) else j_c, m_c, None)
+        return PaperResult(load_c, None if m_c < PAPER_N_INIT else j_c, m_c, None)
     tc = clutch.torque_nm(x)
     load = paper_load_torque(float(tc[h]), eta, ratio)
     seg = n_out[h:end]
@@ -476,11 +476,15 @@ def _joint_core_py(
         w = whiten_random_walk(np.column_stack([x, y]), q, wk)
         return w[:, :3], w[:, 3]
 
-    theta0, _, _ = wls(x, y, np.full(n, 1e-6))
-    # one refinement of the weights is enough for the free fit: it serves as the starting point
-    # and the reference of the likelihood-ratio test
-    xw_u, yw_u = whiten(theta0, 0.0)
-    th_u, cov_u, ssr_u = wls(xw_u, yw_u, ones)
+    try:
+        theta0, _, _ = wls(x, y, np.full(n, 1e-6))
+        # one refinement of the weights is enough for the free fit: it serves as the starting
+        # point and the reference of the likelihood-ratio test
+        xw_u, yw_u = whiten(theta0, 0.0)
+        th_u, cov_u, ssr_u = wls(xw_u, yw_u, ones)
+    except np.linalg.LinAlgError:  # singular: a clutch that never moved; no fit
+        nan = float("nan")
+        return CoreFit(False, nan, nan, np.full((2, 2), nan), nan, 3, nan, nan, nan, None, None)
     # With the breakaway constraint: at t0 the drive torque equals the load (the load is static
     # until then) and the speed is zero, so c = b t0 - a F(t0): two parameters, not three.
     # The constrained regressors are linear in the free ones, [F - F(t0), -(t - t0)] =
@@ -497,7 +501,10 @@ def _joint_core_py(
             if not math.isfinite(tz):
                 return None
             m = np.array([[1.0, 0.0], [0.0, 1.0], [-float(np.interp(tz, tf, big_f)), tz - t_ref]])
-            cov = np.linalg.inv(m.T @ gram @ m)
+            try:
+                cov = np.linalg.inv(m.T @ gram @ m)
+            except np.linalg.LinAlgError:
+                return None  # no constrained fit: the free one stands
             th = cov @ (m.T @ cross)
             if not th[0] > 0:
                 return None

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -179,3 +181,53 @@ def test_c_paper_recipe_with_too_few_updates(two_gear_sim: Simulation, default_b
     for detail in (False, True):
         got = estimate.paper_estimate(w, short, default_bed.clutch, 0.9, 14.28, detail=detail)
         assert got.inertia_kgm2 is None and got.observations < 4
+
+
+def _core_args(sim: Simulation, bed: Bed) -> tuple[Any, ...]:
+    """The joint fit's arguments for the first start-up of ``sim``."""
+    rec = to_recording(sim)
+    s = find_startups(rec, bed)[0]
+    assert s.t_half_engagement_s is not None and s.t_lockup_s is not None
+    ratio, eta = bed.ratios[s.gear], bed.efficiency[s.gear]
+    r = estimate.output_speed_readings_py(rec, bed, ratio, s.t_start_s, s.t_end_s)
+    r = r.upto(s.t_lockup_s - estimate.LOCK_MARGIN_S)
+    xs = rec.streams[units.CLUTCH_POSITION]
+    sigma = estimate.position_noise_mm(xs, s.t_half_engagement_s - 1.0, s.t_lockup_s)
+    return (r, xs, bed.clutch, eta, ratio, s.t_half_engagement_s, s.t_start_s, sigma, False)
+
+
+@pytest.mark.parametrize("case", ["no position noise estimate", "clutch that never moves"])
+def test_c_fit_and_numpy_fit_fail_alike(
+    two_gear_sim: Simulation, default_bed: Bed, case: str
+) -> None:
+    # degenerate input: both say "no fit" (ok False), neither raises nor makes one up
+    args = list(_core_args(two_gear_sim, default_bed))
+    if case == "no position noise estimate":
+        args[7] = float("nan")  # a nan random walk: numpy's maximum keeps it
+    else:
+        xs = args[1]
+        args[1] = Stream(xs.t, np.full(xs.t.size, 5.0), xs.period_s)  # below the kiss point
+    py = estimate._joint_core_py(*args)
+    c = estimate._joint_core_c(*args)
+    assert py.ok is False and c.ok is False
+    assert c.p == py.p
+
+
+def test_c_paper_recipe_keeps_a_nan_as_numpy_does(
+    two_gear_sim: Simulation, default_bed: Bed
+) -> None:
+    rec = to_recording(two_gear_sim)
+    s = find_startups(rec, default_bed)[0]
+    w = rec.window(s.t_start_s - 1.0, s.t_end_s)
+    t = w.frame[units.TIME].to_numpy()
+    assert s.t_half_engagement_s is not None
+    h = int(np.searchsorted(t, s.t_half_engagement_s))
+    speed = w.frame[units.OUTPUT_SPEED].to_numpy().copy()
+    speed[h + 30] = np.nan  # one sample without a number inside the slip
+    w = replace(w, frame=w.frame.with_columns(pl.Series(units.OUTPUT_SPEED, speed)))
+    got = [
+        estimate.paper_estimate(w, s, default_bed.clutch, 0.9, 14.28, detail=d)
+        for d in (True, False)
+    ]
+    assert got[0].observations == got[1].observations >= 4
+    assert all(g.inertia_kgm2 is not None and math.isnan(g.inertia_kgm2) for g in got)
