@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from amtlog.config import load_bed
 from amtlog.pipeline import estimate_file, estimate_files
 from amtlog.progress import Progress
@@ -35,10 +37,20 @@ def test_progress_ticks_per_startup_and_steps_per_file(samples: Path, tmp_path: 
     assert len(results) == 1 and [p for p, _ in failures] == [str(bad)]
 
 
-def test_block_size_does_not_change_the_estimates(samples: Path) -> None:
+@pytest.mark.parametrize("name", ["new_clutch.mcap", "new_clutch.csv"])
+def test_block_size_does_not_change_the_estimates(samples: Path, name: str) -> None:
+    from amtlog.estimate import estimate_recording
+    from amtlog.ingest import load_recording
+
     bed = load_bed(samples / "bed.toml")
-    path = str(samples / "new_clutch.mcap")
+    path = str(samples / name)
     ref = estimate_file(path, bed, "joint", detail=False).to_json()
+    # the whole recording in memory: the CSV's channels share one time array on the grid,
+    # which blocks after the first keep (with the carry's samples before it)
+    whole = estimate_recording(load_recording(path, bed), bed, detail=False).to_json()
+    assert [s["inertia_kgm2"] for s in whole["startups"]] == pytest.approx(
+        [s["inertia_kgm2"] for s in ref["startups"]], rel=1e-9
+    )
     for block_s in (3.0, 11.0):
         got = estimate_file(path, bed, "joint", detail=False, block_s=block_s).to_json()
         for a, b in zip(got["startups"], ref["startups"], strict=True):
