@@ -17,7 +17,7 @@ docs/clutch.md.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -1097,7 +1097,7 @@ class RecordingsFit:
 
 
 def fit_recordings(
-    recordings: Sequence[Recording],
+    recordings: Iterable[Recording],
     bed: Bed,
     *,
     inertia_kgm2: float | None = None,
@@ -1114,6 +1114,9 @@ def fit_recordings(
     taken in the order given and placed end to end: time and start-up count run on across
     them.  A recording with neither is skipped with a warning; none with either is a
     :class:`~amtlog.errors.FitError`.
+
+    ``recordings`` are taken one at a time and not kept: an iterator that reads each file
+    as it is asked for holds one recording in memory, however many there are.
     """
     if torque_points not in TORQUE_POINTS:
         raise ValueError(f"torque_points must be one of {TORQUE_POINTS}, got {torque_points!r}")
@@ -1208,6 +1211,7 @@ def fit_recordings(
         )
         t_off += rec.duration_s
         n_off += len(starts)
+        del rec  # not held while the next one is read
     if not wear:
         what = "kiss-point test" if not use_torque else "kiss-point test nor clutch_torque channel"
         raise FitError(f"no recording holds a usable {what} ({'; '.join(reasons)})")

@@ -5,6 +5,7 @@ when estimated with the fitted clutch."""
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -133,6 +134,28 @@ def test_several_recordings_run_on_in_command_line_order(
     assert abs(res.trend.offset_mm_per_startup or 0.0) < 0.01  # the same clutch twice
     with pytest.raises(FitError, match="no recording holds"):
         clutch.fit_recordings([plain], bed)
+
+
+def test_recordings_are_taken_one_at_a_time(worn_rec: Recording, bed: Bed) -> None:
+    """fit-clutch over many files holds one recording at a time (the CLI reads each file
+    as fit_recordings asks for it)."""
+    import gc
+    import weakref
+
+    alive: list[weakref.ref[Recording]] = []
+
+    def reading() -> Iterator[Recording]:
+        for path in ("a", "b", "c"):
+            gc.collect()
+            assert all(r() is None for r in alive), "an earlier recording is still held"
+            rec = replace(worn_rec, path=path)  # a new object, as a file read anew is
+            alive.append(weakref.ref(rec))
+            yield rec
+            del rec
+
+    res = clutch.fit_recordings(reading(), bed)
+    assert [r.path for r in res.recordings] == ["a", "b", "c"]
+    assert [w.startups for w in res.wear] == [0, 2, 4]
 
 
 def test_cli_recordings_json_out_and_plot(tmp_path: Path, worn_sim: Simulation) -> None:

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from amtlog.cli._common import echo_json, warn
 from amtlog.errors import BadInput, ConfigError
+
+if TYPE_CHECKING:
+    from amtlog.recording import Recording
 
 
 @click.command(
@@ -157,14 +161,17 @@ def _recordings(
     from amtlog.fileio import atomic_write_text
     from amtlog.ingest import load_recording
 
-    recs = []
-    for p in paths:
-        rec = load_recording(p, bed)
-        for w in rec.warnings:
-            warn(w)
-        recs.append(rec)
+    def recordings() -> Iterator[Recording]:
+        # one at a time: a night of day-long files is never in memory at once
+        for p in paths:
+            rec = load_recording(p, bed)
+            for w in rec.warnings:
+                warn(w)
+            yield rec
+            del rec  # not held while the next file is read
+
     res = clutch.fit_recordings(
-        recs,
+        recordings(),
         bed,
         inertia_kgm2=inertia_kgm2,
         torque_points=torque_points,
