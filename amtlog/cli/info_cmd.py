@@ -180,6 +180,7 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
         for w in rec.warnings:
             warn(w)
         docs.append(describe(rec, bed))
+        del rec  # not held while the next file is read
     for e in errors[0 if docs else 1 :]:
         click.echo(f"amtlog: error: {e.message}", err=True)
     if not docs:
