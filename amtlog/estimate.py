@@ -804,7 +804,8 @@ TRACE_COLUMNS = {
 
 def startup_trace(rec: Recording, st: Startup) -> pl.DataFrame:
     """The aligned signals around a start-up (the data of the paper's Figs. 5 and 9): from
-    0.5 s before gear-in to 2 s after lock-up (or to the end of the start-up)."""
+    0.5 s before gear-in to 2 s after lock-up (or to the end of the start-up), within the
+    start-up's window (which begins 1 s before :attr:`Startup.t_from_s`)."""
     t = rec.frame[units.TIME].to_numpy()
     i0 = int(np.searchsorted(t, st.t_start_s - 0.5, side="left"))
     i1 = int(np.searchsorted(t, st.t_end_s, side="right"))

@@ -25,10 +25,12 @@ LOCK_TOL_REL = 0.003
 LOCK_HOLD = 5
 # a start-up is over this long after lock-up (the conveyor may stay in gear for hours)
 POST_LOCKUP_S = 2.0
-# and at the latest this long after gear-in: a start-up that has not locked up by then is
-# aborted, and one that is not estimated (not from rest, no breakaway) ends there too, so
-# reading in blocks never carries an hour-long gear run (docs/method.md)
+# and at the latest this long after the output first turned (a start-up that has not locked
+# up by then is aborted), or, for one already turning at gear-in, this long after gear-in
 MAX_STARTUP_S = 600.0
+# a start-up's data begin at most this long before the output first turns: a gear left
+# engaged at rest for an hour does not make the start-up an hour long (docs/method.md)
+MOTION_LEAD_S = 30.0
 
 STATUS_OK = "ok"
 STATUS_ABORTED = "aborted"  # clutch opened / gear left before lock-up
@@ -52,6 +54,17 @@ class Startup:
     # complete it (reading in blocks)
     run_open: bool = False
 
+    @property
+    def t_from_s(self) -> float:
+        """Where the start-up's data begin: at gear-in, but at most MOTION_LEAD_S before the
+        output first turned; for one that never turned, the last MOTION_LEAD_S before its
+        end.  Reading in blocks then carries no more than that of a long wait in gear."""
+        if self.t_half_engagement_s is not None:
+            return max(self.t_start_s, self.t_half_engagement_s - MOTION_LEAD_S)
+        if self.status == STATUS_NO_BREAKAWAY:
+            return max(self.t_start_s, self.t_end_s - MOTION_LEAD_S)
+        return self.t_start_s
+
 
 def lockup_index(n_in: NDArray[np.float64], n_m: NDArray[np.float64], start: int) -> int | None:
     """First index >= start where input speed stays within tolerance of motor speed."""
@@ -65,8 +78,13 @@ def lockup_index(n_in: NDArray[np.float64], n_m: NDArray[np.float64], start: int
     return int(hits[0]) if hits.size else None
 
 
-def find_startups(rec: Recording, bed: Bed) -> list[Startup]:
-    """Every start-up of ``rec`` in time order, each with a status (never silently dropped)."""
+def find_startups(rec: Recording, bed: Bed, run_began_s: float | None = None) -> list[Startup]:
+    """Every start-up of ``rec`` in time order, each with a status (never silently dropped).
+
+    ``run_began_s``: the gear-in instant of a run already engaged at the first row, which
+    began before ``rec`` does (a block of a recording: :mod:`amtlog.windows`); the output
+    must have been at rest from then to the first row.
+    """
     f = rec.frame
     t = f[units.TIME].to_numpy()
     gear = column(f, units.GEAR).astype(np.int64)
@@ -82,7 +100,8 @@ def find_startups(rec: Recording, bed: Bed) -> list[Startup]:
     engaged = (gear[bounds[:-1]] != 0).tolist() if n else []
     for a, b, on in zip(bounds[:-1], bounds[1:], engaged, strict=True):
         if on:
-            out.append(_one(len(out), a, b, t, gear, n_out, n_in, n_m, n))
+            began = run_began_s if a == 0 else None
+            out.append(_one(len(out), a, b, t, gear, n_out, n_in, n_m, n, began))
     return out
 
 
@@ -96,17 +115,16 @@ def _one(
     n_in: NDArray[np.float64],
     n_m: NDArray[np.float64],
     n: int,
+    began: float | None = None,
 ) -> Startup:
     g = int(gear[a])
-    t_start = float(t[a])
-    cut = int(np.searchsorted(t, t_start + MAX_STARTUP_S, side="right"))
-    capped = cut < b
-    if capped:
-        b = cut  # rows after t_start + MAX_STARTUP_S are not this start-up's
-    t_end = float(t[b - 1])
+    t_start = float(t[a]) if began is None else began
     is_open = bool(b == n)
     warnings: list[str] = []
     if n_out[a] > 0:
+        # nothing to estimate: over MAX_STARTUP_S after gear-in (the run may last hours)
+        b = min(b, int(np.searchsorted(t, t_start + MAX_STARTUP_S, side="right")))
+        t_end = float(t[b - 1])
         return Startup(
             k,
             g,
@@ -120,6 +138,7 @@ def _one(
         )
     moving = np.nonzero(n_out[a:b] > 0)[0]
     if moving.size == 0:
+        t_end = float(t[b - 1])
         return Startup(
             k,
             g,
@@ -132,6 +151,10 @@ def _one(
             is_open,
         )
     h = a + int(moving[0])
+    cut = int(np.searchsorted(t, float(t[h]) + MAX_STARTUP_S, side="right"))
+    capped = cut < b
+    b = min(b, cut)  # later rows are not this start-up's
+    t_end = float(t[b - 1])
     # only this start-up's rows: the cost must not grow with the recording
     rel = lockup_index(n_in[h:b], n_m[h:b], 0)
     lock = None if rel is None else h + rel
@@ -139,7 +162,10 @@ def _one(
         status = STATUS_INCOMPLETE if b == n else STATUS_ABORTED
         what = "the recording ends" if b == n else "the start-up ended"
         if capped:
-            what = f"{MAX_STARTUP_S:g} s after gear-in it has still not locked up; it ended"
+            what = (
+                f"{MAX_STARTUP_S:g} s after the output first turned it has still not "
+                "locked up; it ended"
+            )
         warnings.append(f"start-up at {t_start:.2f} s: {what} before lock-up")
         return Startup(k, g, t_start, t_end, float(t[h]), None, status, tuple(warnings), is_open)
     t_lock = float(t[lock])

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from amtlog import align
 from amtlog.config import Bed
 from amtlog.recording import Recording, Stream, StreamBlock
-from amtlog.segment import Startup, find_startups
+from amtlog.segment import MOTION_LEAD_S, STATUS_NO_BREAKAWAY, Startup, find_startups
 
 WINDOW_BEFORE_S = 1.0  # context kept before gear-in (speeds at rest, clutch open)
 WINDOW_AFTER_S = 0.05  # and after the start-up's end
@@ -38,9 +38,18 @@ class StartupWindow:
 
 
 def window_of(rec: Recording, st: Startup) -> Recording:
-    """The start-up's own stretch of ``rec``: the cost of a start-up must not grow with the
-    length of the recording."""
-    return rec.window(st.t_start_s - WINDOW_BEFORE_S, st.t_end_s + WINDOW_AFTER_S)
+    """The start-up's own stretch of ``rec`` (from :attr:`Startup.t_from_s`): the cost of a
+    start-up must not grow with the length of the recording, nor with a wait in gear."""
+    return rec.window(st.t_from_s - WINDOW_BEFORE_S, st.t_end_s + WINDOW_AFTER_S)
+
+
+def _needed_from(st: Startup, t_to: float) -> float:
+    """The earliest instant a start-up not over at ``t_to`` (a block's end) may still need:
+    its data's beginning, or, while it has not turned yet, MOTION_LEAD_S before the end of
+    what was seen at rest (it turns or ends later than that, so its data begin later)."""
+    if st.t_half_engagement_s is not None or st.status != STATUS_NO_BREAKAWAY:
+        return st.t_from_s
+    return max(st.t_start_s, t_to - BLOCK_EDGE_S - WINDOW_AFTER_S - MOTION_LEAD_S)
 
 
 def _tail(streams: dict[str, Stream], t_from: float) -> dict[str, Stream]:
@@ -95,6 +104,7 @@ def startup_windows(
     """
     carry: dict[str, Stream] = {}
     t_carry = 0.0  # the carry's first grid time
+    pending: float | None = None  # gear-in of the start-up the previous block left unfinished
     index = 0
     for block in blocks:
         if warnings is not None:
@@ -104,17 +114,21 @@ def startup_windows(
         frame = align.align(streams, bed.dt_s, t_carry, t_to)
         rec = Recording(path, "block", bed.dt_s, frame, streams, ())
         t_first = float(frame["time"][0]) if frame.height else t_carry
+        # the unfinished start-up's run is in gear from the carry's first row when the carry
+        # begins after its gear-in (a long wait at rest, or gear-in at the recording's start)
+        began = pending if carry and pending is not None and pending <= t_first else None
+        pending = None
         # by default keep the context the next block's first gear-in may need
         keep_from = block.t_to_s - BLOCK_EDGE_S - WINDOW_BEFORE_S
-        for st in find_startups(rec, bed):
-            if carry and st.t_start_s <= t_first:
+        for st in find_startups(rec, bed, began):
+            if carry and st.t_start_s <= t_first and st.t_start_s != began:
                 # in gear from the carry's first row: the rest of a run handed on already
-                # (every start-up still pending begins WINDOW_BEFORE_S after the carry's start)
                 continue
             # over once the data reach past its window (a run still in gear is over once
             # POST_LOCKUP_S after lock-up lies in the block: its end is not the block's end)
             if not (block.final or st.t_end_s + WINDOW_AFTER_S <= block.t_to_s - BLOCK_EDGE_S):
-                keep_from = min(keep_from, st.t_start_s - WINDOW_BEFORE_S)
+                pending = st.t_start_s
+                keep_from = min(keep_from, _needed_from(st, block.t_to_s) - WINDOW_BEFORE_S)
                 break  # the later ones end later still
             yield StartupWindow(replace(st, index=index), window_of(rec, st))
             index += 1
