@@ -198,7 +198,8 @@ def paper_inertia(
     hist = wls_history(dspeed[:, None], momentum, PAPER_N_INIT)
     j = hist.theta[:, 0]
     prev = np.concatenate([[np.nan], j[:-1]])
-    accuracy = np.abs(j - prev) / np.abs(prev)  # the paper's "estimation accuracy"
+    with np.errstate(invalid="ignore", divide="ignore"):  # nan where there is no estimate
+        accuracy = np.abs(j - prev) / np.abs(prev)  # the paper's "estimation accuracy"
     df = pl.DataFrame(
         {
             "observation": np.arange(1, n + 1),

@@ -7,6 +7,7 @@ exactly the batch weighted least squares of all observations seen so far (tests 
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,7 +120,14 @@ def wls_history(x: NDArray[np.float64], y: NDArray[np.float64], n_init: int) -> 
     cov = np.full((n, p, p), np.nan)
     ssr = np.full(n, np.nan)
     s = slice(n_init - 1, n)
-    cov[s] = np.linalg.inv(xtx[s])
+    try:
+        cov[s] = np.linalg.inv(xtx[s])
+    except np.linalg.LinAlgError:
+        # a singular prefix (noise-free data can make the first observations collinear):
+        # nan there, the estimate from where the observations determine it
+        for m in range(n_init - 1, n):
+            with contextlib.suppress(np.linalg.LinAlgError):
+                cov[m] = np.linalg.inv(xtx[m])
     theta[s] = np.einsum("nij,nj->ni", cov[s], xty[s])
     ssr[s] = np.maximum(yty[s] - np.einsum("ni,ni->n", theta[s], xty[s]), 0.0)
     return RlsHistory(theta, cov, ssr, n_init)

@@ -136,3 +136,15 @@ def test_t_quantile_array_matches_scalar() -> None:
 
     dof = np.array([1.0, 2.0, 3.0, 5.0, 10.0, 30.0, 200.0, 1000.0, 4.0, 7.0])
     assert_allclose(t_quantile_975_array(dof), [t_quantile_975(d) for d in dof], rtol=1e-12)
+
+
+def test_history_with_a_singular_start_is_nan_there() -> None:
+    """Noise-free observations whose first few are collinear: no estimate until they stop
+    being so (it raised LinAlgError, an internal error, on such data)."""
+    from amtlog.rls import wls_history
+
+    x = np.column_stack([np.ones(10), np.r_[np.zeros(5), np.arange(1.0, 6.0)]])
+    y = 2.0 + 3.0 * x[:, 1]
+    h = wls_history(x, y, 2)
+    assert np.isnan(h.theta[:5]).all()  # the second regressor is 0 there: singular
+    assert_allclose(h.theta[5:], np.tile([2.0, 3.0], (5, 1)), rtol=1e-9)
