@@ -28,8 +28,6 @@ from amtlog.segment import Startup
 Keep = Callable[[str, StartupEstimate], StartupEstimate]
 
 if TYPE_CHECKING:
-    from concurrent.futures import ProcessPoolExecutor
-
     from amtlog.details import DetailSpill, Parts
 
 RECORDING_SUFFIXES = (".mcap", ".csv")
@@ -114,15 +112,6 @@ def _estimate_in_worker(
     return _estimate_one(path, bed, method, True, keep=spill.keep), spill.parts()
 
 
-def _spawn_pool(workers: int) -> ProcessPoolExecutor:
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    # spawn, not fork: polars and the MCAP reader run threads, and a forked child of a
-    # threaded process can deadlock on a lock some thread held at fork time
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-
-
 def estimate_files(
     inputs: list[str],
     bed: Bed,
@@ -152,8 +141,10 @@ def estimate_files(
         folder = None if spill is None else spill.folder
         from concurrent.futures import as_completed
 
+        from amtlog.workers import spawn_pool
+
         parts: dict[str, Parts] = {}
-        with _spawn_pool(min(jobs, len(paths))) as pool:
+        with spawn_pool(min(jobs, len(paths))) as pool:
             # each worker writes its file's details itself: they never travel back here
             futures = {
                 pool.submit(_estimate_in_worker, p, bed, method, detail, folder): p for p in paths

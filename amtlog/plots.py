@@ -28,6 +28,7 @@ from amtlog.fileio import atomic_write_bytes
 if TYPE_CHECKING:
     import polars as pl
 
+    from amtlog.progress import Progress
     from amtlog.report import Report
 
 PLOT_FORMATS = ("png", "svg")
@@ -105,7 +106,7 @@ def startup_figure(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import LogLocator, NullLocator
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 
     if fmt not in PLOT_FORMATS:
         raise ValueError(f"plot format must be one of {PLOT_FORMATS}, got {fmt!r}")
@@ -137,7 +138,7 @@ def startup_figure(
             for src in sorted(set(sources)):
                 idx = [i for i, s in enumerate(sources) if s == src]
                 ax.plot([t[i] for i in idx], [w[i] for i in idx], ".", ms=3, label=f"{src} shaft")
-            ax.legend(fontsize="small")
+            ax.legend(fontsize="small", loc="lower right")
             ax.set(title="(a) observed speeds (Figs. 5/9)", xlabel="time t (s)",
                    ylabel="output-shaft speed ω (rad/s)")  # fmt: skip
         else:
@@ -163,7 +164,7 @@ def startup_figure(
             ax.plot(pn, pj, "-", label="paper RLS, eqs. (6)-(9)")
         if jj or pj:
             _settled_ylim(ax, [jj, pj])
-            ax.legend(fontsize="small")
+            ax.legend(fontsize="small", loc="upper right")
         else:
             _no_data(ax, "RLS history")
         ax.set(title="(c) RLS convergence of the inertia (Figs. 7/11)", xlabel="observation m",
@@ -181,13 +182,17 @@ def startup_figure(
             # minor log ticks are most of the drawing time and add nothing at this size
             ax.yaxis.set_minor_locator(NullLocator())
             ax.yaxis.set_major_locator(LogLocator(numticks=6))
-            ax.legend(fontsize="small")
+            # plain tick labels: the default's mathtext is parsed anew for every figure
+            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:.0e}"))
+            ax.legend(fontsize="small", loc="upper right")
         else:
             _no_data(ax, "estimation accuracy")
         ax.set(title="(d) estimation accuracy (Figs. 8/12)", xlabel="observation m",
                ylabel="|J_m − J_(m−1)| / |J_(m−1)| (1)")  # fmt: skip
         for a in axes.flat:
             a.grid(True, alpha=0.3)
+            # at a fixed height: placing a title clear of the ticks is a fifth of the drawing
+            a.set_title(a.get_title(), y=1.0)
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=80)
     finally:
@@ -208,10 +213,27 @@ class Figures:
     notes: dict[str, str]  # source -> why it has no figures
 
 
-def draw_figures(rep: Report, fmt: str = "png") -> Figures:
-    """Draw each start-up's figure; a result without (readable) observations gets a note."""
+# below this many figures the workers' start (matplotlib's import) costs more than it saves
+PARALLEL_MIN_FIGURES = 8
+
+_Job = tuple["pl.DataFrame", str, str, "pl.DataFrame | None"]  # observations, title, fmt, trace
+
+
+def _draw_all(jobs: list[_Job]) -> list[bytes]:
+    """In a worker: the figures of consecutive start-ups."""
+    return [startup_figure(df, title, fmt, tr) for df, title, fmt, tr in jobs]
+
+
+def draw_figures(
+    rep: Report, fmt: str = "png", jobs: int = 1, progress: Progress | None = None
+) -> Figures:
+    """Draw each start-up's figure, ``jobs`` worker processes at a time (a figure takes about
+    half a second: a night's start-ups are minutes); a result without (readable)
+    observations gets a note.  ``progress.step`` is called as each figure is done."""
     images: dict[tuple[str, str, int], bytes] = {}
     notes: dict[str, str] = {}
+    keys: list[tuple[str, str, int]] = []
+    todo: list[_Job] = []
     for src in rep.sources:
         if src.observations_path is None:
             notes[src.source] = (
@@ -235,8 +257,36 @@ def draw_figures(rep: Report, fmt: str = "png") -> Figures:
             title = f"{Path(r.recording).name} start-up {r.index} (gear {r.gear})"
             df = startup_observations(obs, r.recording, r.index)
             tr = None if traces is None else startup_observations(traces, r.recording, r.index)
-            images[(src.source, r.recording, r.index)] = startup_figure(df, title, fmt, tr)
+            keys.append((src.source, r.recording, r.index))
+            todo.append((df, title, fmt, tr))
+    if progress is not None:
+        progress.total(len(todo))
+    for key, data in zip(keys, _drawn(todo, jobs, progress), strict=True):
+        images[key] = data
     return Figures(fmt, images, notes)
+
+
+def _drawn(todo: list[_Job], jobs: int, progress: Progress | None) -> list[bytes]:
+    """The figures of ``todo`` in order, here or in ``jobs`` worker processes."""
+    out: list[bytes] = []
+    if jobs <= 1 or len(todo) < PARALLEL_MIN_FIGURES:
+        for job in todo:
+            out.extend(_draw_all([job]))
+            if progress is not None:
+                progress.step(job[1])
+        return out
+    from amtlog.workers import spawn_pool
+
+    # a few parts per worker: the figures come back in order, and progress moves on
+    size = max(1, math.ceil(len(todo) / (16 * jobs)))
+    parts = [todo[i : i + size] for i in range(0, len(todo), size)]
+    with spawn_pool(min(jobs, len(parts))) as pool:
+        for part, got in zip(parts, pool.map(_draw_all, parts), strict=True):
+            out.extend(got)
+            if progress is not None:
+                for job in part:
+                    progress.step(job[1])
+    return out
 
 
 def write_plots(figs: Figures, out_dir: str | Path) -> list[Path]:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 
 class Progress:
-    """What a long job reports: ``step(name)`` as each file finishes, ``tick(name, startups,
-    t_s)`` as a file's start-ups come (count so far, time into the recording)."""
+    """What a long job reports: ``step(name)`` as each file (or figure) is done, ``tick(name,
+    startups, t_s)`` as a file's start-ups come (count so far, time into the recording)."""
+
+    def total(self, n: int) -> None:
+        """The number of steps, once it is known (figures to draw)."""
 
     def step(self, name: str) -> None:
         pass

@@ -28,6 +28,7 @@ from amtlog.fileio import json_text
 
 if TYPE_CHECKING:
     from amtlog.plots import Figures
+    from amtlog.progress import Progress
 
 ESTIMATE_FORMAT = "amtlog.estimate"
 SUPPORTED_MAJOR = 1
@@ -1149,10 +1150,12 @@ def render(rep: Report, fmt: str, figs: Figures | None = None) -> str:
 
 def run(
     inputs: Sequence[str | Path], fmt: str = "markdown", flags: Limits = Limits(),
-    plot_format: str = "png", plots_dir: str | Path | None = None,
+    plot_format: str = "png", plots_dir: str | Path | None = None, jobs: int = 1,
+    progress: Progress | None = None,
 ) -> tuple[Report, str]:  # fmt: skip
-    """Load, check and render (and write the figures into ``plots_dir``).  With no readable
-    input, raises the error (the only one's, or a BadInput naming them all)."""
+    """Load, check and render (and write the figures into ``plots_dir``; they are drawn
+    ``jobs`` at a time, ``progress.step`` as each is done).  With no readable input, raises
+    the error (the only one's, or a BadInput naming them all)."""
     good, bad = load_results(inputs)
     if not good:
         if len(bad) == 1:
@@ -1165,7 +1168,7 @@ def run(
     if fmt == "html" or plots_dir is not None:
         from amtlog.plots import draw_figures, write_plots
 
-        figs = draw_figures(rep, plot_format)
+        figs = draw_figures(rep, plot_format, jobs, progress)
         if plots_dir is not None:
             write_plots(figs, plots_dir)
     return rep, render(rep, fmt, figs)

@@ -133,3 +133,33 @@ def test_help_has_examples() -> None:
     r = CliRunner().invoke(cli, ["report", "--help"])
     assert r.exit_code == 0
     assert "amtlog report results/ --format html --out report.html" in r.stdout
+
+
+def test_figures_drawn_by_workers_are_the_same(
+    results: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--jobs draws the figures in worker processes: the same bytes, in the same order, and
+    the progress counts each one."""
+    from amtlog import plots, report
+    from amtlog.progress import Progress
+
+    class Seen(Progress):
+        def __init__(self) -> None:
+            self.n: int | None = None
+            self.steps: list[str] = []
+
+        def total(self, n: int) -> None:
+            self.n = n
+
+        def step(self, name: str) -> None:
+            self.steps.append(name)
+
+    good, bad = report.load_results([str(results / "out")])
+    rep = report.build_report(good, report.Limits(), bad)
+    serial = plots.draw_figures(rep, "png", jobs=1)
+    monkeypatch.setattr(plots, "PARALLEL_MIN_FIGURES", 1)  # two figures are worth workers here
+    seen = Seen()
+    spread = plots.draw_figures(rep, "png", jobs=2, progress=seen)
+    assert list(spread.images) == list(serial.images) and len(serial.images) == 2
+    assert spread.images == serial.images
+    assert seen.n == 2 and len(seen.steps) == 2 and "start-up 0" in seen.steps[0]

@@ -52,6 +52,9 @@ def progress_bar(what: str, total: int) -> Iterator[Progress]:
         task = bar.add_task(what, total=total, last="")
 
         class _Shown(Progress):
+            def total(self, n: int) -> None:
+                bar.update(task, total=n)
+
             def step(self, name: str) -> None:
                 bar.update(task, advance=1, last=name)
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import click
 
 from amtlog import report as rpt
-from amtlog.cli._common import warn
+from amtlog.cli._common import progress_bar, warn
 
 _POSITIVE = click.FloatRange(min=0.0, min_open=True)
 
@@ -19,6 +20,7 @@ Examples:
   amtlog report results/ --format markdown >> "$GITHUB_STEP_SUMMARY"
   amtlog report nightly/*/ --format junit --out report.xml
   amtlog report results/ --format html --out report.html --plots figs/
+  amtlog report nightly/*/ --plots figs/ --jobs 2     # figures on two cores
   amtlog report run.json --max-belt-accel 0.25 --max-start-time 8
   amtlog report results/ --inertia-nominal 167.5 --tolerance 2 --format json
 
@@ -75,6 +77,12 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     show_default=True,
     help="Image format of the figures (files and HTML).",
 )
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Figures drawn in parallel (default: the number of cores).",
+)
 @click.pass_context
 def report(
     ctx: click.Context,
@@ -90,6 +98,7 @@ def report(
     min_observations: int | None,
     plots_dir: Path | None,
     plot_format: str,
+    jobs: int | None,
 ) -> None:
     """Report start-ups, check them against soft-start limits, set the exit status."""
     from amtlog.fileio import atomic_write_text
@@ -103,7 +112,11 @@ def report(
         max_ci_width_pct=max_ci_width_pct,
         min_observations=min_observations,
     )
-    rep, text = rpt.run([str(p) for p in results], fmt, flags, plot_format, plots_dir)
+    with progress_bar("drawing figures", 0) as progress:
+        rep, text = rpt.run(
+            [str(p) for p in results], fmt, flags, plot_format, plots_dir,
+            jobs or os.cpu_count() or 1, progress,
+        )  # fmt: skip
     for _, message in rep.unreadable + rep.estimate_failures:
         warn(message)
     if out_file is None:
