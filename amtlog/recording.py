@@ -44,10 +44,17 @@ class Stream:
         keep[1:] = self.v[1:] != self.v[:-1]
         return Stream(self.t[keep], self.v[keep])
 
-    def between(self, t0: float, t1: float) -> Stream:
-        """The samples with t0 <= t <= t1 (views, no copy)."""
-        i0 = int(np.searchsorted(self.t, t0, side="left"))
-        i1 = int(np.searchsorted(self.t, t1, side="right"))
+    def span(self, t0: float, t1: float) -> tuple[int, int]:
+        """The index range [i0, i1) of the samples with t0 <= t <= t1."""
+        return (
+            int(np.searchsorted(self.t, t0, side="left")),
+            int(np.searchsorted(self.t, t1, side="right")),
+        )
+
+    def between(self, t0: float, t1: float, span: tuple[int, int] | None = None) -> Stream:
+        """The samples with t0 <= t <= t1 (views, no copy); ``span`` is their index range
+        when it is known already (:meth:`span`)."""
+        i0, i1 = self.span(t0, t1) if span is None else span
         return Stream(self.t[i0:i1], self.v[i0:i1], self.period_s)
 
     @cached_property
@@ -124,10 +131,6 @@ class Recording:
         streams = {}
         for k, s in self.streams.items():
             if id(s.t) not in spans:
-                spans[id(s.t)] = (
-                    int(np.searchsorted(s.t, t0, side="left")),
-                    int(np.searchsorted(s.t, t1, side="right")),
-                )
-            j0, j1 = spans[id(s.t)]
-            streams[k] = Stream(s.t[j0:j1], s.v[j0:j1], s.period_s)
+                spans[id(s.t)] = s.span(t0, t1)
+            streams[k] = s.between(t0, t1, spans[id(s.t)])
         return replace(self, frame=self.frame.slice(i0, max(i1 - i0, 0)), streams=streams)
