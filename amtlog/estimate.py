@@ -293,7 +293,7 @@ class Readings:
 
     @property
     def source(self) -> NDArray[np.str_]:
-        """ "output" or "input": the wheel each reading came from."""
+        """The wheel each reading came from: "output" or "input"."""
         return cast("NDArray[np.str_]", np.array(SOURCES)[self.table[5].astype(np.int64)])
 
     @property
