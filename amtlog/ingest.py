@@ -220,9 +220,10 @@ def _header(p: Path) -> list[str]:
     raise BadInput(f"{p}: empty CSV (no header row)")
 
 
-def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
+def _csv_columns(p: Path, bed: Bed) -> tuple[dict[str, str], list[str]]:
+    """The header's column for each canonical channel (in canonical order), and the columns
+    to read (time first); a missing time or required column is an error listing the header."""
     header = _header(p)
-    warnings: list[str] = []
     if units.TIME not in header:
         raise MissingChannel(f"{p}: no {units.TIME!r} column (columns: {', '.join(header)})")
     columns: dict[str, str] = {}  # canonical -> column
@@ -233,7 +234,12 @@ def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
             columns[ch.name] = col
         elif ch.required:
             raise _missing(p, ch.name, f"no column {col!r}; columns: {', '.join(header)}")
-    use = list(dict.fromkeys([units.TIME, *columns.values()]))
+    return columns, list(dict.fromkeys([units.TIME, *columns.values()]))
+
+
+def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
+    warnings: list[str] = []
+    columns, use = _csv_columns(p, bed)
     try:
         df = pl.read_csv(
             p,
@@ -615,18 +621,7 @@ class _CsvPlan:
 
     @staticmethod
     def of(p: Path, bed: Bed) -> _CsvPlan:
-        header = _header(p)
-        if units.TIME not in header:
-            raise MissingChannel(f"{p}: no {units.TIME!r} column (columns: {', '.join(header)})")
-        columns: dict[str, str] = {}
-        for ch in units.CHANNELS:
-            cm = bed.channels.get(ch.name)
-            col = cm.column if cm is not None and cm.column else ch.name
-            if col in header:
-                columns[ch.name] = col
-            elif ch.required:
-                raise _missing(p, ch.name, f"no column {col!r}; columns: {', '.join(header)}")
-        use = list(dict.fromkeys([units.TIME, *columns.values()]))
+        columns, use = _csv_columns(p, bed)
         # an optional column holding no number is no channel at all: only the whole file says
         optional = [n for n in columns if not units.CHANNEL_BY_NAME[n].required]
         warnings: list[str] = []
