@@ -23,7 +23,7 @@ import polars as pl
 
 from amtlog.errors import output_error
 from amtlog.estimate import StartupEstimate
-from amtlog.fileio import atomic_write
+from amtlog.io.fileio import atomic_write
 
 # every column either file can have, in file order (docs/json.md)
 OBSERVATION_SCHEMA: dict[str, pl.DataType] = {

@@ -20,7 +20,7 @@ from amtlog.estimate import (
     estimate_window,
     recording_estimate,
 )
-from amtlog.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
+from amtlog.io.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
 from amtlog.progress import Progress
 from amtlog.segment import Startup
 
@@ -71,7 +71,7 @@ def estimate_file(
     workers' imports and the pickling cost more than they save (polars already reads on
     every core); see docs/performance.md.
     """
-    from amtlog.ingest import iter_blocks
+    from amtlog.io.ingest import iter_blocks
     from amtlog.windows import startup_windows
 
     warnings: list[str] = []

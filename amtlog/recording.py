@@ -71,10 +71,10 @@ class Stream:
 @dataclass(frozen=True)
 class StreamBlock:
     """A consecutive piece of a recording's native streams, for reading a recording in
-    bounded memory (:func:`amtlog.ingest.iter_blocks`).
+    bounded memory (:func:`amtlog.io.ingest.iter_blocks`).
 
     ``streams`` hold the samples with ``t_from_s <= t < t_to_s`` (``final``: up to the end),
-    with the names, units and time origin of :func:`amtlog.ingest.load_recording`; the blocks
+    with the names, units and time origin of :func:`amtlog.io.ingest.load_recording`; the blocks
     of a recording concatenated are its streams, sample for sample.
     """
 

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from amtlog import __version__, units
 from amtlog.config import PAPER_RATIOS, ClutchCurve
-from amtlog.fileio import atomic_write
+from amtlog.io.fileio import atomic_write
 from amtlog.recording import Recording, Stream
 
 TONE_WHEEL_TIMEOUT_S = 0.5

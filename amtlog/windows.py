@@ -1,7 +1,7 @@
 """Start-up windows from a recording read block by block: bounded memory for any length.
 
 Blocks of native streams (:class:`~amtlog.recording.StreamBlock`, from
-:func:`amtlog.ingest.iter_blocks`) are aligned and segmented one at a time, with a carry: the
+:func:`amtlog.io.ingest.iter_blocks`) are aligned and segmented one at a time, with a carry: the
 stretch of the previous block that a start-up not yet over (or the context before the next
 gear-in) still needs.  A start-up is handed on, with its own window of the recording, as soon
 as the data reach past its end; it belongs to the block in which its gear-in lies.  The

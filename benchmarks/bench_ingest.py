@@ -7,7 +7,7 @@ process (whole process: interpreter start, imports, read), the median of ``--run
 
 - ``mcap bare``  the mcap reader iterating every message without decoding (the baseline);
 - ``json.loads`` the same loop decoding each message into Python lists (a first script);
-- ``amtlog``     ``amtlog.ingest.load_recording`` (read, convert, align onto the 10 ms grid).
+- ``amtlog``     ``amtlog.io.ingest.load_recording`` (read, convert, align onto the 10 ms grid).
 
 Run:  .venv/bin/python benchmarks/bench_ingest.py [--messages 1300000] [--runs 3]
 """
@@ -51,7 +51,7 @@ print(sum(len(v) for v in cols.values()))
 AMTLOG = """
 import sys
 import tempfile
-from amtlog.ingest import load_recording
+from amtlog.io.ingest import load_recording
 rec = load_recording(sys.argv[1])
 print(rec.frame.height)
 """

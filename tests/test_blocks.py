@@ -16,7 +16,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from amtlog.config import Bed, ChannelMap
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
-from amtlog.ingest import iter_blocks, load_recording
+from amtlog.io.ingest import iter_blocks, load_recording
 from amtlog.recording import StreamBlock
 from amtlog.simulate import SimConfig, StartupSpec, simulate
 from amtlog.simulate import write_csv as sim_csv
@@ -187,7 +187,7 @@ def csv_rows(n: int) -> list[str]:
 
 
 def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import amtlog.ingest as ingest
+    import amtlog.io.ingest as ingest
 
     monkeypatch.setattr(ingest, "_CSV_BATCH_BYTES", 997)  # line numbers across many batches
     rows = csv_rows(2000)
@@ -205,7 +205,7 @@ def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.Mon
 
 
 def test_csv_quoted_field_late_in_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import amtlog.ingest as ingest
+    import amtlog.io.ingest as ingest
 
     monkeypatch.setattr(ingest, "_CSV_BATCH_BYTES", 2000)
     rows = csv_rows(1500)
@@ -310,8 +310,8 @@ def layouts(tmp_path: Path) -> dict[str, Path]:
 
 
 def test_index_scan_agrees_with_scan(tmp_path: Path) -> None:
-    from amtlog.ingest import _mcap_requests
-    from amtlog.mcap_read import index_scan, scan
+    from amtlog.io.ingest import _mcap_requests
+    from amtlog.io.mcap_read import index_scan, scan
 
     requests = list(_mcap_requests(Bed()).values())
     for name, p in layouts(tmp_path).items():
@@ -332,7 +332,7 @@ def test_index_scan_agrees_with_scan(tmp_path: Path) -> None:
 def test_blocks_from_the_summary_need_no_first_pass(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import amtlog.mcap_read as mcap_read  # ingest imports from it where it reads an MCAP file
+    import amtlog.io.mcap_read as mcap_read  # ingest imports from it where it reads an MCAP file
 
     def refuse(*_a: Any) -> Any:
         raise AssertionError("a pass over the whole file")
@@ -359,8 +359,8 @@ def test_field_proved_in_a_chunk_the_parser_would_skip(tmp_path: Path) -> None:
 
 
 def test_damage_the_plan_did_not_open_is_found_by_the_read(tmp_path: Path) -> None:
-    from amtlog.ingest import _mcap_requests
-    from amtlog.mcap_read import index_scan
+    from amtlog.io.ingest import _mcap_requests
+    from amtlog.io.mcap_read import index_scan
 
     msgs = multirate(3000)
     p = write_mcap_with(
@@ -383,8 +383,8 @@ def test_damage_the_plan_did_not_open_is_found_by_the_read(tmp_path: Path) -> No
     ],
 )
 def test_summary_without_what_the_plan_needs(tmp_path: Path, kw: dict[str, Any]) -> None:
-    from amtlog.ingest import _mcap_requests
-    from amtlog.mcap_read import index_scan
+    from amtlog.io.ingest import _mcap_requests
+    from amtlog.io.mcap_read import index_scan
 
     p = write_mcap_with(tmp_path / "x.mcap", multirate(1500), chunk_size=8000, **kw)
     assert index_scan(p, list(_mcap_requests(Bed()).values())) is None

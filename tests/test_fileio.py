@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from amtlog.fileio import atomic_write_text, json_text
+from amtlog.io.fileio import atomic_write_text, json_text
 
 leaf = (
     st.none()

@@ -16,7 +16,7 @@ from mcap.writer import Writer
 from amtlog import units
 from amtlog.config import Bed, ChannelMap
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
-from amtlog.ingest import load_recording
+from amtlog.io.ingest import load_recording
 
 T0 = 1_700_000_000_000_000_000
 MS = 1_000_000
@@ -299,10 +299,12 @@ def test_format_is_told_by_the_mcap_magic_without_the_mcap_reader() -> None:
     import subprocess
     import sys
 
-    from amtlog import ingest, mcap_read
+    from amtlog.io import ingest, mcap_read
 
     assert ingest.MCAP_MAGIC == mcap_read.MAGIC
     # a CSV run does not import the MCAP reader (its import is a fixed cost of every run)
-    code = "import sys, amtlog.ingest, amtlog.pipeline; print('amtlog.mcap_read' in sys.modules)"
+    code = (
+        "import sys, amtlog.io.ingest, amtlog.pipeline; print('amtlog.io.mcap_read' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -11,7 +11,7 @@ import pytest
 from mcap.writer import CompressionType, IndexType, Writer
 
 from amtlog.errors import BadInput
-from amtlog.mcap_read import FieldRequest, McapData, read_fields, read_summary
+from amtlog.io.mcap_read import FieldRequest, McapData, read_fields, read_summary
 
 T0 = 1_700_000_000_000_000_000
 
@@ -204,7 +204,7 @@ def test_damaged_before_first_chunk(tmp_path: Path) -> None:
 
 
 def test_many_small_batches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import amtlog.mcap_read as mr
+    import amtlog.io.mcap_read as mr
 
     monkeypatch.setattr(mr, "_BATCH_BYTES", 500)
     p = write_mcap(

@@ -40,7 +40,7 @@ def test_progress_ticks_per_startup_and_steps_per_file(samples: Path, tmp_path: 
 @pytest.mark.parametrize("name", ["new_clutch.mcap", "new_clutch.csv"])
 def test_block_size_does_not_change_the_estimates(samples: Path, name: str) -> None:
     from amtlog.estimate import estimate_recording
-    from amtlog.ingest import load_recording
+    from amtlog.io.ingest import load_recording
 
     bed = load_bed(samples / "bed.toml")
     path = str(samples / name)

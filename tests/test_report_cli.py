@@ -140,8 +140,9 @@ def test_figures_drawn_by_workers_are_the_same(
 ) -> None:
     """--jobs draws the figures in worker processes: the same bytes, in the same order, and
     the progress counts each one."""
-    from amtlog import plots, report
+    from amtlog import report
     from amtlog.progress import Progress
+    from amtlog.report import plots
 
     class Seen(Progress):
         def __init__(self) -> None:

@@ -13,7 +13,7 @@ from amtlog.progress import Progress
 
 
 def echo_json(doc: Any) -> None:
-    from amtlog.fileio import json_text
+    from amtlog.io.fileio import json_text
 
     click.echo(json_text(doc), nl=False)
 

@@ -86,7 +86,7 @@ def fit_clutch(
 ) -> None:
     """Fit the clutch curve (eq. (1)), its kiss point and wear offset."""
     from amtlog import clutch, config
-    from amtlog.fileio import atomic_write_text, refuse_overwrite_inputs
+    from amtlog.io.fileio import atomic_write_text, refuse_overwrite_inputs
 
     if not inputs and kiss_test is None:
         raise click.UsageError("give POINTS.csv, RECORDING... or --kiss-test RECORDING")
@@ -158,8 +158,8 @@ def _recordings(
     plot_path: Path | None,
 ) -> None:
     from amtlog import clutch, config
-    from amtlog.fileio import atomic_write_text
-    from amtlog.ingest import load_recording
+    from amtlog.io.fileio import atomic_write_text
+    from amtlog.io.ingest import load_recording
 
     def recordings() -> Iterator[Recording]:
         # one at a time: a night of day-long files is never in memory at once

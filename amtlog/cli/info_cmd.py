@@ -39,7 +39,7 @@ def _startups(rec: Recording, bed: Bed) -> list[dict[str, Any]] | None:
 def describe(rec: Recording, bed: Bed) -> dict[str, Any]:
     """The JSON document of one recording (the schema is in docs/recordings.md)."""
     from amtlog import units
-    from amtlog.mcap_read import read_summary
+    from amtlog.io.mcap_read import read_summary
 
     doc: dict[str, Any] = {
         "path": rec.path,
@@ -164,7 +164,7 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
     """
     from amtlog.config import Bed, load_bed
     from amtlog.errors import AmtlogError, ExitCode
-    from amtlog.ingest import load_recording
+    from amtlog.io.ingest import load_recording
 
     bed = load_bed(bed_path) if bed_path else Bed()
     docs: list[dict[str, Any]] = []

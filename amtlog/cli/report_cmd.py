@@ -101,7 +101,7 @@ def report(
     jobs: int | None,
 ) -> None:
     """Report start-ups, check them against soft-start limits, set the exit status."""
-    from amtlog.fileio import atomic_write_text
+    from amtlog.io.fileio import atomic_write_text
 
     flags = rpt.Limits(
         max_belt_accel_m_s2=max_belt_accel,

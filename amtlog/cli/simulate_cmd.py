@@ -119,7 +119,7 @@ def simulate(
     """Simulate start-ups of the seed paper's bed and write OUT (MCAP or CSV) with its truth."""
     from amtlog import simulate as sim_mod
     from amtlog.config import ClutchCurve
-    from amtlog.fileio import atomic_write_text
+    from amtlog.io.fileio import atomic_write_text
 
     suffix = out.suffix.lower()
     if suffix not in (".mcap", ".csv"):

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from amtlog.errors import BadInput
-from amtlog.fileio import atomic_write_bytes
+from amtlog.io.fileio import atomic_write_bytes
 
 if TYPE_CHECKING:
     import polars as pl

@@ -24,7 +24,7 @@ from amtlog.recording import ChannelInfo, Recording, Stream, StreamBlock
 
 if TYPE_CHECKING:
     # imported where an MCAP file is read: a CSV run need not pay for the MCAP reader
-    from amtlog.mcap_read import FieldRequest, FieldSamples, McapScan
+    from amtlog.io.mcap_read import FieldRequest, FieldSamples, McapScan
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # = mcap_read.MAGIC (tests/test_ingest.py checks)
 
@@ -143,7 +143,7 @@ def _missing_field(p: Path, name: str, req: FieldRequest, topics: Sequence[str])
 
 
 def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
-    from amtlog.mcap_read import FieldRequest
+    from amtlog.io.mcap_read import FieldRequest
 
     wanted: dict[str, FieldRequest] = {}
     for ch in units.CHANNELS:
@@ -155,7 +155,7 @@ def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
 
 
 def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]]:
-    from amtlog.mcap_read import read_fields
+    from amtlog.io.mcap_read import read_fields
 
     wanted = _mcap_requests(bed)
     data = read_fields(p, list(wanted.values()))
@@ -436,7 +436,7 @@ class _McapBlocks:
     can hold a sample in it."""
 
     def __init__(self, p: Path, bed: Bed, block_s: float) -> None:
-        from amtlog.mcap_read import index_scan, scan
+        from amtlog.io.mcap_read import index_scan, scan
 
         self.p, self.bed, self.block_s = p, bed, block_s
         self.wanted = _mcap_requests(bed)
@@ -447,7 +447,7 @@ class _McapBlocks:
         self.factor = {n: _unit_of(n, bed, p)[1] for n in self.chosen}
 
     def _choose(self) -> dict[str, tuple[str, str]]:
-        from amtlog.mcap_read import FieldRequest, count_samples
+        from amtlog.io.mcap_read import FieldRequest, count_samples
 
         sc, p = self.scan, self.p
         topics = sorted({c.topic for c in sc.channels.values()})
@@ -482,7 +482,7 @@ class _McapBlocks:
         return chosen
 
     def blocks(self) -> Iterator[StreamBlock]:
-        from amtlog.mcap_read import PieceReader
+        from amtlog.io.mcap_read import PieceReader
 
         sc, block_s = self.scan, self.block_s
         chosen_topics = {t for t, _ in self.chosen.values()}

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from amtlog import units
 from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import BadInput, FitError, InputNotFound, MissingChannel
-from amtlog.fileio import atomic_write
+from amtlog.io.fileio import atomic_write
 from amtlog.recording import Recording, Stream
 from amtlog.segment import LOCK_TOL_REL, LOCK_TOL_RPM, Startup, find_startups
 

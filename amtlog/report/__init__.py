@@ -24,11 +24,11 @@ from typing import TYPE_CHECKING, Any
 
 from amtlog import __version__
 from amtlog.errors import AmtlogError, BadInput, ExitCode, InputNotFound
-from amtlog.fileio import json_text
+from amtlog.io.fileio import json_text
 
 if TYPE_CHECKING:
-    from amtlog.plots import Figures
     from amtlog.progress import Progress
+    from amtlog.report.plots import Figures
 
 ESTIMATE_FORMAT = "amtlog.estimate"
 SUPPORTED_MAJOR = 1
@@ -1051,7 +1051,7 @@ def render_html(rep: Report, figs: Figures | None = None) -> str:
     from observations.parquet (``figs``, drawn here as PNG when not given), embedded as
     base64 data URIs."""
     if figs is None:
-        from amtlog.plots import draw_figures
+        from amtlog.report.plots import draw_figures
 
         figs = draw_figures(rep)
     names = display_names(rep.rows)
@@ -1166,7 +1166,7 @@ def run(
     rep = build_report(good, flags, bad)
     figs = None
     if fmt == "html" or plots_dir is not None:
-        from amtlog.plots import draw_figures, write_plots
+        from amtlog.report.plots import draw_figures, write_plots
 
         figs = draw_figures(rep, plot_format, jobs, progress)
         if plots_dir is not None:
