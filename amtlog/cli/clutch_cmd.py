@@ -285,43 +285,84 @@ def recordings_document(res: Any) -> dict[str, Any]:
 
 
 def _wear_table(doc: dict[str, Any]) -> None:
-    from rich.console import Console
-    from rich.table import Table
+    from amtlog.tables import WEAR_COLUMNS
 
-    table = Table(title="wear offset")
-    for name in ("recording", "source", "t (s)", "start-ups before", "kiss (mm)", "wear (mm)"):
-        table.add_column(name, justify="left" if name in ("recording", "source") else "right")
-    table.add_column("95% (mm)", justify="right")
-    for w in doc["wear"]:
-        ci = w["kiss_point_ci95_mm"]
-        table.add_row(
-            Path(w["path"]).name,
-            w["source"],
-            f"{w['t_s']:.1f}",
-            str(w["startups_before"]),
-            f"{w['kiss_point_mm']:.3f}",
-            f"{w['wear_offset_mm']:.3f}",
-            "-" if ci is None else f"{ci[0]:.3f} - {ci[1]:.3f}",
-        )
-    Console().print(table)
+    _print_tables([("wear offset", doc["wear"])], WEAR_COLUMNS, "--json")
+    for line in trend_lines(doc):
+        click.echo(line)
+    warning = trend_span_warning(doc)
+    if warning is not None:
+        warn(warning)
+
+
+TREND_MIN_SPAN_S = 86400.0  # a wear rate per day from less than a day of recording is a guess
+TREND_MIN_SPAN_STARTUPS = 1000  # and one per 1,000 start-ups from fewer start-ups
+
+
+def _span(doc: dict[str, Any]) -> tuple[float, int]:
+    t = [w["t_s"] for w in doc["wear"]]
+    n = [w["startups_before"] for w in doc["wear"]]
+    return (max(t) - min(t) if t else 0.0), (max(n) - min(n) if n else 0)
+
+
+def trend_lines(doc: dict[str, Any]) -> list[str]:
+    """The wear trend as people count wear: mm per day, mm per 1,000 start-ups."""
+    from amtlog.fmt import plural
+
     tr = doc["trend"]
     if tr is None:
-        return
+        return []
     per_n = tr["offset_mm_per_startup"]
-    click.echo(
-        f"  trend: {tr['offset_mm_per_s'] * 3600:.4g} mm per recorded hour"
-        + ("" if per_n is None else f", {per_n:.4g} mm per start-up")
-    )
+    out = [
+        f"  trend: {tr['offset_mm_per_s'] * 86400:.3g} mm per day of recording"
+        + ("" if per_n is None else f", {per_n * 1000:.3g} mm per 1,000 start-ups")
+    ]
     if tr["limit_mm"] is not None:
         if tr["t_limit_s"] is None and tr["startups_limit"] is None:
-            click.echo(f"  wear limit {tr['limit_mm']} mm: not approached (offset not rising)")
+            out.append(f"  wear limit {tr['limit_mm']} mm: not approached (offset not rising)")
         else:
             when = []
             if tr["t_limit_s"] is not None:
-                when.append(f"t = {tr['t_limit_s']:.4g} s recorded")
+                when.append(f"after {tr['t_limit_s'] / 86400:.3g} days of recording")
             if tr["startups_limit"] is not None:
-                when.append(f"after {tr['startups_limit']:.0f} start-ups")
-            click.echo(f"  wear limit {tr['limit_mm']} mm reached at {', '.join(when)}")
+                when.append(f"after {plural(round(tr['startups_limit']), 'start-up')}")
+            out.append(f"  wear limit {tr['limit_mm']} mm reached {' or '.join(when)}")
+    return out
+
+
+def trend_span_warning(doc: dict[str, Any]) -> str | None:
+    """A warning when the wear points span too little to say a rate per day or per 1,000."""
+    from amtlog.fmt import plural
+
+    if doc["trend"] is None:
+        return None
+    span_s, span_n = _span(doc)
+    if span_s >= TREND_MIN_SPAN_S or span_n >= TREND_MIN_SPAN_STARTUPS:
+        return None
+    return (
+        f"the wear trend spans {span_s:.0f} s of recording and {plural(span_n, 'start-up')}: "
+        f"too short to mean much (a day or {TREND_MIN_SPAN_STARTUPS:,} start-ups would); "
+        "give recordings further apart"
+    )
+
+
+def _print_tables(groups: list[tuple[str, Any]], cols: Any, hint: str) -> None:
+    """Fitted rich tables on a terminal; every column as plain text when piped."""
+    from rich.console import Console
+
+    from amtlog.cli._common import stdout_is_terminal
+    from amtlog.tables import plain_text, rich_tables
+
+    if not stdout_is_terminal():
+        for title, items in groups:
+            click.echo(plain_text(title, cols, items, "none"), nl=False)
+        return
+    console = Console(soft_wrap=False)
+    tables, f = rich_tables(groups, cols, console.width, hint)
+    if f.width > console.width:
+        console = Console(soft_wrap=False, width=f.width)  # the terminal wraps, nothing is cut
+    for t in tables:
+        console.print(t)
 
 
 def _points_label(doc: dict[str, Any]) -> str:
@@ -331,34 +372,9 @@ def _points_label(doc: dict[str, Any]) -> str:
 
 
 def _table(doc: dict[str, Any], title: str) -> None:
-    from rich.console import Console
-    from rich.table import Table
+    from amtlog.tables import QUANTITY_COLUMNS, quantity_rows
 
-    def fmt(v: Any) -> str:
-        if v is None:
-            return "-"
-        if isinstance(v, float):
-            return f"{v:.4g}"
-        if isinstance(v, list):
-            return ", ".join(fmt(x) for x in v)
-        return str(v)
-
-    table = Table(title=title)
-    table.add_column("quantity")
-    table.add_column("value", justify="right")
-    rows = [
-        ("mu'*K1, mu'*K2, mu'*K3 (N*m/mm^k)", doc["coefficients"]),
-        ("kiss point (mm)", doc["kiss_point_mm"]),
-        ("kiss point 95% (mm)", doc["kiss_point_ci95_mm"]),
-        ("wear offset (mm)", doc["wear_offset_mm"]),
-        ("RMS residual (N*m)", doc["rmse_nm"]),
-        (_points_label(doc), doc["points"]),
-    ]
-    if "k_coefficients" in doc:
-        rows.append(("K1, K2, K3 (coefficients / mu')", doc["k_coefficients"]))
-    for name, v in rows:
-        table.add_row(name, fmt(v))
-    Console().print(table)
+    _print_tables([(title, quantity_rows(doc, _points_label(doc)))], QUANTITY_COLUMNS, "--json")
     for t in doc.get("tests", []):
         click.echo(
             f"  test at {t['t_kiss_s']:.2f} s in {Path(t['path']).name}: "

@@ -50,6 +50,11 @@ docs/json.md; exit codes in docs/exit-codes.md."""
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document on stdout.")
 @click.option(
+    "--wide",
+    is_flag=True,
+    help="Every table column even where the terminal is narrower (piped output has them all).",
+)
+@click.option(
     "--out",
     "out_dir",
     type=click.Path(file_okay=False, path_type=Path),
@@ -62,6 +67,7 @@ def estimate(
     method: str,
     jobs: int | None,
     as_json: bool,
+    wide: bool,
     out_dir: Path | None,
 ) -> int:
     """Estimate load torque and equivalent inertia for every start-up in RECORDINGS."""
@@ -110,7 +116,11 @@ def estimate(
         if stdout_is_terminal() and sum(len(r.startups) for r in results) <= RICH_MAX_ROWS:
             from rich.console import Console
 
-            Console(soft_wrap=False).print(startups_table(results))
+            console = Console(soft_wrap=False)
+            table, needed = startups_table(results, None if wide else console.width)
+            if needed > console.width:  # --wide: the terminal wraps lines, nothing is cut
+                console = Console(soft_wrap=False, width=needed)
+            console.print(table)
         else:
             click.echo(startups_text(results), nl=False)
     if failures:
