@@ -25,10 +25,9 @@ from numpy.typing import NDArray
 
 from amtlog import units
 from amtlog.config import Bed, ClutchCurve
+from amtlog.numerics import t975, t975_array
 from amtlog.recording import Recording, Stream, column
 from amtlog.rls import (
-    t_quantile_975,
-    t_quantile_975_array,
     whiten_random_walk,
     wls,
     wls_history,
@@ -629,7 +628,7 @@ def _joint(
     j = 1.0 / a
     load = b / a
     cov_s = fit.cov_ab * s2
-    tq = t_quantile_975(dof)
+    tq = t975(dof)
     sd_j = math.sqrt(cov_s[0, 0]) / a**2
     grad = np.array([-b / a**2, 1.0 / a])
     sd_l = math.sqrt(float(grad @ cov_s @ grad))
@@ -663,7 +662,7 @@ def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings
     dof = np.arange(1, n + 1) - float(p)
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = np.maximum(1.0, h.ssr / dof)
-        tq = np.where(dof > 0, t_quantile_975_array(np.maximum(dof, 1.0)), np.nan)
+        tq = np.where(dof > 0, t975_array(np.maximum(dof, 1.0)), np.nan)
         sd_j = np.sqrt(h.cov[:, 0, 0] * s2) / a**2
         var_l = (
             (b / a**2) ** 2 * h.cov[:, 0, 0]

@@ -68,43 +68,6 @@ def rls(
     return RlsHistory(theta_h, cov_h, ssr_h, n_init)
 
 
-def t_quantile_975(dof: float) -> float:
-    """Two-sided 95% quantile of Student's t (Cornish-Fisher series; exact enough for dof>=3)."""
-    z = 1.959963984540054
-    if not np.isfinite(dof) or dof > 1e6:
-        return z
-    v = max(float(dof), 1.0)
-    if v < 3:
-        return {1: 12.706, 2: 4.303}.get(round(v), 4.303)
-    z3, z5, z7 = z**3, z**5, z**7
-    return float(
-        z
-        + (z3 + z) / (4 * v)
-        + (5 * z5 + 16 * z3 + 3 * z) / (96 * v**2)
-        + (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v**3)
-    )
-
-
-def t_quantile_975_array(dof: NDArray[np.float64]) -> NDArray[np.float64]:
-    """:func:`t_quantile_975` for an array of degrees of freedom (each >= 1)."""
-    return np.array([t_quantile_975(float(d)) for d in dof]) if dof.size < 8 else _tq_vec(dof)
-
-
-def _tq_vec(dof: NDArray[np.float64]) -> NDArray[np.float64]:
-    z = 1.959963984540054
-    v = np.asarray(dof, dtype=np.float64)
-    z3, z5, z7 = z**3, z**5, z**7
-    out = (
-        z
-        + (z3 + z) / (4 * v)
-        + (5 * z5 + 16 * z3 + 3 * z) / (96 * v**2)
-        + (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v**3)
-    )
-    small = v < 3
-    out[small] = np.where(np.round(v[small]) <= 1, 12.706, 4.303)
-    return np.asarray(out, dtype=np.float64)
-
-
 def wls_history(x: NDArray[np.float64], y: NDArray[np.float64], n_init: int) -> RlsHistory:
     """The same history as :func:`rls` with unit variances, from cumulative normal equations.
 

@@ -11,7 +11,7 @@ from numpy.testing import assert_allclose
 
 from amtlog.config import PAPER_RATIOS, ClutchCurve
 from amtlog.estimate import paper_inertia, paper_load_torque, paper_observations
-from amtlog.rls import rls, t_quantile_975, wls
+from amtlog.rls import rls, wls
 from amtlog.simulate import J_IN_KGM2, J_OUT_KGM2
 
 
@@ -97,12 +97,6 @@ def test_recursive_equals_batch(n: int, seed: int, n_init: int) -> None:
         assert_allclose(hist.ssr[m], ssr, rtol=1e-6, atol=1e-9)
 
 
-def test_t_quantile() -> None:
-    assert_allclose(t_quantile_975(10), 2.228, atol=2e-3)
-    assert_allclose(t_quantile_975(30), 2.042, atol=1e-3)
-    assert_allclose(t_quantile_975(1e9), 1.960, atol=1e-3)
-
-
 @settings(max_examples=30, deadline=None)
 @given(n=st.integers(min_value=2, max_value=60), seed=st.integers(min_value=0, max_value=10_000))
 def test_kalman_whitening_is_cholesky_whitening(n: int, seed: int) -> None:
@@ -129,13 +123,6 @@ def test_vectorised_history_equals_rls(n: int, seed: int) -> None:
     b = wls_history(x, y, 6)
     assert_allclose(b.theta[5:], a.theta[5:], rtol=1e-7, atol=1e-9)
     assert_allclose(b.ssr[5:], a.ssr[5:], rtol=1e-6, atol=1e-8)
-
-
-def test_t_quantile_array_matches_scalar() -> None:
-    from amtlog.rls import t_quantile_975_array
-
-    dof = np.array([1.0, 2.0, 3.0, 5.0, 10.0, 30.0, 200.0, 1000.0, 4.0, 7.0])
-    assert_allclose(t_quantile_975_array(dof), [t_quantile_975(d) for d in dof], rtol=1e-12)
 
 
 def test_history_with_a_singular_start_is_nan_there() -> None:

@@ -29,28 +29,11 @@ from amtlog import units
 from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import BadInput, FitError, InputNotFound, MissingChannel
 from amtlog.io.fileio import atomic_write
+from amtlog.numerics import t975
 from amtlog.recording import Recording, Stream
 from amtlog.segment import LOCK_TOL_REL, LOCK_TOL_RPM, Startup, find_startups
 
 FloatArray = NDArray[np.float64]
-
-# Two-sided 95% Student t quantiles t_{0.975, nu} for nu = 1..30; beyond, a Cornish-Fisher series.
-_T975 = (
-    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-)  # fmt: skip
-
-
-def t975(dof: int) -> float:
-    """Student t quantile for a two-sided 95% interval with ``dof`` degrees of freedom."""
-    if dof < 1:
-        return math.inf
-    if dof <= len(_T975):
-        return _T975[dof - 1]
-    z = 1.959964
-    return z + (z**3 + z) / (4 * dof) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * dof**2)
-
 
 # --- calibration points ---------------------------------------------------------------------
 
