@@ -13,10 +13,11 @@ deterministic for a given seed.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,95 @@ class StartupSpec:
     breakaway_nm: float | None = None  # static friction above the running load (None: = load)
 
 
+GLITCH_KINDS = ("65535", "zero", "spike")
+GLITCH_CHANNELS = (units.MOTOR_SPEED, units.INPUT_SPEED, units.OUTPUT_SPEED)
+GLITCH_SEED_TAG = 0x6C1  # glitches draw from their own stream: the clean draws stay as they were
+
+
+@dataclass(frozen=True)
+class Departures:
+    """Ways the simulated bed departs from the estimator's model, each at a chosen severity.
+
+    The defaults are the clean bed (the simulator's output is then what it always was); the laws
+    are in docs/simulate.md.
+
+    - ``compliance_hz``: the output side is two masses, the transmission side (its share of
+      J_eq ``compliance_output_share``, output tone wheel on it) and the load, joined by a
+      spring (damping ratio ``compliance_damping_ratio``) whose free-free mode is this (Hz).
+    - ``viscous_frac``: T_L = T0 + c*w with c*w_lock = ``viscous_frac`` * T0, w_lock the
+      nominal lock-up output speed (synchronous motor speed / i_g).
+    - ``stribeck_frac``: T_L = T0 + (Ts - T0) exp(-(w/w_s)^2), Ts = (1 + frac) T0 also the
+      breakaway, w_s = ``stribeck_speed_rad_s`` at the output.
+    - ``clock_offset_s``: the clutch-position topic's time stamps are this much late (> 0) or
+      early (< 0) against the speed topics; the positions themselves are sampled as before.
+    - ``clutch_scale`` / ``kiss_offset_mm``: the true clutch's coefficients are scaled and its
+      kiss point shifted; the bed file (:func:`bed_toml`) keeps the nominal curve.
+    - ``efficiency_slope``: eta = eta0 - k T_c / T_max (T_c the clutch torque, T_max
+      ``SimConfig.max_clutch_torque_nm``); the bed file keeps eta0.
+    - ``glitches``: that many bad samples per start-up on ``glitch_channel``, during the slip
+      (breakaway to lock-up): ``65535`` (a bus error value, rpm), ``zero`` (a dropout) or
+      ``spike`` (the reading plus ``glitch_spike_rpm``).
+    """
+
+    compliance_hz: float | None = None
+    compliance_output_share: float = 0.2
+    compliance_damping_ratio: float = 0.05
+    viscous_frac: float = 0.0
+    stribeck_frac: float = 0.0
+    stribeck_speed_rad_s: float = 2.0
+    clock_offset_s: float = 0.0
+    clutch_scale: float = 1.0
+    kiss_offset_mm: float = 0.0
+    efficiency_slope: float = 0.0
+    glitches: int = 0
+    glitch_kind: str = "65535"
+    glitch_channel: str = units.OUTPUT_SPEED
+    glitch_spike_rpm: float = 200.0
+
+    def __post_init__(self) -> None:
+        if self.compliance_hz is not None and not self.compliance_hz > 0:
+            raise ValueError("compliance_hz must be > 0")
+        if not 0.0 < self.compliance_output_share < 1.0:
+            raise ValueError("compliance_output_share must be between 0 and 1")
+        if self.compliance_damping_ratio < 0:
+            raise ValueError("compliance_damping_ratio must be >= 0")
+        if self.viscous_frac < 0 or self.stribeck_frac < 0:
+            raise ValueError("viscous_frac and stribeck_frac must be >= 0")
+        if not 0.0 <= self.efficiency_slope < 1.0:
+            raise ValueError("efficiency_slope must be in [0, 1)")
+        if self.stribeck_speed_rad_s <= 0:
+            raise ValueError("stribeck_speed_rad_s must be > 0")
+        if self.clutch_scale <= 0:
+            raise ValueError("clutch_scale must be > 0")
+        if self.glitches < 0:
+            raise ValueError("glitches must be >= 0")
+        if self.glitch_kind not in GLITCH_KINDS:
+            raise ValueError(f"glitch kind must be one of {', '.join(GLITCH_KINDS)}")
+        if self.glitch_channel not in GLITCH_CHANNELS:
+            raise ValueError(f"glitch channel must be one of {', '.join(GLITCH_CHANNELS)}")
+
+    @property
+    def active(self) -> bool:
+        return self != Departures()
+
+
+def true_clutch(cfg: SimConfig) -> ClutchCurve:
+    """The clutch the physics uses: ``cfg.clutch`` with the clutch-curve departures applied."""
+    d, c = cfg.departures, cfg.clutch
+    if d.clutch_scale == 1.0 and d.kiss_offset_mm == 0.0:
+        return c
+    k1, k2, k3 = c.coefficients
+    s = d.clutch_scale
+    return ClutchCurve(
+        (k1 * s, k2 * s, k3 * s), c.kiss_point_mm + d.kiss_offset_mm, c.wear_offset_mm
+    )
+
+
+def clutch_stamp_s(cfg: SimConfig) -> float:
+    """Time stamp of a clutch-position sample minus that of its speed sample (s)."""
+    return cfg.clutch_phase_s + cfg.departures.clock_offset_s
+
+
 @dataclass(frozen=True)
 class SimConfig:
     startups: tuple[StartupSpec, ...]
@@ -82,6 +172,7 @@ class SimConfig:
     hold_s: float = 1.5
     idle_s: float = 1.0
     seed: int = 0
+    departures: Departures = field(default_factory=Departures)
 
 
 @dataclass(frozen=True)
@@ -104,17 +195,93 @@ class _Trace:
         self.wm: list[float] = []
         self.wi: list[float] = []
         self.wo: list[float] = []
+        self.wl: list[float] = []  # the load's speed (= wo unless the drive line is compliant)
         self.gear: list[int] = []
         self.tc: list[float] = []
         self.to: list[float] = []
 
 
+@dataclass(frozen=True)
+class _Load:
+    """The output side of one start-up: its load law and, if compliant, its two masses."""
+
+    running_nm: float  # T0
+    static_nm: float | None  # breakaway above T0 (None: the drive must exceed T0)
+    viscous_nm_s_rad: float = 0.0
+    stribeck_speed_rad_s: float = 0.0  # 0: no Stribeck term
+    j_gear_kgm2: float = 0.0  # two-mass: transmission side (0: rigid)
+    j_load_kgm2: float = 0.0
+    stiffness_nm_rad: float = 0.0
+    damping_nm_s_rad: float = 0.0
+
+    def torque(self, w: float) -> float:
+        """Load torque (N*m) at output speed ``w`` (rad/s) once moving."""
+        t = self.running_nm
+        if self.viscous_nm_s_rad:
+            t += self.viscous_nm_s_rad * w
+        if self.stribeck_speed_rad_s and self.static_nm is not None:
+            t += (self.static_nm - self.running_nm) * math.exp(
+                -((w / self.stribeck_speed_rad_s) ** 2)
+            )
+        return t
+
+
+def _load_model(cfg: SimConfig, sp: StartupSpec, j_eq: float) -> _Load:
+    d = cfg.departures
+    i = cfg.ratios[sp.gear]
+    w_lock = MOTOR_SYNC_RPM * math.pi / 30.0 / i
+    static = sp.breakaway_nm
+    if d.stribeck_frac and static is None:
+        static = sp.load_nm * (1.0 + d.stribeck_frac)
+    kw: dict[str, float] = {}
+    if d.compliance_hz is not None:
+        j1 = d.compliance_output_share * j_eq
+        j2 = j_eq - j1
+        j_red = j1 * j2 / j_eq
+        k = (2.0 * math.pi * d.compliance_hz) ** 2 * j_red
+        kw = {
+            "j_gear_kgm2": j1,
+            "j_load_kgm2": j2,
+            "stiffness_nm_rad": k,
+            "damping_nm_s_rad": 2.0 * d.compliance_damping_ratio * math.sqrt(k * j_red),
+        }
+    return _Load(
+        running_nm=sp.load_nm,
+        static_nm=static,
+        viscous_nm_s_rad=d.viscous_frac * sp.load_nm / w_lock,
+        stribeck_speed_rad_s=d.stribeck_speed_rad_s if d.stribeck_frac else 0.0,
+        **kw,
+    )
+
+
+def _breakaway_clutch_torque(load_nm: float, eta0: float, i: float, cfg: SimConfig) -> float:
+    """Clutch torque T with eta(T)*i*T = load (eta falls with T under ``efficiency_slope``)."""
+    k = cfg.departures.efficiency_slope / cfg.max_clutch_torque_nm
+    if k == 0.0:
+        return load_nm / (eta0 * i)
+    return (eta0 - math.sqrt(eta0 * eta0 - 4.0 * k * load_nm / i)) / (2.0 * k)
+
+
 def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
-    c = cfg.clutch
+    c = true_clutch(cfg)
     dt = cfg.integ_dt_s
     w_sync = MOTOR_SYNC_RPM * math.pi / 30.0
-    x_open = c.kiss_point_mm - 3.0
-    x_approach = c.kiss_point_mm - 0.3  # the TCU approaches the kiss point it knows (new clutch)
+    # the TCU moves to where it knows the kiss point is (new clutch, nominal curve)
+    kp_known = cfg.clutch.kiss_point_mm
+    x_open = kp_known - 3.0
+    x_approach = kp_known - 0.3
+    eff_k = cfg.departures.efficiency_slope / cfg.max_clutch_torque_nm
+    k1, k2, k3 = c.coefficients
+    x_engage = c.engage_mm
+
+    def clutch_torque(x: float) -> float:
+        """``c.torque_nm`` for one position, in plain floats (the same operations, so the same
+        bits; a numpy call per step was half the simulation's time)."""
+        d = x - x_engage
+        if not d > 0.0:
+            return 0.0
+        return d * (k1 + d * (k2 + d * k3))
+
     fast = 20.0  # mm/s, actuator's fast stroke
     tr = _Trace()
     # "xp": actuator position at the start of the current step; the clutch torque of a step is
@@ -135,6 +302,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         tr.wm.append(state["wm"])
         tr.wi.append(state["wi"])
         tr.wo.append(state["wo"])
+        tr.wl.append(state.get("wl", state["wo"]))
         tr.gear.append(gear)
         tr.tc.append(tc)
         tr.to.append(to)
@@ -152,7 +320,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
 
     def neutral_step(brake_nm: float) -> None:
         """Gear in neutral: input shaft free with drag (plus a brake), output coasts."""
-        cap = float(c.torque_nm(0.5 * (state["x"] + state["xp"])))
+        cap = clutch_torque(0.5 * (state["x"] + state["xp"]))
         state["xp"] = state["x"]
         drag = 0.3 + 0.01 * state["wi"] + brake_nm
         wm, wi = state["wm"], state["wi"]
@@ -175,19 +343,31 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         state["t"] += dt
         record(0, tc, 0.0)
 
-    def geared_step(
-        gear: int, load: float, j_eq: float, locked: bool, breakaway: float | None = None
-    ) -> bool:
-        """One step in gear; returns whether the clutch is locked after it."""
-        i = cfg.ratios[gear]
+    def eta_at(gear: int, torque: float) -> float:
         eta = cfg.efficiency[gear]
-        cap = float(c.torque_nm(0.5 * (state["x"] + state["xp"])))
+        return eta - eff_k * abs(torque) if eff_k else eta
+
+    def locked_step(gear: int, tm: float, resist: float, j: float) -> tuple[float, float, float]:
+        """Clutch locked: the motor (torque ``tm``) drives the output inertia ``j`` against
+        ``resist``; returns eta, the output's acceleration and the clutch torque it takes."""
+        i = cfg.ratios[gear]
+        eta = eta_at(gear, tm)
+        acc = (eta * i * tm - resist) / (j + eta * i * i * cfg.j_motor_kgm2)
+        return eta, acc, tm - cfg.j_motor_kgm2 * i * acc
+
+    def geared_step(gear: int, ld: _Load, j_eq: float, locked: bool) -> bool:
+        """One step in gear; returns whether the clutch is locked after it."""
+        if ld.j_gear_kgm2:
+            return two_mass_step(gear, ld, locked)
+        i = cfg.ratios[gear]
+        breakaway = ld.static_nm
+        cap = clutch_torque(0.5 * (state["x"] + state["xp"]))
         state["xp"] = state["x"]
         wm, wo = state["wm"], state["wo"]
         tm = motor_torque(wm)
+        load = ld.torque(wo)
         if locked:
-            acc = (eta * i * tm - load) / (j_eq + eta * i * i * cfg.j_motor_kgm2)
-            tc = tm - cfg.j_motor_kgm2 * i * acc
+            eta, acc, tc = locked_step(gear, tm, load, j_eq)
             if tc <= cap:
                 wo = wo + acc * dt
                 wm = i * wo
@@ -197,7 +377,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
                 return True
             locked = False
         tc = cap
-        drive = eta * i * cap
+        drive = eta_at(gear, cap) * i * cap
         static = wo <= 0.0 and drive <= (load if breakaway is None else breakaway)
         wo = 0.0 if static else max(0.0, wo + (drive - load) / j_eq * dt)
         wm = wm + (tm - cap) / cfg.j_motor_kgm2 * dt
@@ -209,6 +389,57 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         record(gear, tc, drive)
         return locked
 
+    def two_mass_step(gear: int, ld: _Load, locked: bool) -> bool:
+        """A step of the compliant output side: the transmission-side mass j1 (output tone
+        wheel) drives the load mass j2 through the spring; state "wo" is j1's speed, "wl" the
+        load's, "tw" the spring's twist (rad).  Semi-implicit Euler (speeds, then twist) keeps
+        the undamped mode from growing."""
+        i = cfg.ratios[gear]
+        j1, j2, k, cd = ld.j_gear_kgm2, ld.j_load_kgm2, ld.stiffness_nm_rad, ld.damping_nm_s_rad
+        threshold = ld.running_nm if ld.static_nm is None else ld.static_nm
+        cap = clutch_torque(0.5 * (state["x"] + state["xp"]))
+        state["xp"] = state["x"]
+        wm, w1, w2, tw = state["wm"], state["wo"], state["wl"], state["tw"]
+        tm = motor_torque(wm)
+        spring = k * tw + cd * (w1 - w2)
+        if locked:
+            eta, acc, tc = locked_step(gear, tm, spring, j1)
+            if tc <= cap:
+                w1 = w1 + acc * dt
+                w2 = load_side(ld, w2, spring, threshold, j2)
+                state["wm"], state["wo"], state["wi"], state["wl"] = i * w1, w1, i * w1, w2
+                state["tw"] = tw + (w1 - w2) * dt
+                state["t"] += dt
+                record(gear, tc, eta * i * tc)
+                return True
+            locked = False
+        tc = cap
+        drive = eta_at(gear, cap) * i * cap
+        if w1 <= 0.0 and w2 <= 0.0 and drive <= threshold:
+            # at rest: the spring carries the drive torque quasi-statically (the load side is
+            # held by its static friction, the mode far faster than the clutch ramp)
+            w1 = w2 = 0.0
+            tw = drive / k
+        elif drive <= 0.0 and w2 <= 0.0:
+            w1 = w2 = tw = 0.0  # clutch open and the load stopped: the drive line parks
+        else:
+            w1 = w1 + (drive - spring) / j1 * dt
+            w2 = load_side(ld, w2, spring, threshold, j2)
+            tw = tw + (w1 - w2) * dt
+        wm = wm + (tm - cap) / cfg.j_motor_kgm2 * dt
+        if cap > 0 and i * w1 >= wm:
+            wm = i * w1
+            locked = True
+        state["wm"], state["wo"], state["wi"], state["wl"], state["tw"] = wm, w1, i * w1, w2, tw
+        state["t"] += dt
+        record(gear, tc, drive)
+        return locked
+
+    def load_side(ld: _Load, w2: float, spring: float, threshold: float, j2: float) -> float:
+        if w2 <= 0.0 and spring <= threshold:
+            return 0.0
+        return max(0.0, w2 + (spring - ld.torque(w2)) / j2 * dt)
+
     def wait(seconds: float, fn: Any) -> None:
         n = round(seconds / dt)
         for _ in range(n):
@@ -219,13 +450,13 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
     for _ in range(cfg.kiss_tests):
         t0 = state["t"]
         # approach to 1 mm before the known kiss point, then the slow ramp
-        while not move_x(c.kiss_point_mm - 1.0, fast):
+        while not move_x(kp_known - 1.0, fast):
             neutral_step(0.0)
         t_ramp = state["t"]
         t_cross = None
         t_turn = None
-        while state["wi"] < state["wm"] - 1e-9 or float(c.torque_nm(state["x"])) <= 0:
-            move_x(c.kiss_point_mm + 6.0, cfg.kiss_ramp_mm_s)
+        while state["wi"] < state["wm"] - 1e-9 or clutch_torque(state["x"]) <= 0:
+            move_x(kp_known + 6.0, cfg.kiss_ramp_mm_s)
             if t_cross is None and state["x"] >= c.engage_mm:
                 t_cross = state["t"]
             neutral_step(0.0)
@@ -250,12 +481,19 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         i = cfg.ratios[sp.gear]
         eta = cfg.efficiency[sp.gear]
         j_eq = sp.j_out_kgm2 + cfg.j_in_kgm2 * i * i
+        ld = _load_model(cfg, sp, j_eq)
+        if ld.j_gear_kgm2:
+            state["wl"], state["tw"] = state["wo"], 0.0
         t_gear = state["t"]
         locked = False
+        w_lock = None
 
-        def step(sp: StartupSpec = sp, j_eq: float = j_eq) -> None:
+        def step(sp: StartupSpec = sp, j_eq: float = j_eq, ld: _Load = ld) -> None:
             nonlocal locked
-            locked = geared_step(sp.gear, sp.load_nm, j_eq, locked, sp.breakaway_nm)
+            locked = geared_step(sp.gear, ld, j_eq, locked)
+
+        def moving() -> bool:
+            return state["wo"] > 0.0 or state.get("wl", 0.0) > 0.0
 
         wait(0.3, step)
         while not move_x(x_approach, fast):
@@ -267,11 +505,12 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         t_break = None
         t_lock = None
         aborted = False
+        load_key = "wl" if ld.j_gear_kgm2 else "wo"  # breakaway: the load starts to move
         while not locked:
             move_x(x_hold, sp.ramp_mm_s)
-            was_static = state["wo"] <= 0.0
+            was_static = state[load_key] <= 0.0
             step()
-            if t_break is None and was_static and state["wo"] > 0.0:
+            if t_break is None and was_static and state[load_key] > 0.0:
                 t_break = state["t"] - dt
             if sp.abort_after_s is not None and state["t"] - t_ramp >= sp.abort_after_s:
                 aborted = True
@@ -281,19 +520,20 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
                 break
         if locked:
             t_lock = state["t"]
-            while not move_x(c.kiss_point_mm + 8.0, fast):
+            w_lock = state.get("wl", state["wo"])
+            while not move_x(kp_known + 8.0, fast):
                 step()
             wait(cfg.hold_s, step)
         t_open = state["t"]
         while not move_x(x_open, fast):
             step()
         locked = False
-        while state["wo"] > 0.0:
+        while moving():
             step()
         t_stop = state["t"]
         wait(0.3, step)
         wait(cfg.idle_s, lambda: neutral_step(0.0))
-        torque_break = (sp.breakaway_nm or sp.load_nm) / (eta * i)
+        torque_break = _breakaway_clutch_torque(ld.static_nm or sp.load_nm, eta, i, cfg)
         x_break = c.position_mm(torque_break)
         # the breakaway instant, to sub-step precision: where eta*i*T_c(x(t)) = T_load on the ramp
         t_break_exact = t_ramp + (x_break - x_ramp) / sp.ramp_mm_s if t_break is not None else None
@@ -315,6 +555,7 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
                 "t_open_s": t_open,
                 "t_stop_s": t_stop,
                 "status": "aborted" if aborted else "ok",
+                **_departure_truth(cfg, ld, eta, torque_break, w_lock),
             }
         )
     arrays = {
@@ -323,11 +564,40 @@ def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str
         "wm": np.asarray(tr.wm),
         "wi": np.asarray(tr.wi),
         "wo": np.asarray(tr.wo),
+        "wl": np.asarray(tr.wl),
         "gear": np.asarray(tr.gear, dtype=np.float64),
         "tc": np.asarray(tr.tc),
         "to": np.asarray(tr.to),
     }
     return arrays, {"startups": truth_starts, "kiss_tests": truth_kiss}
+
+
+def _departure_truth(
+    cfg: SimConfig, ld: _Load, eta0: float, torque_break: float, w_lock: float | None
+) -> dict[str, Any]:
+    """Per-start-up truth of the departures (nothing for a clean bed)."""
+    d = cfg.departures
+    out: dict[str, Any] = {}
+    if d.compliance_hz is not None:
+        out.update(
+            mode_hz=d.compliance_hz,
+            inertia_gear_side_kgm2=ld.j_gear_kgm2,
+            inertia_load_side_kgm2=ld.j_load_kgm2,
+            stiffness_nm_per_rad=ld.stiffness_nm_rad,
+            damping_nm_s_per_rad=ld.damping_nm_s_rad,
+        )
+    if d.viscous_frac:
+        out["viscous_nm_s_per_rad"] = ld.viscous_nm_s_rad
+        out["load_at_lockup_nm"] = ld.torque(w_lock) if w_lock is not None else None
+        out["output_speed_at_lockup_rad_s"] = w_lock
+    if d.stribeck_frac:
+        out["static_load_nm"] = ld.static_nm
+        out["stribeck_speed_rad_s"] = ld.stribeck_speed_rad_s
+    if d.efficiency_slope:
+        out["efficiency_at_breakaway"] = eta0 - (
+            d.efficiency_slope / cfg.max_clutch_torque_nm * torque_break
+        )
+    return out
 
 
 # --- sensors ----------------------------------------------------------------------------------
@@ -348,6 +618,9 @@ def tone_wheel(
     """
     dtheta = np.diff(t) * 0.5 * (w[1:] + w[:-1])
     theta = np.concatenate([[0.0], np.cumsum(dtheta)]) + phase_rad
+    # a tone wheel cannot tell direction: a shaft swinging back counts no edge until it passes
+    # the furthest tooth again (a no-op for a shaft that never turns backwards)
+    theta = np.maximum.accumulate(theta)
     pitch = 2.0 * math.pi / teeth
     k = np.floor(theta / pitch)
     edges: list[NDArray[np.float64]] = []
@@ -427,15 +700,19 @@ def simulate(cfg: SimConfig) -> Simulation:
         samples[units.OUTPUT_TORQUE] = _sample(hi["t"], hi["to"], ts) + rng.normal(
             0.0, cfg.torque_noise_nm * 10, ts.size
         )
+    dep = cfg.departures
+    if dep.glitches:
+        _add_glitches(cfg, ts, samples, events["startups"])
+    c = true_clutch(cfg)
     truth: dict[str, Any] = {
         "amtlog_version": __version__,
         "seed": cfg.seed,
         "duration_s": float(ts[-1]),
         "clutch": {
-            "coefficients": list(cfg.clutch.coefficients),
-            "kiss_point_mm": cfg.clutch.kiss_point_mm,
-            "wear_offset_mm": cfg.clutch.wear_offset_mm,
-            "engage_mm": cfg.clutch.engage_mm,
+            "coefficients": list(c.coefficients),
+            "kiss_point_mm": c.kiss_point_mm,
+            "wear_offset_mm": c.wear_offset_mm,
+            "engage_mm": c.engage_mm,
         },
         "output_teeth": cfg.output_teeth,
         "input_teeth": cfg.input_teeth,
@@ -443,7 +720,96 @@ def simulate(cfg: SimConfig) -> Simulation:
         "clutch_phase_s": cfg.clutch_phase_s,
         **events,
     }
+    if dep.active:
+        truth["departures"] = _departures_doc(cfg)
     return Simulation(cfg, ts, samples, truth)
+
+
+SENSOR_DEPARTURES = (
+    "clock_offset_s",
+    "glitches",
+    "glitch_kind",
+    "glitch_channel",
+    "glitch_spike_rpm",
+)
+
+
+def with_sensor_departures(sim: Simulation, **changes: Any) -> Simulation:
+    """``sim`` as its recorder would have logged it with other sensor departures (the fields
+    in ``SENSOR_DEPARTURES``): the physics is not run again, so a clean simulation can be
+    reused for every clock offset and glitch setting.  The result is what :func:`simulate`
+    gives for the changed config; ``sim`` must have no glitches of its own.
+    """
+    bad = sorted(set(changes) - set(SENSOR_DEPARTURES))
+    if bad:
+        raise ValueError(f"not a sensor departure: {', '.join(bad)}")
+    if sim.config.departures.glitches:
+        raise ValueError("the simulation already has glitches; start from one without")
+    cfg = replace(sim.config, departures=replace(sim.config.departures, **changes))
+    samples = {k: v.copy() for k, v in sim.samples.items()}
+    truth = copy.deepcopy(sim.truth)
+    truth.pop("departures", None)
+    if cfg.departures.glitches:
+        _add_glitches(cfg, sim.t, samples, truth["startups"])
+    if cfg.departures.active:
+        truth["departures"] = _departures_doc(cfg)
+    return Simulation(cfg, sim.t, samples, truth)
+
+
+def _departures_doc(cfg: SimConfig) -> dict[str, Any]:
+    """The truth document's ``departures``: every departure's setting and the nominal (bed)
+    values it departs from."""
+    d = cfg.departures
+    doc = {k: v for k, v in asdict(d).items()}
+    doc["clock_offset_ms"] = d.clock_offset_s * 1e3
+    doc["clutch_stamp_s"] = clutch_stamp_s(cfg)
+    doc["nominal_clutch"] = {
+        "coefficients": list(cfg.clutch.coefficients),
+        "kiss_point_mm": cfg.clutch.kiss_point_mm,
+        "wear_offset_mm": cfg.clutch.wear_offset_mm,
+    }
+    doc["efficiency_torque_max_nm"] = cfg.max_clutch_torque_nm
+    return doc
+
+
+def _add_glitches(
+    cfg: SimConfig,
+    ts: NDArray[np.float64],
+    samples: dict[str, NDArray[np.float64]],
+    starts: list[dict[str, Any]],
+) -> None:
+    """Put ``glitches`` bad samples into every start-up's slip (strictly between breakaway and
+    lock-up, where the channel reads more than 0), on their own random stream; each start-up's
+    truth lists them under ``glitches``."""
+    d = cfg.departures
+    rng = np.random.default_rng([cfg.seed, GLITCH_SEED_TAG])
+    ch = samples[d.glitch_channel]
+    for st in starts:
+        st["glitches"] = []
+        t0, t1 = st["t_breakaway_s"], st["t_lockup_s"]
+        if t0 is None or t1 is None:
+            continue
+        # where the channel reads a speed (a dropout on a reading of 0 would be no glitch)
+        idx = np.nonzero((ts > t0 + cfg.sample_dt_s) & (ts < t1 - cfg.sample_dt_s) & (ch > 0))[0]
+        if idx.size == 0:
+            continue
+        pick = np.sort(rng.choice(idx, size=min(d.glitches, idx.size), replace=False))
+        for j in pick.tolist():
+            clean = float(ch[j])
+            value = {"65535": 65535.0, "zero": 0.0, "spike": clean + d.glitch_spike_rpm}[
+                d.glitch_kind
+            ]
+            ch[j] = value
+            st["glitches"].append(
+                {
+                    "channel": d.glitch_channel,
+                    "kind": d.glitch_kind,
+                    "sample_index": j,
+                    "t_s": float(ts[j]),
+                    "value_rpm": value,
+                    "clean_value_rpm": clean,
+                }
+            )
 
 
 # --- writers ----------------------------------------------------------------------------------
@@ -462,7 +828,7 @@ def write_csv(sim: Simulation, path: str | Path) -> None:
         if name == units.CLUTCH_POSITION:
             # a CSV logger samples every channel at the same instant: undo the topic phase
             cfg = sim.config
-            v = np.interp(sim.t, sim.t + cfg.clutch_phase_s, v)
+            v = np.interp(sim.t, sim.t + clutch_stamp_s(cfg), v)
             v = (
                 np.round(v / cfg.position_quantum_mm) * cfg.position_quantum_mm
                 if cfg.position_quantum_mm
@@ -477,7 +843,7 @@ def mcap_messages(sim: Simulation) -> list[tuple[str, int, bytes]]:
     """(topic, log_time_ns, JSON payload) in log-time order: the multi-rate layout of a bed."""
     s = sim.samples
     ns = EPOCH_NS + np.round(sim.t * 1e9).astype(np.int64)
-    phase_ns = round(sim.config.clutch_phase_s * 1e9)
+    phase_ns = round(clutch_stamp_s(sim.config) * 1e9)
     msgs: list[tuple[str, int, bytes]] = []
     for k in range(sim.t.size):
         msgs.append(
@@ -574,7 +940,7 @@ def truth_document(sim: Simulation) -> dict[str, Any]:
     doc["config"] = {
         k: v
         for k, v in asdict(sim.config).items()
-        if k not in ("startups", "clutch", "ratios", "efficiency")
+        if k not in ("startups", "clutch", "ratios", "efficiency", "departures")
     }
     doc["config"]["ratios"] = {str(g): r for g, r in sim.config.ratios.items()}
     doc["config"]["efficiency"] = {str(g): e for g, e in sim.config.efficiency.items()}
@@ -644,7 +1010,7 @@ def to_recording(sim: Simulation, dt_s: float = 0.01, path: str = "<simulation>"
     streams: dict[str, Stream] = {}
     for name, v in s.items():
         if name == units.CLUTCH_POSITION:
-            streams[name] = Stream(sim.t + sim.config.clutch_phase_s, v)
+            streams[name] = Stream(sim.t + clutch_stamp_s(sim.config), v)
         elif name == units.GEAR:
             change = np.nonzero(np.diff(v, prepend=np.nan) != 0)[0]
             streams[name] = Stream(sim.t[change], v[change])
@@ -689,6 +1055,11 @@ def tile(sim: Simulation, copies: int) -> Simulation:
             for k, v in st.items():
                 if k.startswith("t_") and v is not None:
                     d[k] = v + off
+            if "glitches" in st:
+                d["glitches"] = [
+                    {**g, "t_s": g["t_s"] + off, "sample_index": g["sample_index"] + c * n}
+                    for g in st["glitches"]
+                ]
             starts.append(d)
         for kt in sim.truth["kiss_tests"]:
             d = {k: (v + off if k in _TIME_KEYS and v is not None else v) for k, v in kt.items()}
