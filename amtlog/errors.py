@@ -20,13 +20,22 @@ class ExitCode(IntEnum):
 
 
 class AmtlogError(Exception):
-    """Root of every error amtlog reports to a user; the message is the one line printed."""
+    """Root of every error amtlog reports to a user; the message is the one line printed,
+    and ``hint`` (optional, may be several lines) what to do about it, printed under it."""
 
     exit_code: ExitCode = ExitCode.INTERNAL
 
-    def __init__(self, message: str) -> None:
+    def __init__(self, message: str, hint: str | None = None) -> None:
         super().__init__(message)
         self.message = message
+        self.hint = hint
+
+    def lines(self) -> list[str]:
+        """What a user sees: ``amtlog: error: MESSAGE`` and the hint's lines, indented."""
+        out = [f"amtlog: error: {self.message}"]
+        if self.hint:
+            out += ["  " + line for line in self.hint.splitlines()]
+        return out
 
 
 class InputNotFound(AmtlogError):

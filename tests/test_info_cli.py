@@ -108,7 +108,7 @@ def test_several_files_one_bad_is_partial(
         (b"time,motor_speed\n0,1\n", "short.csv", ExitCode.MISSING_CHANNEL),
     ],
 )
-def test_errors_are_one_line_with_exit_code(
+def test_errors_are_one_line_with_exit_code_and_hints_indented(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], content: bytes | None, name: str, code: int
 ) -> None:
     p = tmp_path / name
@@ -118,7 +118,10 @@ def test_errors_are_one_line_with_exit_code(
         main(["info", str(p)])
     assert e.value.code == int(code)
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and name in err and "Traceback" not in err
+    # one line names the file and the fault; what to do about it may follow, indented
+    first, *hint = err.splitlines()
+    assert first.startswith("amtlog: error: ") and name in first and "Traceback" not in err
+    assert all(line.startswith("  ") for line in hint)
 
 
 def test_help_has_examples() -> None:

@@ -25,6 +25,27 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
 }
 
 
+def metavar_for(param: click.Parameter) -> str | None:
+    """The one metavar style: FILE, DIR, PATH (either), N (a whole number), NUMBER; a
+    choice shows its choices.  None leaves click's own (flags, choices, explicit ones)."""
+    t = param.type
+    if isinstance(t, click.Path):
+        return "FILE" if not t.dir_okay else "DIR" if not t.file_okay else "PATH"
+    if isinstance(t, click.types.IntParamType):
+        return "N"
+    if isinstance(t, click.types.FloatParamType):
+        return "NUMBER"
+    return None
+
+
+def with_conventions(cmd: click.Command) -> click.Command:
+    """Give every option of ``cmd`` the one metavar style (see :func:`metavar_for`)."""
+    for p in cmd.params:
+        if isinstance(p, click.Option) and not p.is_flag and p.metavar is None:
+            p.metavar = metavar_for(p)
+    return cmd
+
+
 class LazyGroup(click.Group):
     def list_commands(self, ctx: click.Context) -> list[str]:
         return [n for n in COMMANDS if self._available(n)]
@@ -39,7 +60,21 @@ class LazyGroup(click.Group):
         module, attr, _ = COMMANDS[cmd_name]
         cmd = getattr(importlib.import_module(module), attr)
         assert isinstance(cmd, click.Command)
-        return cmd
+        return with_conventions(cmd)
+
+    def resolve_command(
+        self, ctx: click.Context, args: list[str]
+    ) -> tuple[str | None, click.Command | None, list[str]]:
+        name = args[0] if args else ""
+        if name and not name.startswith("-") and self.get_command(ctx, name) is None:
+            import difflib
+
+            close = difflib.get_close_matches(name, self.list_commands(ctx), n=1, cutoff=0.6)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            ctx.fail(
+                f"no such command {name!r}.{hint} Commands: {', '.join(self.list_commands(ctx))}."
+            )
+        return super().resolve_command(ctx, args)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = [(n, COMMANDS[n][2]) for n in self.list_commands(ctx)]
@@ -77,7 +112,8 @@ Examples:
   amtlog fit-clutch week1.mcap week2.mcap --bed bed.toml --out clutch.toml
   amtlog report results/ --format markdown
 
-Exit codes are listed in docs/exit-codes.md.""",
+Exit codes are listed in docs/exit-codes.md.  Shell completion (bash, zsh, fish):
+  eval "$(_AMTLOG_COMPLETE=bash_source amtlog)"   # in ~/.bashrc; zsh_source, fish_source""",
 )
 @click.option(
     "-V",
@@ -112,7 +148,8 @@ def main(argv: list[str] | None = None) -> None:
     except AmtlogError as exc:
         if debug:
             raise
-        click.echo(f"amtlog: error: {exc.message}", err=True)
+        for line in exc.lines():
+            click.echo(line, err=True)
         sys.exit(int(exc.exit_code))
     except click.exceptions.Abort:
         click.echo("amtlog: aborted", err=True)

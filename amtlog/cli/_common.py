@@ -12,14 +12,38 @@ import click
 from amtlog.progress import Progress
 
 
+class Option(click.Option):
+    """An option whose ``show_default`` text reads as a plain default, ``[default: 25]``,
+    like every other default (click puts text in parentheses)."""
+
+    def get_help_extra(self, ctx: click.Context) -> Any:
+        extra = super().get_help_extra(ctx)
+        if isinstance(self.show_default, str) and "default" in extra:
+            extra["default"] = self.show_default
+        return extra
+
+
 def echo_json(doc: Any) -> None:
     from amtlog.io.fileio import json_text
 
     click.echo(json_text(doc), nl=False)
 
 
-def warn(message: str) -> None:
+def warn(message: str, path: str | None = None) -> None:
+    """``amtlog: warning: MESSAGE`` on stderr; with ``path``, the message names that file
+    (in a batch a warning that does not say which file is no use)."""
+    if path is not None and path not in message:
+        message = f"{path}: {message}"
     click.echo(f"amtlog: warning: {message}", err=True)
+
+
+def error_lines(path: str, err: Exception) -> list[str]:
+    """The lines of one failed input of a batch (its message and what to do)."""
+    from amtlog.errors import AmtlogError
+
+    if isinstance(err, AmtlogError):
+        return err.lines()
+    return [f"amtlog: error: {path}: {err}"]
 
 
 def stdout_is_terminal() -> bool:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from amtlog.cli._common import echo_json, warn
+from amtlog.cli._common import Option, echo_json, warn
 from amtlog.errors import BadInput, ConfigError
 
 if TYPE_CHECKING:
@@ -40,7 +40,6 @@ and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
 @click.option(
     "--kiss-test",
     type=click.Path(dir_okay=False, path_type=Path),
-    metavar="RECORDING",
     help="Kiss point from the neutral kiss-point test(s) in this recording only.",
 )
 @click.option(
@@ -51,8 +50,9 @@ and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
 @click.option(
     "--input-inertia-kgm2",
     type=float,
-    help="Input-shaft inertia (kg*m^2) for kiss-point tests; default the bed's "
-    "[transmission] input_inertia_kgm2.",
+    cls=Option,
+    show_default="the bed's [transmission] input_inertia_kgm2",
+    help="Input-shaft inertia (kg·m²) for kiss-point tests.",
 )
 @click.option(
     "--torque-points",
@@ -64,10 +64,10 @@ and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option(
+    "-o",
     "--out",
     type=click.Path(dir_okay=False, path_type=Path),
-    metavar="CLUTCH.toml",
-    help="Write the [clutch] table, and a PNG plot beside it.",
+    help="Write the [clutch] table (TOML) here, and a PNG plot beside it.",
 )
 @click.option(
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the PNG plot here."
@@ -166,7 +166,7 @@ def _recordings(
         for p in paths:
             rec = load_recording(p, bed)
             for w in rec.warnings:
-                warn(w)
+                warn(w, str(p))
             yield rec
             del rec  # not held while the next file is read
 

@@ -9,7 +9,14 @@ from typing import Any
 
 import click
 
-from amtlog.cli._common import echo_json, progress_bar, stdout_is_terminal, warn
+from amtlog.cli._common import (
+    Option,
+    echo_json,
+    error_lines,
+    progress_bar,
+    stdout_is_terminal,
+    warn,
+)
 
 
 @click.command(
@@ -17,7 +24,7 @@ from amtlog.cli._common import echo_json, progress_bar, stdout_is_terminal, warn
 Examples:
   amtlog estimate run.mcap --bed bed.toml
   amtlog estimate run.mcap --bed bed.toml --json > run.json
-  amtlog estimate nightly/*.mcap --bed bed.toml --out results/ --jobs 2
+  amtlog estimate nightly/*.mcap --bed bed.toml -o results/ -j 2
   amtlog estimate 'nightly/**/*.mcap' nightly-csv/ --bed bed.toml --json > night.json
   amtlog estimate worn.mcap --bed bed.toml --clutch clutch.toml --method paper
 
@@ -43,10 +50,13 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     help="joint: amtlog's estimator; paper: the seed paper's eqs. (2)-(9).",
 )
 @click.option(
+    "-j",
     "--jobs",
     type=click.IntRange(min=1),
     default=None,
-    help="Files estimated in parallel (default: the number of cores).",
+    cls=Option,
+    show_default="the number of cores",
+    help="Files estimated in parallel.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document on stdout.")
 @click.option(
@@ -55,6 +65,7 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     help="Every table column even where the terminal is narrower (piped output has them all).",
 )
 @click.option(
+    "-o",
     "--out",
     "out_dir",
     type=click.Path(file_okay=False, path_type=Path),
@@ -97,14 +108,14 @@ def estimate(
                 spill=spill,
             )
         for path, err in failures:
-            msg = err.message if isinstance(err, AmtlogError) else f"{path}: {err}"
-            click.echo(f"amtlog: error: {msg}", err=True)
+            for line in error_lines(path, err):
+                click.echo(line, err=True)
         for r in results:
             for w in r.warnings:
-                warn(w)
+                warn(w, r.path)
             for s in r.startups:
                 for w in s.warnings:
-                    warn(w)
+                    warn(w, r.path)
         doc = document(results, bed, clutch_path, failures)
         if out_dir is not None:
             write_outputs(out_dir, results, doc, inputs, spill)

@@ -141,13 +141,14 @@ Examples:
   amtlog info run.mcap                  channels, rates, gaps and start-ups as a table
   amtlog info run.csv --bed bed.toml    with the bed file's column mapping and units
   amtlog info logs/*.mcap --json        one JSON document for all files
+  amtlog info logs/                     every .mcap and .csv file in a folder
 
 \b
 The JSON document is {"files": [...], "errors": [...]}; its fields are described in
 docs/recordings.md.  Several files: a bad one is reported on stderr and in "errors", the
 others are still described, and the exit code is 8 (partial).""",
 )
-@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("files", nargs=-1, required=True, type=click.Path(), metavar="RECORDINGS...")
 @click.option(
     "--bed",
     "bed_path",
@@ -159,14 +160,20 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
     """Describe recordings: duration, each channel's source, unit, rate and gaps, the
     message counts per topic (MCAP), and the start-ups found.
 
-    FILES are MCAP (.mcap) or CSV (.csv) recordings.  Warnings about damaged input (rows
-    dropped, chunks skipped) go to stderr.
+    RECORDINGS are MCAP (.mcap) or CSV (.csv) files, folders of them, or globs, as for
+    `amtlog estimate`.  Warnings about damaged input (rows dropped, chunks skipped) go to
+    stderr.
     """
     from amtlog.config import Bed, load_bed
-    from amtlog.errors import AmtlogError, ExitCode
+    from amtlog.errors import AmtlogError, ExitCode, InputNotFound
     from amtlog.io.ingest import load_recording
+    from amtlog.pipeline import expand_inputs
 
     bed = load_bed(bed_path) if bed_path else Bed()
+    given = files
+    files = tuple(expand_inputs(list(given)))
+    if not files:
+        raise InputNotFound(f"{', '.join(given)}: no .mcap or .csv recording there")
     docs: list[dict[str, Any]] = []
     errors: list[AmtlogError] = []
     for path in files:
@@ -178,11 +185,12 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
             errors.append(exc)
             continue
         for w in rec.warnings:
-            warn(w)
+            warn(w, str(path))
         docs.append(describe(rec, bed))
         del rec  # not held while the next file is read
     for e in errors[0 if docs else 1 :]:
-        click.echo(f"amtlog: error: {e.message}", err=True)
+        for line in e.lines():
+            click.echo(line, err=True)
     if not docs:
         raise errors[0]  # every file failed: exit with the first one's code
     if as_json:

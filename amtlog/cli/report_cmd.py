@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from amtlog import report as rpt
-from amtlog.cli._common import progress_bar, warn
+from amtlog.cli._common import Option, progress_bar, warn
 
 _POSITIVE = click.FloatRange(min=0.0, min_open=True)
 
@@ -20,7 +20,7 @@ Examples:
   amtlog report results/ --format markdown >> "$GITHUB_STEP_SUMMARY"
   amtlog report nightly/*/ --format junit --out report.xml
   amtlog report results/ --format html --out report.html --plots figs/
-  amtlog report nightly/*/ --plots figs/ --jobs 2     # figures on two cores
+  amtlog report nightly/*/ --plots figs/ -j 2         # figures on two cores
   amtlog report run.json --max-belt-accel 0.25 --max-start-time 8
   amtlog report results/ --inertia-nominal 167.5 --tolerance 2 --format json
 
@@ -44,6 +44,7 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     help="Output format.",
 )
 @click.option(
+    "-o",
     "--out",
     "out_file",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -57,12 +58,16 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
 @click.option(
     "--max-ci-width-pct",
     type=_POSITIVE,
-    help=f"Largest 95%-interval width, % of the value [default: {rpt.DEFAULT_MAX_CI_WIDTH_PCT:g}].",
+    cls=Option,
+    show_default=f"{rpt.DEFAULT_MAX_CI_WIDTH_PCT:g}",
+    help="Largest 95%-interval width, % of the value.",
 )
 @click.option(
     "--min-observations",
     type=click.IntRange(min=0),
-    help=f"Fewest observations per estimate [default: {rpt.DEFAULT_MIN_OBSERVATIONS}].",
+    cls=Option,
+    show_default=str(rpt.DEFAULT_MIN_OBSERVATIONS),
+    help="Fewest observations per estimate.",
 )
 @click.option(
     "--plots",
@@ -78,10 +83,13 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     help="Image format of the figures (files and HTML).",
 )
 @click.option(
+    "-j",
     "--jobs",
     type=click.IntRange(min=1),
     default=None,
-    help="Figures drawn in parallel (default: the number of cores).",
+    cls=Option,
+    show_default="the number of cores",
+    help="Figures drawn in parallel.",
 )
 @click.pass_context
 def report(

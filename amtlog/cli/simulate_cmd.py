@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from amtlog.cli._common import Option
 from amtlog.errors import ConfigError
 
 
@@ -40,15 +41,26 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
 )
 @click.argument("out", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--startups", default=3, show_default=True, help="Number of start-ups.")
-@click.option("--gears", default="1,3", show_default=True, help="Gears, cycled over start-ups.")
+@click.option(
+    "--gears",
+    default="1,3",
+    metavar="LIST",
+    show_default=True,
+    help="Gears, cycled over start-ups.",
+)
 @click.option(
     "--loads-nm",
     default="1285.2,1000",
+    metavar="LIST",
     show_default=True,
-    help="Load torques at the output (N*m), cycled.",
+    help="Load torques at the output (N·m), cycled.",
 )
 @click.option(
-    "--ramps-mm-s", default="1.0", show_default=True, help="Clutch ramp rates (mm/s), cycled."
+    "--ramps-mm-s",
+    default="1.0",
+    metavar="LIST",
+    show_default=True,
+    help="Clutch ramp rates (mm/s), cycled.",
 )
 @click.option(
     "--wear-mm", default=0.0, show_default=True, help="Wear offset of the true clutch (mm)."
@@ -197,6 +209,8 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
     "--truth",
     "truth_path",
     type=click.Path(dir_okay=False, path_type=Path),
+    cls=Option,
+    show_default="OUT with .truth.json",
     help="Truth JSON path.",
 )
 @click.option(

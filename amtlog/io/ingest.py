@@ -113,7 +113,36 @@ def _format_of(p: Path) -> str:
     if suffix == ".csv":
         return "csv"
     with p.open("rb") as f:
-        return "mcap" if f.read(len(MCAP_MAGIC)) == MCAP_MAGIC else "csv"
+        head = f.read(4096)
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    not_a_recording(p, head)
+    return "csv"
+
+
+def not_a_recording(p: Path, head: bytes) -> None:
+    """Raise a :class:`BadInput` that says what ``p`` is, when it is one of amtlog's other
+    files (a bed or clutch TOML, a result JSON or folder) rather than a recording."""
+    import tomllib
+
+    text = head.decode("utf-8", "replace").lstrip()
+    if p.suffix.lower() == ".json" or text.startswith("{"):
+        raise BadInput(
+            f"{p}: a JSON file, not a recording (.mcap or .csv)",
+            f"results of `amtlog estimate` are read by `amtlog report {p}`",
+        )
+    toml_like = p.suffix.lower() == ".toml"
+    if not toml_like:
+        try:
+            toml_like = bool(tomllib.loads(head.decode("utf-8")))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+            toml_like = False  # a partial head may not parse: the suffix decides then
+    if toml_like:
+        raise BadInput(
+            f"{p}: a TOML file (a bed or clutch file?), not a recording (.mcap or .csv)",
+            f"give a bed file as --bed {p} and the recordings as arguments, e.g.\n"
+            f"amtlog estimate run.mcap --bed {p}",
+        )
 
 
 def _unit_of(name: str, bed: Bed, p: Path) -> tuple[str, float]:
@@ -129,14 +158,36 @@ def _missing(p: Path, name: str, where: str) -> MissingChannel:
     return MissingChannel(f"{p}: required channel {name} not found ({where})")
 
 
-def _missing_field(p: Path, name: str, req: FieldRequest, topics: Sequence[str]) -> MissingChannel:
-    """A required MCAP channel whose (topic, field) holds no number."""
+def missing_channels(
+    p: Path, missing: Sequence[tuple[str, str]], where: str, mapping: Sequence[str]
+) -> MissingChannel:
+    """Every required channel that is absent, at once (``missing``: each name and why, the
+    why empty when it is plain), with the bed-file lines that would map them (``mapping``:
+    the keys to fill in for each)."""
+    names = [n for n, _ in missing]
+    why = [f"{n}: {w}" for n, w in missing if w]
+    s = "" if len(names) == 1 else "s"
+    msg = f"{p}: required channel{s} {', '.join(names)} not found ({'; '.join([*why, where])})"
+    hint = ["if they are there under other names, add to the bed file (--bed FILE):"]
+    for n in names:
+        hint += [f"[channels.{n}]", *mapping]
+    hint.append("(the keys: docs/bed-file.md; this error: docs/troubleshooting.md)")
+    return MissingChannel(msg, "\n".join(hint))
+
+
+def _mcap_mapping() -> list[str]:
+    return ['topic = "TOPIC"', 'field = "FIELD"']
+
+
+def _missing_where(name: str, req: FieldRequest, topics: Sequence[str]) -> str:
+    """Why a required MCAP channel's (topic, field) holds no number ("" when it was
+    looked for under its own name on any topic)."""
+    if req.topic is None and req.path == name:
+        return ""
     if req.topic is not None and req.topic not in topics:
-        where = f"topic {req.topic} is not in the file; topics: {', '.join(topics)}"
-    else:
-        on = f"topic {req.topic}" if req.topic else "any topic"
-        where = f"no numeric field {req.path!r} on {on}"
-    return _missing(p, name, where)
+        return f"topic {req.topic} is not in the file"
+    on = f"topic {req.topic}" if req.topic else "any topic"
+    return f"no numeric field {req.path!r} on {on}"
 
 
 # --- MCAP ------------------------------------------------------------------------------------
@@ -166,6 +217,7 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
     topics = sorted({c.topic for c in data.channels.values()})
 
     chosen: dict[str, FieldSamples] = {}
+    missing: list[tuple[str, str]] = []
     for ch in units.CHANNELS:
         req = wanted[ch.name]
         cands = [
@@ -175,7 +227,7 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
         ]
         if not cands:
             if ch.required:
-                raise _missing_field(p, ch.name, req, topics)
+                missing.append((ch.name, _missing_where(ch.name, req, topics)))
             continue
         cands.sort(key=lambda s: (-s.values.size, s.topic))
         best = cands[0]
@@ -192,6 +244,8 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
                 " log_time order; sorted them by log_time"
             )
         chosen[ch.name] = best
+    if missing:
+        raise missing_channels(p, missing, f"topics: {', '.join(topics)}", _mcap_mapping())
 
     t0 = min((int(s.log_time_ns[0]) for s in chosen.values()), default=0)
     raws = []
@@ -225,15 +279,23 @@ def _csv_columns(p: Path, bed: Bed) -> tuple[dict[str, str], list[str]]:
     to read (time first); a missing time or required column is an error listing the header."""
     header = _header(p)
     if units.TIME not in header:
-        raise MissingChannel(f"{p}: no {units.TIME!r} column (columns: {', '.join(header)})")
+        raise MissingChannel(
+            f"{p}: no {units.TIME!r} column (columns: {', '.join(header)})",
+            "a CSV recording's first row names its columns, one of them 'time' (s); "
+            "see docs/recordings.md",
+        )
     columns: dict[str, str] = {}  # canonical -> column
+    missing: list[tuple[str, str]] = []
     for ch in units.CHANNELS:
         cm = bed.channels.get(ch.name)
         col = cm.column if cm is not None and cm.column else ch.name
         if col in header:
             columns[ch.name] = col
         elif ch.required:
-            raise _missing(p, ch.name, f"no column {col!r}; columns: {', '.join(header)}")
+            missing.append((ch.name, "" if col == ch.name else f"no column {col!r}"))
+    if missing:
+        where = f"columns: {', '.join(header)}"
+        raise missing_channels(p, missing, where, ['column = "COLUMN"'])
     return columns, list(dict.fromkeys([units.TIME, *columns.values()]))
 
 
@@ -462,12 +524,13 @@ class _McapBlocks:
         if several:  # a full read of those topics: only when a choice depends on it
             counts = count_samples(p, [FieldRequest(pa, t) for t, pa in sorted(several)])
         chosen: dict[str, tuple[str, str]] = {}
+        missing: list[tuple[str, str]] = []
         for ch in units.CHANNELS:
             req = self.wanted[ch.name]
             c = cands[ch.name]
             if not c:
                 if ch.required:
-                    raise _missing_field(p, ch.name, req, topics)
+                    missing.append((ch.name, _missing_where(ch.name, req, topics)))
                 continue
             if len(c) > 1:
                 c = sorted(c, key=lambda k: (-counts.get(k, 0), k[0]))
@@ -479,6 +542,8 @@ class _McapBlocks:
                     f" (choose with [channels.{ch.name}] topic = ...)"
                 )
             chosen[ch.name] = c[0]
+        if missing:
+            raise missing_channels(p, missing, f"topics: {', '.join(topics)}", _mcap_mapping())
         return chosen
 
     def blocks(self) -> Iterator[StreamBlock]:

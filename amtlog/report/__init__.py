@@ -171,6 +171,38 @@ def _check_format(doc: Any, where: str) -> None:
                     raise BadInput(f"{where}: recordings[{i}].startups[{j}] has no {k!r}")
 
 
+def _estimate_first(recordings: str) -> str:
+    return (
+        "estimate the recordings first, then report the results:\n"
+        f"amtlog estimate {recordings} --bed BED.toml -o results/\n"
+        "amtlog report results/"
+    )
+
+
+def _refuse_other_kinds(p: Path) -> None:
+    """A recording or a TOML file given as a result: say what it is and what to run."""
+    try:
+        with p.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return  # the read below reports it
+    if head.startswith(b"\x89MCAP"):
+        raise BadInput(
+            f"{p}: an MCAP recording, not an amtlog estimate result", _estimate_first(str(p))
+        )
+    first = head.decode("utf-8", "replace").lstrip().splitlines()[:1]
+    if p.suffix.lower() == ".csv" or (first and first[0].split(",")[0].strip() == "time"):
+        raise BadInput(
+            f"{p}: a CSV recording, not an amtlog estimate result", _estimate_first(str(p))
+        )
+    if p.suffix.lower() == ".toml":
+        raise BadInput(
+            f"{p}: a TOML file (a bed or clutch file?), not an amtlog estimate result",
+            "`amtlog report` reads `amtlog estimate --json` files and `--out` folders; "
+            f"a bed file goes to `amtlog estimate RECORDINGS --bed {p}`",
+        )
+
+
 def load_result(path: str | Path) -> ResultSet:
     """Read one `amtlog estimate` result: a ``--json`` file or an ``--out`` folder.
 
@@ -184,9 +216,14 @@ def load_result(path: str | Path) -> ResultSet:
     if p.is_dir():
         jp = p / ESTIMATE_JSON
         if not jp.is_file():
-            raise BadInput(f"{p}: no {ESTIMATE_JSON} (not an `amtlog estimate --out` folder)")
+            recs = sorted(f.name for f in p.iterdir() if f.suffix.lower() in (".mcap", ".csv"))
+            raise BadInput(
+                f"{p}: no {ESTIMATE_JSON} (not an `amtlog estimate --out` folder)",
+                _estimate_first(str(p)) if recs else None,
+            )
     else:
         jp = p
+        _refuse_other_kinds(jp)
     try:
         text = jp.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
