@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from amtlog import units
 from amtlog.errors import ConfigError, InputNotFound
+from amtlog.results import BED_LIMIT_KEYS, Limits
 
 # The paper's eq. (10): mu' * K1..K3 of the new clutch (mu' = 0.25), N*m/mm^k
 PAPER_COEFFICIENTS: tuple[float, float, float] = (17.2431, 21.0131, 0.2839)
@@ -94,16 +95,6 @@ class Conveyor:
 
 
 @dataclass(frozen=True)
-class Limits:
-    max_belt_accel_m_s2: float | None = None
-    max_start_time_s: float | None = None
-    max_wear_offset_mm: float | None = None
-    inertia_nominal_kgm2: float | None = None
-    load_nominal_nm: float | None = None
-    tolerance_pct: float | None = None
-
-
-@dataclass(frozen=True)
 class Bed:
     ratios: Mapping[int, float] = field(default_factory=lambda: dict(PAPER_RATIOS))
     efficiency: Mapping[int, float] = field(
@@ -134,14 +125,7 @@ _SCHEMA: dict[str, set[str]] = {
     "sampling": {"dt_s"},
     "channels": set(),  # one sub-table per canonical channel
     "conveyor": {"reducer_ratio", "pulley_diameter_m"},
-    "limits": {
-        "max_belt_accel_m_s2",
-        "max_start_time_s",
-        "max_wear_offset_mm",
-        "inertia_nominal_kgm2",
-        "load_nominal_nm",
-        "tolerance_pct",
-    },
+    "limits": set(BED_LIMIT_KEYS),
 }
 _CHANNEL_KEYS = {"topic", "field", "column", "unit"}
 
@@ -285,7 +269,10 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
             ),
         )
     lim = data.get("limits", {})
-    limits = Limits(**{k: _num(v, f"{where}: limits.{k}", positive=True) for k, v in lim.items()})
+    bed_limits: dict[str, Any] = {
+        k: _num(v, f"{where}: limits.{k}", positive=True) for k, v in lim.items()
+    }
+    limits = Limits(**bed_limits)
     j_in = tr.get("input_inertia_kgm2")
     return Bed(
         input_inertia_kgm2=None

@@ -27,12 +27,13 @@ from amtlog import units
 from amtlog.config import Bed, ClutchCurve
 from amtlog.numerics import t975, t975_array
 from amtlog.recording import Recording, Stream, column
+from amtlog.results import STATUS_OK, STATUS_TOO_FEW, STATUS_UNKNOWN_GEAR
 from amtlog.rls import (
     whiten_random_walk,
     wls,
     wls_history,
 )
-from amtlog.segment import STATUS_OK, Startup, find_startups
+from amtlog.segment import Startup, find_startups
 from amtlog.windows import StartupWindow, window_of
 
 METHODS = ("joint", "paper")
@@ -43,8 +44,6 @@ FINE_DT_S = 0.001
 LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
 READING_FLOOR_RAD_S = 1e-3  # resolution floor of a tone-wheel reading
 BREAKAWAY_LR_LIMIT = 10.83  # chi-square(1) at p = 0.001
-STATUS_UNKNOWN_GEAR = "unknown_gear"
-STATUS_TOO_FEW = "too_few_observations"
 
 
 def _load_c() -> Any:

@@ -6,7 +6,6 @@ import functools
 import glob
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +21,7 @@ from amtlog.estimate import (
 )
 from amtlog.io.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
 from amtlog.progress import Progress
+from amtlog.results import StartupRecord, startup_table_columns, startup_table_row
 from amtlog.segment import Startup
 
 # takes what an estimate carries for the result files, returns the estimate to keep
@@ -168,62 +168,21 @@ def estimate_files(
     return results, failures
 
 
-def bed_summary(bed: Bed) -> dict[str, Any]:
-    """What a report needs to know about the bed the estimate ran with."""
-    return {
-        "path": bed.path,
-        "limits": asdict(bed.limits),
-        "conveyor": None if bed.conveyor is None else asdict(bed.conveyor),
-        "clutch": asdict(bed.clutch),
-    }
-
-
-STARTUP_COLUMNS = [
-    ("recording", pl.Utf8),
-    ("index", pl.Int64),
-    ("gear", pl.Int64),
-    ("status", pl.Utf8),
-    ("method", pl.Utf8),
-    ("t_start_s", pl.Float64),
-    ("t_half_engagement_s", pl.Float64),
-    ("t_breakaway_s", pl.Float64),
-    ("t_lockup_s", pl.Float64),
-    ("clutch_position_half_mm", pl.Float64),
-    ("clutch_torque_half_nm", pl.Float64),
-    ("clutch_position_breakaway_mm", pl.Float64),
-    ("load_torque_nm", pl.Float64),
-    ("load_torque_ci95_lo_nm", pl.Float64),
-    ("load_torque_ci95_hi_nm", pl.Float64),
-    ("load_torque_half_engagement_nm", pl.Float64),
-    ("inertia_kgm2", pl.Float64),
-    ("inertia_ci95_lo_kgm2", pl.Float64),
-    ("inertia_ci95_hi_kgm2", pl.Float64),
-    ("inertia_paper_rls_kgm2", pl.Float64),
-    ("observations", pl.Int64),
-    ("observations_paper", pl.Int64),
-    ("start_time_s", pl.Float64),
-    ("max_belt_accel_m_s2", pl.Float64),
-    ("breakaway_constrained", pl.Boolean),
-    ("warnings", pl.Utf8),
-]
-
-
 def startups_frame(results: list[RecordingEstimate]) -> pl.DataFrame:
-    rows: list[dict[str, Any]] = []
-    for r in results:
-        for s in r.startups:
-            d = s.to_json()
-            lt = d.pop("load_torque_ci95_nm") or [None, None]
-            ji = d.pop("inertia_ci95_kgm2") or [None, None]
-            d["load_torque_ci95_lo_nm"], d["load_torque_ci95_hi_nm"] = lt
-            d["inertia_ci95_lo_kgm2"], d["inertia_ci95_hi_kgm2"] = ji
-            d["warnings"] = "; ".join(d["warnings"])
-            d["recording"] = r.path
-            rows.append(d)
-    schema = dict(STARTUP_COLUMNS)
+    """startups.csv / .parquet: one row per start-up (columns: results.startup_table_columns)."""
+    schema = startup_schema()
+    rows = [startup_table_row(r.path, StartupRecord.of(s)) for r in results for s in r.startups]
     return pl.DataFrame(
         [{k: row.get(k) for k in schema} for row in rows], schema=schema, orient="row"
     )
+
+
+_POLARS_KINDS = {"str": pl.Utf8(), "int": pl.Int64(), "float": pl.Float64(), "bool": pl.Boolean()}
+
+
+def startup_schema() -> dict[str, pl.DataType]:
+    """The polars schema of startups.parquet."""
+    return {n: _POLARS_KINDS[k] for n, k in startup_table_columns()}
 
 
 def write_outputs(

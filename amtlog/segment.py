@@ -17,6 +17,13 @@ from numpy.typing import NDArray
 from amtlog import units
 from amtlog.config import Bed
 from amtlog.recording import Recording, column
+from amtlog.results import (
+    STATUS_ABORTED,
+    STATUS_INCOMPLETE,
+    STATUS_NO_BREAKAWAY,
+    STATUS_NOT_FROM_REST,
+    STATUS_OK,
+)
 
 # lock-up: input speed within this much of motor speed (the larger of the two), held for
 # LOCK_HOLD samples
@@ -31,12 +38,6 @@ MAX_STARTUP_S = 600.0
 # a start-up's data begin at most this long before the output first turns: a gear left
 # engaged at rest for an hour does not make the start-up an hour long (docs/method.md)
 MOTION_LEAD_S = 30.0
-
-STATUS_OK = "ok"
-STATUS_ABORTED = "aborted"  # clutch opened / gear left before lock-up
-STATUS_NO_BREAKAWAY = "no_breakaway"  # the output shaft never turned
-STATUS_INCOMPLETE = "incomplete"  # the recording ends before lock-up
-STATUS_NOT_FROM_REST = "not_from_rest"  # output already turning when the gear was engaged
 
 
 @dataclass(frozen=True)

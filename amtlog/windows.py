@@ -22,7 +22,8 @@ from numpy.typing import NDArray
 from amtlog import align
 from amtlog.config import Bed
 from amtlog.recording import Recording, Stream, StreamBlock
-from amtlog.segment import MOTION_LEAD_S, STATUS_NO_BREAKAWAY, Startup, find_startups
+from amtlog.results import STATUS_NO_BREAKAWAY
+from amtlog.segment import MOTION_LEAD_S, Startup, find_startups
 
 WINDOW_BEFORE_S = 1.0  # context kept before gear-in (speeds at rest, clutch open)
 WINDOW_AFTER_S = 0.05  # and after the start-up's end

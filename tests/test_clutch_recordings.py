@@ -14,10 +14,11 @@ from click.testing import CliRunner
 
 from amtlog import clutch
 from amtlog.cli import cli
-from amtlog.config import Bed, ClutchCurve, Limits, load_clutch
+from amtlog.config import Bed, ClutchCurve, load_clutch
 from amtlog.errors import FitError
 from amtlog.estimate import estimate_recording
 from amtlog.recording import Recording
+from amtlog.results import Limits
 from amtlog.segment import find_startups
 from amtlog.simulate import (
     SimConfig,

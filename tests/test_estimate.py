@@ -10,7 +10,8 @@ import pytest
 from amtlog.config import Bed
 from amtlog.estimate import STATUS_UNKNOWN_GEAR, estimate_recording
 from amtlog.recording import Recording, Stream
-from amtlog.segment import STATUS_ABORTED, STATUS_NO_BREAKAWAY, find_startups
+from amtlog.results import STATUS_ABORTED, STATUS_NO_BREAKAWAY
+from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
 
 

@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from amtlog import report as rpt
+from amtlog import results
 from amtlog.errors import BadInput, ExitCode, InputNotFound
 
 
@@ -73,8 +74,8 @@ def write(tmp_path: Path, doc: Any, name: str = "run.json") -> Path:
     return p
 
 
-def make(tmp_path: Path, doc: dict[str, Any], flags: rpt.Limits | None = None) -> rpt.Report:
-    return rpt.build_report([rpt.load_result(write(tmp_path, doc))], flags or rpt.Limits())
+def make(tmp_path: Path, doc: dict[str, Any], flags: results.Limits | None = None) -> rpt.Report:
+    return rpt.build_report([results.load_result(write(tmp_path, doc))], flags or results.Limits())
 
 
 # --- fusion and trend: known answers --------------------------------------------------------
@@ -105,15 +106,15 @@ def test_slope_of_a_line_and_too_few_points() -> None:
 
 
 def test_flags_override_the_bed_limits_and_quality_has_defaults() -> None:
-    lim = rpt.effective_limits(
+    lim = results.effective_limits(
         {"max_belt_accel_m_s2": 0.3, "max_start_time_s": 6.0},
-        rpt.Limits(max_start_time_s=4.0),
+        results.Limits(max_start_time_s=4.0),
     )
     assert lim.max_belt_accel_m_s2 == 0.3
     assert lim.max_start_time_s == 4.0
     assert lim.inertia_nominal_kgm2 is None
-    assert lim.max_ci_width_pct == rpt.DEFAULT_MAX_CI_WIDTH_PCT
-    assert lim.min_observations == rpt.DEFAULT_MIN_OBSERVATIONS
+    assert lim.max_ci_width_pct == results.DEFAULT_MAX_CI_WIDTH_PCT
+    assert lim.min_observations == results.DEFAULT_MIN_OBSERVATIONS
 
 
 def test_checks_pass_fail_and_not_checked(tmp_path: Path) -> None:
@@ -131,7 +132,7 @@ def test_checks_pass_fail_and_not_checked(tmp_path: Path) -> None:
 
 
 def test_tolerance_check_numbers(tmp_path: Path) -> None:
-    flags = rpt.Limits(inertia_nominal_kgm2=160.0, tolerance_pct=4.0, load_nominal_nm=1290.0)
+    flags = results.Limits(inertia_nominal_kgm2=160.0, tolerance_pct=4.0, load_nominal_nm=1290.0)
     rep = make(tmp_path, document([startup(0)]), flags)
     (r,) = rep.rows
     j = r.check(rpt.CHECK_INERTIA)
@@ -141,7 +142,7 @@ def test_tolerance_check_numbers(tmp_path: Path) -> None:
 
 
 def test_nominal_without_tolerance_is_not_checked(tmp_path: Path) -> None:
-    rep = make(tmp_path, document([startup(0)]), rpt.Limits(inertia_nominal_kgm2=160.0))
+    rep = make(tmp_path, document([startup(0)]), results.Limits(inertia_nominal_kgm2=160.0))
     c = rep.rows[0].check(rpt.CHECK_INERTIA)
     assert c.outcome == rpt.NOT_CHECKED
     assert "no tolerance" in c.detail
@@ -165,7 +166,9 @@ def test_quality_fails_on_wide_interval_and_few_observations(tmp_path: Path) -> 
     assert c.outcome == rpt.FAIL
     assert "inertia 95% interval 8.38% of value > 5%" in c.detail
     assert "8 observations < 10" in c.detail
-    loose = make(tmp_path, document([wide]), rpt.Limits(max_ci_width_pct=10, min_observations=5))
+    loose = make(
+        tmp_path, document([wide]), results.Limits(max_ci_width_pct=10, min_observations=5)
+    )
     assert loose.rows[0].check(rpt.CHECK_QUALITY).outcome == rpt.PASS
 
 
@@ -189,7 +192,7 @@ def test_per_gear_summary_fuses_inertia(tmp_path: Path) -> None:
 
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(InputNotFound, match=r"nope\.json"):
-        rpt.load_result(tmp_path / "nope.json")
+        results.load_result(tmp_path / "nope.json")
 
 
 @pytest.mark.parametrize(
@@ -208,7 +211,7 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_not_an_estimate_result(tmp_path: Path, content: Any, message: str) -> None:
     p = write(tmp_path, content, "bad.json")
     with pytest.raises(BadInput) as err:
-        rpt.load_result(p)
+        results.load_result(p)
     assert str(p) in err.value.message
     assert message in err.value.message
     assert "\n" not in err.value.message
@@ -222,7 +225,7 @@ def test_minor_version_is_read(tmp_path: Path) -> None:
 
 def test_folder_without_estimate_json(tmp_path: Path) -> None:
     with pytest.raises(BadInput, match=r"no estimate\.json"):
-        rpt.load_result(tmp_path)
+        results.load_result(tmp_path)
 
 
 def test_mix_of_good_and_bad_is_partial(tmp_path: Path) -> None:

@@ -12,11 +12,11 @@ import pytest
 from click.testing import CliRunner
 
 from amtlog.cli import cli
-from amtlog.cli.estimate_cmd import document
 from amtlog.config import parse_bed
 from amtlog.errors import BadInput, ExitCode
 from amtlog.estimate import estimate_recording
 from amtlog.pipeline import write_outputs
+from amtlog.results import estimate_document
 from amtlog.simulate import SimConfig, StartupSpec, bed_toml, simulate, to_recording
 
 
@@ -28,7 +28,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Path:
     text = bed_toml(cfg)
     bed = parse_bed(tomllib.loads(text), text, "bed.toml")
     est = estimate_recording(to_recording(simulate(cfg), path="run.mcap"), bed)
-    doc = document([est], bed, None, [])
+    doc = estimate_document([est], bed, None, [])
     write_outputs(d / "out", [est], doc, [])
     (d / "run.json").write_text(json.dumps(doc), encoding="utf-8")
     return d
@@ -141,6 +141,7 @@ def test_figures_drawn_by_workers_are_the_same(
     """--jobs draws the figures in worker processes: the same bytes, in the same order, and
     the progress counts each one."""
     from amtlog import report
+    from amtlog import results as res
     from amtlog.progress import Progress
     from amtlog.report import plots
 
@@ -155,8 +156,8 @@ def test_figures_drawn_by_workers_are_the_same(
         def step(self, name: str) -> None:
             self.steps.append(name)
 
-    good, bad = report.load_results([str(results / "out")])
-    rep = report.build_report(good, report.Limits(), bad)
+    good, bad = res.load_results([str(results / "out")])
+    rep = report.build_report(good, res.Limits(), bad)
     serial = plots.draw_figures(rep, "png", jobs=1)
     monkeypatch.setattr(plots, "PARALLEL_MIN_FIGURES", 1)  # two figures are worth workers here
     seen = Seen()

@@ -87,6 +87,7 @@ def fit_clutch(
     """Fit the clutch curve (eq. (1)), its kiss point and wear offset."""
     from amtlog import clutch, config
     from amtlog.io.fileio import atomic_write_text, refuse_overwrite_inputs
+    from amtlog.results import clutch_points_document
 
     if not inputs and kiss_test is None:
         raise click.UsageError("give POINTS.csv, RECORDING... or --kiss-test RECORDING")
@@ -127,20 +128,7 @@ def fit_clutch(
         atomic_write_text(out, config.clutch_toml(fit.curve(wear_offset_mm=wear)))
     if plot_path is not None:
         clutch.plot_fit(fit, x, y, plot_path)
-    doc: dict[str, Any] = {
-        "coefficients": list(fit.coefficients),
-        "kiss_point_mm": fit.kiss_point_mm,
-        "kiss_point_ci95_mm": None
-        if fit.kiss_point_ci95_mm is None
-        else list(fit.kiss_point_ci95_mm),
-        "wear_offset_mm": wear,
-        "rmse_nm": fit.rmse_nm,
-        "points": fit.points,
-        "warnings": list(fit.warnings),
-    }
-    if fit.k_coefficients is not None:
-        doc["friction"] = fit.friction
-        doc["k_coefficients"] = list(fit.k_coefficients)
+    doc = clutch_points_document(fit, wear)
     if as_json:
         echo_json(doc)
     else:
@@ -160,6 +148,7 @@ def _recordings(
     from amtlog import clutch, config
     from amtlog.io.fileio import atomic_write_text
     from amtlog.io.ingest import load_recording
+    from amtlog.results import clutch_recordings_document
 
     def recordings() -> Iterator[Recording]:
         # one at a time: a night of day-long files is never in memory at once
@@ -183,105 +172,13 @@ def _recordings(
         atomic_write_text(out, config.clutch_toml(res.curve))
     if plot_path is not None:
         clutch.plot_wear(res, plot_path)
-    doc = recordings_document(res)
+    doc = clutch_recordings_document(res)
     if as_json:
         echo_json(doc)
         return
     title = f"clutch from {paths[0]}" + (f" and {len(paths) - 1} more" if len(paths) > 1 else "")
     _table(doc, title)
     _wear_table(doc)
-
-
-def recordings_document(res: Any) -> dict[str, Any]:
-    """The stable --json document for recordings (docs/clutch.md lists the fields)."""
-    fit = res.fit
-    tr = res.trend
-    tests = []
-    for r in res.recordings:
-        if r.kiss_tests is None:
-            continue
-        for k, before in zip(r.kiss_tests.tests, r.kiss_tests.startups_before, strict=True):
-            tests.append(
-                {
-                    "path": r.path,
-                    "t_kiss_s": k.t_kiss_s,
-                    "t_s": r.t_offset_s + k.t_kiss_s,
-                    "startups_before": r.startup_offset + before,
-                    "kiss_point_mm": k.kiss_point_mm,
-                    "kiss_point_ci95_mm": list(k.kiss_point_ci95_mm),
-                    "wear_offset_mm": k.wear_offset_mm,
-                    "onset_mm": k.onset_mm,
-                    "first_reading_mm": k.first_reading_mm,
-                    "ramp_mm_s": k.ramp_mm_s,
-                    "drag_nm": k.drag_nm,
-                    "inertia_kgm2": k.inertia_kgm2,
-                    "rmse_rpm": k.rmse_rpm,
-                }
-            )
-    return {
-        "coefficients": list(res.curve.coefficients),
-        "kiss_point_mm": res.kiss_point_mm,
-        "kiss_point_ci95_mm": None
-        if res.kiss_point_ci95_mm is None
-        else list(res.kiss_point_ci95_mm),
-        "wear_offset_mm": res.wear_offset_mm,
-        "rmse_nm": None if fit is None else fit.rmse_nm,
-        "points": len(tests) if fit is None else fit.points,
-        "warnings": list(res.warnings),
-        "source": res.source,
-        "torque_points": res.torque_points,
-        "recordings": [
-            {
-                "path": r.path,
-                "t_offset_s": r.t_offset_s,
-                "duration_s": r.duration_s,
-                "startup_offset": r.startup_offset,
-                "startups": r.startups,
-                "kiss_tests": 0 if r.kiss_tests is None else len(r.kiss_tests.tests),
-                "torque_points": 0 if r.torque_fit is None else r.torque_fit.points,
-                "torque_fit": None
-                if r.torque_fit is None
-                else {
-                    "coefficients": list(r.torque_fit.coefficients),
-                    "kiss_point_mm": r.torque_fit.kiss_point_mm,
-                    "kiss_point_ci95_mm": None
-                    if r.torque_fit.kiss_point_ci95_mm is None
-                    else list(r.torque_fit.kiss_point_ci95_mm),
-                    "kiss_point_fitted": r.torque_fit.kiss_point_fitted,
-                    "rmse_nm": r.torque_fit.rmse_nm,
-                    "startups_used": list(r.torque_startups),
-                },
-            }
-            for r in res.recordings
-        ],
-        "tests": tests,
-        "wear": [
-            {
-                "path": w.path,
-                "source": w.source,
-                "t_s": w.t_s,
-                "startups_before": w.startups,
-                "kiss_point_mm": w.kiss_point_mm,
-                "kiss_point_ci95_mm": None
-                if w.kiss_point_ci95_mm is None
-                else list(w.kiss_point_ci95_mm),
-                "wear_offset_mm": w.wear_offset_mm,
-            }
-            for w in res.wear
-        ],
-        "trend": None
-        if tr is None
-        else {
-            "points": tr.points,
-            "offset_mm_per_s": tr.offset_mm_per_s,
-            "offset_at_t0_mm": tr.offset_at_t0_mm,
-            "offset_mm_per_startup": tr.offset_mm_per_startup,
-            "offset_at_start0_mm": tr.offset_at_start0_mm,
-            "limit_mm": tr.limit_mm,
-            "t_limit_s": tr.t_limit_s,
-            "startups_limit": tr.startups_limit,
-        },
-    }
 
 
 def _wear_table(doc: dict[str, Any]) -> None:

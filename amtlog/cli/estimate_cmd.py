@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
 
 import click
 
@@ -85,6 +84,7 @@ def estimate(
     from amtlog import config
     from amtlog.errors import AmtlogError, ExitCode
     from amtlog.pipeline import estimate_files, write_outputs
+    from amtlog.results import estimate_document
 
     bed = config.load_bed(bed_path)
     if clutch_path is not None:
@@ -116,7 +116,7 @@ def estimate(
             for s in r.startups:
                 for w in s.warnings:
                     warn(w, r.path)
-        doc = document(results, bed, clutch_path, failures)
+        doc = estimate_document(results, bed, clutch_path, failures)
         if out_dir is not None:
             write_outputs(out_dir, results, doc, inputs, spill)
     if as_json:
@@ -142,19 +142,3 @@ def estimate(
             )
         return int(ExitCode.PARTIAL)
     return 0
-
-
-def document(
-    results: list[Any], bed: Any, clutch: Path | None, failures: list[Any]
-) -> dict[str, Any]:
-    from amtlog import __version__
-    from amtlog.pipeline import bed_summary
-
-    return {
-        "amtlog_version": __version__,
-        "format": "amtlog.estimate/1",
-        "bed": bed_summary(bed),
-        "clutch": None if clutch is None else str(clutch),
-        "recordings": [r.to_json() for r in results],
-        "failed": [{"path": p, "error": getattr(e, "message", str(e))} for p, e in failures],
-    }

@@ -9,6 +9,7 @@ import click
 
 from amtlog import report as rpt
 from amtlog.cli._common import Option, progress_bar, warn
+from amtlog.results import DEFAULT_MAX_CI_WIDTH_PCT, DEFAULT_MIN_OBSERVATIONS, Limits
 
 _POSITIVE = click.FloatRange(min=0.0, min_open=True)
 
@@ -59,14 +60,14 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     "--max-ci-width-pct",
     type=_POSITIVE,
     cls=Option,
-    show_default=f"{rpt.DEFAULT_MAX_CI_WIDTH_PCT:g}",
+    show_default=f"{DEFAULT_MAX_CI_WIDTH_PCT:g}",
     help="Largest 95%-interval width, % of the value.",
 )
 @click.option(
     "--min-observations",
     type=click.IntRange(min=0),
     cls=Option,
-    show_default=str(rpt.DEFAULT_MIN_OBSERVATIONS),
+    show_default=str(DEFAULT_MIN_OBSERVATIONS),
     help="Fewest observations per estimate.",
 )
 @click.option(
@@ -111,7 +112,7 @@ def report(
     """Report start-ups, check them against soft-start limits, set the exit status."""
     from amtlog.io.fileio import atomic_write_text
 
-    flags = rpt.Limits(
+    flags = Limits(
         max_belt_accel_m_s2=max_belt_accel,
         max_start_time_s=max_start_time,
         inertia_nominal_kgm2=inertia_nominal,

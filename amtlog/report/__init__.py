@@ -14,31 +14,34 @@ from __future__ import annotations
 import csv
 import html
 import io
-import json
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from amtlog import __version__
-from amtlog.errors import AmtlogError, BadInput, ExitCode, InputNotFound
+from amtlog.errors import AmtlogError, BadInput, ExitCode
 from amtlog.io.fileio import json_text
+from amtlog.results import (
+    REPORT_FORMAT,
+    STARTUP_FIELDS,
+    STATUS_OK,
+    Limits,
+    ResultSet,
+    StartupRecord,
+    effective_limits,
+    load_results,
+    report_limits_json,
+)
 
 if TYPE_CHECKING:
     from amtlog.progress import Progress
     from amtlog.report.plots import Figures
 
-ESTIMATE_FORMAT = "amtlog.estimate"
-SUPPORTED_MAJOR = 1
-REPORT_FORMAT = "amtlog.report/1"
-ESTIMATE_JSON = "estimate.json"
-OBSERVATIONS_PARQUET = "observations.parquet"
 FORMATS = ("markdown", "html", "csv", "junit", "json")
 
-DEFAULT_MAX_CI_WIDTH_PCT = 5.0
-DEFAULT_MIN_OBSERVATIONS = 10
 Z95 = 1.96  # 95% interval half-width / Z95 = standard deviation (normal approximation)
 MIN_TREND_POINTS = 3
 
@@ -59,201 +62,6 @@ CHECK_TITLES: dict[str, str] = {
     CHECK_LOAD: "load torque vs nominal",
     CHECK_QUALITY: "estimate quality",
 }
-STATUS_OK = "ok"
-
-
-# --- limits -----------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Limits of the checks; ``None`` means the check is not made ("not checked")."""
-
-    max_belt_accel_m_s2: float | None = None
-    max_start_time_s: float | None = None
-    inertia_nominal_kgm2: float | None = None
-    load_nominal_nm: float | None = None
-    tolerance_pct: float | None = None
-    max_ci_width_pct: float | None = None
-    min_observations: int | None = None
-
-
-BED_LIMIT_KEYS = (
-    "max_belt_accel_m_s2",
-    "max_start_time_s",
-    "inertia_nominal_kgm2",
-    "load_nominal_nm",
-    "tolerance_pct",
-)
-
-
-def effective_limits(bed_limits: Mapping[str, Any], flags: Limits) -> Limits:
-    """The bed's ``[limits]`` (as the estimate ran with them), each overridden by a set flag.
-
-    The quality limits have defaults (:data:`DEFAULT_MAX_CI_WIDTH_PCT`,
-    :data:`DEFAULT_MIN_OBSERVATIONS`); the others are ``None`` unless the bed or a flag sets them.
-    """
-    base: dict[str, Any] = {}
-    for k in BED_LIMIT_KEYS:
-        base[k] = _num(bed_limits.get(k))
-    base["max_ci_width_pct"] = DEFAULT_MAX_CI_WIDTH_PCT
-    base["min_observations"] = DEFAULT_MIN_OBSERVATIONS
-    for f in fields(Limits):
-        v = getattr(flags, f.name)
-        if v is not None:
-            base[f.name] = v
-    return Limits(**base)
-
-
-# --- loading ----------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ResultSet:
-    """One readable results input: an estimate JSON document and, if present, its observations."""
-
-    source: str  # the path as given (a file or an --out folder)
-    json_path: str
-    doc: Mapping[str, Any] = field(repr=False)
-    observations_path: str | None = None
-
-    @property
-    def bed_limits(self) -> Mapping[str, Any]:
-        bed = self.doc.get("bed")
-        lim = bed.get("limits") if isinstance(bed, dict) else None
-        return lim if isinstance(lim, dict) else {}
-
-    @property
-    def recordings(self) -> list[dict[str, Any]]:
-        return list(self.doc["recordings"])
-
-    @property
-    def estimate_failures(self) -> list[tuple[str, str]]:
-        out = []
-        for f in self.doc.get("failed") or []:
-            if isinstance(f, dict):
-                out.append((str(f.get("path", "?")), str(f.get("error", "?"))))
-        return out
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check_format(doc: Any, where: str) -> None:
-    if not isinstance(doc, dict) or "format" not in doc:
-        raise BadInput(f'{where}: not an amtlog estimate result (no "format" field)')
-    fmt = doc["format"]
-    name, _, version = str(fmt).partition("/")
-    if name != ESTIMATE_FORMAT:
-        raise BadInput(f"{where}: not an amtlog estimate result (format {fmt!r})")
-    try:
-        major = int(version.split(".")[0])
-    except ValueError:
-        raise BadInput(f"{where}: unreadable format version {fmt!r}") from None
-    if major != SUPPORTED_MAJOR:
-        made_by = doc.get("amtlog_version", "an unknown version")
-        raise BadInput(
-            f"{where}: format {fmt} (written by amtlog {made_by}) is not supported; "
-            f"amtlog {__version__} reads {ESTIMATE_FORMAT}/{SUPPORTED_MAJOR}"
-        )
-    recs = doc.get("recordings")
-    if not isinstance(recs, list):
-        raise BadInput(f'{where}: "recordings" is missing or not a list')
-    for i, r in enumerate(recs):
-        if not isinstance(r, dict) or not isinstance(r.get("startups"), list):
-            raise BadInput(f'{where}: recordings[{i}] has no "startups" list')
-        for j, s in enumerate(r["startups"]):
-            if not isinstance(s, dict):
-                raise BadInput(f"{where}: recordings[{i}].startups[{j}] is not an object")
-            for k in ("index", "gear", "status"):
-                if k not in s:
-                    raise BadInput(f"{where}: recordings[{i}].startups[{j}] has no {k!r}")
-
-
-def _estimate_first(recordings: str) -> str:
-    return (
-        "estimate the recordings first, then report the results:\n"
-        f"amtlog estimate {recordings} --bed BED.toml -o results/\n"
-        "amtlog report results/"
-    )
-
-
-def _refuse_other_kinds(p: Path) -> None:
-    """A recording or a TOML file given as a result: say what it is and what to run."""
-    try:
-        with p.open("rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return  # the read below reports it
-    if head.startswith(b"\x89MCAP"):
-        raise BadInput(
-            f"{p}: an MCAP recording, not an amtlog estimate result", _estimate_first(str(p))
-        )
-    first = head.decode("utf-8", "replace").lstrip().splitlines()[:1]
-    if p.suffix.lower() == ".csv" or (first and first[0].split(",")[0].strip() == "time"):
-        raise BadInput(
-            f"{p}: a CSV recording, not an amtlog estimate result", _estimate_first(str(p))
-        )
-    if p.suffix.lower() == ".toml":
-        raise BadInput(
-            f"{p}: a TOML file (a bed or clutch file?), not an amtlog estimate result",
-            "`amtlog report` reads `amtlog estimate --json` files and `--out` folders; "
-            f"a bed file goes to `amtlog estimate RECORDINGS --bed {p}`",
-        )
-
-
-def load_result(path: str | Path) -> ResultSet:
-    """Read one `amtlog estimate` result: a ``--json`` file or an ``--out`` folder.
-
-    A folder must hold estimate.json; its observations.parquet (also the one beside a file
-    named estimate.json) is used for the HTML figures.  Raises :class:`InputNotFound` or
-    :class:`BadInput` with a message naming the file.
-    """
-    p = Path(path)
-    if not p.exists():
-        raise InputNotFound(f"{p}: no such file or folder")
-    if p.is_dir():
-        jp = p / ESTIMATE_JSON
-        if not jp.is_file():
-            recs = sorted(f.name for f in p.iterdir() if f.suffix.lower() in (".mcap", ".csv"))
-            raise BadInput(
-                f"{p}: no {ESTIMATE_JSON} (not an `amtlog estimate --out` folder)",
-                _estimate_first(str(p)) if recs else None,
-            )
-    else:
-        jp = p
-        _refuse_other_kinds(jp)
-    try:
-        text = jp.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{jp}: cannot read: {exc}") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BadInput(f"{jp}: not an amtlog estimate result (not JSON: {exc})") from None
-    _check_format(doc, str(jp))
-    obs = jp.parent / OBSERVATIONS_PARQUET if jp.name == ESTIMATE_JSON else None
-    return ResultSet(
-        source=str(path),
-        json_path=str(jp),
-        doc=doc,
-        observations_path=str(obs) if obs is not None and obs.is_file() else None,
-    )
-
-
-def load_results(
-    paths: Iterable[str | Path],
-) -> tuple[list[ResultSet], list[tuple[str, AmtlogError]]]:
-    """Every readable result, and (path, error) of the others, in the order given."""
-    good: list[ResultSet] = []
-    bad: list[tuple[str, AmtlogError]] = []
-    for p in paths:
-        try:
-            good.append(load_result(p))
-        except AmtlogError as exc:
-            bad.append((str(p), exc))
-    return good, bad
 
 
 # --- rows and checks --------------------------------------------------------------------------
@@ -319,39 +127,11 @@ class StartupRow:
         return next(c for c in self.checks if c.name == name)
 
 
-def _num(v: Any) -> float | None:
-    return float(v) if _is_number(v) else None
-
-
-def _interval(v: Any) -> tuple[float, float] | None:
-    if isinstance(v, list | tuple) and len(v) == 2 and all(_is_number(x) for x in v):
-        return (float(v[0]), float(v[1]))
-    return None
-
-
-def _row(source: str, recording: str, s: Mapping[str, Any]) -> StartupRow:
-    ws = s.get("warnings") or []
+def _row(source: str, recording: str, s: StartupRecord) -> StartupRow:
     return StartupRow(
         source=source,
         recording=recording,
-        index=int(s["index"]),
-        gear=int(s["gear"]),
-        status=str(s["status"]),
-        method=None if s.get("method") is None else str(s["method"]),
-        t_start_s=_num(s.get("t_start_s")),
-        t_half_engagement_s=_num(s.get("t_half_engagement_s")),
-        t_lockup_s=_num(s.get("t_lockup_s")),
-        start_time_s=_num(s.get("start_time_s")),
-        load_torque_nm=_num(s.get("load_torque_nm")),
-        load_torque_ci95_nm=_interval(s.get("load_torque_ci95_nm")),
-        load_torque_half_engagement_nm=_num(s.get("load_torque_half_engagement_nm")),
-        inertia_kgm2=_num(s.get("inertia_kgm2")),
-        inertia_ci95_kgm2=_interval(s.get("inertia_ci95_kgm2")),
-        inertia_paper_rls_kgm2=_num(s.get("inertia_paper_rls_kgm2")),
-        observations=int(s.get("observations") or 0),
-        observations_paper=int(s.get("observations_paper") or 0),
-        max_belt_accel_m_s2=_num(s.get("max_belt_accel_m_s2")),
-        warnings=tuple(str(w) for w in ws) if isinstance(ws, list) else (),
+        **{f.name: getattr(s, f.name) for f in fields(StartupRow) if f.name in STARTUP_FIELDS},
     )
 
 
@@ -660,7 +440,7 @@ def build_report(
             name = str(rec.get("path", "?"))
             warnings.extend(str(w) for w in rec.get("warnings") or [])
             for s in rec["startups"]:
-                rows.append(check_row(_row(rs.source, name, s), lim))
+                rows.append(check_row(_row(rs.source, name, StartupRecord.from_json(s)), lim))
         sources.append(
             SourceInfo(
                 source=rs.source,
@@ -917,7 +697,7 @@ def report_document(rep: Report) -> dict[str, Any]:
                 "format": s.estimate_format,
                 "recordings": s.recordings,
                 "observations": s.observations_path,
-                "limits": {f.name: getattr(s.limits, f.name) for f in fields(Limits)},
+                "limits": report_limits_json(s.limits),
             }
             for s in rep.sources
         ],
