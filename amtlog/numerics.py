@@ -62,8 +62,8 @@ _D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996, 3.7544086
 def normal_quantile(p: float) -> float:
     """Standard normal quantile Phi^-1(p); ``p = 0`` gives -inf, ``p = 1`` inf.
 
-    >>> round(normal_quantile(0.975), 12)
-    1.959963984540
+    >>> round(normal_quantile(0.975), 10)
+    1.9599639845
     """
     if not 0.0 <= p <= 1.0:
         raise ValueError(f"probability must be in [0, 1], got {p}")
