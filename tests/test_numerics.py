@@ -165,3 +165,14 @@ def test_t_quantile_tails_shrink_with_dof(p: float, d1: float, d2: float) -> Non
     a, b = abs(t_quantile(p, lo)), abs(t_quantile(p, hi))
     assert b <= a * (1 + 1e-12)
     assert b >= abs(normal_quantile(p)) * (1 - 1e-12)
+
+
+def test_docstring_examples_run() -> None:
+    import doctest
+
+    import amtlog.diagnostics
+    import amtlog.numerics
+
+    for module in (amtlog.numerics, amtlog.diagnostics):
+        result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert result.failed == 0 and result.attempted > 0, module.__name__
