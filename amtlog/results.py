@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 from amtlog import __version__
 from amtlog.errors import AmtlogError, BadInput, InputNotFound
+from amtlog.io import MCAP_MAGIC
 
 if TYPE_CHECKING:
     from amtlog.clutch import ClutchFit, RecordingsFit
@@ -382,7 +383,7 @@ def _refuse_other_kinds(p: Path) -> None:
             head = f.read(4096)
     except OSError:
         return  # the read below reports it
-    if head.startswith(b"\x89MCAP"):
+    if head.startswith(MCAP_MAGIC[:5]):  # any MCAP version
         raise BadInput(
             f"{p}: an MCAP recording, not an amtlog estimate result", _estimate_first(str(p))
         )

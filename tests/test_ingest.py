@@ -299,9 +299,11 @@ def test_format_is_told_by_the_mcap_magic_without_the_mcap_reader() -> None:
     import subprocess
     import sys
 
-    from amtlog.io import ingest, mcap_read
+    from mcap.writer import MCAP0_MAGIC
 
-    assert ingest.MCAP_MAGIC == mcap_read.MAGIC
+    from amtlog.io import MCAP_MAGIC
+
+    assert MCAP_MAGIC == MCAP0_MAGIC  # the official writer's
     # a CSV run does not import the MCAP reader (its import is a fixed cost of every run)
     code = (
         "import sys, amtlog.io.ingest, amtlog.pipeline; print('amtlog.io.mcap_read' in sys.modules)"

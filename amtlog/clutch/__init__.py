@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from amtlog import units
 from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import BadInput, FitError, InputNotFound, MissingChannel
+from amtlog.io import MCAP_MAGIC
 from amtlog.io.fileio import atomic_write
 from amtlog.numerics import t975
 from amtlog.recording import Recording, Stream
@@ -1239,7 +1240,7 @@ def is_points_file(path: str | Path) -> bool:
             head = fh.read(4096)
     except OSError as exc:
         raise BadInput(f"{p}: cannot read: {exc}") from None
-    if head.startswith(b"\x89MCAP"):
+    if head.startswith(MCAP_MAGIC[:5]):  # any MCAP version
         return False
     for raw in head.decode("utf-8", errors="replace").splitlines():
         line = raw.strip()

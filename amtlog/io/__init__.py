@@ -7,3 +7,6 @@
 
 docs/architecture.md places the package in the pipeline.
 """
+
+# the first (and last) 8 bytes of an MCAP file (https://mcap.dev/spec): what tells one from a CSV
+MCAP_MAGIC = b"\x89MCAP0\r\n"

@@ -20,13 +20,13 @@ from numpy.typing import NDArray
 from amtlog import align, units
 from amtlog.config import Bed
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
+from amtlog.io import MCAP_MAGIC
 from amtlog.recording import ChannelInfo, Recording, Stream, StreamBlock
 
 if TYPE_CHECKING:
     # imported where an MCAP file is read: a CSV run need not pay for the MCAP reader
     from amtlog.io.mcap_read import FieldRequest, FieldSamples, McapScan
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"  # = mcap_read.MAGIC (tests/test_ingest.py checks)
 
 # channels published only when they change: long intervals between samples are not gaps
 EVENT_CHANNELS: tuple[str, ...] = (units.GEAR,)

@@ -33,8 +33,9 @@ import polars as pl
 from numpy.typing import NDArray
 
 from amtlog.errors import BadInput
+from amtlog.io import MCAP_MAGIC
 
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = MCAP_MAGIC
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
