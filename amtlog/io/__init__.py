@@ -3,7 +3,9 @@
 - :mod:`amtlog.io.ingest`: a CSV or MCAP recording -> one canonical
   :class:`~amtlog.recording.Recording` (whole, or in blocks);
 - :mod:`amtlog.io.mcap_read`: the fast, damage-tolerant reader of JSON-encoded MCAP files;
-- :mod:`amtlog.io.fileio`: atomic writes and JSON text.
+- :mod:`amtlog.io.fileio`: atomic writes and JSON text;
+- :mod:`amtlog.io.mcap_decode`: protobuf and ROS 2 CDR channels of an MCAP file, read beside
+  the JSON ones (:mod:`amtlog.io.protobuf`, :mod:`amtlog.io.cdr`).
 
 docs/architecture.md places the package in the pipeline.
 """

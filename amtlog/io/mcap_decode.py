@@ -1,0 +1,228 @@
+"""MCAP channels in encodings other than JSON (protobuf, ROS 2 CDR), read beside the JSON ones.
+
+:class:`DecodingReader` is the JSON reader of :mod:`amtlog.mcap_read` (one walk of the
+file, chunks decompressed once), with the messages of protobuf and CDR channels taken out
+of each chunk and decoded column-wise (:mod:`amtlog.io.cdr`, :mod:`amtlog.io.protobuf`);
+a file mixing encodings is read in one pass.  :func:`read_fields` returns what
+``mcap_read.read_fields`` returns.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from amtlog.io import mcap_read as mr
+
+# message encoding -> schema encodings it is read with
+DECODED_ENCODINGS: dict[str, tuple[str, ...]] = {
+    "protobuf": ("protobuf",),
+    "cdr": ("ros2msg", "ros2idl"),
+}
+READ_ENCODINGS = ("json", *DECODED_ENCODINGS)
+
+
+@dataclass(frozen=True)
+class SchemaRecord:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+class Decoder(Protocol):
+    fields: dict[str, str]
+
+    def has(self, path: str) -> bool: ...
+
+    def decode(
+        self,
+        raw: bytes,
+        starts: NDArray[np.int64],
+        ends: NDArray[np.int64],
+        paths: list[str],
+    ) -> tuple[dict[str, NDArray[np.float64]], int]: ...
+
+
+def parse_schema_record(body: bytes) -> SchemaRecord:
+    (sid,) = struct.unpack_from("<H", body, 0)
+    name, off = mr._string(body, 2)
+    enc, off = mr._string(body, off)
+    (n,) = struct.unpack_from("<I", body, off)
+    data = bytes(body[off + 4 : off + 4 + n])
+    if len(data) != n:
+        raise struct.error("schema data shorter than its length")
+    return SchemaRecord(sid, name, enc, data)
+
+
+def summary_schemas(path: Path) -> dict[int, SchemaRecord]:
+    """The schema records of the summary section (none when the file has no summary)."""
+    out: dict[int, SchemaRecord] = {}
+    with path.open("rb") as f:
+        size = mr._check_magic(f, path)
+        try:
+            for op, body in mr._summary_records(f, size):
+                if op == mr.OP_SCHEMA:
+                    s = parse_schema_record(body)
+                    out[s.id] = s
+        except (struct.error, UnicodeDecodeError):
+            return out
+    return out
+
+
+def make_decoder(message_encoding: str, schema: SchemaRecord | None) -> Decoder:
+    """The decoder of one channel; ValueError (with the reason) when it cannot be read."""
+    if schema is None:
+        raise ValueError("its schema is not in the file")
+    if schema.encoding not in DECODED_ENCODINGS.get(message_encoding, ()):
+        raise ValueError(
+            f"schema encoding {schema.encoding!r} does not go with message encoding"
+            f" {message_encoding!r}"
+        )
+    if message_encoding == "protobuf":
+        from amtlog.io.protobuf import ProtobufDecoder
+
+        return ProtobufDecoder(schema.id, schema.name, schema.data)
+    from amtlog.io.cdr import CdrDecoder
+
+    return CdrDecoder(schema.name, schema.encoding, schema.data)
+
+
+class DecodingReader(mr._Reader):
+    """The JSON reader plus protobuf and CDR channels."""
+
+    def __init__(
+        self, path: Path, requests: Sequence[mr.FieldRequest], schemas: dict[int, SchemaRecord]
+    ) -> None:
+        super().__init__(path, requests)
+        self.schemas = dict(schemas)
+        self.decoders: dict[int, Decoder | None] = {}
+        self.not_decoded: dict[str, str] = {}  # topic -> why its messages cannot be read
+        self.bad_payloads: dict[str, int] = {}  # topic -> payloads that did not decode
+        self._decoded_now: list[int] = []
+
+    def decoder(self, cid: int) -> Decoder | None:
+        if cid in self.decoders:
+            return self.decoders[cid]
+        ch = self.channels.get(cid)
+        dec: Decoder | None = None
+        if ch is not None and ch.message_encoding in DECODED_ENCODINGS:
+            try:
+                dec = make_decoder(ch.message_encoding, self.schemas.get(ch.schema_id))
+            except Exception as exc:  # any schema the decoder refuses: say why, per topic
+                self.not_decoded[ch.topic] = (
+                    f"message encoding {ch.message_encoding!r}: {str(exc).splitlines()[0]}"
+                )
+        self.decoders[cid] = dec
+        return dec
+
+    def wanted(self, cid: int) -> list[str]:
+        ch = self.channels.get(cid)
+        if ch is None or ch.message_encoding == mr.JSON_ENCODING:
+            return super().wanted(cid)
+        if cid in self._wanted_cache:
+            return self._wanted_cache[cid]
+        dec = self.decoder(cid)
+        if dec is None:
+            if ch.topic not in self.not_decoded:
+                return super().wanted(cid)
+            out: list[str] = []
+        else:
+            out = sorted(
+                {
+                    r.path
+                    for r in self.requests
+                    if dec.has(r.path) and (r.topic is None or r.topic == ch.topic)
+                }
+            )
+        self._wanted_cache[cid] = out
+        return out
+
+    def add_channel(self, ch: mr.McapChannel) -> None:
+        if self.channels.get(ch.id) != ch:
+            self.decoders.pop(ch.id, None)
+        super().add_channel(ch)
+
+    def add_records(self, others: list[tuple[int, bytes]]) -> None:
+        for op, body in others:
+            if op == mr.OP_SCHEMA:
+                try:
+                    s = parse_schema_record(body)
+                except (struct.error, UnicodeDecodeError):
+                    continue
+                if self.schemas.get(s.id) != s:
+                    self.schemas[s.id] = s
+                    for cid, ch in self.channels.items():
+                        if ch.schema_id == s.id:
+                            self.decoders.pop(cid, None)
+                            self._wanted_cache.pop(cid, None)
+        super().add_records(others)
+
+    def count(self, loc: mr._Located) -> list[int]:
+        keep = super().count(loc)
+        self._decoded_now = [c for c in keep if self.decoder(c) is not None]
+        return [c for c in keep if c not in self._decoded_now]
+
+    def add_messages(self, raw: bytes, loc: mr._Located) -> None:
+        self._decoded_now = []
+        super().add_messages(raw, loc)
+        for cid in self._decoded_now:
+            dec = self.decoder(cid)
+            assert dec is not None
+            sel = loc.channel_ids == cid
+            offs = loc.offsets[sel]
+            starts = offs + mr._MSG_HEADER
+            ends = offs + 9 + loc.lengths[sel]
+            paths = self.wanted(cid)
+            values, bad = dec.decode(raw, starts, ends, paths)
+            if bad:
+                topic = self.channels[cid].topic
+                self.bad_payloads[topic] = self.bad_payloads.get(topic, 0) + bad
+            lts = loc.log_times[sel]
+            for p in paths:
+                v = values[p]
+                m = ~np.isnan(v)
+                if m.any():
+                    pieces = np.full(int(np.count_nonzero(m)), self.piece, dtype=np.int64)
+                    self.parts.setdefault((cid, p), []).append((lts[m], v[m], pieces))
+        self._decoded_now = []
+
+    def skip_warnings(self) -> list[str]:
+        out = super().skip_warnings()
+        for topic, why in sorted(self.not_decoded.items()):
+            out.append(f"{self.path}: topic {topic} skipped: {why}")
+        for topic, n in sorted(self.bad_payloads.items()):
+            out.append(f"{self.path}: topic {topic}: {n} messages do not decode; skipped them")
+        return out
+
+    def unreadable_topics(self) -> dict[str, str]:
+        """Topics whose messages were not read at all: topic -> why."""
+        out = {t: f"message encoding {e!r} is not one amtlog reads" for t, e in self.skipped()}
+        out.update(self.not_decoded)
+        return out
+
+    def skipped(self) -> list[tuple[str, str]]:
+        return sorted(self.skipped_encodings.items())
+
+
+def read_fields(path: str | Path, requests: Sequence[mr.FieldRequest]) -> mr.McapData:
+    """:func:`amtlog.mcap_read.read_fields` for JSON, protobuf and CDR channels alike."""
+    data, _reader = read_fields_with(path, requests)
+    return data
+
+
+def read_fields_with(
+    path: str | Path, requests: Sequence[mr.FieldRequest]
+) -> tuple[mr.McapData, DecodingReader]:
+    p = Path(path)
+    reader = DecodingReader(p, requests, summary_schemas(p))
+    with mr._walking(p, reader) as summary:
+        data = reader.result(summary if not reader.damaged else None)
+    mr._refuse_unread(p, reader)
+    return data, reader
