@@ -84,6 +84,14 @@ class ChannelMap:
 
 
 @dataclass(frozen=True)
+class CsvFormat:
+    """How a CSV is laid out, where detection should not decide (``[csv]`` of the bed)."""
+
+    separator: str | None = None  # ",", ";", "\t", "|"
+    decimal: str | None = None  # "." or ","
+
+
+@dataclass(frozen=True)
 class Conveyor:
     reducer_ratio: float
     pulley_diameter_m: float
@@ -109,6 +117,7 @@ class Bed:
     limits: Limits = field(default_factory=Limits)
     input_inertia_kgm2: float | None = None  # input shaft + clutch driven side, for kiss tests
     path: str | None = None
+    csv: CsvFormat | None = None
 
     def with_clutch(self, clutch: ClutchCurve) -> Bed:
         from dataclasses import replace
@@ -123,7 +132,8 @@ _SCHEMA: dict[str, set[str]] = {
     "clutch": {"coefficients", "kiss_point_mm", "wear_offset_mm"},
     "sensors": {"output_teeth", "input_teeth"},
     "sampling": {"dt_s"},
-    "channels": set(),  # one sub-table per canonical channel
+    "channels": set(),  # one sub-table per canonical channel (and time)
+    "csv": {"separator", "decimal"},
     "conveyor": {"reducer_ratio", "pulley_diameter_m"},
     "limits": set(BED_LIMIT_KEYS),
 }
@@ -203,7 +213,7 @@ def _check_keys(data: Mapping[str, Any], text: str, where: str) -> None:
             raise ConfigError(f"{where}:{_line_of(text, table)}: [{table}] must be a table")
         if table == "channels":
             for ch, sub in value.items():
-                if ch not in units.CHANNEL_BY_NAME:
+                if ch not in units.CHANNEL_BY_NAME and ch != units.TIME:
                     line = _line_of(text, ch)
                     raise ConfigError(f"{where}:{line}: unknown channel [channels.{ch}]")
                 if not isinstance(sub, dict):
@@ -243,7 +253,13 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
     channels: dict[str, ChannelMap] = {}
     for ch, sub in data.get("channels", {}).items():
         unit = sub.get("unit")
-        if unit is not None:
+        if ch == units.TIME:
+            if unit is not None and unit not in units.TIME_UNITS:
+                line = _line_of(text, "unit", "channels.time")
+                raise ConfigError(
+                    f"{where}:{line}: time unit {unit!r} (use one of {', '.join(units.TIME_UNITS)})"
+                )
+        elif unit is not None:
             try:
                 units.to_canonical_factor(ch, str(unit))
             except ValueError as exc:
@@ -268,6 +284,17 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
                 cv.get("pulley_diameter_m"), f"{where}: conveyor.pulley_diameter_m", positive=True
             ),
         )
+    csv_fmt = None
+    if "csv" in data:
+        c = data["csv"]
+        sep, dec = c.get("separator"), c.get("decimal")
+        if sep is not None and sep not in (",", ";", "\t", "|"):
+            line = _line_of(text, "separator", "csv")
+            raise ConfigError(f'{where}:{line}: csv.separator {sep!r} (use ",", ";", "\\t" or "|")')
+        if dec is not None and dec not in (".", ","):
+            line = _line_of(text, "decimal", "csv")
+            raise ConfigError(f'{where}:{line}: csv.decimal {dec!r} (use "." or ",")')
+        csv_fmt = CsvFormat(sep, dec)
     lim = data.get("limits", {})
     bed_limits: dict[str, Any] = {
         k: _num(v, f"{where}: limits.{k}", positive=True) for k, v in lim.items()
@@ -288,6 +315,7 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
         conveyor=conveyor,
         limits=limits,
         path=where,
+        csv=csv_fmt,
     )
 
 

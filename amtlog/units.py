@@ -71,6 +71,10 @@ UNIT_FACTORS: Final[dict[str, tuple[str, float]]] = {
 }
 
 
+# Units of a time column (CSV, Parquet) -> factor to seconds
+TIME_UNITS: Final[dict[str, float]] = {S: 1.0, "ms": 1e-3, "us": 1e-6, NS: 1e-9}
+
+
 def to_canonical_factor(channel: str, unit: str) -> float:
     """Factor that turns a value of ``channel`` in ``unit`` into the channel's canonical unit.
 

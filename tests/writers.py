@@ -84,9 +84,7 @@ def _proto_classes() -> dict[str, Any]:
     message("Speeds", [(n, dbl, None) for n in _FIELDS[TOPIC_SPEEDS]])
     # nested: the field path is "actuator.position"
     message("Actuator", [("position", dbl, None)])
-    message(
-        "Clutch", [("stamp", msg_t, ".amt.Stamp"), ("actuator", msg_t, ".amt.Actuator")]
-    )
+    message("Clutch", [("stamp", msg_t, ".amt.Stamp"), ("actuator", msg_t, ".amt.Actuator")])
     message("Gear", [("gear", i32, None)])
     message("Torque", [(n, dbl, None) for n in _FIELDS[TOPIC_TORQUE]])
     pool = descriptor_pool.DescriptorPool()
@@ -340,7 +338,9 @@ def write_parquet(sim: Simulation, path: Path) -> str:
     return ""
 
 
-def _fmt(v: float, comma: bool) -> str:
+def _fmt(v: Any, comma: bool) -> str:
+    if isinstance(v, np.integer):
+        return str(int(v))
     s = repr(float(v)) if not float(v).is_integer() else str(int(v))
     return s.replace(".", ",") if comma else s
 
@@ -353,7 +353,8 @@ def write_csv_variant(sim: Simulation, path: Path, variant: str) -> str:
     sep, comma, nl, bom = ",", False, "\n", ""
     header = list(names)
     extra: list[str] = []
-    time = np.asarray(cols[units.TIME], dtype=np.float64)
+    time: np.ndarray = np.asarray(cols[units.TIME], dtype=np.float64)
+    ns = EPOCH_NS + np.round(time * 1e9).astype(np.int64)  # exact: integer nanoseconds
     mapping = ""
     unit_of = {n: units.CHANNEL_BY_NAME[n].unit for n in names if n != units.TIME}
     unit_of[units.TIME] = "s"
@@ -371,17 +372,17 @@ def write_csv_variant(sim: Simulation, path: Path, variant: str) -> str:
     elif variant == "bom_crlf":
         bom, nl = "\ufeff", "\r\n"
     elif variant in ("ms", "us", "ns"):
-        time = np.round(time * {"ms": 1e3, "us": 1e6, "ns": 1e9}[variant])
+        time = np.round(time * {"ms": 1e3, "us": 1e6, "ns": 1e9}[variant]).astype(np.int64)
         header[0] = f"t_{variant}"
         mapping = f'[channels.time]\ncolumn = "t_{variant}"\nunit = "{variant}"\n'
     elif variant == "ms_unmapped":  # the trap: a ms time column read as seconds
         time = np.round(time * 1e3)
     elif variant == "epoch_ns":
-        time = EPOCH_NS + np.round(time * 1e9)
+        time = ns
         header[0] = "stamp"
         mapping = '[channels.time]\ncolumn = "stamp"\nunit = "ns"\n'
     elif variant == "epoch_ns_unmapped":
-        time = EPOCH_NS + np.round(time * 1e9)
+        time = ns
     else:
         raise ValueError(variant)
     rows = [sep.join(header), *extra]

@@ -26,6 +26,7 @@ from amtlog.recording import ChannelInfo, Recording, Stream, StreamBlock
 if TYPE_CHECKING:
     # imported where an MCAP file is read: a CSV run need not pay for the MCAP reader
     from amtlog.io.mcap_read import FieldRequest, FieldSamples, McapScan
+    from amtlog.io.tabular import CsvLayout
 
 
 # channels published only when they change: long intervals between samples are not gaps
@@ -74,13 +75,8 @@ def load_recording(path: str | Path, bed: Bed | None = None) -> Recording:
         raise InputNotFound(f"{p}: no such file")
     if p.is_dir():
         raise BadInput(f"{p}: is a directory, not a recording")
-    counts: dict[str, int] = {}
     try:
-        fmt = _format_of(p)
-        if fmt == "mcap":
-            raws, counts, warnings = _read_mcap(p, bed)
-        else:
-            raws, warnings = _read_csv(p, bed)
+        fmt, raws, counts, warnings = _read_any(p, bed)
     except OSError as exc:
         raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
     streams = {r.name: r.stream for r in raws}
@@ -107,17 +103,35 @@ def load_recording(path: str | Path, bed: Bed | None = None) -> Recording:
 
 
 def _format_of(p: Path) -> str:
-    suffix = p.suffix.lower()
-    if suffix == ".mcap":
-        return "mcap"
-    if suffix == ".csv":
-        return "csv"
-    with p.open("rb") as f:
-        head = f.read(4096)
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
-    not_a_recording(p, head)
-    return "csv"
+    """The format by content (:mod:`amtlog.io.detect`); text not named .csv that is one of
+    amtlog's other files (JSON results, a TOML bed) is refused as such."""
+    from amtlog.io.detect import format_of
+
+    fmt = format_of(p)
+    if fmt == "csv" and p.suffix.lower() != ".csv":
+        with p.open("rb") as f:
+            not_a_recording(p, f.read(4096))
+    return fmt
+
+
+def _read_any(p: Path, bed: Bed) -> tuple[str, list[_Raw], dict[str, int], list[str]]:
+    """The format (by content) and its channels as read, before alignment."""
+    fmt = _format_of(p)
+    if fmt == "mcap":
+        raws, counts, warnings = _read_mcap(p, bed)
+        return fmt, raws, counts, warnings
+    if fmt == "csv":
+        plan = _csv_plan(p, bed)
+        if plan is None:
+            return fmt, *_with_counts(_read_csv(p, bed))
+        return fmt, *_with_counts(_read_csv_layout(p, bed, *plan))
+    if fmt == "parquet":
+        return fmt, *_with_counts(_read_parquet(p, bed))
+    return fmt, *_with_counts(_read_mdf(p, bed))
+
+
+def _with_counts(rw: tuple[list[_Raw], list[str]]) -> tuple[list[_Raw], dict[str, int], list[str]]:
+    return rw[0], {}, rw[1]
 
 
 def not_a_recording(p: Path, head: bytes) -> None:
@@ -145,13 +159,32 @@ def not_a_recording(p: Path, head: bytes) -> None:
         )
 
 
-def _unit_of(name: str, bed: Bed, p: Path) -> tuple[str, float]:
+def _unit_of(name: str, bed: Bed, p: Path, in_file: str | None = None) -> tuple[str, float]:
+    """The unit of a channel as read and its factor to canonical: the bed's, else the one
+    the file states, else the canonical unit."""
     cm = bed.channels.get(name)
-    unit = cm.unit if cm is not None and cm.unit else units.CHANNEL_BY_NAME[name].unit
+    if cm is not None and cm.unit:
+        unit = cm.unit
+    elif in_file:
+        unit = in_file
+        if unit not in units.UNIT_FACTORS:
+            raise BadInput(
+                f"{p}: channel {name}: the file gives the unit {unit!r}, which amtlog does not"
+                f" know; say what it is with [channels.{name}] unit ="
+                f" (one of {', '.join(_units_for(name))})"
+            )
+    else:
+        unit = units.CHANNEL_BY_NAME[name].unit
     try:
         return unit, units.to_canonical_factor(name, unit)
     except ValueError as exc:  # a bed from parse_bed was already checked; a hand-made one not
-        raise BadInput(f"{p}: channel {name}: {exc}") from None
+        where = "the file's unit" if not (cm is not None and cm.unit) else "the bed's unit"
+        raise BadInput(f"{p}: channel {name}: {where}: {exc}") from None
+
+
+def _units_for(name: str) -> list[str]:
+    canon = units.CHANNEL_BY_NAME[name].unit
+    return sorted(u for u, (c, _) in units.UNIT_FACTORS.items() if c == canon)
 
 
 def _missing(p: Path, name: str, where: str) -> MissingChannel:
@@ -179,15 +212,33 @@ def _mcap_mapping() -> list[str]:
     return ['topic = "TOPIC"', 'field = "FIELD"']
 
 
-def _missing_where(name: str, req: FieldRequest, topics: Sequence[str]) -> str:
+def _missing_where(
+    name: str, req: FieldRequest, topics: Sequence[str], unread: dict[str, str] | None = None
+) -> str:
     """Why a required MCAP channel's (topic, field) holds no number ("" when it was
-    looked for under its own name on any topic)."""
+    looked for under its own name on any topic); ``unread`` names the topics whose messages
+    could not be read at all (topic -> why), the likely reason."""
+    unread = unread or {}
+    if req.topic is not None and req.topic in unread:
+        return (
+            f"topic {req.topic} cannot be read: {unread[req.topic]}"
+            f" (amtlog reads MCAP messages in {', '.join(_read_encodings())})"
+        )
+    skipped = ""
+    if req.topic is None and unread:
+        skipped = "topics not read: " + "; ".join(f"{t}: {w}" for t, w in sorted(unread.items()))
     if req.topic is None and req.path == name:
-        return ""
+        return skipped
     if req.topic is not None and req.topic not in topics:
         return f"topic {req.topic} is not in the file"
     on = f"topic {req.topic}" if req.topic else "any topic"
-    return f"no numeric field {req.path!r} on {on}"
+    return f"no numeric field {req.path!r} on {on}" + (f" ({skipped})" if skipped else "")
+
+
+def _read_encodings() -> tuple[str, ...]:
+    from amtlog.io.mcap_decode import READ_ENCODINGS
+
+    return READ_ENCODINGS
 
 
 # --- MCAP ------------------------------------------------------------------------------------
@@ -206,10 +257,11 @@ def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
 
 
 def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]]:
-    from amtlog.io.mcap_read import read_fields
+    from amtlog.io.mcap_decode import read_fields_with
 
     wanted = _mcap_requests(bed)
-    data = read_fields(p, list(wanted.values()))
+    data, reader = read_fields_with(p, list(wanted.values()))
+    unread = reader.unreadable_topics()
     warnings = list(data.warnings)
     counts = dict(data.summary.message_counts) if data.summary else {}
     if not counts or sum(counts.values()) != sum(data.message_counts.values()):
@@ -227,7 +279,7 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
         ]
         if not cands:
             if ch.required:
-                missing.append((ch.name, _missing_where(ch.name, req, topics)))
+                missing.append((ch.name, _missing_where(ch.name, req, topics, unread)))
             continue
         cands.sort(key=lambda s: (-s.values.size, s.topic))
         best = cands[0]
@@ -277,12 +329,20 @@ def _header(p: Path) -> list[str]:
 def _csv_columns(p: Path, bed: Bed) -> tuple[dict[str, str], list[str]]:
     """The header's column for each canonical channel (in canonical order), and the columns
     to read (time first); a missing time or required column is an error listing the header."""
-    header = _header(p)
-    if units.TIME not in header:
+    columns = _table_columns(p, bed, _header(p), units.TIME)
+    return columns, list(dict.fromkeys([units.TIME, *columns.values()]))
+
+
+def _table_columns(
+    p: Path, bed: Bed, header: Sequence[str], time_col: str | None
+) -> dict[str, str]:
+    """canonical -> column of a table (CSV, Parquet) whose column names are ``header``."""
+    if time_col is None or time_col not in header:
         raise MissingChannel(
-            f"{p}: no {units.TIME!r} column (columns: {', '.join(header)})",
-            "a CSV recording's first row names its columns, one of them 'time' (s); "
-            "see docs/recordings.md",
+            f"{p}: no {time_col or units.TIME!r} column (columns: {', '.join(header)})",
+            "a recording's first row names its columns, one of them 'time' (s), or name the"
+            ' time column in the bed file: [channels.time] column = "..." (unit = "ms" etc.);'
+            " see docs/recordings.md",
         )
     columns: dict[str, str] = {}  # canonical -> column
     missing: list[tuple[str, str]] = []
@@ -296,7 +356,7 @@ def _csv_columns(p: Path, bed: Bed) -> tuple[dict[str, str], list[str]]:
     if missing:
         where = f"columns: {', '.join(header)}"
         raise missing_channels(p, missing, where, ['column = "COLUMN"'])
-    return columns, list(dict.fromkeys([units.TIME, *columns.values()]))
+    return columns
 
 
 def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
@@ -314,6 +374,22 @@ def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
         raise BadInput(f"{p}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
     # header with the mapped columns renamed to canonical names; a column read twice stays one
     df = df.select([pl.col(units.TIME)] + [pl.col(c).alias(n) for n, c in columns.items()])
+    return _table_raws(p, bed, df, columns, {}, 2, warnings)
+
+
+def _table_raws(
+    p: Path,
+    bed: Bed,
+    df: pl.DataFrame,
+    columns: dict[str, str],
+    file_units: dict[str, str],
+    first_line: int,
+    warnings: list[str],
+    time_factor: float = 1.0,
+) -> tuple[list[_Raw], list[str]]:
+    """Rows of a table (``time`` and the canonical columns, float64) -> channels on one
+    shared time array: bad rows and rows going back in time dropped, with warnings;
+    ``first_line`` is the file line of the first row (for those warnings)."""
     if df.height == 0:
         raise BadInput(f"{p}: no data rows")
 
@@ -331,7 +407,7 @@ def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
     good = np.ones(df.height, dtype=bool)
     for a in arrays.values():
         good &= np.isfinite(a)
-    lines = np.arange(df.height) + 2  # file line of each row: the header is line 1
+    lines = np.arange(df.height) + first_line  # file line of each row
     if not good.all():
         bad = int(np.count_nonzero(~good))
         first = int(lines[~good][0])
@@ -355,12 +431,139 @@ def _read_csv(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
         arrays = {c: a[keep] for c, a in arrays.items()}
         t = arrays[units.TIME]
     t = t - t[0]
+    if time_factor != 1.0:
+        t = t * time_factor
     raws = []
     for name, col in columns.items():
-        unit, factor = _unit_of(name, bed, p)
+        unit, factor = _unit_of(name, bed, p, file_units.get(col))
         v = arrays[name] * factor if factor != 1.0 else arrays[name]
         raws.append(_Raw(name, col, unit, Stream(t, v)))
     return raws, warnings
+
+
+# --- CSV as other tools write it, Parquet, MDF4 (amtlog.io.tabular) ---------------------------
+
+
+def _csv_plan(p: Path, bed: Bed) -> tuple[CsvLayout, float, str | None] | None:
+    """None for a plain CSV (comma, '.', a header with ``time`` in s): the streaming reader's;
+    else the layout, the factor of its time column to s and a warning if it was guessed."""
+    from amtlog.io.tabular import csv_layout, time_factor
+
+    layout = csv_layout(p, bed)
+    factor, _unit, note = 1.0, "s", None
+    if layout.time_column is not None:
+        factor, _unit, note = time_factor(
+            p, layout.time_column, np.asarray(layout.first_times), layout.time_unit, bed
+        )
+    if layout.plain and factor == 1.0 and note is None:
+        return None
+    return layout, factor, note
+
+
+def _read_csv_layout(
+    p: Path, bed: Bed, layout: CsvLayout, factor: float, note: str | None
+) -> tuple[list[_Raw], list[str]]:
+    from amtlog.io.tabular import read_csv_table
+
+    columns = _table_columns(p, bed, layout.header, layout.time_column)
+    df = read_csv_table(p, bed, layout)
+    assert layout.time_column is not None
+    df = df.select(
+        [pl.col(layout.time_column).alias(units.TIME)]
+        + [pl.col(c).alias(n) for n, c in columns.items()]
+    )
+    warnings = [note] if note else []
+    first = 3 if layout.units_row else 2
+    return _table_raws(p, bed, df, columns, layout.units, first, warnings, factor)
+
+
+def _read_parquet(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
+    from amtlog.io.tabular import TIME_NAMES, read_parquet_table, time_factor
+
+    df, file_units = read_parquet_table(p)
+    tmap = bed.channels.get(units.TIME)
+    time_col = (
+        tmap.column
+        if tmap is not None and tmap.column
+        else next((n for n in TIME_NAMES if n in df.columns), None)
+    )
+    columns = _table_columns(p, bed, df.columns, time_col)
+    assert time_col is not None
+    t = df[time_col].to_numpy()
+    unit = tmap.unit if tmap is not None and tmap.unit else file_units.get(time_col)
+    factor, _u, note = time_factor(p, time_col, t[:50], unit, bed)
+    df = df.select(
+        [pl.col(time_col).alias(units.TIME)] + [pl.col(c).alias(n) for n, c in columns.items()]
+    )
+    return _table_raws(p, bed, df, columns, file_units, 1, [note] if note else [], factor)
+
+
+def _read_mdf(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
+    """MDF channels by name, each on its own group's time base (as MCAP topics are)."""
+    from amtlog.io.tabular import read_mdf
+
+    table = read_mdf(p)
+    names = [c.name for c in table.columns.values()]
+    chosen = {}
+    missing: list[tuple[str, str]] = []
+    for ch in units.CHANNELS:
+        cm = bed.channels.get(ch.name)
+        col = cm.column if cm is not None and cm.column else ch.name
+        if col in table.columns:
+            chosen[ch.name] = table.columns[col]
+        elif ch.required:
+            missing.append((ch.name, "" if col == ch.name else f"no MDF channel {col!r}"))
+    if missing:
+        where = f"MDF channels: {', '.join(names)}"
+        raise missing_channels(p, missing, where, ['column = "CHANNEL NAME"'])
+    warnings = list(table.warnings)
+    t0 = min((float(c.t[0]) for c in chosen.values() if c.t.size), default=0.0)
+    raws = []
+    for name, c in chosen.items():
+        keep = np.isfinite(c.t) & np.isfinite(c.values)
+        t, v = c.t[keep], c.values[keep]
+        fwd = _forward(t)
+        if not fwd.all():
+            warnings.append(
+                f"{p}: MDF channel {c.name!r}: {int(np.count_nonzero(~fwd))} samples not later"
+                " than an earlier one; dropped them"
+            )
+            t, v = t[fwd], v[fwd]
+        unit, factor = _unit_of(name, bed, p, c.unit)
+        raws.append(
+            _Raw(
+                name,
+                f"{c.group}/{c.name}",
+                unit,
+                Stream(t - t0, v * factor if factor != 1.0 else v),
+            )
+        )
+    return raws, warnings
+
+
+def _whole_blocks(raws: list[_Raw], warnings: list[str], block_s: float) -> Iterator[StreamBlock]:
+    """Blocks cut from channels read whole (formats without a streaming reader), on the
+    block edges of the streaming readers."""
+    streams = {r.name: r.stream for r in raws}
+    order = [n for n in units.CHANNEL_BY_NAME if n in streams]
+    pos = dict.fromkeys(order, 0)
+    t_from = 0.0
+    first = True
+    while True:
+        nxt = [float(streams[n].t[pos[n]]) for n in order if pos[n] < streams[n].t.size]
+        t_to = _grid_above(max(min(nxt), t_from) if nxt else t_from, block_s)
+        out = {}
+        for n in order:
+            s = streams[n]
+            i = int(np.searchsorted(s.t, t_to, side="left"))
+            out[n] = Stream(s.t[pos[n] : i], s.v[pos[n] : i])
+            pos[n] = i
+        last = all(pos[n] >= streams[n].t.size for n in order)
+        yield StreamBlock(out, t_from, t_to, last, tuple(warnings) if first else ())
+        first = False
+        t_from = t_to
+        if last:
+            return
 
 
 def _forward(t: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -411,11 +614,28 @@ def iter_blocks(
     if p.is_dir():
         raise BadInput(f"{p}: is a directory, not a recording")
     try:
-        if _format_of(p) == "mcap":
+        fmt = _format_of(p)
+        if fmt == "mcap" and not _decoded_channels(p):
             return _guard(p, _McapBlocks(p, bed, block_s).blocks())
-        return _guard(p, _csv_blocks(p, bed, block_s, _CsvPlan.of(p, bed)))
+        if fmt == "csv" and _csv_plan(p, bed) is None:
+            return _guard(p, _csv_blocks(p, bed, block_s, _CsvPlan.of(p, bed)))
+        # no streaming reader for this format (yet): read whole, hand out in blocks
+        _fmt, raws, _counts, warnings = _read_any(p, bed)
+        return _whole_blocks(raws, warnings, block_s)
     except OSError as exc:
         raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
+
+
+def _decoded_channels(p: Path) -> bool:
+    """Whether an MCAP file has protobuf or CDR channels (or no summary to tell): those are
+    read whole by :mod:`amtlog.io.mcap_decode`, not by the streaming JSON reader."""
+    from amtlog.io.mcap_decode import DECODED_ENCODINGS
+    from amtlog.io.mcap_read import read_summary
+
+    summary = read_summary(p)
+    if summary is None:
+        return False
+    return any(c.message_encoding in DECODED_ENCODINGS for c in summary.channels.values())
 
 
 def _guard(p: Path, blocks: Iterator[StreamBlock]) -> Iterator[StreamBlock]:
@@ -530,7 +750,7 @@ class _McapBlocks:
             c = cands[ch.name]
             if not c:
                 if ch.required:
-                    missing.append((ch.name, _missing_where(ch.name, req, topics)))
+                    missing.append((ch.name, _missing_where(ch.name, req, topics, self._unread())))
                 continue
             if len(c) > 1:
                 c = sorted(c, key=lambda k: (-counts.get(k, 0), k[0]))
@@ -545,6 +765,15 @@ class _McapBlocks:
         if missing:
             raise missing_channels(p, missing, f"topics: {', '.join(topics)}", _mcap_mapping())
         return chosen
+
+    def _unread(self) -> dict[str, str]:
+        from amtlog.io.mcap_decode import READ_ENCODINGS
+
+        return {
+            ch.topic: f"message encoding {ch.message_encoding!r} is not one amtlog reads"
+            for ch in self.scan.channels.values()
+            if ch.message_encoding not in READ_ENCODINGS
+        }
 
     def blocks(self) -> Iterator[StreamBlock]:
         from amtlog.io.mcap_read import PieceReader

@@ -1,0 +1,172 @@
+"""Recordings written by other tools' official writers give the start-ups of the originals
+(issue 12): protobuf and ROS 2 MCAP, MDF4, Parquet and CSV as other tools write it."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import writers as W
+
+from amtlog import units
+from amtlog.config import Bed, parse_bed
+from amtlog.errors import BadInput, MissingChannel
+from amtlog.io.ingest import iter_blocks, load_recording
+from amtlog.pipeline import estimate_file
+from amtlog.recording import Stream
+from amtlog.simulate import Simulation, write_csv, write_mcap
+
+BED_TOML = (Path(__file__).resolve().parent.parent / "samples" / "bed.toml").read_text()
+
+
+def bed_with(mapping: str) -> Bed:
+    text = BED_TOML + "\n" + mapping
+    return parse_bed(tomllib.loads(text), text, "bed.toml")
+
+
+@pytest.fixture(scope="module")
+def originals(
+    tmp_path_factory: pytest.TempPathFactory, two_gear_sim: Simulation
+) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("originals")
+    write_mcap(two_gear_sim, d / "rec.mcap")
+    write_csv(two_gear_sim, d / "rec.csv")
+    return {"mcap": d / "rec.mcap", "csv": d / "rec.csv"}
+
+
+def _startups(path: Path, bed: Bed) -> list[tuple[str, int, float, float]]:
+    r = estimate_file(str(path), bed, "joint", detail=False)
+    out = []
+    for s in r.startups:
+        assert s.load_torque_nm is not None and s.inertia_kgm2 is not None
+        out.append((s.status, s.gear, s.load_torque_nm, s.inertia_kgm2))
+    return out
+
+
+def _same(got: list[tuple[str, int, float, float]], ref: list[tuple[str, int, float, float]]):  # type: ignore[no-untyped-def]
+    assert [g[:2] for g in got] == [r[:2] for r in ref]
+    assert all(r[0] == "ok" for r in ref)
+    for g, r in zip(got, ref, strict=True):
+        assert g[2] == pytest.approx(r[2], rel=1e-3)  # load torque within 0.1 %
+        assert g[3] == pytest.approx(r[3], rel=1e-3)  # inertia within 0.1 %
+
+
+def _streams_equal(a: dict[str, Stream], b: dict[str, Stream]) -> None:
+    assert set(a) == set(b)
+    for k in a:
+        np.testing.assert_allclose(a[k].t, b[k].t, rtol=0, atol=1e-6, err_msg=k)
+        np.testing.assert_allclose(a[k].v, b[k].v, rtol=1e-12, err_msg=k)
+
+
+@pytest.mark.parametrize("writer", sorted(W.MCAP_WRITERS))
+def test_mcap_encodings_match_json(
+    writer: str, tmp_path: Path, two_gear_sim: Simulation, originals: dict[str, Path]
+) -> None:
+    p = tmp_path / f"{writer}.mcap"
+    bed = bed_with(W.MCAP_WRITERS[writer](two_gear_sim, p))
+    ref = load_recording(originals["mcap"], bed_with(""))
+    rec = load_recording(p, bed)
+    assert not rec.warnings
+    _streams_equal(rec.streams, ref.streams)
+    # the block reader (what estimate uses) hands out the same samples
+    blocks = list(iter_blocks(p, bed, block_s=5.0))
+    assert len(blocks) > 2 and blocks[-1].final
+    for name, s in rec.streams.items():
+        t = np.concatenate([b.streams[name].t for b in blocks])
+        np.testing.assert_array_equal(t, s.t)
+    _same(_startups(p, bed), _startups(originals["mcap"], bed_with("")))
+
+
+def test_mdf4_multirate_matches_json(
+    tmp_path: Path, two_gear_sim: Simulation, originals: dict[str, Path]
+) -> None:
+    p = tmp_path / "rec.mf4"
+    W.write_mdf(two_gear_sim, p)
+    rec = load_recording(p, bed_with(""))
+    assert rec.format == "mdf"
+    _streams_equal(rec.streams, load_recording(originals["mcap"]).streams)
+    _same(_startups(p, bed_with("")), _startups(originals["mcap"], bed_with("")))
+
+
+@pytest.mark.parametrize("variant", ["parquet", *W.CSV_VARIANTS])
+def test_tables_match_csv(
+    variant: str, tmp_path: Path, two_gear_sim: Simulation, originals: dict[str, Path]
+) -> None:
+    # no name says the format: detection is by content
+    p = tmp_path / f"recording_{variant}.dat"
+    if variant == "parquet":
+        mapping = W.write_parquet(two_gear_sim, p)
+    else:
+        mapping = W.write_csv_variant(two_gear_sim, p, variant)
+    bed = bed_with(mapping)
+    rec = load_recording(p, bed)
+    assert rec.format == ("parquet" if variant == "parquet" else "csv")
+    assert not rec.warnings, rec.warnings
+    ref = load_recording(originals["csv"], bed_with(""))
+    for k, s in ref.streams.items():
+        np.testing.assert_allclose(rec.streams[k].t, s.t, atol=1e-6, err_msg=k)
+        np.testing.assert_allclose(rec.streams[k].v, s.v, rtol=1e-12, err_msg=k)
+    _same(_startups(p, bed), _startups(originals["csv"], bed_with("")))
+
+
+@pytest.mark.parametrize(("variant", "unit"), [("ms_unmapped", "ms"), ("epoch_ns_unmapped", "ns")])
+def test_time_not_in_seconds_is_read_in_its_unit_with_a_warning(
+    variant: str, unit: str, tmp_path: Path, two_gear_sim: Simulation, originals: dict[str, Path]
+) -> None:
+    p = tmp_path / "rec.csv"
+    W.write_csv_variant(two_gear_sim, p, variant)
+    rec = load_recording(p, bed_with(""))
+    assert len(rec.warnings) == 1
+    assert f'read it as {unit} (say so with [channels.time] unit = "{unit}")' in rec.warnings[0]
+    assert rec.duration_s == pytest.approx(load_recording(originals["csv"]).duration_s)
+    _same(_startups(p, bed_with("")), _startups(originals["csv"], bed_with("")))
+
+
+def test_csv_unit_in_header_is_checked_and_converted(tmp_path: Path) -> None:
+    rows = ["time [s],motor_speed [rad/s],input_speed,output_speed,clutch_position [m],gear"]
+    rows += [f"{k * 0.01},{100.0},0,0,{0.007},0" for k in range(50)]
+    p = tmp_path / "units.csv"
+    p.write_text("\n".join(rows) + "\n")
+    rec = load_recording(p)
+    assert rec.streams[units.MOTOR_SPEED].v[0] == pytest.approx(100.0 * 30 / np.pi)
+    assert rec.streams[units.CLUTCH_POSITION].v[0] == pytest.approx(7.0)
+    p.write_text(p.read_text().replace("motor_speed [rad/s]", "motor_speed [V]"))
+    with pytest.raises(BadInput, match=r"channel motor_speed: the file gives the unit 'V'"):
+        load_recording(p)
+
+
+def test_unsupported_encoding_names_topic_and_encoding(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    p = tmp_path / "cbor.mcap"
+    with p.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/tcu/speeds", "cbor", 0)
+        w.add_message(cid, log_time=1, data=b"\xa0", publish_time=1)
+        w.finish()  # type: ignore[no-untyped-call]
+    with pytest.raises(MissingChannel, match=r"/tcu/speeds: message encoding 'cbor'"):
+        load_recording(p)
+    bed = bed_with('[channels.motor_speed]\ntopic = "/tcu/speeds"\n')
+    with pytest.raises(MissingChannel, match=r"topic /tcu/speeds cannot be read: message encod"):
+        load_recording(p, bed)
+    with pytest.raises(MissingChannel, match=r"topic /tcu/speeds cannot be read"):
+        iter_blocks(p, bed)
+
+
+def test_unknown_format_names_the_formats_read(tmp_path: Path) -> None:
+    p = tmp_path / "rec.bin"
+    p.write_bytes(b"\x00\x01\x02\x03" * 100)
+    with pytest.raises(
+        BadInput, match=r"not a recording .*amtlog reads MCAP .*MDF4, Parquet or CSV"
+    ):
+        load_recording(p)
+
+
+def test_a_text_file_named_mdf_is_refused(tmp_path: Path) -> None:
+    p = tmp_path / "rec.mf4"
+    p.write_text("time,motor_speed\n0,1\n")
+    with pytest.raises(BadInput, match=r"rec\.mf4: not an MDF4 file"):
+        load_recording(p)
