@@ -11,6 +11,7 @@ BENCHES = [
     ["accuracy.py", "--runs", "60"],
     ["clutch_accuracy.py"],
     ["bench_ingest.py"],
+    ["bench_decode.py"],
     ["bench_scale.py", "--hours", "2", "--memory-curve", "0.5,2,8", "--huge-hours", "24"],
 ]
 
