@@ -12,8 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from amtlog.errors import BadInput
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+from amtlog.io import MCAP_MAGIC
 MDF_MAGIC = b"MDF     "
 PARQUET_MAGIC = b"PAR1"
 FORMATS = ("mcap", "mdf", "parquet", "csv")
