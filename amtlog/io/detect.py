@@ -13,6 +13,7 @@ from pathlib import Path
 
 from amtlog.errors import BadInput
 from amtlog.io import MCAP_MAGIC
+
 MDF_MAGIC = b"MDF     "
 PARQUET_MAGIC = b"PAR1"
 FORMATS = ("mcap", "mdf", "parquet", "csv")

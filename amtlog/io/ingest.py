@@ -20,7 +20,6 @@ from numpy.typing import NDArray
 from amtlog import align, units
 from amtlog.config import Bed
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
-from amtlog.io import MCAP_MAGIC
 from amtlog.recording import ChannelInfo, Recording, Stream, StreamBlock
 
 if TYPE_CHECKING:
