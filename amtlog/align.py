@@ -29,6 +29,18 @@ from amtlog.recording import Stream
 # (k * dt_s is not exact in binary floating point).
 TIME_TOLERANCE_S = 1e-9
 GAP_PERIODS = 3.0  # an interval longer than this many median periods is a gap
+# A recording spans at most this many grid steps from its first sample (46.6 h at 10 ms):
+# the grid and a block spanning a gap are allocated from the times, so one absurd time (a
+# CSV time of 1e8 s, a log_time of 2^63 - 1 ns) must never reach them.  Later samples are
+# dropped by the readers with a warning (docs/recordings.md, "Damaged input").
+MAX_GRID_STEPS = 2**24
+# gear is an integer: a sample beyond this is a sensor error code, not a gear
+MAX_GEAR = 2**31 - 1
+
+
+def max_span_s(dt_s: float) -> float:
+    """The longest time (s) after its first sample that a recording may reach on grid ``dt_s``."""
+    return MAX_GRID_STEPS * dt_s
 
 
 def grid(t_end_s: float, dt_s: float) -> NDArray[np.float64]:
@@ -39,6 +51,9 @@ def grid(t_end_s: float, dt_s: float) -> NDArray[np.float64]:
 
 
 def _grid_size(t_end_s: float, dt_s: float) -> int:
+    if not (np.isfinite(t_end_s) and t_end_s <= max_span_s(dt_s) * (1 + 1e-9)):
+        # the readers drop such samples: reaching here is a bug, not a 5 TiB allocation
+        raise ValueError(f"grid end {t_end_s!r} s is beyond {max_span_s(dt_s):.6g} s")
     return int(np.floor(max(t_end_s, 0.0) / dt_s + TIME_TOLERANCE_S / dt_s)) + 1
 
 
@@ -122,6 +137,8 @@ def align(
             hi = _grid_size(max(ends) if ends else 0.0, dt_s)
         else:
             hi = first_index(t_to_s, dt_s)
+        if hi - lo > MAX_GRID_STEPS + 1:
+            raise ValueError(f"block [{t_from_s!r}, {t_to_s!r}) s is beyond {MAX_GRID_STEPS} steps")
         t = np.arange(lo, max(hi, lo), dtype=np.float64) * dt_s
     cols: dict[str, pl.Series] = {units.TIME: pl.Series(units.TIME, t, dtype=pl.Float64)}
     on_grid: dict[int, int | None] = {}  # channels of a CSV share one time array: check once

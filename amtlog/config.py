@@ -5,6 +5,7 @@ See docs/bed-file.md for the format.  Unknown keys are an error naming the key, 
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from collections.abc import Mapping
@@ -171,16 +172,45 @@ def load_toml(path: str | Path) -> tuple[dict[str, Any], str]:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from exc
 
 
-def _num(v: Any, where: str, *, positive: bool = False) -> float:
+# What physics (and the grid) allow; docs/bed-file.md lists them.
+MAX_TEETH = 10_000  # a tone wheel with more teeth is a typo
+DT_RANGE_S = (1e-6, 1.0)  # the analysis grid step
+
+
+class _At:
+    """Names a key as messages do: ``file:line: table.key`` (the line when it can be found)."""
+
+    def __init__(self, where: str, text: str) -> None:
+        self.where, self.text = where, text
+
+    def __call__(self, table: str, key: str) -> str:
+        line = _line_of(self.text, key.split(".")[0], table) if self.text else None
+        at = f"{self.where}:{line}" if line is not None else self.where
+        return f"{at}: {table}.{key}"
+
+
+def _num(
+    v: Any, where: str, *, positive: bool = False, nonneg: bool = False, at_most: float = math.inf
+) -> float:
+    """A finite number (NaN, inf, booleans and strings refused), within the bounds asked."""
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise ConfigError(f"{where}: expected a number, got {v!r}")
-    f = float(v)
+    try:
+        f = float(v)
+    except OverflowError:  # an integer beyond float range
+        f = math.inf
+    if not math.isfinite(f):
+        raise ConfigError(f"{where}: must be a finite number, got {v!r}")
     if positive and not f > 0:
         raise ConfigError(f"{where}: must be > 0, got {v!r}")
+    if nonneg and not f >= 0:
+        raise ConfigError(f"{where}: must be >= 0, got {v!r}")
+    if f > at_most:
+        raise ConfigError(f"{where}: must be at most {at_most:g}, got {v!r}")
     return f
 
 
-def _gear_table(v: Any, where: str) -> dict[int, float]:
+def _gear_table(v: Any, where: str, *, at_most: float = math.inf) -> dict[int, float]:
     if not isinstance(v, dict):
         raise ConfigError(f"{where}: expected a table of gear = value")
     out: dict[int, float] = {}
@@ -189,19 +219,30 @@ def _gear_table(v: Any, where: str) -> dict[int, float]:
             g = int(k)
         except ValueError:
             raise ConfigError(f"{where}: gear key {k!r} is not an integer") from None
-        out[g] = _num(x, f"{where}.{k}", positive=True)
+        if abs(g) > 2**31 - 1:
+            raise ConfigError(f"{where}: gear key {k!r} is beyond any gear")
+        out[g] = _num(x, f"{where}.{k}", positive=True, at_most=at_most)
     return out
 
 
-def parse_clutch(d: Mapping[str, Any], where: str) -> ClutchCurve:
+def parse_clutch(d: Mapping[str, Any], where: str, text: str = "") -> ClutchCurve:
+    at = _At(where, text)
+    if not isinstance(d, Mapping):
+        raise ConfigError(f"{where}: [clutch] must be a table, got {d!r}")
     coeffs = d.get("coefficients", list(PAPER_COEFFICIENTS))
     if not isinstance(coeffs, list) or len(coeffs) != 3:
-        raise ConfigError(f"{where}: clutch.coefficients must be a list of 3 numbers")
-    c = tuple(_num(x, f"{where}: clutch.coefficients") for x in coeffs)
+        raise ConfigError(f"{at('clutch', 'coefficients')} must be a list of 3 numbers")
+    c = tuple(_num(x, at("clutch", "coefficients")) for x in coeffs)
+    # eq. (1) rises from the kiss point: its slope there is c1 (fit-clutch keeps it >= 0)
+    if c[0] < 0 or not any(x > 0 for x in c):
+        raise ConfigError(
+            f"{at('clutch', 'coefficients')}: the curve must rise from the kiss point"
+            f" (c1 >= 0 and one coefficient > 0), got {list(coeffs)!r}"
+        )
     return ClutchCurve(
         coefficients=(c[0], c[1], c[2]),
-        kiss_point_mm=_num(d.get("kiss_point_mm", 10.0), f"{where}: clutch.kiss_point_mm"),
-        wear_offset_mm=_num(d.get("wear_offset_mm", 0.0), f"{where}: clutch.wear_offset_mm"),
+        kiss_point_mm=_num(d.get("kiss_point_mm", 10.0), at("clutch", "kiss_point_mm")),
+        wear_offset_mm=_num(d.get("wear_offset_mm", 0.0), at("clutch", "wear_offset_mm")),
     )
 
 
@@ -218,10 +259,15 @@ def _check_keys(data: Mapping[str, Any], text: str, where: str) -> None:
                     raise ConfigError(f"{where}:{line}: unknown channel [channels.{ch}]")
                 if not isinstance(sub, dict):
                     raise ConfigError(f"{where}: [channels.{ch}] must be a table")
-                for k in sub:
+                for k, v in sub.items():
+                    line = _line_of(text, k, f"channels.{ch}")
                     if k not in _CHANNEL_KEYS:
-                        line = _line_of(text, k, f"channels.{ch}")
                         raise ConfigError(f"{where}:{line}: unknown key {k!r} in [channels.{ch}]")
+                    if not isinstance(v, str) or not v:
+                        raise ConfigError(
+                            f"{where}:{line}: channels.{ch}.{k} must be a non-empty string,"
+                            f" got {v!r}"
+                        )
             continue
         for k in value:
             if k not in _SCHEMA[table]:
@@ -231,25 +277,33 @@ def _check_keys(data: Mapping[str, Any], text: str, where: str) -> None:
 
 def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> Bed:
     _check_keys(data, text, where)
+    at = _At(where, text)
     tr = data.get("transmission", {})
-    ratios = _gear_table(tr.get("ratios", PAPER_RATIOS), f"{where}: transmission.ratios")
+    ratios = _gear_table(tr.get("ratios", PAPER_RATIOS), at("transmission", "ratios"))
     eff = _gear_table(
         tr.get("efficiency", {str(g): DEFAULT_EFFICIENCY for g in ratios}),
-        f"{where}: transmission.efficiency",
+        at("transmission", "efficiency"),
     )
     for g, e in eff.items():
         if e > 1.0:
-            raise ConfigError(f"{where}: transmission.efficiency.{g} = {e} is above 1")
-    clutch = parse_clutch(data.get("clutch", {}), where)
+            raise ConfigError(f"{at('transmission', 'efficiency')}.{g} = {e} is above 1")
+    clutch = parse_clutch(data.get("clutch", {}), where, text)
     sensors = data.get("sensors", {})
     out_teeth = sensors.get("output_teeth", 60)
     in_teeth = sensors.get("input_teeth", 40)
     for name, v in (("output_teeth", out_teeth), ("input_teeth", in_teeth)):
-        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-            raise ConfigError(f"{where}: sensors.{name} must be a positive integer, got {v!r}")
+        if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= MAX_TEETH:
+            raise ConfigError(
+                f"{at('sensors', name)} must be an integer from 1 to {MAX_TEETH}, got {v!r}"
+            )
     dt = _num(
-        data.get("sampling", {}).get("dt_s", DEFAULT_DT_S), f"{where}: sampling.dt_s", positive=True
+        data.get("sampling", {}).get("dt_s", DEFAULT_DT_S),
+        at("sampling", "dt_s"),
+        positive=True,
+        at_most=DT_RANGE_S[1],
     )
+    if dt < DT_RANGE_S[0]:
+        raise ConfigError(f"{at('sampling', 'dt_s')} must be at least {DT_RANGE_S[0]:g} s")
     channels: dict[str, ChannelMap] = {}
     for ch, sub in data.get("channels", {}).items():
         unit = sub.get("unit")
@@ -278,10 +332,10 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
         cv = data["conveyor"]
         conveyor = Conveyor(
             reducer_ratio=_num(
-                cv.get("reducer_ratio"), f"{where}: conveyor.reducer_ratio", positive=True
+                cv.get("reducer_ratio"), at("conveyor", "reducer_ratio"), positive=True
             ),
             pulley_diameter_m=_num(
-                cv.get("pulley_diameter_m"), f"{where}: conveyor.pulley_diameter_m", positive=True
+                cv.get("pulley_diameter_m"), at("conveyor", "pulley_diameter_m"), positive=True
             ),
         )
     csv_fmt = None
@@ -297,14 +351,14 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
         csv_fmt = CsvFormat(sep, dec)
     lim = data.get("limits", {})
     bed_limits: dict[str, Any] = {
-        k: _num(v, f"{where}: limits.{k}", positive=True) for k, v in lim.items()
+        k: _num(v, at("limits", k), positive=True) for k, v in lim.items()
     }
     limits = Limits(**bed_limits)
     j_in = tr.get("input_inertia_kgm2")
     return Bed(
         input_inertia_kgm2=None
         if j_in is None
-        else _num(j_in, f"{where}: transmission.input_inertia_kgm2", positive=True),
+        else _num(j_in, at("transmission", "input_inertia_kgm2"), positive=True),
         ratios=ratios,
         efficiency=eff,
         clutch=clutch,
@@ -331,13 +385,16 @@ def load_clutch(path: str | Path) -> ClutchCurve:
     for table, value in data.items():
         if table != "clutch":
             raise ConfigError(f"{path}:{_line_of(text, table)}: unknown table or key [{table}]")
+        if not isinstance(value, dict):
+            line = _line_of(text, table)
+            raise ConfigError(f"{path}:{line}: clutch must be a [clutch] table, got {value!r}")
         for k in value:
             if k not in _SCHEMA["clutch"]:
                 line = _line_of(text, k, "clutch")
                 raise ConfigError(f"{path}:{line}: unknown key {k!r} in [clutch]")
     if "clutch" not in data:
         raise ConfigError(f"{path}: no [clutch] table")
-    return parse_clutch(data["clutch"], str(path))
+    return parse_clutch(data["clutch"], str(path), text)
 
 
 def clutch_toml(c: ClutchCurve) -> str:

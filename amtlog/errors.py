@@ -32,7 +32,7 @@ class AmtlogError(Exception):
 
     def lines(self) -> list[str]:
         """What a user sees: ``amtlog: error: MESSAGE`` and the hint's lines, indented."""
-        out = [f"amtlog: error: {self.message}"]
+        out = [f"amtlog: error: {one_line(self.message)}"]
         if self.hint:
             out += ["  " + line for line in self.hint.splitlines()]
         return out
@@ -60,6 +60,20 @@ class FitError(AmtlogError):
 
 class OutputError(AmtlogError):
     exit_code = ExitCode.OUTPUT
+
+
+MAX_MESSAGE_CHARS = 1000
+
+
+def one_line(message: str) -> str:
+    """``message`` as the one line amtlog prints: control characters (a newline in a topic
+    name, a polars error's second line) escaped, and at most MAX_MESSAGE_CHARS long."""
+    if message.isprintable() and len(message) <= MAX_MESSAGE_CHARS:
+        return message
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
+    if len(text) > MAX_MESSAGE_CHARS:
+        text = text[: MAX_MESSAGE_CHARS - 3] + "..."
+    return text
 
 
 def output_error(path: object, exc: OSError) -> OutputError:

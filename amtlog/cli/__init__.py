@@ -166,8 +166,11 @@ def main(argv: list[str] | None = None) -> None:
     except Exception as exc:
         if debug:
             raise
+        from amtlog.errors import one_line
+
         click.echo(
-            f"amtlog: internal error: {type(exc).__name__}: {exc} (run with --debug for details)",
+            "amtlog: internal error: "
+            + one_line(f"{type(exc).__name__}: {exc} (run with --debug for details)"),
             err=True,
         )
         sys.exit(int(ExitCode.INTERNAL))

@@ -30,11 +30,14 @@ def echo_json(doc: Any) -> None:
 
 
 def warn(message: str, path: str | None = None) -> None:
-    """``amtlog: warning: MESSAGE`` on stderr; with ``path``, the message names that file
-    (in a batch a warning that does not say which file is no use)."""
+    """``amtlog: warning: MESSAGE`` on stderr, one line (:func:`amtlog.errors.one_line`);
+    with ``path``, the message names that file (in a batch a warning that does not say
+    which file is no use)."""
+    from amtlog.errors import one_line
+
     if path is not None and path not in message:
         message = f"{path}: {message}"
-    click.echo(f"amtlog: warning: {message}", err=True)
+    click.echo(f"amtlog: warning: {one_line(message)}", err=True)
 
 
 def error_lines(path: str, err: Exception) -> list[str]:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from amtlog.cli._common import Option, echo_json, warn
-from amtlog.errors import BadInput, ConfigError
+from amtlog.errors import BadInput, ConfigError, FitError
 
 if TYPE_CHECKING:
     from amtlog.recording import Recording
@@ -120,7 +120,10 @@ def fit_clutch(
         )
         return
     x, y = clutch.read_points(points)
-    fit = clutch.fit_points(x, y, kiss_point_mm=kiss_point_mm, friction=friction)
+    try:
+        fit = clutch.fit_points(x, y, kiss_point_mm=kiss_point_mm, friction=friction)
+    except FitError as exc:  # the fit knows points, not the file they came from
+        raise FitError(f"{points}: {exc.message}") from None
     wear = 0.0 if bed_cfg is None else fit.kiss_point_mm - bed_cfg.clutch.kiss_point_mm
     for w in fit.warnings:
         warn(f"{points}: {w}")
@@ -159,13 +162,19 @@ def _recordings(
             yield rec
             del rec  # not held while the next file is read
 
-    res = clutch.fit_recordings(
-        recordings(),
-        bed,
-        inertia_kgm2=inertia_kgm2,
-        torque_points=torque_points,
-        use_torque=use_torque,
-    )
+    try:
+        res = clutch.fit_recordings(
+            recordings(),
+            bed,
+            inertia_kgm2=inertia_kgm2,
+            torque_points=torque_points,
+            use_torque=use_torque,
+        )
+    except FitError as exc:
+        if any(exc.message.startswith(str(p)) for p in paths):
+            raise
+        files = str(paths[0]) + (f" and {len(paths) - 1} more" if len(paths) > 1 else "")
+        raise FitError(f"{files}: {exc.message}") from None
     for w in res.warnings:
         warn(w)
     if out is not None:

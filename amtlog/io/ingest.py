@@ -304,14 +304,73 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
         unit, factor = _unit_of(name, bed, p)
         t = (s.log_time_ns - t0).astype(np.float64) / 1e9
         v = s.values * factor if factor != 1.0 else s.values
+        t, v, notes = _sane_samples(p, name, s.topic, t, s.log_time_ns, v, bed)
+        warnings.extend(notes)
         raws.append(_Raw(name, f"{s.topic}/{s.path}", unit, Stream(t, v)))
     return raws, counts, warnings
+
+
+def _sane_samples(
+    p: Path,
+    name: str,
+    topic: str,
+    t: NDArray[np.float64],
+    lt: NDArray[np.int64] | None,
+    v: NDArray[np.float64],
+    bed: Bed,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
+    """A channel's samples (MCAP: ``lt`` their log_times; MDF: None) without those beyond the
+    longest recording (``t`` in s from the recording's first sample) and, for gear, without
+    values no gear can have."""
+    notes: list[str] = []
+    late, bad = _insane(name, t, v, bed)
+
+    def when(m: NDArray[np.bool_]) -> str:
+        return f"log_time {int(lt[m][0])} ns" if lt is not None else f"t = {float(t[m][0]):.6g} s"
+
+    if late.any():
+        at = f"{when(late)} on {topic}"
+        notes.append(_late_note(p, int(np.count_nonzero(late)), at, bed, name))
+    if bad.any():
+        notes.append(
+            f"{p}: channel {name}: dropped {int(np.count_nonzero(bad))} samples on {topic}"
+            f" whose value is not a finite number or, for gear, not an integer's"
+            f" (the first {float(v[bad][0])!r} at {when(bad)})"
+        )
+    drop = late | bad
+    if drop.any():
+        return t[~drop], v[~drop], notes
+    return t, v, notes
+
+
+def _insane(
+    name: str, t: NDArray[np.float64], v: NDArray[np.float64], bed: Bed
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Samples beyond the longest recording (``t`` in s from its first sample), and the others
+    whose value is not finite or, for gear, not an integer's."""
+    late = t > align.max_span_s(bed.dt_s)
+    bad = ~np.isfinite(v)
+    if name == units.GEAR:
+        bad |= np.abs(v) > align.MAX_GEAR
+    return late, bad & ~late
 
 
 # --- CSV -------------------------------------------------------------------------------------
 
 
+def _listed(header: Sequence[str], limit: int = 200) -> str:
+    """The header's columns for a message: one line, and short (a binary file's header is
+    anything)."""
+    text = ", ".join(header)
+    text = text.encode("unicode_escape").decode("ascii")  # no newline, no control byte
+    return text if len(text) <= limit else text[:limit] + f"... ({len(header)} columns)"
+
+
 def _header(p: Path) -> list[str]:
+    from amtlog.io.tabular import refuse_bare_cr
+
+    with p.open("rb") as f:
+        refuse_bare_cr(p, f.read(1 << 16))
     try:
         with p.open("r", encoding="utf-8", newline="") as f:
             for row in csv.reader(f):
@@ -338,7 +397,7 @@ def _table_columns(
     """canonical -> column of a table (CSV, Parquet) whose column names are ``header``."""
     if time_col is None or time_col not in header:
         raise MissingChannel(
-            f"{p}: no {time_col or units.TIME!r} column (columns: {', '.join(header)})",
+            f"{p}: no {time_col or units.TIME!r} column (columns: {_listed(header)})",
             "a recording's first row names its columns, one of them 'time' (s), or name the"
             ' time column in the bed file: [channels.time] column = "..." (unit = "ms" etc.);'
             " see docs/recordings.md",
@@ -353,7 +412,7 @@ def _table_columns(
         elif ch.required:
             missing.append((ch.name, "" if col == ch.name else f"no column {col!r}"))
     if missing:
-        where = f"columns: {', '.join(header)}"
+        where = f"columns: {_listed(header)}"
         raise missing_channels(p, missing, where, ['column = "COLUMN"'])
     return columns
 
@@ -403,9 +462,7 @@ def _table_raws(
             df = df.drop(name)
 
     arrays = {c: df[c].to_numpy().astype(np.float64, copy=False) for c in df.columns}
-    good = np.ones(df.height, dtype=bool)
-    for a in arrays.values():
-        good &= np.isfinite(a)
+    good = _usable_rows(arrays)
     lines = np.arange(df.height) + first_line  # file line of each row
     if not good.all():
         bad = int(np.count_nonzero(~good))
@@ -418,6 +475,12 @@ def _table_raws(
     t = arrays[units.TIME]
     if t.size == 0:
         raise BadInput(f"{p}: no usable data rows (every row has garbage or NaN values)")
+    late = (t - t[0]) * time_factor > align.max_span_s(bed.dt_s)
+    if late.any():
+        warnings.append(_late_note(p, int(np.count_nonzero(late)), int(lines[late][0]), bed))
+        arrays = {c: a[~late] for c, a in arrays.items()}
+        lines = lines[~late]
+        t = arrays[units.TIME]
     keep = _forward(t)
     if not keep.all():
         i = int(np.nonzero(~keep)[0][0])
@@ -516,11 +579,20 @@ def _read_mdf(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
         where = f"MDF channels: {', '.join(names)}"
         raise missing_channels(p, missing, where, ['column = "CHANNEL NAME"'])
     warnings = list(table.warnings)
-    t0 = min((float(c.t[0]) for c in chosen.values() if c.t.size), default=0.0)
+    finite = {n: np.isfinite(c.t) & np.isfinite(c.values) for n, c in chosen.items()}
+    t0 = min((float(c.t[finite[n]][0]) for n, c in chosen.items() if finite[n].any()), default=0.0)
     raws = []
     for name, c in chosen.items():
-        keep = np.isfinite(c.t) & np.isfinite(c.values)
-        t, v = c.t[keep], c.values[keep]
+        t, v, notes = _sane_samples(
+            p,
+            name,
+            f"MDF group {c.group}",
+            c.t[finite[name]] - t0,
+            None,
+            c.values[finite[name]],
+            bed,
+        )
+        warnings.extend(notes)
         fwd = _forward(t)
         if not fwd.all():
             warnings.append(
@@ -530,12 +602,7 @@ def _read_mdf(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
             t, v = t[fwd], v[fwd]
         unit, factor = _unit_of(name, bed, p, c.unit)
         raws.append(
-            _Raw(
-                name,
-                f"{c.group}/{c.name}",
-                unit,
-                Stream(t - t0, v * factor if factor != 1.0 else v),
-            )
+            _Raw(name, f"{c.group}/{c.name}", unit, Stream(t, v * factor if factor != 1.0 else v))
         )
     return raws, warnings
 
@@ -563,6 +630,28 @@ def _whole_blocks(raws: list[_Raw], warnings: list[str], block_s: float) -> Iter
         t_from = t_to
         if last:
             return
+
+
+def _usable_rows(arrays: dict[str, NDArray[np.float64]]) -> NDArray[np.bool_]:
+    """Rows whose every value is a finite number, and whose gear (if any) is an integer's."""
+    good = np.ones(next(iter(arrays.values())).size, dtype=bool)
+    for a in arrays.values():
+        good &= np.isfinite(a)
+    if units.GEAR in arrays:
+        good &= np.abs(arrays[units.GEAR]) <= align.MAX_GEAR
+    return good
+
+
+def _late_note(p: Path, n: int, where: int | str, bed: Bed, channel: str | None = None) -> str:
+    """The warning for samples dropped because they lie beyond the longest recording."""
+    at = f"line {where}" if isinstance(where, int) else where
+    what = "rows" if isinstance(where, int) else "samples"
+    on = f" channel {channel}:" if channel else ""
+    return (
+        f"{p}:{on} dropped {n} {what} more than {align.max_span_s(bed.dt_s):.6g} s after the"
+        f" recording's first (the first at {at}): a recording spans at most"
+        f" {align.MAX_GRID_STEPS} steps of [sampling] dt_s"
+    )
 
 
 def _forward(t: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -645,11 +734,22 @@ def _guard(p: Path, blocks: Iterator[StreamBlock]) -> Iterator[StreamBlock]:
 
 
 def _grid_above(t: float, block_s: float) -> float:
-    """The first multiple of block_s above t (strictly)."""
+    """The first multiple of block_s above t (strictly).
+
+    Times are bounded by the readers (align.max_span_s), where ``k * block_s`` is exact
+    enough that each loop runs at most once or twice; the loops are bounded all the same,
+    since beyond 2^53 * block_s ``k * block_s`` stops changing with ``k``.
+    """
     k = math.floor(t / block_s) + 1
-    while k * block_s <= t:
+    for _ in range(4):
+        if k * block_s > t:
+            break
         k += 1
-    while k > 1 and (k - 1) * block_s > t:
+    else:
+        return math.nextafter(t, math.inf)
+    for _ in range(4):
+        if not (k > 1 and (k - 1) * block_s > t):
+            break
         k -= 1
     return k * block_s
 
@@ -726,6 +826,8 @@ class _McapBlocks:
         self.warnings = list(self.scan.warnings)
         self.chosen = self._choose()  # channel name -> (topic, path)
         self.factor = {n: _unit_of(n, bed, p)[1] for n in self.chosen}
+        # per channel: kind ("late", "bad") -> (count, (log_time, value) of the first)
+        self.insane: dict[str, dict[str, tuple[int, tuple[int, float]]]] = {}
 
     def _choose(self) -> dict[str, tuple[str, str]]:
         from amtlog.io.mcap_read import FieldRequest, count_samples
@@ -851,7 +953,45 @@ class _McapBlocks:
 
     def _secs(self, ns: int) -> float:
         assert self.t0 is not None
-        return float(np.array([ns - self.t0], dtype=np.int64).astype(np.float64)[0] / 1e9)
+        # Python integers: a chunk index's start time may be anything up to 2^64 - 1 ns
+        return (int(ns) - int(self.t0)) / 1e9
+
+    def _drop_insane(
+        self, name: str, t: NDArray[np.float64], lt: NDArray[np.int64], v: NDArray[np.float64]
+    ) -> NDArray[np.bool_] | None:
+        """Samples to drop as load_recording does (:func:`_sane_samples`), counted."""
+        late, bad = _insane(name, t, v, self.bed)
+        if not (late.any() or bad.any()):
+            return None
+        notes = self.insane.setdefault(name, {})
+        for kind, m in (("late", late), ("bad", bad)):
+            if m.any():
+                idx = np.flatnonzero(m)
+                i = int(idx[np.argmin(lt[idx])])
+                first = (int(lt[i]), float(v[i]))
+                n = int(np.count_nonzero(m))
+                if kind in notes:
+                    n0, first0 = notes[kind]
+                    n, first = n + n0, min(first0, first, key=lambda f: f[0])
+                notes[kind] = (n, first)
+        return late | bad
+
+    def _insane_notes(self) -> list[str]:
+        out = []
+        for name, notes in self.insane.items():
+            topic = self.chosen[name][0]
+            if "late" in notes:
+                n, (lt, _v) = notes["late"]
+                where = f"log_time {lt} ns on {topic}"
+                out.append(_late_note(self.p, n, where, self.bed, name))
+            if "bad" in notes:
+                n, (lt, v) = notes["bad"]
+                out.append(
+                    f"{self.p}: channel {name}: dropped {n} samples on {topic} whose value is"
+                    f" not a finite number or, for gear, not an integer's (the first {v!r} at"
+                    f" log_time {lt} ns)"
+                )
+        return out
 
     def _emit(
         self, buf: dict[str, _Buffered], bound: int | None, final_warnings: list[str]
@@ -862,7 +1002,14 @@ class _McapBlocks:
         data = {}
         for name, b in buf.items():
             lt, v, pc = b.sorted()
-            data[name] = ((lt - t0).astype(np.float64) / 1e9, lt, v, pc)
+            t = (lt - t0).astype(np.float64) / 1e9
+            drop = self._drop_insane(name, t, lt, v)
+            if drop is not None:
+                t, lt, v, pc = t[~drop], lt[~drop], v[~drop], pc[~drop]
+                b.lt, b.v, b.piece = [lt], [v], [pc]
+            data[name] = (t, lt, v, pc)
+        if bound is None:
+            final_warnings = final_warnings + self._insane_notes()
         while True:
             nxt = [d[0][0] for d in data.values() if d[0].size]
             if not nxt:
@@ -992,6 +1139,9 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
     bad, first_bad = 0, 0
     back, back_note = 0, ""
     run_max = -math.inf
+    first_t: float | None = None  # the first usable row's time: the span is counted from it
+    span_s = align.max_span_s(bed.dt_s)
+    n_late, first_late = 0, 0
     t0: float | None = None
     buf_t: list[NDArray[np.float64]] = []
     buf_v: dict[str, list[NDArray[np.float64]]] = {n: [] for n in names}
@@ -1034,9 +1184,7 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
             arrays = {c: df[c].to_numpy().astype(np.float64, copy=False) for c in df.columns}
             for c in arrays:
                 any_number[c] = any_number[c] or bool(df[c].null_count() < df.height)
-            good = np.ones(df.height, dtype=bool)
-            for a in arrays.values():
-                good &= np.isfinite(a)
+            good = _usable_rows(arrays)
             lines = np.arange(rows, rows + df.height) + 2  # the header is line 1
             rows += df.height
             if not good.all():
@@ -1048,6 +1196,16 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
             t = arrays[units.TIME]
             if t.size == 0:
                 continue
+            late = t - (float(t[0]) if first_t is None else first_t) > span_s
+            if first_t is None:
+                first_t = float(t[0])
+            if late.any():
+                if not n_late:
+                    first_late = int(lines[late][0])
+                n_late += int(np.count_nonzero(late))
+                arrays = {c: a[~late] for c, a in arrays.items()}
+                lines = lines[~late]
+                t = arrays[units.TIME]
             pm = np.maximum.accumulate(t)
             before = np.maximum(np.concatenate(([run_max], pm[:-1])), run_max)
             keep = t > before
@@ -1088,6 +1246,8 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
             f"{p}: dropped {bad} rows with garbage, empty or NaN values, the first at line"
             f" {first_bad}"
         )
+    if n_late:
+        final.append(_late_note(p, n_late, first_late, bed))
     if back:
         final.append(
             f"{back_note}: dropped {back} rows whose time was not later than an earlier row's"

@@ -18,10 +18,11 @@ does not decompress or fails its CRC is skipped with a warning and the read goes
 from __future__ import annotations
 
 import json
+import math
 import re
 import struct
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -324,6 +325,9 @@ def _with_headers(
         return None
     cids = _gather(raw, offsets + 9, "<u2")
     lts = _gather(raw, offsets + 15, "<u8")
+    # a log_time of 2^63 ns or more (292 years after 1970) wraps negative in int64: it is as
+    # absurd as 2^63 - 1, which the readers drop as lying beyond the longest recording
+    lts[lts < 0] = np.iinfo(np.int64).max
     return _Located(offsets, lengths, cids, lts, others)
 
 
@@ -469,22 +473,43 @@ def _parse_batch(
 
 
 def _parse_lines(data: bytes, n: int, schema: dict[str, pl.DataType]) -> tuple[pl.DataFrame, int]:
-    """Slow path for a batch polars refused: each line alone; unreadable lines become nulls."""
+    """Slow path for a batch polars refused: each line alone; unreadable lines become nulls,
+    and so does a wanted value that is not a number (``"abc"``, ``""``, ``{}``, ``true``): it
+    is skipped like polars' fast path skips it, not handed to polars to fail on."""
     rows: list[Any] = []
     bad = 0
     for line in data.split(b"\n")[:n]:
         try:
             obj = json.loads(line)
-        except ValueError:
+        except (ValueError, RecursionError):
             obj = None
         if not isinstance(obj, dict):
             bad += 1
             obj = {}
-        rows.append(obj)
+        rows.append(_numbers_only(obj, schema))
     while len(rows) < n:
         rows.append({})
         bad += 1
     return pl.DataFrame(rows, schema=schema, strict=False), bad
+
+
+def _numbers_only(obj: dict[str, Any], schema: Mapping[str, Any]) -> dict[str, Any]:
+    """The wanted fields of a parsed payload, each a finite float, a nested table or None."""
+    out: dict[str, Any] = {}
+    for key, dtype in schema.items():
+        v = obj.get(key)
+        if isinstance(dtype, pl.Struct):
+            sub = {f.name: f.dtype for f in dtype.fields}
+            out[key] = _numbers_only(v, sub) if isinstance(v, dict) else None
+        elif isinstance(v, int | float) and not isinstance(v, bool):
+            try:
+                f = float(v)
+            except OverflowError:  # an integer beyond float range
+                f = math.nan
+            out[key] = f if math.isfinite(f) else None
+        else:
+            out[key] = None
+    return out
 
 
 # --- the read --------------------------------------------------------------------------------
@@ -546,6 +571,7 @@ class _Reader:
         self.unknown_channel = 0
         self._wanted_cache: dict[int, list[str]] = {}
         self.keep: set[tuple[str, str]] | None = None  # (topic, path) to keep; None: all
+        self.fixed_channels = False
 
     # which paths a channel id is asked for (empty: skip its messages)
     def wanted(self, cid: int) -> list[str]:
@@ -568,6 +594,8 @@ class _Reader:
         return out
 
     def add_channel(self, ch: McapChannel) -> None:
+        if self.fixed_channels and ch.id in self.channels:
+            return  # a reader of scanned pieces keeps the scan's channels (PieceReader)
         if self.channels.get(ch.id) != ch:
             self.channels[ch.id] = ch
             self._wanted_cache.pop(ch.id, None)
@@ -1072,6 +1100,9 @@ class PieceReader:
         self._reader.keep = keep  # (topic, path) whose values are wanted; None: all
         for ch in found.channels.values():
             self._reader.add_channel(ch)
+        # the channels were chosen by their topics in the scan: a record read again (or a
+        # summary that disagrees with it) must not rename one under the chosen keys
+        self._reader.fixed_channels = True
         self._f: BinaryIO = self.path.open("rb")
         self._g: BinaryIO = self.path.open("rb")  # the decompressing thread's own handle
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-inflate")
@@ -1459,6 +1490,8 @@ def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan |
             present = prover.prove(f, chunks)
             if present is None:
                 return None
+            if any(prover.channels.get(c) != ch for c, ch in summary.channels.items()):
+                return None  # a chunk's channel record disagrees with the summary's
     finally:
         prover.pool.shutdown(wait=True, cancel_futures=True)
     pieces = tuple(

@@ -97,9 +97,17 @@ def _is_number(s: str, comma: bool) -> bool:
         return False
 
 
+def refuse_bare_cr(p: Path, head: bytes) -> None:
+    """A CSV whose lines end in a bare CR (old Mac style) is refused in one short line: read
+    by LF, the whole file would be one header line (and end up in a message)."""
+    if b"\r" in head and b"\n" not in head and head.count(b"\r") > 1:
+        raise BadInput(f"{p}: lines end in a bare CR (old Mac style); convert them to LF or CRLF")
+
+
 def csv_layout(p: Path, bed: Bed) -> CsvLayout:
     with p.open("rb") as f:
         head = f.read(_SNIFF)
+    refuse_bare_cr(p, head)
     bom = head.startswith(b"\xef\xbb\xbf")
     try:
         text = head.decode("utf-8-sig")
