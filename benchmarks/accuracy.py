@@ -4,7 +4,8 @@ Run: python benchmarks/accuracy.py [--runs N] [--seed S] [--json FILE]
 
 Draws gears 1-4, loads 500-2000 N*m, clutch ramps 0.5-1.5 mm/s, tone wheels 30-120 teeth and
 sensor noise; prints, per method, median and 95th-percentile |error| of inertia and load torque
-and the coverage of amtlog's 95% intervals.  Then the paper's own scenario (1st gear, 18
+and the coverage of amtlog's 95% intervals (inertia and load torque, each against the 93-97 %
+target of issue 11).  Then the paper's own scenario (1st gear, 18
 observations; 3rd gear, 41) beside the paper's 4.80% and 1.85%.
 """
 
@@ -25,8 +26,8 @@ from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, StartupSpec, simulate, to_recording
 
 
-def draw(rng: np.random.Generator, seed: int) -> SimConfig:
-    n = 2
+def draw(rng: np.random.Generator, seed: int, n: int = 2) -> SimConfig:
+    """A recording of ``n`` start-ups with drawn gears, loads, ramps, tone wheels and noise."""
     starts = tuple(
         StartupSpec(
             gear=int(rng.integers(1, 5)),
@@ -169,6 +170,16 @@ def main() -> int:
         f"Monte Carlo, clutch curve known ({a.runs} recordings, {time.perf_counter() - t0:.0f} s)",
         s,
     )
+    j = s.get("joint")
+    if j is not None:
+        # the clean-data coverage of both intervals, against issue 11's 93-97 % target
+        for key, label in (
+            ("inertia_coverage_pct", "inertia"),
+            ("load_coverage_pct", "load torque"),
+        ):
+            c = j[key]
+            verdict = "within" if 93.0 <= c <= 97.0 else "OUTSIDE"
+            print(f"joint 95 % interval coverage, {label}: {c:.1f} % ({verdict} 93-97 %)")
     pr = paper_scenario()
     summary: dict[str, Any] = {"monte_carlo": s}
     for gear, paper_err in ((1, 4.80), (3, 1.85)):

@@ -9,6 +9,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 BENCHES = [
     ["accuracy.py", "--runs", "60"],
+    ["mismatch.py"],
     ["clutch_accuracy.py"],
     ["bench_ingest.py"],
     ["bench_decode.py"],
