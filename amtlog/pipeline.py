@@ -30,16 +30,27 @@ Keep = Callable[[str, StartupEstimate], StartupEstimate]
 if TYPE_CHECKING:
     from amtlog.details import DetailSpill, Parts
 
-RECORDING_SUFFIXES = (".mcap", ".csv")
+RECORDING_SUFFIXES = (".mcap", ".mf4", ".mdf", ".parquet", ".csv", ".tsv")
 
 
 def expand_inputs(inputs: list[str]) -> list[str]:
-    """Files, folders (their .mcap/.csv files) and globs, in the order given, without repeats."""
+    """Files, folders (their recordings: files named as in :data:`RECORDING_SUFFIXES`) and
+    globs, in the order given, without repeats.  A folder with no recording is an error
+    (InputNotFound): a nightly job given an empty or wrong folder must not pass."""
     out: list[str] = []
     for item in inputs:
         p = Path(item)
         if p.is_dir():
             found = sorted(str(f) for f in p.iterdir() if f.suffix.lower() in RECORDING_SUFFIXES)
+            if not found:
+                others = sorted(f.name for f in p.iterdir())
+                there = f"; it holds {', '.join(others[:8])}" if others else " (it is empty)"
+                if len(others) > 8:
+                    there += f" and {len(others) - 8} more"
+                raise InputNotFound(
+                    f"{item}: no recording in this folder (files named"
+                    f" {', '.join('*' + s for s in RECORDING_SUFFIXES)}){there}"
+                )
         elif any(c in item for c in "*?[") and not p.exists():
             found = sorted(glob.glob(item, recursive=True))
             if not found:

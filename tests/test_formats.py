@@ -170,3 +170,51 @@ def test_a_text_file_named_mdf_is_refused(tmp_path: Path) -> None:
     p.write_text("time,motor_speed\n0,1\n")
     with pytest.raises(BadInput, match=r"rec\.mf4: not an MDF4 file"):
         load_recording(p)
+
+
+def _amtlog(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """Exit code and stdout + stderr of ``amtlog ARGS`` (errors mapped as the shell sees)."""
+    from amtlog.cli import main
+
+    try:
+        main(args)
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    cap = capsys.readouterr()
+    return code, cap.out + cap.err
+
+
+def test_a_folder_without_recordings_is_not_found(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bed = Path(__file__).resolve().parent.parent / "samples" / "bed.toml"
+    (tmp_path / "empty").mkdir()
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "notes.txt").write_text("hello\n")
+    for folder, says in ((tmp_path / "empty", "(it is empty)"), (junk, "it holds notes.txt")):
+        code, out = _amtlog(["estimate", str(folder), "--bed", str(bed)], capsys)
+        assert code == 3, out
+        assert "no recording in this folder" in out and says in out
+
+
+def test_report_on_results_without_recordings_fails(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from amtlog.simulate import SimConfig, StartupSpec, simulate
+
+    rec = tmp_path / "rec.csv"
+    write_csv(simulate(SimConfig(startups=(StartupSpec(1, 1000.0),), seed=1)), rec)
+    out = tmp_path / "out"
+    bed = Path(__file__).resolve().parent.parent / "samples" / "bed.toml"
+    code, text = _amtlog(["estimate", str(rec), "--bed", str(bed), "--out", str(out)], capsys)
+    assert code == 0, text
+    doc = json.loads((out / "estimate.json").read_text())
+    doc["recordings"] = []
+    (out / "estimate.json").write_text(json.dumps(doc))
+    code, text = _amtlog(["report", str(out / "estimate.json")], capsys)
+    assert code == 3, text
+    assert "FAIL" in text and "nothing analysed" in text

@@ -411,11 +411,14 @@ class Report:
     @property
     def exit_code(self) -> ExitCode:
         """PARTIAL when an input (or a recording the estimate ran on) was unreadable, else
-        CHECK_FAILED when a check failed, else OK; with no readable input, the first error's."""
+        CHECK_FAILED when a check failed, else OK; with no readable input, the first error's;
+        NOT_FOUND when the results hold no recording at all (nothing was analysed)."""
         if not self.sources:
             return self.first_error_code or ExitCode.BAD_INPUT
         if self.unreadable or self.estimate_failures:
             return ExitCode.PARTIAL
+        if not any(s.recordings for s in self.sources):
+            return ExitCode.NOT_FOUND
         if self.failed_checks:
             return ExitCode.CHECK_FAILED
         return ExitCode.OK
@@ -570,6 +573,8 @@ def headline(rep: Report) -> str:
     if rep.estimate_failures:
         n_bad = len(rep.estimate_failures)
         parts.append(f"{_n(n_bad, 'recording')} the estimate could not read")
+    if not recs and not rep.estimate_failures:
+        parts.append("nothing analysed: the results hold no recording")
     return ("PASS" if rep.outcome == PASS else "FAIL") + ": " + ", ".join(parts)
 
 
