@@ -137,6 +137,7 @@ def startup_rows(sim: Simulation, case: str, work: Path) -> list[dict[str, Any]]
         row: dict[str, Any] = {"found": e is not None}
         if e is not None:
             row["status"] = e.status
+            row["has_verdict"] = hasattr(e, "model_mismatch")
             row["model_mismatch"] = bool(getattr(e, "model_mismatch", False))
             row["flagged"] = row["model_mismatch"] or e.status != "ok"
             if e.inertia_kgm2 is not None and e.load_torque_nm is not None:
@@ -202,6 +203,8 @@ def summarise(case: Case | None, rows: list[dict[str, Any]]) -> dict[str, Any]:
         )
         silent += bool(bad and not r["flagged"])
     out["silent_wrong"] = silent
+    # an estimator without the verdict reads as never flagging: say so rather than hide it
+    out["verdict_present"] = any(r.get("has_verdict", False) for r in rows)
     within = [abs(r["j_err_pct"]) <= LIMIT_PCT and abs(r["t_err_pct"]) <= LIMIT_PCT for r in est]
     out["within_3pct_pct"] = 100 * float(np.mean(within)) if within else None
     return out
@@ -334,6 +337,11 @@ def main() -> int:
         "SILENT: > 3 % off, interval missing the truth, not flagged; pJ/pT: method paper; "
         "<=3%: share of start-ups within 3 % in both"
     )
+    if not any(s["verdict_present"] for s in summary_rows):
+        print(
+            "NOTE: no result has a model_mismatch field (read as false): "
+            "flagged here means status not ok only"
+        )
     print_table(summary_rows)
     print()
     for line in verdicts(summary_rows):

@@ -354,3 +354,18 @@ def test_cli_help_shows_departure_examples() -> None:
     r = CliRunner().invoke(cli, ["simulate", "--help"])
     for opt in ("--compliance-hz 4", "--viscous-frac", "--clock-offset-ms", "--glitch-kind"):
         assert opt in r.output
+
+
+def test_clock_offset_in_a_csv_moves_the_position_column(tmp_path: Path) -> None:
+    import polars as pl
+
+    from amtlog.simulate import write_csv
+
+    clean, late = simulate(one()), simulate(one(clock_offset_s=0.03))
+    write_csv(clean, tmp_path / "clean.csv")
+    write_csv(late, tmp_path / "late.csv")
+    a = pl.read_csv(tmp_path / "clean.csv")[units.CLUTCH_POSITION].to_numpy()
+    b = pl.read_csv(tmp_path / "late.csv")[units.CLUTCH_POSITION].to_numpy()
+    # a row holds the position stamped with its time: sampled 30 ms (3 rows) earlier
+    assert_allclose(b[3:-3], a[:-6], atol=1e-9)
+    assert not np.allclose(b[3:-3], a[3:-3])
