@@ -105,8 +105,11 @@ def _estimate_one(
     on_startup: Callable[[int, float], None] | None = None,
     keep: Keep | None = None,
 ) -> RecordingEstimate | AmtlogError:
+    from amtlog.pywarnings import reading
+
     try:
-        return estimate_file(path, bed, method, detail, on_startup=on_startup, keep=keep)
+        with reading(path):
+            return estimate_file(path, bed, method, detail, on_startup=on_startup, keep=keep)
     except AmtlogError as exc:
         return exc
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+import warnings
 from typing import Any
 
 import click
@@ -144,7 +145,11 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     debug = "--debug" in args
     try:
-        rv: Any = cli.main(args=args, prog_name="amtlog", standalone_mode=False)
+        with warnings.catch_warnings():  # restored after: main() may run in a test process
+            from amtlog.pywarnings import install
+
+            install()
+            rv: Any = cli.main(args=args, prog_name="amtlog", standalone_mode=False)
     except AmtlogError as exc:
         if debug:
             raise
