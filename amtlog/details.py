@@ -21,7 +21,7 @@ from types import TracebackType
 import numpy as np
 import polars as pl
 
-from amtlog.errors import output_error
+from amtlog.errors import OutputError, output_error
 from amtlog.estimate import StartupEstimate
 from amtlog.io.fileio import atomic_write
 
@@ -152,6 +152,9 @@ class DetailSpill:
                     conform(held, schema).write_parquet(part)
                 except OSError as exc:
                     raise output_error(part, exc) from None
+                except pl.exceptions.PolarsError as exc:  # ENOSPC, EFBIG inside polars
+                    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                    raise OutputError(f"{part}: cannot write: {first}") from None
                 self._parts[name].append(part)
                 held.clear()
         self._held = 0

@@ -199,6 +199,24 @@ def startup_schema() -> dict[str, pl.DataType]:
     return {n: _POLARS_KINDS[k] for n, k in startup_table_columns()}
 
 
+OUT_FILES = (
+    "startups.csv",
+    "startups.parquet",
+    "observations.parquet",
+    "traces.parquet",
+    "estimate.json",
+)
+
+
+def refuse_inputs_in(out_dir: Path, inputs: list[str]) -> None:
+    """BadInput when a result file of ``out_dir`` would be one of the inputs."""
+    from amtlog.errors import BadInput
+
+    clash = refuse_overwrite_inputs([out_dir / n for n in OUT_FILES], inputs)
+    if clash is not None:
+        raise BadInput(f"{clash}: refusing to overwrite an input file")
+
+
 def write_outputs(
     out_dir: Path,
     results: list[RecordingEstimate],
@@ -210,13 +228,9 @@ def write_outputs(
     ``out_dir``, atomically.  The histories and traces are those ``spill`` took as the
     estimates were made, and those still in ``results``."""
     from amtlog.details import DetailSpill
-    from amtlog.errors import BadInput
 
-    names = ("startups.csv", "startups.parquet", "observations.parquet", "traces.parquet")
-    targets = {n: out_dir / n for n in (*names, "estimate.json")}
-    clash = refuse_overwrite_inputs(list(targets.values()), inputs)
-    if clash is not None:
-        raise BadInput(f"{clash}: refusing to overwrite an input file")
+    targets = {n: out_dir / n for n in OUT_FILES}
+    refuse_inputs_in(out_dir, inputs)
     with DetailSpill(out_dir) if spill is None else nullcontext(spill) as sp:
         for r in results:
             for s in r.startups:

@@ -90,13 +90,18 @@ def estimate(
     if clutch_path is not None:
         bed = bed.with_clutch(config.load_clutch(clutch_path))
     inputs = [str(p) for p in recordings]
-    with ExitStack() as stack:
-        # the recursive histories and traces only go to the --out files, as they come
-        spill = None
+    with ExitStack() as outer, ExitStack() as stack:
+        # the recursive histories and traces only go to the --out files, as they come; the
+        # folder is built beside --out and replaces it whole (amtlog/io/outdir.py)
+        spill = folder = None
         if out_dir is not None:
             from amtlog.details import DetailSpill
+            from amtlog.io.outdir import ResultsFolder
+            from amtlog.pipeline import OUT_FILES, refuse_inputs_in
 
-            spill = stack.enter_context(DetailSpill(out_dir))
+            refuse_inputs_in(out_dir, inputs)
+            folder = outer.enter_context(ResultsFolder(out_dir, OUT_FILES))
+            spill = stack.enter_context(DetailSpill(folder.path))
         with progress_bar("estimating", len(inputs)) as progress:
             results, failures = estimate_files(
                 inputs,
@@ -117,8 +122,11 @@ def estimate(
                 for w in s.warnings:
                     warn(w, r.path)
         doc = estimate_document(results, bed, clutch_path, failures)
-        if out_dir is not None:
-            write_outputs(out_dir, results, doc, inputs, spill)
+        if folder is not None and (results or not failures):
+            # a run whose every input failed leaves --out as it was
+            write_outputs(folder.path, results, doc, inputs, spill)
+            stack.close()  # the spill's part files go before the folder moves into place
+            folder.commit()
     if as_json:
         echo_json(doc)
     elif results or not failures:

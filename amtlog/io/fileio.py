@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from amtlog.errors import output_error
+from amtlog.errors import OutputError, output_error
 
 
 def atomic_write(path: str | Path, writer: Callable[[Path], object]) -> None:
@@ -29,9 +29,22 @@ def atomic_write(path: str | Path, writer: Callable[[Path], object]) -> None:
     except OSError as exc:
         tmp_path.unlink(missing_ok=True)
         raise output_error(target, exc) from None
+    except Exception as exc:
+        tmp_path.unlink(missing_ok=True)
+        if is_write_error(exc):
+            first = (str(exc).splitlines() or [type(exc).__name__])[0]
+            raise OutputError(f"{target}: cannot write: {first}") from None
+        raise
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def is_write_error(exc: BaseException) -> bool:
+    """A polars (or pyarrow) writer's error: the disk is full (ENOSPC), the file too large
+    (EFBIG, a size limit), the quota spent (EDQUOT), the file system failed.  polars wraps
+    the OS error in its own ComputeError, which is no OSError."""
+    return type(exc).__module__.split(".")[0] in ("polars", "pyarrow")
 
 
 def _umask() -> int:

@@ -1,0 +1,182 @@
+"""A results folder is replaced whole: at any moment it is the old folder or the new one
+(issue 17, item 4)."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from amtlog.cli import main
+from amtlog.errors import ExitCode
+from amtlog.pipeline import OUT_FILES
+
+SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+BED = str(SAMPLES / "bed.toml")
+NEW = str(SAMPLES / "new_clutch.mcap")
+OLD = str(SAMPLES / "worn_clutch.mcap")
+
+
+def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    code = e.value.code
+    return (code if isinstance(code, int) else 0), capsys.readouterr().err
+
+
+def recording_of(folder: Path) -> str:
+    doc = json.loads((folder / "estimate.json").read_text())
+    (rec,) = doc["recordings"]
+    return str(rec["path"])
+
+
+def whole(folder: Path) -> str:
+    """Which run's folder this is, after checking its files all belong to that run."""
+    assert sorted(p.name for p in folder.iterdir() if p.name != "notes.txt") == sorted(OUT_FILES)
+    rec = recording_of(folder)
+    import polars as pl
+
+    for name in ("startups.csv", "startups.parquet", "observations.parquet", "traces.parquet"):
+        df = pl.read_csv(folder / name) if name.endswith(".csv") else pl.read_parquet(folder / name)
+        assert set(df["recording"].unique()) == {rec}, name
+    return rec
+
+
+def leftovers(folder: Path) -> list[str]:
+    near = [p.name for p in folder.parent.glob(f".{folder.name}.amtlog-*")]
+    inside = [p.name for p in folder.glob(".amtlog-*")] if folder.is_dir() else []
+    return sorted(n for n in near + inside if not n.endswith("-lock"))
+
+
+def test_replaced_whole_and_other_files_kept(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "res"
+    assert run(["estimate", OLD, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    (out / "notes.txt").write_text("mine")
+    (out / "observations.parquet").write_bytes(b"stale")  # would be read with the new ones
+    assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    assert whole(out) == NEW
+    assert (out / "notes.txt").read_text() == "mine"
+    assert leftovers(out) == []
+
+
+def test_leftovers_of_killed_runs_are_cleaned(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "res"
+    assert run(["estimate", OLD, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    (tmp_path / ".res.amtlog-new-dead").mkdir()
+    (tmp_path / ".res.amtlog-new-dead" / "startups.csv").write_text("half")
+    (out / ".amtlog-parts-x").mkdir()
+    (out / ".amtlog-parts-x" / "observations-1.parquet").write_bytes(b"0" * 1000)
+    # killed between the two renames of the fallback: the old folder is beside, none in place
+    os.rename(out, tmp_path / ".res.amtlog-old-dead")
+    code, _err = run(
+        ["estimate", str(tmp_path / "missing.mcap"), "--bed", BED, "--out", str(out)], capsys
+    )
+    assert code == ExitCode.NOT_FOUND
+    assert whole(out) == OLD  # put back; the failed run changed nothing else
+    assert leftovers(out) == []
+    assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    assert whole(out) == NEW and leftovers(out) == []
+
+
+def test_a_missing_input_writes_no_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "res"
+    code, _err = run(
+        ["estimate", str(tmp_path / "nope.mcap"), "--bed", BED, "--out", str(out)], capsys
+    )
+    assert code == ExitCode.NOT_FOUND and not out.exists() and leftovers(out) == []
+
+
+def test_second_run_into_the_same_folder_fails_at_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "res"
+    with (tmp_path / ".res.amtlog-lock").open("a+b") as lock:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        lock.write(b"4242")
+        lock.flush()
+        code, err = run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)
+    assert code == ExitCode.OUTPUT
+    (line,) = err.strip().splitlines()
+    assert f"{out}: another amtlog run (pid 4242)" in line
+    assert not out.exists()
+    assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+
+
+def _subprocess(args: list[str], **kw: object) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "amtlog", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,  # type: ignore[call-overload]
+    )
+
+
+def test_full_disk_is_exit_9_naming_the_path(tmp_path: Path) -> None:
+    """RLIMIT_FSIZE makes every write past 64 KiB fail with EFBIG, as a full disk does with
+    ENOSPC: exit 9, one line naming the file, and no folder."""
+    out = tmp_path / "res"
+
+    def limit() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of a kill
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+    p = _subprocess(["estimate", NEW, "--bed", BED, "--out", str(out)], preexec_fn=limit)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == ExitCode.OUTPUT, err
+    (line,) = err.strip().splitlines()
+    assert line.startswith("amtlog: error: ") and str(tmp_path) in line and "cannot write" in line
+    assert not out.exists() and leftovers(out) == []
+
+
+def _wait_for(cond: object, timeout: float = 60.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():  # type: ignore[operator]
+            return True
+        time.sleep(0.002)
+    return False
+
+
+@pytest.mark.parametrize("moment", ["started", "building", "built", 0.05, 0.15, 0.3, 0.6])
+def test_sigkill_leaves_the_old_folder_or_the_new_one(
+    moment: str | float, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "res"
+    assert run(["estimate", OLD, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    p = _subprocess(["estimate", NEW, "--bed", BED, "--out", str(out)])
+    new_dirs = lambda: list(tmp_path.glob(".res.amtlog-new-*"))  # noqa: E731
+    if moment == "started":
+        pass
+    elif moment == "building":
+        _wait_for(new_dirs)
+    elif moment == "built":  # the last file is written: the exchange is next
+        _wait_for(
+            lambda: any((d / "estimate.json").exists() for d in new_dirs()) or p.poll() is not None
+        )
+    else:
+        _wait_for(new_dirs)
+        time.sleep(float(moment))
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    state = whole(out)
+    assert state in (OLD, NEW)
+    code, _err = run(["report", str(out)], capsys)
+    assert code in (ExitCode.OK, ExitCode.CHECK_FAILED)
+    # the next run cleans up what the killed one left
+    assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    assert whole(out) == NEW and leftovers(out) == []
