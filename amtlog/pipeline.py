@@ -153,9 +153,7 @@ def estimate_files(
                 progress.step(path)
     else:
         folder = None if spill is None else spill.folder
-        from concurrent.futures import as_completed
-
-        from amtlog.workers import spawn_pool
+        from amtlog.workers import as_done, spawn_pool
 
         parts: dict[str, Parts] = {}
         with spawn_pool(min(jobs, len(paths))) as pool:
@@ -163,7 +161,7 @@ def estimate_files(
             futures = {
                 pool.submit(_estimate_in_worker, p, bed, method, detail, folder): p for p in paths
             }
-            for fut in as_completed(futures):
+            for fut in as_done(futures):
                 path = futures[fut]
                 outcome[path], parts[path] = fut.result()
                 if progress is not None:

@@ -92,7 +92,7 @@ def test_html_is_one_file_with_embedded_figures(results: Path, tmp_path: Path) -
     page = page_path.read_text(encoding="utf-8")
     assert page.count('src="data:image/png;base64,') == 2
     assert "(c) RLS convergence of the inertia" in page
-    assert sorted(p.name for p in plots.iterdir()) == ["run-startup0.png", "run-startup1.png"]
+    assert sorted(p.name for p in plots.iterdir()) == ["run-startup000.png", "run-startup001.png"]
     assert list(tmp_path.iterdir()) != []
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 

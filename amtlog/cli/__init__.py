@@ -138,8 +138,44 @@ def cli(ctx: click.Context, debug: bool) -> None:
     ctx.obj["debug"] = debug
 
 
+ABORTED = 130  # 128 + SIGINT, as a shell reports a command stopped by Ctrl-C
+
+
+def _aborted() -> None:
+    """Ctrl-C: one line, exit 130, no traceback.  The ``finally`` blocks on the way here have
+    removed temporary files and ended worker processes (:mod:`amtlog.workers`); a second
+    Ctrl-C is ignored from the first on (:func:`_on_sigint`), so it cannot cut them short."""
+    import contextlib
+
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout.flush()
+    print("amtlog: aborted", file=sys.stderr, flush=True)
+    sys.exit(ABORTED)
+
+
+def _on_sigint(_signum: int, _frame: object) -> None:
+    import signal
+
+    # the first Ctrl-C stops the work; a second one must not cut its clean-up short
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI and map every amtlog error to its exit code and one line."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, _on_sigint)
+    try:
+        _main(argv)
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, previous)
+
+
+def _main(argv: list[str] | None) -> None:
     from amtlog.errors import AmtlogError, ExitCode
 
     args = sys.argv[1:] if argv is None else argv
@@ -157,15 +193,14 @@ def main(argv: list[str] | None = None) -> None:
             click.echo(line, err=True)
         sys.exit(int(exc.exit_code))
     except click.exceptions.Abort:
-        click.echo("amtlog: aborted", err=True)
-        sys.exit(130)
+        _aborted()
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        sys.exit(130)
+        _aborted()
     except BrokenPipeError:
         sys.exit(0)
     except Exception as exc:

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from amtlog.errors import BadInput
-from amtlog.io.fileio import atomic_write_bytes
 
 if TYPE_CHECKING:
     import polars as pl
@@ -275,13 +274,13 @@ def _drawn(todo: list[_Job], jobs: int, progress: Progress | None) -> list[bytes
             if progress is not None:
                 progress.step(job[1])
         return out
-    from amtlog.workers import spawn_pool
+    from amtlog.workers import in_order, spawn_pool
 
     # a few parts per worker: the figures come back in order, and progress moves on
     size = max(1, math.ceil(len(todo) / (16 * jobs)))
     parts = [todo[i : i + size] for i in range(0, len(todo), size)]
     with spawn_pool(min(jobs, len(parts))) as pool:
-        for part, got in zip(parts, pool.map(_draw_all, parts), strict=True):
+        for part, got in zip(parts, in_order(pool, _draw_all, parts), strict=True):
             out.extend(got)
             if progress is not None:
                 for job in part:
@@ -289,19 +288,26 @@ def _drawn(todo: list[_Job], jobs: int, progress: Progress | None) -> list[bytes
     return out
 
 
-def write_plots(figs: Figures, out_dir: str | Path) -> list[Path]:
-    """Each figure as ``<recording>-startup<k>.<fmt>`` in ``out_dir``; returns the files."""
-    d = Path(out_dir)
-    written: list[Path] = []
+def figure_names(figs: Figures) -> list[str]:
+    """Each figure's file name, ``<recording>-startup<k>.<fmt>`` with ``k`` zero-padded to
+    one width (at least 3 digits), so the files list in start-up order."""
+    width = max([3, *(len(str(index)) for _, _, index in figs.images)])
+    names: list[str] = []
     used: set[str] = set()
-    for (_, recording, index), data in figs.images.items():
-        stem = f"{_slug(Path(recording).stem)}-startup{index}"
+    for _, recording, index in figs.images:
+        stem = f"{_slug(Path(recording).stem)}-startup{index:0{width}d}"
         name, k = stem, 1
         while name in used:
             k += 1
             name = f"{stem}-{k}"
         used.add(name)
-        path = d / f"{name}.{figs.fmt}"
-        atomic_write_bytes(path, data)
-        written.append(path)
-    return written
+        names.append(f"{name}.{figs.fmt}")
+    return names
+
+
+def write_plots(figs: Figures, out_dir: str | Path) -> list[Path]:
+    """Each figure into ``out_dir`` (named by :func:`figure_names`), all of them or, on an
+    error or Ctrl-C, none; returns the files."""
+    from amtlog.io.together import write_together
+
+    return write_together(out_dir, dict(zip(figure_names(figs), figs.images.values(), strict=True)))
