@@ -112,8 +112,7 @@ def test_ctrl_c_in_estimate_out(night: Path) -> None:
     )
     assert code == 130, err
     assert "amtlog: aborted" in err and "Traceback" not in err and "Error" not in err
-    # no result file, whole or partial (the empty folder DetailSpill makes is issue 17's:
-    # the --out folder built in a temporary sibling and renamed whole)
-    assert {f for f in _files(night) - before if f != "out"} == set()
-    assert not any((night / "out").glob("*"))
+    # no --out folder, empty or not, and no temporary one; the lock file that keeps two runs
+    # from one folder (amtlog/io/outdir.py) stays, as it does after every run
+    assert _files(night) - before <= {".out.amtlog-lock"}
     assert _gone(pids) == set()

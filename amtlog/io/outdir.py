@@ -90,7 +90,8 @@ class ResultsFolder:
         if t.exists() and not t.is_dir():
             raise OutputError(f"{t}: cannot write: not a folder")
         with contextlib.suppress(OSError):
-            if Path.cwd().resolve() in (t.resolve(), *t.resolve().parents):
+            cwd = Path.cwd().resolve()
+            if t.resolve() in (cwd, *cwd.parents):  # the current folder is in the target
                 raise OutputError(
                     f"{t}: cannot write: a results folder is replaced whole, and this one holds"
                     " the current folder; give a folder under it"
