@@ -170,13 +170,34 @@ def paper_observations(
     (the half-engagement point).  Observation m spans updates m-1 (k) to m (l).
     """
     tc = clutch_torque_grid_nm
-    csum = np.concatenate([[0.0], np.cumsum(tc)])
     k, lidx = update_idx[:-1], update_idx[1:]
     # (T_ck + T_cl)/2 + sum_{x=k+1}^{l-1} T_cx : the trapezoid over the grid
-    trap = 0.5 * (tc[k] + tc[lidx]) + (csum[lidx] - csum[k + 1])
+    trap = 0.5 * (tc[k] + tc[lidx]) + _window_sums(tc, k, lidx)
     m = (trap * efficiency * ratio - load_nm * (lidx - k)) * dt_s
     h = math.pi * (output_speed_grid_rpm[lidx] - output_speed_grid_rpm[k]) / 30.0
     return m, h
+
+
+def _window_sums(
+    tc: NDArray[np.float64], k: NDArray[np.int64], lidx: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """sum_{x=k+1}^{l-1} tc[x] for each observation, each summed over its own rows (as the C
+    fit sums them).  Differences of one cumulative sum from row 0 lost the digits that sum had
+    grown by: up to 1.9 % of the inertia on extreme inputs, so ``--out`` changed the numbers."""
+    out = np.zeros(k.size, dtype=np.float64)
+    if k.size == 0:
+        return out
+    # the windows [k+1, l) follow each other, the update row l between them: one reduceat
+    # over the bounds k0+1, l0, l0+1, l1, ... sums every window (even entries) at once
+    bounds = np.empty(2 * k.size, dtype=np.int64)
+    bounds[0::2] = k + 1
+    bounds[1::2] = lidx
+    if bounds[-1] >= tc.size or np.any(np.diff(bounds) < 0):
+        for i in range(k.size):  # windows that do not follow each other: one by one
+            out[i] = float(np.sum(tc[k[i] + 1 : lidx[i]]))
+        return out
+    sums = np.add.reduceat(tc, bounds)[0::2]
+    return np.where(lidx - k > 1, sums, 0.0)  # reduceat gives tc[k+1] for an empty window
 
 
 def paper_inertia(
@@ -191,7 +212,10 @@ def paper_inertia(
     if n < PAPER_N_INIT:
         return None, None
     if not detail:
-        return float(np.dot(dspeed, momentum) / np.dot(dspeed, dspeed)), None
+        # summed in order, as the C fit and the history's cumulative sums do (np.dot's
+        # blocked sums differ from them in the last digits, more where terms cancel)
+        hm = float(np.cumsum(dspeed * momentum)[-1])
+        return hm / float(np.cumsum(dspeed * dspeed)[-1]), None
     # unit weights: the recursion (9) is the cumulative batch estimate (tests/test_paper.py)
     hist = wls_history(dspeed[:, None], momentum, PAPER_N_INIT)
     j = hist.theta[:, 0]
