@@ -116,7 +116,8 @@ class Bed:
     channels: Mapping[str, ChannelMap] = field(default_factory=dict)
     conveyor: Conveyor | None = None
     limits: Limits = field(default_factory=Limits)
-    input_inertia_kgm2: float | None = None  # input shaft + clutch driven side, for kiss tests
+    input_inertia_kgm2: float | None = None  # input shaft + clutch driven side
+    load_model: str = "auto"  # [estimate] load_model; `estimate --load-model` overrides it
     path: str | None = None
     csv: CsvFormat | None = None
 
@@ -137,7 +138,10 @@ _SCHEMA: dict[str, set[str]] = {
     "csv": {"separator", "decimal"},
     "conveyor": {"reducer_ratio", "pulley_diameter_m"},
     "limits": set(BED_LIMIT_KEYS),
+    "estimate": {"load_model"},
 }
+# the joint estimator's load models (docs/method.md): auto chooses by a test
+LOAD_MODELS = ("auto", "constant", "viscous")
 _CHANNEL_KEYS = {"topic", "field", "column", "unit"}
 
 
@@ -355,7 +359,14 @@ def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> 
     }
     limits = Limits(**bed_limits)
     j_in = tr.get("input_inertia_kgm2")
+    load_model = data.get("estimate", {}).get("load_model", "auto")
+    if load_model not in LOAD_MODELS:
+        raise ConfigError(
+            f"{where}:{_line_of(text, 'load_model', 'estimate')}: estimate.load_model must be "
+            f"one of {', '.join(LOAD_MODELS)}, got {load_model!r}"
+        )
     return Bed(
+        load_model=load_model,
         input_inertia_kgm2=None
         if j_in is None
         else _num(j_in, at("transmission", "input_inertia_kgm2"), positive=True),

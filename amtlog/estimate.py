@@ -23,11 +23,19 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from amtlog import units
-from amtlog.config import Bed, ClutchCurve
+from amtlog import diagnostics, units
+from amtlog import loadmodel as lm
+from amtlog.config import LOAD_MODELS, Bed, ClutchCurve
 from amtlog.numerics import t975, t975_array
+from amtlog.outliers import glitches
 from amtlog.recording import Recording, Stream, column
-from amtlog.results import STATUS_OK, STATUS_TOO_FEW, STATUS_UNKNOWN_GEAR
+from amtlog.results import (
+    STATUS_IMPLAUSIBLE,
+    STATUS_OK,
+    STATUS_TOO_FEW,
+    STATUS_UNKNOWN_GEAR,
+    StartupRecord,
+)
 from amtlog.rls import (
     whiten_random_walk,
     wls,
@@ -44,6 +52,9 @@ FINE_DT_S = 0.001
 LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
 READING_FLOOR_RAD_S = 1e-3  # resolution floor of a tone-wheel reading
 BREAKAWAY_LR_LIMIT = 10.83  # chi-square(1) at p = 0.001
+# physically sane bounds of a result (docs/method.md, "Plausibility")
+INERTIA_RANGE_KGM2 = (1e-3, 1e6)
+MAX_SHAFT_SPEED_RPM = 20000.0
 
 
 def _load_c() -> Any:
@@ -81,6 +92,14 @@ class JointResult:
     history: pl.DataFrame | None  # None unless asked for (detail=True)
     constrained: bool = True
     warnings: tuple[str, ...] = ()
+    load_model: str = "constant"
+    viscous_nms_rad: float | None = None
+    viscous_ci95_nms_rad: tuple[float, float] | None = None
+    clutch_lag_s: float | None = None
+    clutch_lag_ci95_s: tuple[float, float] | None = None
+    residuals: diagnostics.ResidualDiagnostics | None = None
+    model_mismatch: bool = False
+    rejected_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -107,27 +126,29 @@ class StartupEstimate:
     start_time_s: float | None = None
     max_belt_accel_m_s2: float | None = None
     breakaway_constrained: bool | None = None  # joint: was the breakaway constraint used
+    load_model: str | None = None  # joint: "constant" or "viscous"
+    viscous_nms_rad: float | None = None  # joint, viscous load: T_L = T0 + c w, c
+    viscous_ci95_nms_rad: tuple[float, float] | None = None
+    clutch_lag_s: float | None = None  # joint: the clutch clock's lag, when it was estimated
+    clutch_lag_ci95_s: tuple[float, float] | None = None
+    model_mismatch: bool | None = None  # joint: the residuals show a departure from the model
+    rejected_samples: int = 0  # joint: glitch samples left out of the fit
+    # joint: the residual diagnostics of the chosen fit (docs/method.md)
+    observations_effective: float | None = None
+    residual_chi2_per_dof: float | None = None
+    residual_lag1_autocorr: float | None = None
+    residual_ljung_box_p: float | None = None
+    residual_input_xcorr: float | None = None
+    residual_input_xcorr_p: float | None = None
+    residual_oscillation_hz: float | None = None
+    residual_oscillation_p: float | None = None
     warnings: tuple[str, ...] = ()
     history: pl.DataFrame | None = field(default=None, repr=False, compare=False)
     trace: pl.DataFrame | None = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
-        d: dict[str, Any] = {}
-        for k in (
-            "index", "gear", "t_start_s", "t_half_engagement_s", "t_breakaway_s", "t_lockup_s",
-            "clutch_position_half_mm", "clutch_torque_half_nm", "clutch_position_breakaway_mm",
-            "load_torque_nm", "load_torque_ci95_nm", "load_torque_half_engagement_nm",
-            "inertia_kgm2", "inertia_ci95_kgm2", "inertia_paper_rls_kgm2", "observations",
-            "observations_paper", "start_time_s", "max_belt_accel_m_s2", "breakaway_constrained",
-            "method", "status", "warnings",
-        ):  # fmt: skip
-            v = getattr(self, k)
-            if isinstance(v, tuple):
-                v = list(v)
-            if isinstance(v, float) and not math.isfinite(v):
-                v = None
-            d[k] = v
-        return d
+        """The documented JSON object (:class:`amtlog.results.StartupRecord`)."""
+        return StartupRecord.of(self).to_json()
 
 
 @dataclass(frozen=True)
@@ -417,17 +438,7 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     return math.sqrt(float(d2.sum()) / d2.size / 6.0)
 
 
-def _crossing(
-    t: NDArray[np.float64], y: NDArray[np.float64], level: float, allowed: NDArray[np.bool_]
-) -> float:
-    """First time where ``y`` reaches ``level`` within ``allowed`` (linear between samples)."""
-    hit = np.nonzero((y >= level) & allowed)[0]
-    if hit.size == 0:
-        return float("nan")
-    i = int(hit[0])
-    if i == 0 or not allowed[i - 1] or y[i] == y[i - 1]:
-        return float(t[i])
-    return float(t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]))
+_crossing = lm.crossing
 
 
 @dataclass(frozen=True)
@@ -623,53 +634,286 @@ def _joint(
     ratio: float,
     detail: bool = True,
     core: Any = None,
+    load_model: str = "auto",
 ) -> JointResult | str:
     """The joint fit, or a status string saying why there is none.  ``readings`` are the
     start-up's (from gear-in on); those up to shortly before lock-up are used.  ``core``
-    chooses the implementation of the fit (default :data:`joint_core`)."""
+    chooses the implementation of the constant-load fit (default :data:`joint_core`);
+    ``load_model`` is one of :data:`amtlog.loadmodel.LOAD_MODELS` (docs/method.md)."""
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
-    r = readings.upto(st.t_lockup_s - LOCK_MARGIN_S)
+    r, bad_r = _drop_glitch_readings(readings.upto(st.t_lockup_s - LOCK_MARGIN_S))
     n = r.speed_rad_s.size
     if n < MIN_OBSERVATIONS:
         return STATUS_TOO_FEW
-    xs = rec.streams[units.CLUTCH_POSITION]
-    sigma_x = position_noise_mm(xs, st.t_half_engagement_s - 1.0, st.t_lockup_s)
-    fit: CoreFit = (core or joint_core)(
-        r, xs, clutch, eta, ratio, st.t_half_engagement_s, st.t_start_s, sigma_x, detail
-    )
-    warnings: list[str] = []
-    if math.isfinite(fit.lr) and fit.p == 3:
-        warnings.append(
-            f"start-up {st.index}: the breakaway does not fit a load that is static until "
-            f"the drive torque reaches it (LR {fit.lr:.0f}); load and inertia from the slip alone"
+    xs, bad_x = _drop_glitch_positions(rec.streams[units.CLUTCH_POSITION])
+    t_ref = st.t_half_engagement_s
+    sigma_x = position_noise_mm(xs, t_ref - 1.0, st.t_lockup_s)
+    gain = eta * ratio
+    t_mid = r.t_mid_s
+    drive_obs = gain * clutch.torque_nm(np.interp(t_mid, xs.t, xs.v))
+
+    def make(lag: float) -> lm.Problem:
+        return lm.Problem(
+            r.t_edge_s, r.window_s, r.speed_rad_s, r.latency_s, xs, clutch, gain,
+            t_ref, st.t_start_s, sigma_x, lag,
+        )  # fmt: skip
+
+    chosen: lm.Candidate | None = None
+    others: list[lm.Candidate] = []
+    if load_model == "viscous":
+        pb = make(0.0)
+        f = lm.by_constraint_test(pb.fit(True, False), pb.fit(True, True))
+        if f is not None:
+            chosen = lm.Candidate("viscous" if f.constrained else "viscous, static friction", f)
+    else:
+        fit: CoreFit = (core or joint_core)(
+            r, xs, clutch, eta, ratio, t_ref, st.t_start_s, sigma_x, True
         )
-    if not fit.ok:
+        if fit.ok:
+            chosen = lm.Candidate("constant" if fit.p == 2 else "static friction", _as_model(fit))
+        if load_model == "auto" and (chosen is None or _departs(chosen.fit, t_mid, drive_obs)):
+            cands = lm.candidates(make)
+            if cands:
+                chosen, others = lm.choose(cands)
+    if chosen is None or not chosen.fit.theta[0] > 0:
         return "fit_failed"
-    dof = n - fit.p
-    s2 = max(1.0, fit.ssr / dof)
-    a, b = fit.a, fit.b
-    j = 1.0 / a
-    load = b / a
-    cov_s = fit.cov_ab * s2
+    return _joint_result(st, r, chosen, others, t_mid, drive_obs, bad_r + bad_x, detail)
+
+
+GLITCH_FLOOR_RAD_S = 0.2  # a reading this far from its neighbours' median at least
+GLITCH_REL = 0.05  # ... plus this share of it
+GLITCH_FLOOR_MM = 0.3  # a position sample this far from its neighbours' median at least
+GLITCH_SHARE_LIMIT = 0.02  # more glitches than this share of the readings: a sensor fault
+P_WHITE = 1e-3  # Ljung-Box: residuals below this p-value are not white
+P_INPUT = 1e-3  # residuals correlated with the drive torque beyond this p-value
+P_OSCILLATION = 1e-3  # a periodogram peak beyond this false-alarm probability
+AMBIGUOUS_BIC = 10.0  # models closer than this in BIC cannot be told apart (Kass-Raftery)
+LAG_CREDIBLE_S = 0.06  # a clutch lag beyond this is a symptom rather than a clock offset
+
+
+def _drop_glitch_readings(r: Readings) -> tuple[Readings, int]:
+    """The readings without glitch samples (each wheel judged on its own readings)."""
+    bad = np.zeros(r.table.shape[1], dtype=bool)
+    code = r.table[5]
+    for c in np.unique(code):
+        sel = np.nonzero(code == c)[0]
+        bad[sel] = glitches(r.speed_rad_s[sel], GLITCH_FLOOR_RAD_S, GLITCH_REL)
+    k = int(bad.sum())
+    return (Readings(r.table[:, ~bad]), k) if k else (r, 0)
+
+
+def _drop_glitch_positions(xs: Stream) -> tuple[Stream, int]:
+    """The clutch position stream without glitch samples."""
+    bad = glitches(xs.v, GLITCH_FLOOR_MM)
+    k = int(bad.sum())
+    return (Stream(xs.t[~bad], xs.v[~bad], xs.period_s), k) if k else (xs, 0)
+
+
+def _departs(fit: lm.ModelFit, t: NDArray[np.float64], u: NDArray[np.float64]) -> bool:
+    """Do the constant fit's residuals show a departure from its model?  Then the other load
+    models are tried (a rejected breakaway constraint counts as one)."""
+    d = _diagnose(fit.residuals, t, u, fit.p)
+    return not fit.constrained or _not_white(d)
+
+
+OSCILLATION_BAND_HZ = (1.5, 15.0)  # first modes of belt drive lines are 2-8 Hz
+
+
+def _diagnose(
+    e: NDArray[np.float64], t: NDArray[np.float64], u: NDArray[np.float64], p: int
+) -> diagnostics.ResidualDiagnostics:
+    """The residual diagnostics of docs/method.md; the input is the drive torque's rate, so
+    that a lead or lag shows (a residual trend correlates with the torque's level too)."""
+    lo, hi = OSCILLATION_BAND_HZ
+    return diagnostics.diagnose(e, t, np.gradient(u, t), p, f_min_hz=lo, f_max_hz=hi)
+
+
+def _not_white(d: diagnostics.ResidualDiagnostics) -> bool:
+    # a negative lag-1 autocorrelation is the tone wheel's own: an edge placed late ends one
+    # reading's window late and starts the next's late (docs/method.md); it is not a departure
+    return bool(
+        (d.ljung_box_p < P_WHITE and d.lag1_autocorr > 0)
+        or d.input_xcorr_p < P_INPUT
+        or d.oscillation_p < P_OSCILLATION
+    )
+
+
+def _sd(fit: lm.ModelFit, grad: NDArray[np.float64]) -> tuple[float, float]:
+    """Standard deviation of a quantity with gradient ``grad``: the larger of the scaled
+    least-squares one and the Newey-West one (residuals correlated in time widen it), and the
+    degrees of freedom its t quantile takes (from the effective number of observations)."""
+    n = fit.residuals.size
+    s2 = max(1.0, fit.ssr / max(n - fit.p, 1))
+    var_ls = float(grad @ fit.cov @ grad) * s2
+    hac = diagnostics.newey_west_cov(fit.design, fit.residuals).cov_hac
+    var_hac = float(grad @ hac @ grad)
+    return math.sqrt(max(var_ls, var_hac)), float(n - fit.p)
+
+
+def _joint_result(
+    st: Startup,
+    r: Readings,
+    chosen: lm.Candidate,
+    others: list[lm.Candidate],
+    t_mid: NDArray[np.float64],
+    drive_obs: NDArray[np.float64],
+    rejected: int,
+    detail: bool,
+) -> JointResult:
+    """Estimates, intervals and the model-mismatch verdict of the chosen load model."""
+    fit = chosen.fit
+    n = fit.residuals.size
+    diag = _diagnose(fit.residuals, t_mid, drive_obs, fit.p + chosen.extra)
+    dof = max(diag.effective_observations - fit.p - chosen.extra, 1.0)
     tq = t975(dof)
-    sd_j = math.sqrt(cov_s[0, 0]) / a**2
-    grad = np.array([-b / a**2, 1.0 / a])
-    sd_l = math.sqrt(float(grad @ cov_s @ grad))
+    grads = fit.gradients()
+    j, load = fit.inertia_kgm2, fit.load_torque_nm
+    sd_j, _ = _sd(fit, grads["inertia"])
+    sd_l, _ = _sd(fit, grads["load"])
+    lag_ci = chosen.lag_ci95_s
+    if lag_ci is not None:  # the lag's own uncertainty, carried to J and T_L by its effect
+        sd_j = math.hypot(sd_j, _lag_effect(chosen, others, "inertia"))
+        sd_l = math.hypot(sd_l, _lag_effect(chosen, others, "load"))
+    ci_j = (j - tq * sd_j, j + tq * sd_j)
+    ci_l = (load - tq * sd_l, load + tq * sd_l)
+    warnings: list[str] = []
+    causes = _causes(chosen, diag)
+    if rejected:
+        warnings.append(
+            f"start-up {st.index}: {rejected} glitch sample{'s' if rejected > 1 else ''} "
+            "(a value far from its neighbours) left out of the fit"
+        )
+        if rejected > GLITCH_SHARE_LIMIT * n:
+            causes.append(f"sensor faults: {rejected} glitch samples in {n} readings")
+    # models that are no special case of the chosen one (nor it of them), that the data cannot
+    # tell from it, and that give other numbers: the interval takes them in
+    for o in others:
+        if o.nested(chosen) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
+            continue
+        oj, ol = o.fit.inertia_kgm2, o.fit.load_torque_nm
+        if not (ci_j[0] <= oj <= ci_j[1] and ci_l[0] <= ol <= ci_l[1]):
+            causes.append(
+                f"a {o.name} load fits about as well and gives J {oj:.4g} kg*m^2, "
+                f"T_L {ol:.4g} N*m (the interval takes it in)"
+            )
+            ci_j = (min(ci_j[0], oj), max(ci_j[1], oj))
+            ci_l = (min(ci_l[0], ol), max(ci_l[1], ol))
+    if causes:
+        warnings.append(f"model mismatch: start-up {st.index}: " + "; ".join(causes))
+    if chosen.name == "clutch lag" and lag_ci is not None:
+        warnings.append(
+            f"start-up {st.index}: the clutch-position clock lags the speeds by "
+            f"{1e3 * fit.lag_s:.0f} ms [{1e3 * lag_ci[0]:.0f}, {1e3 * lag_ci[1]:.0f}]; "
+            "estimated and corrected (clutch_lag_s)"
+        )
+    visc = visc_ci = None
+    if fit.viscous:
+        visc = fit.viscous_nms_rad
+        sd_v, _ = _sd(fit, grads["viscous"])
+        visc_ci = (visc - tq * sd_v, visc + tq * sd_v)
     hist = None
-    if detail and fit.xw is not None and fit.yw is not None:
-        hist = _joint_history(fit.xw, fit.yw, r)
+    if detail:
+        hist = _joint_history(fit.design, fit.residuals + fit.design @ _fitted(fit), r)
     return JointResult(
-        constrained=fit.p == 2,
+        constrained=fit.constrained,
         warnings=tuple(warnings),
         load_torque_nm=load,
-        load_torque_ci95_nm=(load - tq * sd_l, load + tq * sd_l),
+        load_torque_ci95_nm=ci_l,
         inertia_kgm2=j,
-        inertia_ci95_kgm2=(j - tq * sd_j, j + tq * sd_j),
+        inertia_ci95_kgm2=ci_j,
         t_breakaway_s=fit.t_breakaway_s,
         clutch_position_breakaway_mm=fit.clutch_position_breakaway_mm,
         observations=n,
         history=hist,
+        load_model="viscous" if fit.viscous else "constant",
+        viscous_nms_rad=visc,
+        viscous_ci95_nms_rad=visc_ci,
+        clutch_lag_s=fit.lag_s if lag_ci is not None else None,
+        clutch_lag_ci95_s=lag_ci,
+        residuals=diag,
+        model_mismatch=bool(causes),
+        rejected_samples=rejected,
     )
+
+
+def _fitted(fit: lm.ModelFit) -> NDArray[np.float64]:
+    """The fitted parameters in the order of the fit's design columns."""
+    th = fit.theta
+    if fit.constrained:
+        return np.array([th[0], th[1], th[3]]) if fit.viscous else th[:2].copy()
+    return th.copy() if fit.viscous else th[:3].copy()
+
+
+def _lag_effect(chosen: lm.Candidate, others: list[lm.Candidate], what: str) -> float:
+    """The standard deviation a lag uncertain within its interval adds to a quantity: half the
+    quantity's change across the interval, over 1.96 (from the profile's fits at its ends)."""
+    assert chosen.lag_ci95_s is not None
+    lo, hi = chosen.lag_ci95_s
+    f = chosen.fit
+    span = hi - lo
+    if not span > 0:
+        return 0.0
+    # the quantity's slope in the lag, from the constant fit without lag when there is one
+    ref = next((o.fit for o in others if o.name == "constant"), None)
+    if ref is None or f.lag_s == 0.0:
+        return 0.0
+    if what == "inertia":
+        slope = (f.inertia_kgm2 - ref.inertia_kgm2) / f.lag_s
+    else:
+        slope = (f.load_torque_nm - ref.load_torque_nm) / f.lag_s
+    return abs(slope) * 0.5 * span / 1.96
+
+
+def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[str]:
+    """What the chosen model leaves unexplained, each with its likely cause (docs/method.md,
+    "Model mismatch")."""
+    out: list[str] = []
+    fit = chosen.fit
+    if d.oscillation_p < P_OSCILLATION and d.oscillation_hz is not None:
+        out.append(
+            f"the residuals oscillate at {d.oscillation_hz:.1f} Hz (a compliant belt or "
+            "shaft: a two-mass drive line)"
+        )
+    if not fit.constrained:
+        out.append(
+            "the drive torque at breakaway is above the running load (static or Stribeck "
+            "friction): J and T_L rest on the slip alone, where a load that falls with speed "
+            "cannot be told from inertia"
+        )
+    if chosen.name == "clutch lag" and abs(fit.lag_s) > LAG_CREDIBLE_S:
+        out.append(
+            f"only a clutch clock lag of {1e3 * fit.lag_s:.0f} ms would fit the breakaway "
+            "(static or Stribeck friction is as likely)"
+        )
+    if d.ljung_box_p < P_WHITE and d.lag1_autocorr > 0:
+        out.append(
+            f"the residuals are not white (Ljung-Box p {d.ljung_box_p:.1g}, lag-1 "
+            f"autocorrelation {d.lag1_autocorr:.2f}): the load or drive line departs from "
+            f"the {chosen.name} model"
+        )
+    if d.input_xcorr_p < P_INPUT and chosen.name != "clutch lag":
+        out.append(
+            "the residuals follow the drive torque (a clock offset between the "
+            "clutch-position and speed topics, or a clutch curve that is off)"
+        )
+    return out
+
+
+def _as_model(fit: CoreFit) -> lm.ModelFit:
+    """The constant-load core fit as a :class:`amtlog.loadmodel.ModelFit`."""
+    assert fit.xw is not None and fit.yw is not None
+    th = np.zeros(4)
+    th[0], th[1] = fit.a, fit.b
+    e = fit.yw - fit.xw[:, :2] @ th[:2]
+    if fit.p == 3:  # the intercept of the free fit: least squares given a and b is its own
+        col = fit.xw[:, 2]
+        th[2] = float(col @ e) / float(col @ col)
+        e = e - th[2] * col
+    cov = np.asarray(np.linalg.inv(fit.xw.T @ fit.xw), dtype=np.float64)
+    return lm.ModelFit(
+        False, fit.p == 2, 0.0, th, cov, float(e @ e), e, fit.xw,
+        fit.t_breakaway_s, fit.clutch_position_breakaway_mm,
+    )  # fmt: skip
 
 
 def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings) -> pl.DataFrame:
@@ -735,9 +979,14 @@ def max_belt_accel(r: Readings, bed: Bed) -> float | None:
 
 
 def estimate_startup(
-    rec: Recording, st: Startup, bed: Bed, method: str = "joint", detail: bool = True
+    rec: Recording,
+    st: Startup,
+    bed: Bed,
+    method: str = "joint",
+    detail: bool = True,
 ) -> StartupEstimate:
-    """One start-up's estimates; its recursive history as well with ``detail``."""
+    """One start-up's estimates; its recursive history as well with ``detail``.  The joint
+    estimator's load model is the bed's (:attr:`Bed.load_model`, docs/method.md)."""
     clutch = bed.clutch
     base: dict[str, Any] = {
         "index": st.index,
@@ -774,7 +1023,7 @@ def estimate_startup(
         "inertia_paper_rls_kgm2": paper.inertia_kgm2,
         "observations_paper": paper.observations,
         "start_time_s": st.t_lockup_s - st.t_start_s,
-        "max_belt_accel_m_s2": max_belt_accel(readings, bed),
+        "max_belt_accel_m_s2": max_belt_accel(_drop_glitch_readings(readings)[0], bed),
     }
     if paper.inertia_kgm2 is None:
         warnings.append(f"start-up {st.index}: fewer than {PAPER_N_INIT} output-speed updates")
@@ -790,7 +1039,7 @@ def estimate_startup(
             history=paper_hist,
             **common,
         )
-    joint = _joint(rec, st, readings, clutch, eta, ratio, detail)
+    joint = _joint(rec, st, readings, clutch, eta, ratio, detail, load_model=bed.load_model)
     if isinstance(joint, str):
         warnings.append(f"start-up {st.index}: joint estimate not possible ({joint})")
         return StartupEstimate(status=joint, warnings=tuple(warnings), history=paper_hist, **common)
@@ -800,8 +1049,19 @@ def estimate_startup(
         hist = _tagged(joint.history, "method", "joint")
         if paper_hist is not None:
             hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
+    implausible = _implausible(joint, rec, st, bed, ratio, eta)
+    if implausible:
+        warnings.append(f"start-up {st.index}: implausible estimate: {implausible}")
     return StartupEstimate(
-        status=STATUS_OK,
+        status=STATUS_IMPLAUSIBLE if implausible else STATUS_OK,
+        load_model=joint.load_model,
+        viscous_nms_rad=joint.viscous_nms_rad,
+        viscous_ci95_nms_rad=joint.viscous_ci95_nms_rad,
+        clutch_lag_s=joint.clutch_lag_s,
+        clutch_lag_ci95_s=joint.clutch_lag_ci95_s,
+        model_mismatch=joint.model_mismatch,
+        rejected_samples=joint.rejected_samples,
+        **_residual_fields(joint.residuals),
         t_breakaway_s=joint.t_breakaway_s,
         clutch_position_breakaway_mm=joint.clutch_position_breakaway_mm,
         load_torque_nm=joint.load_torque_nm,
@@ -814,6 +1074,62 @@ def estimate_startup(
         history=hist,
         **common,
     )
+
+
+def _residual_fields(d: diagnostics.ResidualDiagnostics | None) -> dict[str, Any]:
+    """The flat result fields of the residual diagnostics."""
+    if d is None:
+        return {}
+    return {
+        "observations_effective": d.effective_observations,
+        "residual_chi2_per_dof": d.chi2_per_dof,
+        "residual_lag1_autocorr": d.lag1_autocorr,
+        "residual_ljung_box_p": d.ljung_box_p,
+        "residual_input_xcorr": d.input_xcorr,
+        "residual_input_xcorr_p": d.input_xcorr_p,
+        "residual_oscillation_hz": d.oscillation_hz,
+        "residual_oscillation_p": d.oscillation_p,
+    }
+
+
+def _implausible(
+    j: JointResult, rec: Recording, st: Startup, bed: Bed, ratio: float, eta: float
+) -> str:
+    """Why a joint result cannot be physically right ("" when it can): the checks of
+    docs/method.md, "Plausibility"."""
+    vals = (j.inertia_kgm2, j.load_torque_nm, *j.inertia_ci95_kgm2, *j.load_torque_ci95_nm)
+    if not all(math.isfinite(v) for v in vals):
+        return "not finite"
+    lo, hi = INERTIA_RANGE_KGM2
+    if not lo <= j.inertia_kgm2 <= hi:
+        return f"inertia {j.inertia_kgm2:.4g} kg*m^2 outside [{lo:g}, {hi:g}]"
+    if bed.input_inertia_kgm2 is not None and j.inertia_ci95_kgm2[1] < (
+        bed.input_inertia_kgm2 * ratio**2
+    ):
+        return (
+            f"inertia {j.inertia_kgm2:.4g} kg*m^2 below the transmission's own "
+            f"(input_inertia_kgm2 * i^2 = {bed.input_inertia_kgm2 * ratio**2:.4g})"
+        )
+    assert st.t_lockup_s is not None
+    xs = rec.streams[units.CLUTCH_POSITION].between(st.t_start_s, st.t_lockup_s)
+    peak = eta * ratio * float(np.max(bed.clutch.torque_nm(xs.v), initial=0.0))
+    if not -0.05 * peak <= j.load_torque_nm <= 1.05 * peak:
+        return (
+            f"load torque {j.load_torque_nm:.4g} N*m outside what the drive reached "
+            f"(0 to {peak:.4g} N*m)"
+        )
+    for name in (units.OUTPUT_SPEED, units.INPUT_SPEED):
+        s = rec.streams.get(name)
+        if s is not None:
+            top = float(np.max(np.abs(s.between(st.t_start_s, st.t_lockup_s).v), initial=0.0))
+            if top > MAX_SHAFT_SPEED_RPM and j.rejected_samples == 0:
+                return f"{name} reaches {top:.4g} rpm (above {MAX_SHAFT_SPEED_RPM:g})"
+    if not (
+        j.inertia_ci95_kgm2[0] <= j.inertia_kgm2 <= j.inertia_ci95_kgm2[1]
+        and j.load_torque_ci95_nm[0] <= j.load_torque_nm <= j.load_torque_ci95_nm[1]
+    ):
+        return "the interval does not contain the estimate"
+    return ""
 
 
 TRACE_COLUMNS = {
@@ -846,11 +1162,16 @@ def _tagged(df: pl.DataFrame, name: str, value: str) -> pl.DataFrame:
 
 
 def estimate_window(
-    w: StartupWindow, bed: Bed, method: str = "joint", detail: bool = True
+    w: StartupWindow,
+    bed: Bed,
+    method: str = "joint",
+    detail: bool = True,
 ) -> StartupEstimate:
     """One start-up from its own window of the recording (:mod:`amtlog.windows`)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if bed.load_model not in LOAD_MODELS:
+        raise ValueError(f"load_model must be one of {LOAD_MODELS}, got {bed.load_model!r}")
     est = estimate_startup(w.recording, w.startup, bed, method, detail)
     return replace(est, trace=startup_trace(w.recording, w.startup)) if detail else est
 
@@ -874,7 +1195,10 @@ def recording_estimate(
 
 
 def estimate_recording(
-    rec: Recording, bed: Bed, method: str = "joint", detail: bool = True
+    rec: Recording,
+    bed: Bed,
+    method: str = "joint",
+    detail: bool = True,
 ) -> RecordingEstimate:
     """Every start-up of ``rec`` (in memory): segmentation, then the chosen estimator (and the
     paper's), each start-up in its own window.

@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from amtlog.config import ClutchCurve
+from amtlog.config import LOAD_MODELS, ClutchCurve
 from amtlog.recording import Stream
 from amtlog.rls import whiten_random_walk, wls
 
@@ -96,7 +97,8 @@ class ModelFit:
         return out
 
 
-def _crossing(t: FloatArray, y: FloatArray, level: float, allowed: NDArray[np.bool_]) -> float:
+def crossing(t: FloatArray, y: FloatArray, level: float, allowed: NDArray[np.bool_]) -> float:
+    """First time where ``y`` reaches ``level`` within ``allowed`` (linear between samples)."""
     hit = np.nonzero((y >= level) & allowed)[0]
     if hit.size == 0:
         return float("nan")
@@ -189,18 +191,18 @@ class Problem:
         lam = float(th[1] / th[0])
         got = None
         for _ in range(3):
-            tz = _crossing(self.tf, self.drive, lam, self.moving)
+            tz = crossing(self.tf, self.drive, lam, self.moving)
             if not math.isfinite(tz):
                 return got
             xw_b, yw_b = self.whiten(th, float(np.interp(tz, self.tf, self.walk)), cols)
             gram, cross = xw_b.T @ xw_b, xw_b.T @ yw_b
             for _ in range(30):
-                tz = _crossing(self.tf, self.drive, lam, self.moving)
+                tz = crossing(self.tf, self.drive, lam, self.moving)
                 if not math.isfinite(tz):
                     return got
                 m = self._constraint_map(tz, viscous)
                 try:
-                    cov = np.linalg.inv(m.T @ gram @ m)
+                    cov = np.asarray(np.linalg.inv(m.T @ gram @ m), dtype=np.float64)
                 except np.linalg.LinAlgError:
                     return got
                 thc = cov @ (m.T @ cross)
@@ -229,7 +231,7 @@ class Problem:
         return m
 
     def _breakaway(self, th: FloatArray) -> tuple[float, float]:
-        t_b = _crossing(self.tf, self.drive, float(th[1] / th[0]), self.moving)
+        t_b = crossing(self.tf, self.drive, float(th[1] / th[0]), self.moving)
         if not math.isfinite(t_b):
             t_b = float(self.tf[0])
         return t_b, float(np.interp(t_b, self.tf, self.xf))
@@ -260,6 +262,7 @@ def profile_lag(make: object, viscous: bool, s2: float) -> LagProfile | None:
     """Profile the clutch lag: the constrained fit on a grid of lags, refined by a parabola
     through the best three; the interval where SSR rises by chi2(1, 0.95) * s2."""
     assert callable(make)
+    assert LOAD_MODELS  # the models this module fits: docs/method.md
     lags = np.arange(-LAG_LIMIT_S, LAG_LIMIT_S + 1e-9, LAG_STEP_S)
     fits: list[ModelFit | None] = [make(float(lag)).fit(viscous, True) for lag in lags]
     ssr = np.array([np.inf if f is None else f.ssr for f in fits])
@@ -283,3 +286,81 @@ def profile_lag(make: object, viscous: bool, s2: float) -> LagProfile | None:
     half = 0.5 * LAG_STEP_S
     ci = (float(inside.min()) - half, float(inside.max()) + half)
     return LagProfile(lags, ssr, best, ci)
+
+
+# --- choosing a model, and its interval --------------------------------------------------------
+
+CHI2_1_95 = 3.841
+BREAKAWAY_LR_LIMIT = 10.83  # chi-square(1) at p = 0.001
+
+
+def bic(fit: ModelFit, s2: float, extra: int = 0) -> float:
+    """Schwarz's criterion with the noise scale ``s2`` common to all candidates (the lag, when
+    profiled, is ``extra`` parameter)."""
+    n = fit.residuals.size
+    return fit.ssr / s2 + (fit.p + extra) * math.log(n)
+
+
+def by_constraint_test(free: ModelFit | None, cons: ModelFit | None) -> ModelFit | None:
+    """The constrained fit unless the likelihood-ratio test rejects its breakaway constraint."""
+    if cons is None or free is None:
+        return cons or free
+    s2 = max(1.0, free.ssr / max(free.residuals.size - free.p, 1))
+    return free if (cons.ssr - free.ssr) / s2 > BREAKAWAY_LR_LIMIT else cons
+
+
+# the parameters of each candidate beyond a = 1/J and b = T0/J: c a free intercept (the load at
+# breakaway above the running load), d the viscous term, tau the clutch lag
+PARAMETERS: dict[str, frozenset[str]] = {
+    "constant": frozenset(),
+    "static friction": frozenset({"c"}),
+    "viscous": frozenset({"d"}),
+    "viscous, static friction": frozenset({"c", "d"}),
+    "clutch lag": frozenset({"tau"}),
+}
+
+
+@dataclass(frozen=True)
+class Candidate:
+    name: str  # a key of PARAMETERS
+    fit: ModelFit
+    extra: int = 0  # parameters profiled outside the linear fit (the lag)
+    lag_ci95_s: tuple[float, float] | None = None
+
+    def nested(self, other: Candidate) -> bool:
+        """Is one of the two models a special case of the other?"""
+        a, b = PARAMETERS[self.name], PARAMETERS[other.name]
+        return a <= b or b <= a
+
+
+def candidates(make: Any) -> list[Candidate]:
+    """Every load model amtlog knows, fitted to one start-up (``make(lag)`` builds the
+    :class:`Problem`)."""
+    pb = make(0.0)
+    out: list[Candidate] = []
+    fits = {
+        "constant": pb.fit(False, True),
+        "static friction": pb.fit(False, False),
+        "viscous": pb.fit(True, True),
+        "viscous, static friction": pb.fit(True, False),
+    }
+    for name, f in fits.items():
+        if f is not None:
+            out.append(Candidate(name, f))
+    ref = min((c.fit.ssr / max(c.fit.residuals.size - c.fit.p, 1) for c in out), default=1.0)
+    prof = profile_lag(make, False, max(1.0, ref))
+    if prof is not None:
+        out.append(Candidate("clutch lag", prof.best, 1, prof.lag_ci95_s))
+    return out
+
+
+def choose(cands: list[Candidate]) -> tuple[Candidate, list[Candidate]]:
+    """The candidate of least BIC, and the others ordered by BIC."""
+    s2 = max(1.0, min(c.fit.ssr / max(c.fit.residuals.size - c.fit.p - c.extra, 1) for c in cands))
+    ranked = sorted(cands, key=lambda c: bic(c.fit, s2, c.extra))
+    return ranked[0], ranked[1:]
+
+
+def bic_gap(best: Candidate, other: Candidate) -> float:
+    s2 = max(1.0, best.fit.ssr / max(best.fit.residuals.size - best.fit.p - best.extra, 1))
+    return bic(other.fit, s2, other.extra) - bic(best.fit, s2, best.extra)

@@ -54,6 +54,7 @@ STATUS_NOT_FROM_REST = "not_from_rest"  # output already turning when the gear w
 STATUS_UNKNOWN_GEAR = "unknown_gear"  # the bed has no ratio for the gear
 STATUS_TOO_FEW = "too_few_observations"
 STATUS_FIT_FAILED = "fit_failed"
+STATUS_IMPLAUSIBLE = "implausible"  # an estimate outside physical bounds (the warning says why)
 STATUSES: tuple[str, ...] = (
     STATUS_OK,
     STATUS_ABORTED,
@@ -63,6 +64,7 @@ STATUSES: tuple[str, ...] = (
     STATUS_UNKNOWN_GEAR,
     STATUS_TOO_FEW,
     STATUS_FIT_FAILED,
+    STATUS_IMPLAUSIBLE,
 )
 
 # --- limits -----------------------------------------------------------------------------------
@@ -199,6 +201,21 @@ class StartupRecord:
     start_time_s: float | None = None
     max_belt_accel_m_s2: float | None = None
     breakaway_constrained: bool | None = None
+    load_model: str | None = None
+    viscous_nms_rad: float | None = None
+    viscous_ci95_nms_rad: tuple[float, float] | None = None
+    clutch_lag_s: float | None = None
+    clutch_lag_ci95_s: tuple[float, float] | None = None
+    model_mismatch: bool | None = None
+    rejected_samples: int = 0
+    observations_effective: float | None = None
+    residual_chi2_per_dof: float | None = None
+    residual_lag1_autocorr: float | None = None
+    residual_ljung_box_p: float | None = None
+    residual_input_xcorr: float | None = None
+    residual_input_xcorr_p: float | None = None
+    residual_oscillation_hz: float | None = None
+    residual_oscillation_p: float | None = None
     method: str | None = None
     status: str = STATUS_OK
     warnings: tuple[str, ...] = ()

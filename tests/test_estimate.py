@@ -119,10 +119,15 @@ def test_aborted_and_no_breakaway_statuses() -> None:
 
 def test_static_friction_above_running_load_falls_back() -> None:
     # a breakaway torque 30 % above the running load breaks the breakaway constraint: the
-    # likelihood-ratio test notices, warns, and the three-parameter fit is still within 2 %
+    # likelihood-ratio test notices, the start-up is flagged as a model mismatch naming static
+    # or Stribeck friction, and the fit from the slip alone is still within 2 %
     sim = simulate(SimConfig(startups=(StartupSpec(1, 1285.2, breakaway_nm=1285.2 * 1.3),), seed=2))
     (e,) = estimate_recording(to_recording(sim), Bed()).startups
     tr = sim.truth["startups"][0]
-    assert any("breakaway does not fit" in w for w in e.warnings)
+    assert e.model_mismatch is True
+    assert any(
+        w.startswith("model mismatch:") and "static or Stribeck friction" in w for w in e.warnings
+    )
+    assert e.breakaway_constrained is False
     assert abs(e.inertia_kgm2 / tr["inertia_kgm2"] - 1) < 0.02  # type: ignore[operator]
     assert abs(e.load_torque_nm / tr["load_torque_nm"] - 1) < 0.02  # type: ignore[operator]

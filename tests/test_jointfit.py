@@ -72,11 +72,14 @@ def test_c_fit_is_the_numpy_fit_when_the_constraint_is_refused(
     default_bed: Bed, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # static friction 30 % above the running load: the likelihood-ratio test refuses the
-    # breakaway constraint, and the three-parameter fit is the one returned
+    # breakaway constraint, and the three-parameter fit is the one returned (the constant load
+    # model, so that the C core is what is compared: auto would try the numpy models too)
     sim = simulate(SimConfig(startups=(StartupSpec(1, 1285.2, breakaway_nm=1285.2 * 1.3),), seed=2))
-    [(a, b)] = _both(sim, default_bed, monkeypatch, detail=False)
+    bed = replace(default_bed, load_model="constant")
+    [(a, b)] = _both(sim, bed, monkeypatch, detail=False)
     assert a.breakaway_constrained is False
-    assert any("breakaway does not fit" in w for w in a.warnings)
+    assert a.model_mismatch is True
+    assert any("static or Stribeck friction" in w for w in a.warnings)
     _same(a, b)
 
 

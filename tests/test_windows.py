@@ -57,7 +57,10 @@ def _same(a: list[dict[str, object]], b: list[dict[str, object]]) -> None:
         for k in x:
             u, v = x[k], y[k]
             if isinstance(u, float) and isinstance(v, float):
-                assert math.isclose(u, v, rel_tol=1e-9, abs_tol=1e-12), (k, u, v)
+                # residual statistics are sums of differences of nearly equal numbers: a last
+                # digit of the estimate moves them by ~1e-10 (they are not estimates)
+                tol = 1e-8 if k.startswith("residual_") else 1e-12
+                assert math.isclose(u, v, rel_tol=1e-9, abs_tol=tol), (k, u, v)
             elif isinstance(u, list) and u and isinstance(u[0], float):
                 assert np.allclose(u, v, rtol=1e-9, atol=1e-12), (k, u, v)  # type: ignore[arg-type]
             else:

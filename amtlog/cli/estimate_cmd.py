@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -26,6 +27,7 @@ Examples:
   amtlog estimate nightly/*.mcap --bed bed.toml -o results/ -j 2
   amtlog estimate 'nightly/**/*.mcap' nightly-csv/ --bed bed.toml --json > night.json
   amtlog estimate worn.mcap --bed bed.toml --clutch clutch.toml --method paper
+  amtlog estimate belt.mcap --bed bed.toml --load-model viscous
 
 --out DIR writes startups.csv, startups.parquet, observations.parquet (every observation
 with its RLS history) and estimate.json, each atomically. The JSON format is in
@@ -47,6 +49,16 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     default="joint",
     show_default=True,
     help="joint: amtlog's estimator; paper: the seed paper's eqs. (2)-(9).",
+)
+@click.option(
+    "--load-model",
+    type=click.Choice(["auto", "constant", "viscous"]),
+    default=None,
+    cls=Option,
+    show_default="the bed's [estimate] load_model, else auto",
+    help="joint: the load model; auto tries a viscous load, a clutch clock lag and static "
+    "friction when the constant model's residuals depart, and keeps the best by BIC "
+    "(docs/method.md).",
 )
 @click.option(
     "-j",
@@ -75,6 +87,7 @@ def estimate(
     bed_path: Path,
     clutch_path: Path | None,
     method: str,
+    load_model: str | None,
     jobs: int | None,
     as_json: bool,
     wide: bool,
@@ -89,6 +102,8 @@ def estimate(
     bed = config.load_bed(bed_path)
     if clutch_path is not None:
         bed = bed.with_clutch(config.load_clutch(clutch_path))
+    if load_model is not None:
+        bed = replace(bed, load_model=load_model)
     inputs = [str(p) for p in recordings]
     with ExitStack() as outer, ExitStack() as stack:
         # the recursive histories and traces only go to the --out files, as they come; the

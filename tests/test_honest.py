@@ -1,0 +1,159 @@
+"""Honest estimates when the drive line departs from the model (issue 11): the residual
+diagnostics, the model-mismatch verdict, the extended load models and glitch rejection,
+each against a simulated recording whose truth is known."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import cache
+from typing import Any
+
+import numpy as np
+import pytest
+
+from amtlog import units
+from amtlog.config import Bed, ConfigError, parse_bed
+from amtlog.estimate import StartupEstimate, estimate_recording
+from amtlog.outliers import glitches
+from amtlog.simulate import (
+    Departures,
+    SimConfig,
+    Simulation,
+    StartupSpec,
+    simulate,
+    to_recording,
+    with_sensor_departures,
+)
+
+STARTS = (StartupSpec(1, 1285.2), StartupSpec(3, 1000.0, ramp_mm_s=0.8))
+
+
+@cache
+def _sim(**dep: Any) -> Simulation:
+    return simulate(SimConfig(startups=STARTS, seed=5, departures=Departures(**dep)))
+
+
+def _estimates(sim: Simulation, bed: Bed | None = None) -> list[tuple[StartupEstimate, Any]]:
+    est = estimate_recording(to_recording(sim), bed or Bed(), detail=False)
+    return list(zip(est.startups, sim.truth["startups"], strict=True))
+
+
+def _err(e: StartupEstimate, tr: dict[str, Any]) -> tuple[float, float]:
+    assert e.inertia_kgm2 is not None and e.load_torque_nm is not None
+    return (
+        abs(e.inertia_kgm2 / tr["inertia_kgm2"] - 1),
+        abs(e.load_torque_nm / tr["load_torque_nm"] - 1),
+    )
+
+
+def test_clean_start_ups_are_not_flagged_and_carry_their_diagnostics() -> None:
+    for e, tr in _estimates(_sim()):
+        assert e.status == "ok"
+        assert e.model_mismatch is False
+        assert e.load_model == "constant" and e.clutch_lag_s is None
+        assert not any(w.startswith("model mismatch") for w in e.warnings)
+        j, t = _err(e, tr)
+        assert j < 0.01 and t < 0.01
+        assert e.residual_chi2_per_dof is not None and 0.7 < e.residual_chi2_per_dof < 1.3
+        assert e.residual_ljung_box_p is not None and e.residual_ljung_box_p > 1e-3
+        assert e.observations_effective is not None
+        assert 0 < e.observations_effective <= e.observations
+
+
+def test_a_clutch_clock_offset_is_estimated_and_corrected() -> None:
+    # the clutch-position topic stamped 30 ms late: the constant fit was 2-23 % off
+    sim = with_sensor_departures(_sim(), clock_offset_s=0.03)
+    for e, tr in _estimates(sim):
+        assert e.status == "ok"
+        assert e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None
+        assert abs(e.clutch_lag_s - 0.03) < 0.01
+        assert e.clutch_lag_ci95_s[0] <= 0.03 <= e.clutch_lag_ci95_s[1]
+        j, t = _err(e, tr)
+        assert j < 0.03 and t < 0.03
+        assert any("clock lags the speeds" in w for w in e.warnings)
+
+
+def test_the_constant_model_forced_on_a_clock_offset_is_flagged() -> None:
+    sim = with_sensor_departures(_sim(), clock_offset_s=0.03)
+    for e, tr in _estimates(sim, Bed(load_model="constant")):
+        j, t = _err(e, tr)
+        inside = (
+            e.inertia_ci95_kgm2 is not None
+            and e.inertia_ci95_kgm2[0] <= tr["inertia_kgm2"] <= e.inertia_ci95_kgm2[1]
+        )
+        # never wrong without saying so
+        assert e.model_mismatch or inside or max(j, t) < 0.03
+
+
+def test_a_viscous_load_is_chosen_by_the_test_and_estimated() -> None:
+    for e, tr in _estimates(_sim(viscous_frac=0.2)):
+        assert e.load_model == "viscous"
+        j, t = _err(e, tr)  # T0: the load at breakaway
+        assert j < 0.03 and t < 0.03
+        c = tr["departures"]["viscous_nm_s_per_rad"] if "departures" in tr else None
+        c = c if c is not None else tr["viscous_nm_s_per_rad"]
+        assert e.viscous_nms_rad is not None and e.viscous_ci95_nms_rad is not None
+        assert abs(e.viscous_nms_rad / c - 1) < 0.25
+
+
+def test_stribeck_friction_is_flagged_not_trusted() -> None:
+    for e, tr in _estimates(_sim(stribeck_frac=0.25)):
+        j, t = _err(e, tr)
+        if max(j, t) > 0.03:
+            assert e.model_mismatch is True
+            assert any(w.startswith("model mismatch:") and "Stribeck" in w for w in e.warnings), (
+                e.warnings
+            )
+
+
+def test_compliance_is_flagged_with_its_frequency() -> None:
+    for e, _tr in _estimates(_sim(compliance_hz=4.0)):
+        assert e.model_mismatch is True
+        assert e.residual_oscillation_hz is not None
+        assert 3.0 < e.residual_oscillation_hz < 5.0
+        assert any("oscillate at" in w for w in e.warnings)
+
+
+@pytest.mark.parametrize("kind", ["65535", "zero", "spike"])
+@pytest.mark.parametrize("channel", [units.INPUT_SPEED, units.OUTPUT_SPEED])
+def test_one_glitch_sample_leaves_the_estimate_within_1_percent(kind: str, channel: str) -> None:
+    clean = _estimates(_sim())
+    bad = _estimates(
+        with_sensor_departures(_sim(), glitches=1, glitch_kind=kind, glitch_channel=channel)
+    )
+    for (c, _), (g, _) in zip(clean, bad, strict=True):
+        assert g.inertia_kgm2 is not None and c.inertia_kgm2 is not None
+        flagged = g.model_mismatch or g.status != "ok"
+        assert flagged or abs(g.inertia_kgm2 / c.inertia_kgm2 - 1) < 0.01
+        assert g.load_torque_nm is not None and c.load_torque_nm is not None
+        assert flagged or abs(g.load_torque_nm / c.load_torque_nm - 1) < 0.01
+
+
+def test_a_65535_sample_is_rejected_and_counted() -> None:
+    sim = with_sensor_departures(_sim(), glitches=1, glitch_channel=units.INPUT_SPEED)
+    for e, _ in _estimates(sim):
+        assert e.rejected_samples >= 1
+        assert any("glitch sample" in w for w in e.warnings)
+
+
+def test_glitches_spares_a_monotone_ramp_and_finds_a_spike() -> None:
+    ramp = np.linspace(0.0, 50.0, 200)
+    assert not glitches(ramp, floor=0.2).any()
+    ramp[120] = 65535.0
+    assert np.nonzero(glitches(ramp, floor=0.2))[0].tolist() == [120]
+
+
+def test_an_estimate_below_the_transmissions_own_inertia_is_implausible() -> None:
+    # an input inertia ten times too large makes every estimate impossible: not "ok"
+    bed = Bed(input_inertia_kgm2=5.0)
+    for e, _ in _estimates(_sim(), bed):
+        assert e.status == "implausible"
+        assert any("implausible" in w for w in e.warnings)
+
+
+def test_the_bed_sets_the_load_model_and_refuses_an_unknown_one() -> None:
+    bed = parse_bed({"estimate": {"load_model": "viscous"}}, "", "bed.toml")
+    assert bed.load_model == "viscous"
+    with pytest.raises(ConfigError, match="load_model"):
+        parse_bed({"estimate": {"load_model": "quadratic"}}, "", "bed.toml")
+    assert replace(bed, load_model="constant").load_model == "constant"
