@@ -218,3 +218,73 @@ def test_report_on_results_without_recordings_fails(
     code, text = _amtlog(["report", str(out / "estimate.json")], capsys)
     assert code == 3, text
     assert "FAIL" in text and "nothing analysed" in text
+
+
+@pytest.mark.parametrize(
+    "layout", [*sorted(W.MCAP_WRITERS), "mdf", "parquet", "csv_ms", "csv_semicolon", "csv_asammdf"]
+)
+def test_info_describes_any_file_and_its_bed_template_maps_it(
+    layout: str,
+    tmp_path: Path,
+    two_gear_sim: Simulation,
+    originals: dict[str, Path],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``info`` needs no bed; the template it writes, added to the bed's own tables, reads
+    the file as the hand-written mapping does."""
+    import json
+
+    p = tmp_path / f"rec_{layout}"
+    if layout in W.MCAP_WRITERS:
+        W.MCAP_WRITERS[layout](two_gear_sim, p)
+    elif layout == "mdf":
+        W.write_mdf(two_gear_sim, p)
+    elif layout == "parquet":
+        W.write_parquet(two_gear_sim, p)
+    else:
+        W.write_csv_variant(two_gear_sim, p, layout.removeprefix("csv_"))
+    code, out = _amtlog(["info", str(p), "--json"], capsys)
+    assert code in (0, 6), out  # 6: the canonical names are not all there
+    doc = json.loads(out[: out.rindex("}") + 1])["files"][0]
+    c = doc["contents"]
+    if layout in W.MCAP_WRITERS:
+        topics = {t["topic"]: t for t in c["topics"]}
+        assert all(t["messages"] > 0 and t["fields"] for t in topics.values())
+        assert any(t["rate_hz"] == pytest.approx(100.0, rel=1e-3) for t in topics.values())
+    elif layout == "mdf":
+        assert len(c["groups"]) >= 3  # one per rate
+    else:
+        assert {col["name"] for col in c["columns"]} >= {"motor_speed", "gear"}
+    template = tmp_path / "bed.toml"
+    code, out = _amtlog(["info", str(p), "--bed-template", str(template)], capsys)
+    assert code == 0, out
+    text = template.read_text()
+    bed = bed_with(text)
+    rec = load_recording(p, bed)
+    assert set(rec.streams) >= set(units.REQUIRED)
+    ref = originals["csv"] if layout.startswith(("csv", "parquet")) else originals["mcap"]
+    _same(_startups(p, bed), _startups(ref, bed_with("")))
+
+
+def test_info_on_a_file_without_the_amt_channels(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A robot's MCAP (a Twist on a ROS 2 topic) is described, with nested fields."""
+    from mcap_ros2.writer import Writer
+
+    p = tmp_path / "robot.mcap"
+    twist = (
+        "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n" + "=" * 40 + "\n"
+        "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    )
+    with p.open("wb") as f:
+        w = Writer(f)
+        s = w.register_msgdef("geometry_msgs/msg/Twist", twist)
+        for k in range(20):
+            v = {"x": k * 0.1, "y": 0.0, "z": 0.0}
+            w.write_message("/cmd_vel", s, {"linear": v, "angular": v}, log_time=k * 10**8)
+        w.finish()
+    code, out = _amtlog(["info", str(p)], capsys)
+    assert code == 6, out  # described, and still not a recording amtlog can analyse
+    assert "/cmd_vel" in out and "linear.x (float64)" in out and "10.0" in out
+    assert "required channels" in out

@@ -313,8 +313,12 @@ def write_mdf(sim: Simulation, path: Path) -> str:
             for n, v in vs.items()
         ]
         mdf.append(sigs, comment=topic)
-    mdf.save(path, overwrite=True)
+    # asammdf adds ".mf4" to a name without it: save so, then take the name asked for
+    target = path if path.suffix.lower() in (".mf4", ".mdf") else path.with_name(path.name + ".mf4")
+    mdf.save(target, overwrite=True)
     mdf.close()
+    if target != path:
+        target.rename(path)
     return ""
 
 

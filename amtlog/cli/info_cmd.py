@@ -1,4 +1,5 @@
-"""``amtlog info``: describe recordings (duration, channels, rates, gaps, message counts)."""
+"""``amtlog info``: describe recordings (duration, channels, rates, gaps, message counts), and
+what any file holds (topics, schemas, fields; channel groups; columns) without a bed file."""
 
 from __future__ import annotations
 
@@ -81,12 +82,59 @@ def describe(rec: Recording, bed: Bed) -> dict[str, Any]:
     return doc
 
 
+def _render_contents(console: Any, c: dict[str, Any]) -> None:
+    """The file's own contents (:func:`amtlog.io.inventory.inventory`) as a table."""
+    from rich.table import Table
+
+    table = Table(show_edge=False, pad_edge=False)
+    if c["format"] == "mcap":
+        for col in ("topic", "encoding", "schema", "messages", "rate (Hz)", "numeric fields"):
+            table.add_column(col, justify="right" if col in ("messages", "rate (Hz)") else "left")
+        for t in c["topics"]:
+            fields = ", ".join(f"{f['path']} ({f['type']})" for f in t["fields"])
+            rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.1f}"
+            schema = f"{t['schema']} ({t['schema_encoding']})" if t["schema"] else "-"
+            table.add_row(
+                t["topic"],
+                t["message_encoding"],
+                schema,
+                str(t["messages"]),
+                rate,
+                fields or t.get("note", "-"),
+            )
+    elif c["format"] == "mdf":
+        for col in ("group", "samples", "rate (Hz)", "channels"):
+            table.add_column(col, justify="left" if col in ("group", "channels") else "right")
+        for g in c["groups"]:
+            chans = ", ".join(
+                f"{ch['name']} ({ch['unit']})" if ch["unit"] else ch["name"] for ch in g["channels"]
+            )
+            rate = "-" if g["rate_hz"] is None else f"{g['rate_hz']:.1f}"
+            name = f"{g['group']} {g['comment']}".strip()
+            table.add_row(name, str(g["samples"]), rate, chans)
+    else:
+        for col in ("column", "type", "unit"):
+            table.add_column(col)
+        for col in c["columns"]:
+            table.add_row(col["name"], col["type"], col["unit"] or "-")
+    console.print(table)
+
+
 def _render(docs: list[dict[str, Any]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
     console = Console(width=None if stdout_is_terminal() else 120)
     for doc in docs:
+        if "recording_error" in doc:
+            console.print(f"[bold]{doc['path']}[/bold]  {doc['format']}: what the file holds")
+            _render_contents(console, doc["contents"])
+            console.print(f"not a recording amtlog can analyse as it is: {doc['recording_error']}")
+            console.print(
+                "(amtlog info FILE --bed-template bed.toml writes a bed file to start from)"
+            )
+            console.print()
+            continue
         dur = doc["duration_s"]
         console.print(
             f"[bold]{doc['path']}[/bold]  {doc['format']}, {dur:.3f} s, "
@@ -115,6 +163,8 @@ def _render(docs: list[dict[str, Any]]) -> None:
                 c["name"], c["source"], unit, str(c["samples"]), rate, str(c["gaps"]), longest
             )
         console.print(table)
+        if "contents" in doc:
+            _render_contents(console, doc["contents"])
         if doc["message_counts"]:
             counts = ", ".join(f"{t}: {n}" for t, n in doc["message_counts"].items())
             console.print(f"messages: {counts}", highlight=False)
@@ -141,7 +191,10 @@ Examples:
   amtlog info run.mcap                  channels, rates, gaps and start-ups as a table
   amtlog info run.csv --bed bed.toml    with the bed file's column mapping and units
   amtlog info logs/*.mcap --json        one JSON document for all files
-  amtlog info logs/                     every .mcap and .csv file in a folder
+  amtlog info logs/                     every recording in a folder
+  amtlog info robot.mcap                any MCAP: topics, encodings, schemas, fields, rates
+  amtlog info run.mf4 --bed-template bed.toml
+                                        a bed file mapping the fields it recognises
 
 \b
 The JSON document is {"files": [...], "errors": [...]}; its fields are described in
@@ -156,13 +209,26 @@ others are still described, and the exit code is 8 (partial).""",
     help="Test-bed TOML file: channel mapping, units and the grid step.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Write one JSON document to stdout.")
-def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
+@click.option(
+    "--bed-template",
+    "template_path",
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Write a bed file whose [channels] tables map the fields recognised in the (one)"
+    " recording, with comments for the rest; - writes it to stdout.",
+)
+def info(
+    files: tuple[str, ...], bed_path: str | None, as_json: bool, template_path: str | None
+) -> int:
     """Describe recordings: duration, each channel's source, unit, rate and gaps, the
     message counts per topic (MCAP), and the start-ups found.
 
-    RECORDINGS are MCAP (.mcap) or CSV (.csv) files, folders of them, or globs, as for
-    `amtlog estimate`.  Warnings about damaged input (rows dropped, chunks skipped) go to
-    stderr.
+    RECORDINGS are MCAP, MDF4, Parquet or CSV files, folders of them, or globs, as for
+    `amtlog estimate`.  A file without the channels amtlog needs (any MCAP, MDF4, CSV or
+    Parquet file) is still described: its topics (encodings, schemas, numeric fields with
+    their types, message counts and rates), channel groups or columns, and the exit code
+    is still that of the missing channel (6); with --bed-template it is 0.  Warnings about
+    damaged input (rows dropped, chunks skipped) go to stderr.
     """
     from amtlog.config import Bed, load_bed
     from amtlog.errors import AmtlogError, ExitCode, InputNotFound
@@ -174,11 +240,44 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
     files = tuple(expand_inputs(list(given)))
     if not files:
         raise InputNotFound(f"{', '.join(given)}: no .mcap or .csv recording there")
+    from amtlog.errors import MissingChannel
+    from amtlog.io.inventory import bed_template, inventory
+
+    if template_path is not None and len(files) != 1:
+        raise click.UsageError("--bed-template takes one recording")
     docs: list[dict[str, Any]] = []
     errors: list[AmtlogError] = []
+    unanalysable: list[AmtlogError] = []  # described, but without the channels amtlog needs
     for path in files:
         try:
-            rec = load_recording(path, bed)
+            try:
+                rec = load_recording(path, bed)
+            except MissingChannel as exc:  # not analysable as it is: say what it holds
+                try:
+                    contents = inventory(path, bed)
+                except AmtlogError:
+                    raise exc from None
+                if template_path is not None:
+                    _write_template(template_path, bed_template(path, contents), path)
+                else:
+                    unanalysable.append(exc)
+                docs.append(
+                    {
+                        "path": str(path),
+                        "format": contents["format"],
+                        "contents": contents,
+                        "recording_error": exc.message,
+                    }
+                )
+                continue
+            try:
+                contents = inventory(path, bed)
+            except AmtlogError:
+                if template_path is not None:
+                    raise
+                contents = None  # a damaged file the recording reader still read
+            if template_path is not None and contents is not None:
+                _write_template(template_path, bed_template(path, contents), path)
         except AmtlogError as exc:
             if len(files) == 1:
                 raise
@@ -186,14 +285,19 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
             continue
         for w in rec.warnings:
             warn(w, str(path))
-        docs.append(describe(rec, bed))
+        doc = describe(rec, bed)
+        if contents is not None:
+            doc["contents"] = contents
+        docs.append(doc)
         del rec  # not held while the next file is read
     for e in errors[0 if docs else 1 :]:
         for line in e.lines():
             click.echo(line, err=True)
     if not docs:
         raise errors[0]  # every file failed: exit with the first one's code
-    if as_json:
+    if template_path == "-":
+        pass  # stdout holds the template
+    elif as_json:
         echo_json(
             {
                 "files": docs,
@@ -202,4 +306,25 @@ def info(files: tuple[str, ...], bed_path: str | None, as_json: bool) -> int:
         )
     else:
         _render(docs)
-    return int(ExitCode.PARTIAL) if errors else int(ExitCode.OK)
+    if unanalysable and len(files) == 1:
+        click.echo(unanalysable[0].lines()[0], err=True)
+        return int(unanalysable[0].exit_code)
+    return int(ExitCode.PARTIAL) if errors or unanalysable else int(ExitCode.OK)
+
+
+def _write_template(target: str, text: str, source: str) -> None:
+    from pathlib import Path
+
+    from amtlog.errors import BadInput, output_error
+    from amtlog.io.fileio import atomic_write_text
+
+    if target == "-":
+        click.echo(text, nl=False)
+        return
+    if Path(target).resolve() == Path(source).resolve():
+        raise BadInput(f"{target}: is the recording; the template would overwrite it")
+    try:
+        atomic_write_text(target, text)
+    except OSError as exc:
+        raise output_error(target, exc) from None
+    click.echo(f"amtlog: wrote {target}", err=True)

@@ -223,15 +223,20 @@ def _missing_where(
             f"topic {req.topic} cannot be read: {unread[req.topic]}"
             f" (amtlog reads MCAP messages in {', '.join(_read_encodings())})"
         )
-    skipped = ""
-    if req.topic is None and unread:
-        skipped = "topics not read: " + "; ".join(f"{t}: {w}" for t, w in sorted(unread.items()))
     if req.topic is None and req.path == name:
-        return skipped
+        return ""
     if req.topic is not None and req.topic not in topics:
         return f"topic {req.topic} is not in the file"
     on = f"topic {req.topic}" if req.topic else "any topic"
-    return f"no numeric field {req.path!r} on {on}" + (f" ({skipped})" if skipped else "")
+    return f"no numeric field {req.path!r} on {on}"
+
+
+def _topics_where(topics: Sequence[str], unread: dict[str, str]) -> str:
+    """The topics of a file, and those whose messages could not be read, and why."""
+    where = f"topics: {', '.join(topics)}"
+    if unread:
+        where += "; not read: " + "; ".join(f"{t}: {w}" for t, w in sorted(unread.items()))
+    return where
 
 
 def _read_encodings() -> tuple[str, ...]:
@@ -296,7 +301,7 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
             )
         chosen[ch.name] = best
     if missing:
-        raise missing_channels(p, missing, f"topics: {', '.join(topics)}", _mcap_mapping())
+        raise missing_channels(p, missing, _topics_where(topics, unread), _mcap_mapping())
 
     t0 = min((int(s.log_time_ns[0]) for s in chosen.values()), default=0)
     raws = []
@@ -864,7 +869,8 @@ class _McapBlocks:
                 )
             chosen[ch.name] = c[0]
         if missing:
-            raise missing_channels(p, missing, f"topics: {', '.join(topics)}", _mcap_mapping())
+            where = _topics_where(topics, self._unread())
+            raise missing_channels(p, missing, where, _mcap_mapping())
         return chosen
 
     def _unread(self) -> dict[str, str]:
