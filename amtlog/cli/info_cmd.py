@@ -248,6 +248,7 @@ def info(
     docs: list[dict[str, Any]] = []
     errors: list[AmtlogError] = []
     unanalysable: list[AmtlogError] = []  # described, but without the channels amtlog needs
+    contents: dict[str, Any] | None
     for path in files:
         try:
             try:
