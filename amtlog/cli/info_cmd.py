@@ -91,7 +91,7 @@ def _render_contents(console: Any, c: dict[str, Any]) -> None:
         for col in ("topic", "encoding", "schema", "messages", "rate (Hz)", "numeric fields"):
             table.add_column(col, justify="right" if col in ("messages", "rate (Hz)") else "left")
         for t in c["topics"]:
-            fields = ", ".join(f"{f['path']} ({f['type']})" for f in t["fields"])
+            fields = ", ".join(f"{f['name']} ({f['type']})" for f in t["fields"])
             rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.1f}"
             schema = f"{t['schema']} ({t['schema_encoding']})" if t["schema"] else "-"
             table.add_row(
@@ -308,7 +308,8 @@ def info(
     else:
         _render(docs)
     if unanalysable and len(files) == 1:
-        click.echo(unanalysable[0].lines()[0], err=True)
+        for line in unanalysable[0].lines():
+            click.echo(line, err=True)
         return int(unanalysable[0].exit_code)
     return int(ExitCode.PARTIAL) if errors or unanalysable else int(ExitCode.OK)
 

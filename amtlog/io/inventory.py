@@ -65,7 +65,7 @@ def fields_of(doc: dict[str, Any]) -> list[Field]:
     out = []
     for t in doc.get("topics", []):
         for f in t.get("fields", []):
-            out.append(Field(t["topic"], f["path"], f["type"], None, t["messages"], t["rate_hz"]))
+            out.append(Field(t["topic"], f["name"], f["type"], None, t["messages"], t["rate_hz"]))
     for g in doc.get("groups", []):
         for c in g["channels"]:
             out.append(Field(None, c["name"], c["type"], c["unit"], g["samples"], g["rate_hz"]))
@@ -179,7 +179,7 @@ def _mcap(p: Path) -> dict[str, Any]:
                 "schema_encoding": None if sch is None else sch.encoding,
                 "messages": counts.get(cid, 0),
                 "rate_hz": _rate(counts.get(cid, 0), span),
-                "fields": [{"path": a, "type": b} for a, b in fields],
+                "fields": [{"name": a, "type": b} for a, b in fields],
                 **({"note": note} if note else {}),
             }
         )
