@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import glob
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import nullcontext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,6 +29,7 @@ Keep = Callable[[str, StartupEstimate], StartupEstimate]
 
 if TYPE_CHECKING:
     from amtlog.details import DetailSpill, Parts
+    from amtlog.recording import StreamBlock
 
 RECORDING_SUFFIXES = (".mcap", ".mf4", ".mdf", ".parquet", ".csv", ".tsv")
 
@@ -74,7 +75,8 @@ def estimate_file(
     keep: Keep | None = None,
 ) -> RecordingEstimate:
     """One recording, read block by block (:mod:`amtlog.windows`): memory stays bounded
-    however long it is.  ``on_startup(count, t_end_s)`` is called as each start-up is done,
+    however long it is.  ``on_startup(count, t_s)`` is called as each start-up is done and
+    as each block has been used (the count so far, how far into the recording),
     and ``keep(path, estimate)`` may take what the estimate carries for the result files
     (:class:`amtlog.details.DetailSpill`): it returns the estimate to keep.
 
@@ -88,7 +90,15 @@ def estimate_file(
     warnings: list[str] = []
     starts: list[Startup] = []
     ests: list[StartupEstimate] = []
-    for w in startup_windows(iter_blocks(path, bed, block_s), bed, path, warnings):
+
+    def blocks() -> Iterator[StreamBlock]:
+        # reading is most of the time: the progress moves as each block is done with too
+        for b in iter_blocks(path, bed, block_s):
+            yield b
+            if on_startup is not None:
+                on_startup(len(ests), b.t_to_s)
+
+    for w in startup_windows(blocks(), bed, path, warnings):
         starts.append(w.startup)
         est = estimate_window(w, bed, method, detail)
         ests.append(est if keep is None else keep(path, est))

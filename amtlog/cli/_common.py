@@ -54,38 +54,50 @@ def stdout_is_terminal() -> bool:
 
 
 @contextmanager
-def progress_bar(what: str, total: int) -> Iterator[Progress]:
-    """A rich progress bar on stderr when it is a terminal; quiet otherwise.
+def progress_bar(what: str, total: int, files: list[str] | None = None) -> Iterator[Progress]:
+    """A rich progress bar on stderr when it is a terminal, with the time remaining; quiet
+    otherwise.
 
-    Files are counted; within a file, the start-ups found so far and how far into the
-    recording they are (a single long recording otherwise shows nothing for a minute).
+    ``files``: the job is these recordings, weighed by size, and the bar moves within each
+    as its start-ups come (:class:`amtlog.progress.Meter`); else ``total`` steps (figures).
     """
     if not sys.stderr.isatty():
         yield Progress()
         return
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TaskProgressColumn, TextColumn, TimeRemainingColumn
     from rich.progress import Progress as Bar
 
+    from amtlog.progress import Meter
+
+    weights = spans = None
+    if files:
+        from amtlog.io.span import recorded_span_s
+
+        weights = {f: float(max(_size(f), 1)) for f in files}
+        spans = {f: recorded_span_s(f) for f in files}
     with Bar(
         TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
+        BarColumn(bar_width=20),
+        TaskProgressColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
         TextColumn("{task.fields[last]}"),
         console=Console(stderr=True),
         transient=True,
     ) as bar:
-        task = bar.add_task(what, total=total, last="")
+        task = bar.add_task(what, total=float(sum(weights.values())) if weights else total, last="")
 
-        class _Shown(Progress):
-            def total(self, n: int) -> None:
-                bar.update(task, total=n)
+        def show(done: float, total: float, label: str) -> None:
+            bar.update(task, completed=done, total=total or None, last=label)
 
-            def step(self, name: str) -> None:
-                bar.update(task, advance=1, last=name)
+        yield Meter(show, weights, spans)
 
-            def tick(self, name: str, startups: int, t_s: float) -> None:
-                bar.update(task, last=f"{name}: {startups} start-ups, {t_s / 3600:.2f} h in")
 
-        yield _Shown()
+def _size(path: str) -> int:
+    import os
+
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0

@@ -117,7 +117,9 @@ def estimate(
             refuse_inputs_in(out_dir, inputs)
             folder = outer.enter_context(ResultsFolder(out_dir, OUT_FILES))
             spill = stack.enter_context(DetailSpill(folder.path))
-        with progress_bar("estimating", len(inputs)) as progress:
+        from amtlog.pipeline import expand_inputs
+
+        with progress_bar("estimating", len(inputs), expand_inputs(inputs)) as progress:
             results, failures = estimate_files(
                 inputs,
                 bed,
