@@ -9,7 +9,8 @@ STAMP := $(VENV)/.installed
 # setup.py builds the C fit (amtlog/_jointfit.c); a changed C file rebuilds it
 $(STAMP): pyproject.toml setup.py amtlog/_jointfit.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+	@# no pip upgrade: Python 3.11's own pip installs editable (PEP 660), and a failed install
+	@# must stop make, not be hidden
 	$(BIN)/python -m pip install -q -e '.[test]'
 	@# bytecode as an installed package has it (pip compiles on install; an editable one is
 	@# compiled on first import, unless PYTHONDONTWRITEBYTECODE is set, as on this machine)
@@ -24,8 +25,11 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check amtlog tests benchmarks
 	$(BIN)/mypy
 
+# the whole suite, goldens included, on each joint-fit backend: the C one, then numpy (what a
+# user without a C compiler gets)
 test: lint
 	$(BIN)/pytest
+	AMTLOG_PURE_PYTHON=1 $(BIN)/pytest
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

@@ -63,7 +63,7 @@ def _load_c() -> Any:
     if os.environ.get("AMTLOG_PURE_PYTHON"):
         return None
     try:
-        from amtlog import _jointfit  # type: ignore[attr-defined]
+        from amtlog import _jointfit
     except ImportError:
         return None
     return _jointfit

@@ -10,6 +10,13 @@ from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_rec
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
 
+def pytest_report_header() -> str:
+    """Which joint-fit backend this run tests (`make test` runs the suite on each)."""
+    from amtlog import estimate
+
+    return f"amtlog joint fit: {'numpy' if estimate._jointfit is None else 'C (amtlog._jointfit)'}"
+
+
 @pytest.fixture(scope="session")
 def samples() -> Path:
     return SAMPLES

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
 from dataclasses import replace
 from typing import Any
@@ -20,6 +21,9 @@ from amtlog.recording import Recording, Stream
 from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
 
+if os.environ.get("AMTLOG_PURE_PYTHON"):
+    # `make test` runs the whole suite a second time on the numpy backend; the C one is off
+    pytest.skip("AMTLOG_PURE_PYTHON=1: the C fit is not loaded", allow_module_level=True)
 if estimate._jointfit is None:
     # the build is optional (setup.py) only for machines without a C compiler; where there is
     # one, a C fit that was not built is a fault to see, not to skip

@@ -1,0 +1,77 @@
+"""Types of the C extension built from amtlog/_jointfit.c (optional; see setup.py).
+
+Every array argument is a C-contiguous float64 array (``numpy.ascontiguousarray(a,
+dtype=numpy.float64)``; a TypeError otherwise).  The numpy references, which give the same
+numbers operation by operation, are in amtlog/estimate.py (named in each docstring).
+"""
+
+import numpy as np
+from numpy.typing import NDArray
+
+_F64 = NDArray[np.float64]
+
+def fit(
+    t_edge: _F64,
+    window: _F64,
+    speed: _F64,
+    latency: _F64,
+    x_t: _F64,
+    x_v: _F64,
+    x_period_s: float,
+    c1: float,
+    c2: float,
+    c3: float,
+    engage_mm: float,
+    eta_ratio: float,
+    t_half_s: float,
+    t_start_s: float,
+    sigma_x_mm: float,
+    fine_dt_s: float,
+    lr_limit: float,
+    detail: bool,
+    /,
+) -> tuple[
+    bool, float, float, float, float, float, float, int, float, float, float,
+    bytes | None, bytes | None,
+]:  # fmt: skip
+    """The joint fit of one start-up (``estimate._joint_core_py``).
+
+    Returns (ok, a, b, cov00, cov01, cov11, ssr, p, lr, t_break_s, x_break_mm, xw, yw); xw
+    (n x p) and yw are the bytes of float64 arrays with ``detail``, else None.
+    """
+
+def readings(
+    out_t: _F64,
+    out_v: _F64,
+    out_period_s: float,
+    out_teeth: float,
+    in_t: _F64 | None,
+    in_v: _F64 | None,
+    in_period_s: float,
+    in_teeth: float,
+    ratio: float,
+    rpm_per_rad_s: float,
+    t_lo_s: float,
+    t_hi_s: float,
+    /,
+) -> bytes:
+    """Both tone wheels' readings in (t_lo, t_hi] (``estimate.output_speed_readings_py``):
+    the bytes of a (6, n) float64 table."""
+
+def paper(
+    t: _F64,
+    n_out: _F64,
+    x: _F64,
+    h: int,
+    end: int,
+    c1: float,
+    c2: float,
+    c3: float,
+    engage_mm: float,
+    eta: float,
+    ratio: float,
+    dt_s: float,
+    load_nm: float,
+    /,
+) -> tuple[float, float, int]:
+    """The paper's eqs. (2)-(9) on grid rows [h, end): (load_nm, inertia_kgm2, m)."""
