@@ -1297,8 +1297,8 @@ def plot_fit(fit: ClutchFit, x_mm: ArrayLike, torque_nm: ArrayLike, path: str | 
     ax.plot(grid, t, label="fit, eq. (1)")
     ax.plot(x, np.asarray(torque_nm), "o", label=f"points ({fit.points})")
     ax.axvline(fit.kiss_point_mm, ls="--", lw=0.8, color="grey")
-    ax.set_xlabel("clutch position (mm)")
-    ax.set_ylabel("clutch torque (N·m)")
+    ax.set_xlabel("clutch position x (mm)")
+    ax.set_ylabel("clutch torque $T_c$ (N·m)")
     ax.set_title(f"clutch curve, kiss point {fit.kiss_point_mm:.3f} mm, RMSE {fit.rmse_nm:.2f} N·m")
     ax.legend()
     ax.grid(alpha=0.3)
@@ -1312,17 +1312,23 @@ def plot_wear(res: RecordingsFit, path: str | Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     rc = next((r for r in reversed(res.recordings) if r.torque_fit is not None), None)
     panels = 3 if rc is not None else 2
     fig, axes = plt.subplots(1, panels, figsize=(5.0 * panels, 4.2), dpi=110)
     tr = res.trend
+    # recorded time in the unit its span reads in: seconds, hours or days
+    t_max = max([w.t_s for w in res.wear] + [0.0])
+    t_unit, t_scale = (
+        ("d", 86400.0) if t_max > 2 * 86400 else ("h", 3600.0) if t_max > 7200 else ("s", 1.0)
+    )
     for ax, axis in zip(axes[:2], ("t", "n"), strict=True):
         for source, fmt in (("kiss-test", "o"), ("clutch-torque", "s")):
             pts = [w for w in res.wear if w.source == source]
             if not pts:
                 continue
-            u = np.array([w.t_s if axis == "t" else w.startups for w in pts], dtype=float)
+            u = np.array([w.t_s / t_scale if axis == "t" else w.startups for w in pts], dtype=float)
             v = np.array([w.wear_offset_mm for w in pts])
             err = np.array(
                 [
@@ -1337,7 +1343,7 @@ def plot_wear(res: RecordingsFit, path: str | Path) -> None:
             if axis == "t":
                 u_end = tr.t_limit_s if tr.t_limit_s is not None else max(w.t_s for w in res.wear)
                 uu = np.linspace(0.0, max(u_end, 1e-9), 50)
-                ax.plot(uu, tr.offset_at_t0_mm + tr.offset_mm_per_s * uu, label="trend")
+                ax.plot(uu / t_scale, tr.offset_at_t0_mm + tr.offset_mm_per_s * uu, label="trend")
             elif tr.offset_mm_per_startup is not None and tr.offset_at_start0_mm is not None:
                 n_end = (
                     tr.startups_limit
@@ -1348,9 +1354,13 @@ def plot_wear(res: RecordingsFit, path: str | Path) -> None:
                 ax.plot(uu, tr.offset_at_start0_mm + tr.offset_mm_per_startup * uu, label="trend")
             if tr.limit_mm is not None:
                 ax.axhline(tr.limit_mm, ls="--", color="red", lw=0.8, label="limit")
-        ax.set_xlabel("recorded time (s)" if axis == "t" else "start-ups before")
-        ax.set_ylabel("wear offset (mm)")
-        ax.legend(fontsize=8)
+        if axis == "t":
+            ax.set_xlabel(f"recorded time t ({t_unit})")
+        else:
+            ax.set_xlabel("start-ups before N")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # no half start-ups
+        ax.set_ylabel("wear offset Δx (mm)")
+        ax.legend(fontsize=9)
         ax.grid(alpha=0.3)
     if rc is not None:
         ax = axes[2]
@@ -1366,10 +1376,10 @@ def plot_wear(res: RecordingsFit, path: str | Path) -> None:
         ax.fill_between(grid, b_lo, b_hi, alpha=0.25, label="95% band")
         ax.plot(grid, t, label="fit, eq. (1)")
         ax.axvline(fit.kiss_point_mm, ls="--", lw=0.8, color="grey")
-        ax.set_xlabel("clutch position (mm)")
-        ax.set_ylabel("clutch torque (N·m)")
-        ax.set_title(Path(rc.path).name, fontsize=9)
-        ax.legend(fontsize=8)
+        ax.set_xlabel("clutch position x (mm)")
+        ax.set_ylabel("clutch torque $T_c$ (N·m)")
+        ax.set_title(Path(rc.path).name, fontsize=10)
+        ax.legend(fontsize=9)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     _save(fig, path)

@@ -114,6 +114,7 @@ class StartupRow:
     max_belt_accel_m_s2: float | None
     warnings: tuple[str, ...]
     checks: tuple[Check, ...] = ()
+    t_breakaway_s: float | None = None  # the figures mark it
 
     @property
     def failed(self) -> tuple[Check, ...]:

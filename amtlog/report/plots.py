@@ -80,26 +80,62 @@ def _no_data(ax: Any, what: str) -> None:
     ax.text(0.5, 0.5, f"no {what}", ha="center", va="center", transform=ax.transAxes)
 
 
-def _settled_ylim(ax: Any, series: Sequence[Sequence[float]]) -> None:
-    """Y range over the settled part (after the first fifth) so early RLS swings don't hide
-    the convergence."""
-    vals: list[float] = []
-    for s in series:
-        f = _finite(s)
-        vals += f[len(f) // 5 :]
+DPI = 110  # on screen and in print: 1100 x 770 pixels
+FONT_PT = 10  # text; ticks and legends 9 pt
+RC: Any = {  # matplotlib rcParams (Any: its stubs type the keys as literals)
+    "font.size": FONT_PT,
+    "axes.titlesize": FONT_PT,
+    "axes.labelsize": FONT_PT,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
+    "legend.fontsize": 9,
+    "figure.titlesize": 12,
+    "svg.fonttype": "none",  # SVG text stays text: selectable, searchable, smaller
+}
+# the events of a start-up marked in panel (a): (key, label, line style)
+EVENTS = (
+    ("t_half_engagement_s", "half engagement", ":"),
+    ("t_breakaway_s", "breakaway", "--"),
+    ("t_lockup_s", "lock-up", "-."),
+)
+PAPER_NOTE = (
+    "The paper's RLS sits far below J: eq. (2) overstates the load, and the noisy Δn\n"
+    "shrinks the slope (docs/method.md, \u201cWhy the recipe is biased\u201d)."
+)
+
+
+def _mark_events(ax: Any, events: dict[str, float | None]) -> list[Any]:
+    """A vertical line at each event of the start-up; returns them (for a legend)."""
+    out = []
+    for key, label, style in EVENTS:
+        t = events.get(key)
+        if t is not None and math.isfinite(t):
+            out.append(ax.axvline(t, color="0.3", lw=1.0, ls=style, label=label))
+    return out
+
+
+def _full_ylim(ax: Any, series: Sequence[Sequence[float]]) -> None:
+    """A y range that holds every point of the curves (the band may be cut, not a curve)."""
+    vals = [v for s in series for v in _finite(s)]
     if len(vals) >= 2:
         lo, hi = min(vals), max(vals)
-        pad = 0.1 * (hi - lo) or 0.05 * abs(hi) or 1.0
+        pad = 0.06 * (hi - lo) or 0.05 * abs(hi) or 1.0
         ax.set_ylim(lo - pad, hi + pad)
 
 
 def startup_figure(
-    df: pl.DataFrame, title: str, fmt: str = "png", trace: pl.DataFrame | None = None
+    df: pl.DataFrame,
+    title: str,
+    fmt: str = "png",
+    trace: pl.DataFrame | None = None,
+    events: dict[str, float | None] | None = None,
 ) -> bytes:
     """The four panels for one start-up's observations ``df``, as PNG or SVG bytes.
 
     With ``trace`` (rows of traces.parquet) panel (a) is the paper's Figs. 5/9: motor, input and
-    output speed against time; without it, the joint estimator's speed readings.
+    output speed against time, and the clutch position under them; without it, the joint
+    estimator's speed readings.  ``events`` (``t_half_engagement_s``, ``t_breakaway_s``,
+    ``t_lockup_s``) are marked there.
     """
     import matplotlib
 
@@ -109,94 +145,118 @@ def startup_figure(
 
     if fmt not in PLOT_FORMATS:
         raise ValueError(f"plot format must be one of {PLOT_FORMATS}, got {fmt!r}")
+    ev = events or {}
     joint, paper = _method(df, JOINT), _method(df, PAPER)
-    # a fixed layout: constrained_layout draws every figure twice
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.9, wspace=0.42, hspace=0.35)
-    try:
-        fig.suptitle(title)
-        ax = axes[0][0]
-        t, w = _col(joint, "t_s"), _col(joint, "speed_rad_s")
-        if trace is not None and trace.height:
-            tt = _col(trace, "t_s")
-            for name, label in (("motor_speed_rpm", "motor n_m"), ("input_speed_rpm", "input n_i")):
-                if name in trace.columns:
-                    ax.plot(tt, _col(trace, name), lw=1, label=label)
-            ax.set(title="(a) transmission speeds (Figs. 5/9)", xlabel="time t (s)",
-                   ylabel="speed n (rpm)")  # fmt: skip
-            if "output_speed_rpm" in trace.columns:
-                ax2 = ax.twinx()
-                ax2.plot(
-                    tt, _col(trace, "output_speed_rpm"), lw=1, color="tab:green", label="output n_o"
-                )
-                ax2.set_ylabel("output speed n_o (rpm)")
-                ax2.legend(fontsize="small", loc="lower right")
-            ax.legend(fontsize="small", loc="upper left")
-        elif t and w:
-            sources = joint["source"].to_list() if "source" in joint.columns else ["?"] * len(t)
-            for src in sorted(set(sources)):
-                idx = [i for i, s in enumerate(sources) if s == src]
-                ax.plot([t[i] for i in idx], [w[i] for i in idx], ".", ms=3, label=f"{src} shaft")
-            ax.legend(fontsize="small", loc="lower right")
-            ax.set(title="(a) observed speeds (Figs. 5/9)", xlabel="time t (s)",
-                   ylabel="output-shaft speed ω (rad/s)")  # fmt: skip
-        else:
-            _no_data(ax, "speed data")
-
-        ax = axes[0][1]
-        m = _col(paper, "momentum_nms")
-        if m:
-            ax.plot(_col(paper, "observation"), m, ".", ms=3)
-        else:
-            _no_data(ax, "momentum observations")
-        ax.set(title="(b) momentum observations (Figs. 6/10)", xlabel="observation m",
-               ylabel="momentum M_m (N·m·s)")  # fmt: skip
-
-        ax = axes[1][0]
-        jn, jj = _col(joint, "observation"), _col(joint, "inertia_rls_kgm2")
-        pn, pj = _col(paper, "observation"), _col(paper, "inertia_rls_kgm2")
-        if jj:
-            ax.fill_between(jn, _col(joint, "inertia_lo_kgm2"), _col(joint, "inertia_hi_kgm2"),
-                            alpha=0.3, label="joint 95% interval")  # fmt: skip
-            ax.plot(jn, jj, "-", label="joint RLS")
-        if pj:
-            ax.plot(pn, pj, "-", label="paper RLS, eqs. (6)-(9)")
-        if jj or pj:
-            _settled_ylim(ax, [jj, pj])
-            ax.legend(fontsize="small", loc="upper right")
-        else:
-            _no_data(ax, "RLS history")
-        ax.set(title="(c) RLS convergence of the inertia (Figs. 7/11)", xlabel="observation m",
-               ylabel="inertia J (kg·m²)")  # fmt: skip
-
-        ax = axes[1][1]
-        drawn = False
-        for name, part in ((JOINT, joint), (PAPER, paper)):
-            n, acc = _col(part, "observation"), _col(part, "estimation_accuracy")
-            pts = [(a, b) for a, b in zip(n, acc, strict=True) if math.isfinite(b) and b > 0]
-            if pts:
-                ax.semilogy([p[0] for p in pts], [p[1] for p in pts], "-", label=name)
-                drawn = True
-        if drawn:
+    with plt.rc_context(RC):
+        # a fixed layout: constrained_layout draws every figure twice
+        fig = plt.figure(figsize=(10, 7))
+        grid = fig.add_gridspec(2, 2, left=0.08, right=0.93, bottom=0.14, top=0.9, wspace=0.42,
+                                hspace=0.45)  # fmt: skip
+        cell = grid[0, 0].subgridspec(2, 1, height_ratios=(3, 1), hspace=0.08)
+        ax_a = fig.add_subplot(cell[0])
+        ax_x = fig.add_subplot(cell[1], sharex=ax_a)
+        ax_b, ax_c, ax_d = (fig.add_subplot(grid[i, j]) for i, j in ((0, 1), (1, 0), (1, 1)))
+        try:
+            _draw(fig, ax_a, ax_x, ax_b, ax_c, ax_d, title, joint, paper, trace, ev)
             # minor log ticks are most of the drawing time and add nothing at this size
-            ax.yaxis.set_minor_locator(NullLocator())
-            ax.yaxis.set_major_locator(LogLocator(numticks=6))
-            # plain tick labels: the default's mathtext is parsed anew for every figure
-            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:.0e}"))
-            ax.legend(fontsize="small", loc="upper right")
-        else:
-            _no_data(ax, "estimation accuracy")
-        ax.set(title="(d) estimation accuracy (Figs. 8/12)", xlabel="observation m",
-               ylabel="|J_m − J_(m−1)| / |J_(m−1)| (1)")  # fmt: skip
-        for a in axes.flat:
-            a.grid(True, alpha=0.3)
-            # at a fixed height: placing a title clear of the ticks is a fifth of the drawing
-            a.set_title(a.get_title(), y=1.0)
-        buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=80)
-    finally:
-        plt.close(fig)
+            if ax_d.get_yscale() == "log":
+                ax_d.yaxis.set_minor_locator(NullLocator())
+                ax_d.yaxis.set_major_locator(LogLocator(numticks=6))
+                # plain tick labels: the default's mathtext is parsed anew for every figure
+                ax_d.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:.0e}"))
+            for a in (ax_a, ax_x, ax_b, ax_c, ax_d):
+                a.grid(True, alpha=0.3)
+                # at a fixed height: placing a title clear of the ticks is a fifth of the drawing
+                a.set_title(a.get_title(), y=1.0)
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=DPI)
+        finally:
+            plt.close(fig)
     return buf.getvalue()
+
+
+def _draw(
+    fig: Any, ax: Any, ax_x: Any, ax_b: Any, ax_c: Any, ax_d: Any, title: str,
+    joint: pl.DataFrame, paper: pl.DataFrame, trace: pl.DataFrame | None,
+    ev: dict[str, float | None],
+) -> None:  # fmt: skip
+    fig.suptitle(title)
+    t, w = _col(joint, "t_s"), _col(joint, "speed_rad_s")
+    ax.tick_params(labelbottom=False)
+    if trace is not None and trace.height:
+        tt = _col(trace, "t_s")
+        lines = []
+        for name, label in (("motor_speed_rpm", "motor nₘ"), ("input_speed_rpm", "input nᵢ")):
+            if name in trace.columns:
+                lines += ax.plot(tt, _col(trace, name), lw=1.2, label=label)
+        ax.set(title="(a) transmission speeds (Figs. 5/9)", ylabel="speed n (rpm)")
+        if "output_speed_rpm" in trace.columns:
+            ax2 = ax.twinx()
+            lines += ax2.plot(tt, _col(trace, "output_speed_rpm"), lw=1.2, color="tab:green",
+                              label="output nₒ")  # fmt: skip
+            ax2.set_ylabel("output nₒ (rpm)")
+        lines += _mark_events(ax, ev)
+        ax.legend(lines, [ln.get_label() for ln in lines], loc="center left")
+        if "clutch_position_mm" in trace.columns:
+            ax_x.plot(tt, _col(trace, "clutch_position_mm"), lw=1.2, color="tab:purple")
+        else:
+            _no_data(ax_x, "clutch position")
+    elif t and w:
+        sources = joint["source"].to_list() if "source" in joint.columns else ["?"] * len(t)
+        for src in sorted(set(sources)):
+            idx = [i for i, s in enumerate(sources) if s == src]
+            ax.plot([t[i] for i in idx], [w[i] for i in idx], ".", ms=3, label=f"{src} shaft")
+        _mark_events(ax, ev)
+        ax.legend(loc="center left")
+        ax.set(title="(a) observed speeds (Figs. 5/9)", ylabel="output-shaft speed ω (rad/s)")
+        _no_data(ax_x, "clutch position (no traces.parquet)")
+    else:
+        _no_data(ax, "speed data")
+        _no_data(ax_x, "clutch position")
+    _mark_events(ax_x, ev)
+    ax_x.set(xlabel="time t (s)", ylabel="clutch x (mm)")
+
+    m = _col(paper, "momentum_nms")
+    if m:
+        ax_b.plot(_col(paper, "observation"), m, ".", ms=3)
+    else:
+        _no_data(ax_b, "momentum observations")
+    ax_b.set(title="(b) momentum observations (Figs. 6/10)", xlabel="observation m",
+             ylabel="momentum Mₘ (N·m·s)")  # fmt: skip
+
+    jn, jj = _col(joint, "observation"), _col(joint, "inertia_rls_kgm2")
+    pn, pj = _col(paper, "observation"), _col(paper, "inertia_rls_kgm2")
+    if jj:
+        ax_c.fill_between(jn, _col(joint, "inertia_lo_kgm2"), _col(joint, "inertia_hi_kgm2"),
+                          alpha=0.3, label="joint 95% interval")  # fmt: skip
+        ax_c.plot(jn, jj, "-", label="joint RLS")
+    if pj:
+        ax_c.plot(pn, pj, "-", label="paper RLS, eqs. (6)–(9)")
+    if jj or pj:
+        _full_ylim(ax_c, [jj, pj])
+        ax_c.legend(loc="center right")
+    else:
+        _no_data(ax_c, "RLS history")
+    if jj and pj:
+        ax_c.text(0.0, -0.2, PAPER_NOTE, transform=ax_c.transAxes, fontsize=9, va="top",
+                  color="0.2")  # fmt: skip
+    ax_c.set(title="(c) RLS convergence of the inertia (Figs. 7/11)", xlabel="observation m",
+             ylabel="inertia J (kg·m²)")  # fmt: skip
+
+    drawn = False
+    for name, part in ((JOINT, joint), (PAPER, paper)):
+        n, acc = _col(part, "observation"), _col(part, "estimation_accuracy")
+        pts = [(a, b) for a, b in zip(n, acc, strict=True) if math.isfinite(b) and b > 0]
+        if pts:
+            ax_d.semilogy([p[0] for p in pts], [p[1] for p in pts], "-", label=name)
+            drawn = True
+    if drawn:
+        ax_d.legend(loc="upper right")
+    else:
+        _no_data(ax_d, "estimation accuracy")
+    # dimensionless: no unit to show
+    ax_d.set(title="(d) estimation accuracy (Figs. 8/12)", xlabel="observation m",
+             ylabel="|Jₘ − Jₘ₋₁| / |Jₘ₋₁|")  # fmt: skip
 
 
 def _slug(text: str) -> str:
@@ -215,12 +275,13 @@ class Figures:
 # below this many figures the workers' start (matplotlib's import) costs more than it saves
 PARALLEL_MIN_FIGURES = 8
 
-_Job = tuple["pl.DataFrame", str, str, "pl.DataFrame | None"]  # observations, title, fmt, trace
+# observations, title, fmt, trace, events
+_Job = tuple["pl.DataFrame", str, str, "pl.DataFrame | None", dict[str, float | None]]
 
 
 def _draw_all(jobs: list[_Job]) -> list[bytes]:
     """In a worker: the figures of consecutive start-ups."""
-    return [startup_figure(df, title, fmt, tr) for df, title, fmt, tr in jobs]
+    return [startup_figure(df, title, fmt, tr, ev) for df, title, fmt, tr, ev in jobs]
 
 
 def draw_figures(
@@ -257,7 +318,8 @@ def draw_figures(
             df = startup_observations(obs, r.recording, r.index)
             tr = None if traces is None else startup_observations(traces, r.recording, r.index)
             keys.append((src.source, r.recording, r.index))
-            todo.append((df, title, fmt, tr))
+            events = {k: getattr(r, k) for k, _, _ in EVENTS}
+            todo.append((df, title, fmt, tr, events))
     if progress is not None:
         progress.total(len(todo))
     for key, data in zip(keys, _drawn(todo, jobs, progress), strict=True):
