@@ -285,6 +285,12 @@ def bed_summary(bed: Bed) -> dict[str, Any]:
         "limits": {k: getattr(bed.limits, k) for k in BED_LIMIT_KEYS},
         "conveyor": None if bed.conveyor is None else asdict(bed.conveyor),
         "clutch": asdict(bed.clutch),
+        # the report's cross-gear check reads these (docs/method.md, Cross-gear consistency)
+        "transmission": {
+            "ratios": {str(g): i for g, i in sorted(bed.ratios.items())},
+            "efficiency": {str(g): e for g, e in sorted(bed.efficiency.items())},
+            "input_inertia_kgm2": bed.input_inertia_kgm2,
+        },
     }
 
 

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 from amtlog import __version__
 from amtlog.errors import AmtlogError, BadInput, ExitCode
 from amtlog.io.fileio import json_text
+from amtlog.report.crossgear import CHECK_CROSS_GEAR, CrossGear, cross_gear, transmission_of
 from amtlog.results import (
     REPORT_FORMAT,
     STARTUP_FIELDS,
@@ -113,6 +114,7 @@ class StartupRow:
     observations_paper: int
     max_belt_accel_m_s2: float | None
     warnings: tuple[str, ...]
+    model_mismatch: bool | None = None
     checks: tuple[Check, ...] = ()
     t_breakaway_s: float | None = None  # the figures mark it
 
@@ -192,6 +194,15 @@ def _width_pct(value: float | None, ci: tuple[float, float] | None) -> float | N
 def _quality_check(r: StartupRow, lim: Limits) -> Check:
     if r.status != STATUS_OK:
         return Check(CHECK_QUALITY, FAIL, f"estimate status {r.status} (not ok)", None, None, "")
+    if r.model_mismatch:
+        cause = next((w for w in r.warnings if w.startswith("model mismatch:")), "")
+        return Check(
+            CHECK_QUALITY, FAIL,
+            "model mismatch: the start-up departs from every load model amtlog fits, so its "
+            "numbers are not to be trusted whatever their interval"
+            + (f" ({cause.removeprefix('model mismatch: ')})" if cause else ""),
+            None, None, "",
+        )  # fmt: skip
     problems: list[str] = []
     notes: list[str] = []
     worst: float | None = None
@@ -392,6 +403,7 @@ class Report:
     unreadable: tuple[tuple[str, str], ...]  # (path, one-line error) of inputs not read
     first_error_code: ExitCode | None = None
     warnings: tuple[str, ...] = ()  # recording-level warnings from the estimates
+    cross_gear: tuple[CrossGear, ...] = ()  # one per source (docs/method.md)
 
     @property
     def failed_rows(self) -> tuple[StartupRow, ...]:
@@ -399,7 +411,9 @@ class Report:
 
     @property
     def failed_checks(self) -> int:
-        return sum(len(r.failed) for r in self.rows)
+        return sum(len(r.failed) for r in self.rows) + sum(
+            not p.passed for c in self.cross_gear for p in c.pairs
+        )
 
     @property
     def estimate_failures(self) -> tuple[tuple[str, str], ...]:
@@ -438,13 +452,17 @@ def build_report(
     rows: list[StartupRow] = []
     sources: list[SourceInfo] = []
     warnings: list[str] = []
+    cross: list[CrossGear] = []
     for rs in results:
         lim = effective_limits(rs.bed_limits, flags)
+        first = len(rows)
         for rec in rs.recordings:
             name = str(rec.get("path", "?"))
             warnings.extend(str(w) for w in rec.get("warnings") or [])
             for s in rec["startups"]:
                 rows.append(check_row(_row(rs.source, name, StartupRecord.from_json(s)), lim))
+        ratios, j_in = transmission_of(rs.doc.get("bed"))
+        cross.append(cross_gear(rs.source, rows[first:], ratios, j_in))
         sources.append(
             SourceInfo(
                 source=rs.source,
@@ -462,6 +480,7 @@ def build_report(
         unreadable=tuple((p, e.message) for p, e in unreadable),
         first_error_code=unreadable[0][1].exit_code if unreadable else None,
         warnings=tuple(warnings),
+        cross_gear=tuple(cross),
     )
 
 
@@ -610,6 +629,7 @@ def render_markdown(rep: Report) -> str:
         out.append("")
     out += ["## Summary per gear", ""]
     out += _md_table(GEAR_HEADER, (_gear_cells(g) for g in rep.gears))
+    out += _markdown_cross_gear(rep)
     out += [
         "",
         "Fused: inverse-variance weighted mean (σ = 95% half-width / 1.96); χ²/dof near 1 "
@@ -625,6 +645,45 @@ def render_markdown(rep: Report) -> str:
         out += ["", "## Warnings", ""] + [f"- {_md(w)}" for w in ws]
     out += ["", f"_amtlog {__version__}, {REPORT_FORMAT}_", ""]
     return "\n".join(out)
+
+
+def cross_gear_lines(rep: Report) -> list[str]:
+    """The cross-gear consistency as plain lines (markdown and HTML put them in a list)."""
+    lines: list[str] = []
+    for c in rep.cross_gear:
+        head = f"{c.source}: " if len(rep.cross_gear) > 1 else ""
+        if c.note:
+            lines.append(f"{head}not checked: {c.note}")
+        for p in c.pairs:
+            lines.append(f"{head}{'pass' if p.passed else 'FAIL'}: {p.detail()}")
+        for fit in (c.free_fit, c.fixed_fit):
+            if fit is None:
+                continue
+            j_in = (
+                f"J_in {fit.input_kgm2:.4g} kg·m² (the bed's)"
+                if fit.input_ci95_kgm2 is None
+                else f"J_in {fit.input_kgm2:.4g} kg·m² {_ci(fit.input_ci95_kgm2, 3)}"
+            )
+            lines.append(
+                f"{head}fit over {len(c.gears)} gears: J_out {fit.output_kgm2:.4g} kg·m² "
+                f"{_ci(fit.output_ci95_kgm2, 2)}, {j_in}"
+            )
+    return lines
+
+
+def _markdown_cross_gear(rep: Report) -> list[str]:
+    lines = cross_gear_lines(rep)
+    if not lines:
+        return []
+    return [
+        "",
+        "## Cross-gear consistency",
+        "",
+        *(f"- {_md(x)}" for x in lines),
+        "",
+        "J_eq(g) = J_out + J_in·i_g²: the fused inertias of two gears must differ by "
+        "J_in·(i_a² − i_b²) (docs/method.md).",
+    ]
 
 
 def _markdown_problems(rep: Report) -> list[str]:
@@ -709,6 +768,7 @@ def report_document(rep: Report) -> dict[str, Any]:
         ],
         "startups": [_row_json(r) for r in rep.rows],
         "gears": [g.to_json() for g in rep.gears],
+        "cross_gear": [c.to_json() for c in rep.cross_gear],
         "warnings": _all_warnings(rep),
         "unreadable": [{"path": p, "error": m} for p, m in rep.unreadable],
         "estimate_failures": [{"path": p, "error": m} for p, m in rep.estimate_failures],
@@ -812,6 +872,21 @@ def render_junit(rep: Report) -> str:
             if r.warnings:
                 out = ET.SubElement(suite, "system-out")
                 out.text = "\n".join(r.warnings)
+        _set_counts(suite, counts, totals)
+    pairs = [(cg, p) for cg in rep.cross_gear for p in cg.pairs]
+    if pairs:
+        suite = ET.SubElement(root, "testsuite", name="cross-gear consistency")
+        counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+        for cg, p in pairs:
+            tc = ET.SubElement(
+                suite, "testcase", classname="amtlog.report.cross_gear",
+                name=f"{CHECK_CROSS_GEAR} (gears {p.gear_a} and {p.gear_b})", time="0",
+            )  # fmt: skip
+            counts["tests"] += 1
+            if not p.passed:
+                counts["failures"] += 1
+                el = ET.SubElement(tc, "failure", message=p.detail(), type=CHECK_CROSS_GEAR)
+                el.text = f"{cg.source}: {p.detail()}"
         _set_counts(suite, counts, totals)
     problems = list(rep.unreadable) + list(rep.estimate_failures)
     if problems:
@@ -917,6 +992,11 @@ def render_html(rep: Report, figs: Figures | None = None) -> str:
         out.append("</ul>")
     out.append("<h2>Summary per gear</h2>")
     out += _html_table(GEAR_HEADER, (_esc_all(_gear_cells(g)) for g in rep.gears))
+    cg = cross_gear_lines(rep)
+    if cg:
+        out.append("<h2>Cross-gear consistency</h2><ul>")
+        out += [f"<li>{html.escape(x)}</li>" for x in cg]
+        out.append("</ul>")
     out.append("<h2>Limits</h2>")
     out += _html_table(LIMITS_HEADER, (_esc_all(_limit_cells(s)) for s in rep.sources))
     ws = _all_warnings(rep)
