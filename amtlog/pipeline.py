@@ -212,6 +212,7 @@ OUT_FILES = (
     "startups.parquet",
     "observations.parquet",
     "traces.parquet",
+    "estimates.mcap",
     "estimate.json",
 )
 
@@ -231,10 +232,12 @@ def write_outputs(
     doc: dict[str, Any],
     inputs: list[str],
     spill: DetailSpill | None = None,
+    bed: Bed | None = None,
 ) -> None:
-    """startups.csv/.parquet, observations.parquet, traces.parquet and estimate.json in
-    ``out_dir``, atomically.  The histories and traces are those ``spill`` took as the
-    estimates were made, and those still in ``results``."""
+    """startups.csv/.parquet, observations.parquet, traces.parquet, estimates.mcap and
+    estimate.json in ``out_dir``, atomically.  The histories and traces are those ``spill``
+    took as the estimates were made, and those still in ``results``; ``bed`` maps the
+    channels whose first sample is each MCAP recording's time origin (estimates.mcap)."""
     from amtlog.details import DetailSpill
 
     targets = {n: out_dir / n for n in OUT_FILES}
@@ -244,7 +247,37 @@ def write_outputs(
             for s in r.startups:
                 sp.keep(r.path, s)
         sp.write(targets["observations.parquet"], targets["traces.parquet"])
+    _write_estimates_mcap(targets["estimates.mcap"], results, targets["observations.parquet"], bed)
     st = startups_frame(results)
     atomic_write(targets["startups.csv"], lambda p: st.write_csv(p))
     atomic_write(targets["startups.parquet"], lambda p: st.write_parquet(p))
     atomic_write_text(targets["estimate.json"], json_text(doc))
+
+
+def _write_estimates_mcap(
+    target: Path, results: list[RecordingEstimate], observations: Path, bed: Bed | None
+) -> None:
+    """estimates.mcap (:mod:`amtlog.io.estimates_mcap`) on each recording's own time base."""
+    from amtlog.io.estimates_mcap import write_estimates_mcap
+    from amtlog.io.ingest import recording_origin_ns
+
+    origins: dict[str, int] = {}
+    for r in results:
+        try:
+            origins[r.path] = recording_origin_ns(r.path, bed)
+        except (AmtlogError, OSError):
+            origins[r.path] = 0  # it was read a moment ago; if not now, seconds from 0
+    cols = ["recording", "startup", "method", "observation", "t_s"]
+    cols += [c for c in OBSERVATION_COLUMNS if c not in cols]
+    obs = pl.read_parquet(observations, columns=cols)
+    write_estimates_mcap(target, results, obs, origins)
+
+
+OBSERVATION_COLUMNS = (
+    "inertia_rls_kgm2",
+    "inertia_lo_kgm2",
+    "inertia_hi_kgm2",
+    "load_torque_rls_nm",
+    "load_torque_lo_nm",
+    "load_torque_hi_nm",
+)

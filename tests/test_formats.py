@@ -288,3 +288,64 @@ def test_info_on_a_file_without_the_amt_channels(
     assert code == 6, out  # described, and still not a recording amtlog can analyse
     assert "/cmd_vel" in out and "linear.x (float64)" in out and "10.0" in out
     assert "required channels" in out
+
+
+@pytest.mark.parametrize("layout", ["json", "ros2_std"])
+def test_estimates_mcap_round_trips_through_the_official_reader(
+    layout: str,
+    tmp_path: Path,
+    two_gear_sim: Simulation,
+    originals: dict[str, Path],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """estimates.mcap holds every start-up, its events and every observation of the
+    estimate, on the recording's log_time base, as estimate.json and observations.parquet."""
+    import json
+
+    import polars as pl
+
+    from amtlog.io.estimates_mcap import (
+        TOPIC_ESTIMATE,
+        TOPIC_EVENT,
+        TOPIC_STARTUP,
+        read_estimates_mcap,
+    )
+    from amtlog.simulate import EPOCH_NS
+
+    if layout == "json":
+        rec, mapping = originals["mcap"], ""
+    else:
+        rec = tmp_path / "rec.mcap"
+        mapping = W.write_ros2_std(two_gear_sim, rec)
+    bed = tmp_path / "bed.toml"
+    bed.write_text(BED_TOML + "\n" + mapping)
+    out = tmp_path / "out"
+    code, text = _amtlog(["estimate", str(rec), "--bed", str(bed), "--out", str(out)], capsys)
+    assert code == 0, text
+    doc = json.loads((out / "estimate.json").read_text())
+    startups = doc["recordings"][0]["startups"]
+    got = read_estimates_mcap(out / "estimates.mcap")
+    assert [m["index"] for _t, m in got[TOPIC_STARTUP]] == [s["index"] for s in startups]
+    for (t, m), s in zip(got[TOPIC_STARTUP], startups, strict=True):
+        assert m["recording"] == str(rec)
+        assert m["load_torque_nm"] == s["load_torque_nm"]
+        assert m["inertia_kgm2"] == s["inertia_kgm2"]
+        assert m["load_torque_ci95_nm"] == s["load_torque_ci95_nm"]
+        # the recording's own clock: its first sample is EPOCH_NS
+        assert t == EPOCH_NS + round(s["t_start_s"] * 1e9)
+    events = {(m["startup"], m["event"]): (t, m["t_s"]) for t, m in got[TOPIC_EVENT]}
+    for s in startups:
+        assert events[(s["index"], "start")][1] == s["t_start_s"]
+        assert events[(s["index"], "lockup")][1] == s["t_lockup_s"]
+    obs = pl.read_parquet(out / "observations.parquet")
+    est = got[TOPIC_ESTIMATE]
+    assert len(est) == obs.height > 0
+    # in the file's order (by time), the same rows as observations.parquet (NaN: null)
+    est_sorted = sorted((m for _t, m in est), key=lambda m: (m["startup"], m["observation"]))
+    rows = sorted(obs.iter_rows(named=True), key=lambda r: (r["startup"], r["observation"]))
+    for m, row in zip(est_sorted, rows, strict=True):
+        for field, col in (("inertia_kgm2", "inertia_rls_kgm2"), ("load_torque_hi_nm",) * 2):
+            want = row[col]
+            assert m[field] == (None if want is None or want != want else want)
+    times = [t for topic in got.values() for t, _m in topic]
+    assert min(times) >= EPOCH_NS

@@ -30,7 +30,9 @@ Examples:
   amtlog estimate belt.mcap --bed bed.toml --load-model viscous
 
 --out DIR writes startups.csv, startups.parquet, observations.parquet (every observation
-with its RLS history) and estimate.json, each atomically. The JSON format is in
+with its RLS history), traces.parquet, estimates.mcap (the start-ups, their events and the
+estimate histories on the recording's own time base, to open beside it in Foxglove) and
+estimate.json, each atomically. The JSON format is in
 docs/json.md; exit codes in docs/exit-codes.md."""
 )
 @click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
@@ -141,7 +143,7 @@ def estimate(
         doc = estimate_document(results, bed, clutch_path, failures)
         if folder is not None and (results or not failures):
             # a run whose every input failed leaves --out as it was
-            write_outputs(folder.path, results, doc, inputs, spill)
+            write_outputs(folder.path, results, doc, inputs, spill, bed)
             stack.close()  # the spill's part files go before the folder moves into place
             folder.commit()
     if as_json:

@@ -260,7 +260,29 @@ def _mcap_requests(bed: Bed) -> dict[str, FieldRequest]:
     return wanted
 
 
+def recording_origin_ns(path: str | Path, bed: Bed | None = None) -> int:
+    """The instant (ns, the file's clock) that is t = 0 s of the recording as read: an MCAP
+    file's earliest log_time of a mapped channel; 0 for the other formats (their time is
+    counted from the first row or sample).  Reads no values of a JSON MCAP (a scan)."""
+    bed = Bed() if bed is None else bed
+    p = Path(path)
+    if _format_of(p) != "mcap":
+        return 0
+    if _decoded_channels(p):
+        return _read_mcap_origin(p, bed)[3]
+    blocks = _McapBlocks(p, bed, 600.0)
+    topics = {t for t, _ in blocks.chosen.values()}
+    cids = {c for c, ch in blocks.scan.channels.items() if ch.topic in topics}
+    firsts = [t for pc in blocks.scan.pieces for c, t in pc.first_ns.items() if c in cids]
+    return min(firsts, default=0)
+
+
 def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]]:
+    raws, counts, warnings, _t0 = _read_mcap_origin(p, bed)
+    return raws, counts, warnings
+
+
+def _read_mcap_origin(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str], int]:
     from amtlog.io.mcap_decode import read_fields_with
 
     wanted = _mcap_requests(bed)
@@ -312,7 +334,7 @@ def _read_mcap(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], list[str]
         t, v, notes = _sane_samples(p, name, s.topic, t, s.log_time_ns, v, bed)
         warnings.extend(notes)
         raws.append(_Raw(name, f"{s.topic}/{s.path}", unit, Stream(t, v)))
-    return raws, counts, warnings
+    return raws, counts, warnings, t0
 
 
 def _sane_samples(

@@ -1,0 +1,186 @@
+"""estimates.mcap: the results of ``amtlog estimate --out DIR`` as an MCAP file, on the
+recordings' own time base, to open beside the raw recording (Foxglove, any MCAP viewer).
+
+Three JSON topics, each with a JSON schema (docs/json.md lists their fields):
+
+- ``/amtlog/startup``: one message per start-up, at its start: the start-up's record as in
+  estimate.json (load torque, inertia, their 95 % intervals, status...) plus ``recording``;
+- ``/amtlog/event``: the start-up's instants -- ``start``, ``half_engagement``,
+  ``breakaway``, ``lockup`` -- one message each, at that instant;
+- ``/amtlog/estimate``: one message per observation of the recursive estimate, at its
+  time: inertia and load torque with their interval (observations.parquet's columns).
+
+log_time (= publish_time) is the recording's origin (:func:`amtlog.io.ingest.
+recording_origin_ns`: an MCAP file's first log_time of a mapped channel, 0 for CSV, MDF4
+and Parquet) plus the instant in s; several recordings share the file, ``recording`` in
+each message telling them apart.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import polars as pl
+
+from amtlog import __version__
+from amtlog.io.fileio import atomic_write
+
+if TYPE_CHECKING:
+    from amtlog.estimate import RecordingEstimate
+
+ESTIMATES_MCAP = "estimates.mcap"
+TOPIC_STARTUP = "/amtlog/startup"
+TOPIC_EVENT = "/amtlog/event"
+TOPIC_ESTIMATE = "/amtlog/estimate"
+
+# observations.parquet column -> field of an /amtlog/estimate message
+ESTIMATE_FIELDS: dict[str, str] = {
+    "observation": "observation",
+    "t_s": "t_s",
+    "inertia_rls_kgm2": "inertia_kgm2",
+    "inertia_lo_kgm2": "inertia_lo_kgm2",
+    "inertia_hi_kgm2": "inertia_hi_kgm2",
+    "load_torque_rls_nm": "load_torque_nm",
+    "load_torque_lo_nm": "load_torque_lo_nm",
+    "load_torque_hi_nm": "load_torque_hi_nm",
+}
+EVENTS: dict[str, str] = {  # event -> StartupEstimate attribute (s)
+    "start": "t_start_s",
+    "half_engagement": "t_half_engagement_s",
+    "breakaway": "t_breakaway_s",
+    "lockup": "t_lockup_s",
+}
+
+
+def _schema(title: str, props: Mapping[str, str]) -> bytes:
+    return json.dumps(
+        {
+            "title": title,
+            "type": "object",
+            "properties": {k: {"type": t} for k, t in props.items()},
+        }
+    ).encode()
+
+
+def _ns(origin_ns: int, t_s: float) -> int:
+    return max(0, origin_ns + round(t_s * 1e9))
+
+
+def _clean(v: Any) -> Any:
+    """JSON has no NaN or infinity: those become null (in lists and objects too)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    return v
+
+
+def messages(
+    results: Sequence[RecordingEstimate],
+    observations: pl.DataFrame,
+    origins: Mapping[str, int],
+) -> list[tuple[str, int, dict[str, Any]]]:
+    """(topic, log_time_ns, message) of every start-up, event and observation, by time."""
+    from amtlog.results import StartupRecord
+
+    out: list[tuple[str, int, dict[str, Any]]] = []
+    for r in results:
+        origin = origins.get(r.path, 0)
+        for s in r.startups:
+            rec = _clean({"recording": r.path, **StartupRecord.of(s).to_json()})
+            out.append((TOPIC_STARTUP, _ns(origin, s.t_start_s), rec))
+            for event, attr in EVENTS.items():
+                t = getattr(s, attr, None)
+                if t is not None and math.isfinite(t):
+                    msg = {"recording": r.path, "startup": s.index, "event": event, "t_s": t}
+                    out.append((TOPIC_EVENT, _ns(origin, t), msg))
+    if observations.height:
+        cols = ["recording", "startup", "method", *ESTIMATE_FIELDS]
+        obs = observations.select([c for c in cols if c in observations.columns])
+        for row in obs.iter_rows(named=True):
+            origin = origins.get(row["recording"], 0)
+            msg = {"recording": row["recording"], "startup": row["startup"]}
+            msg["method"] = row.get("method")
+            for col, name in ESTIMATE_FIELDS.items():
+                msg[name] = _clean(row.get(col))
+            out.append((TOPIC_ESTIMATE, _ns(origin, row["t_s"]), msg))
+    out.sort(key=lambda m: m[1])
+    return out
+
+
+def write_estimates_mcap(
+    path: Path,
+    results: Sequence[RecordingEstimate],
+    observations: pl.DataFrame,
+    origins: Mapping[str, int],
+) -> None:
+    """Write estimates.mcap atomically (zstd chunks, a summary with statistics)."""
+    from mcap.writer import CompressionType, Writer
+
+    msgs = messages(results, observations, origins)
+    schemas = {
+        TOPIC_STARTUP: _schema(
+            "amtlog.Startup",
+            {
+                "recording": "string",
+                "index": "integer",
+                "gear": "integer",
+                "status": "string",
+                "load_torque_nm": "number",
+                "inertia_kgm2": "number",
+            },
+        ),
+        TOPIC_EVENT: _schema(
+            "amtlog.Event",
+            {"recording": "string", "startup": "integer", "event": "string", "t_s": "number"},
+        ),
+        TOPIC_ESTIMATE: _schema(
+            "amtlog.Estimate",
+            {
+                "recording": "string",
+                "startup": "integer",
+                "method": "string",
+                **{
+                    n: ("integer" if n == "observation" else "number")
+                    for n in ESTIMATE_FIELDS.values()
+                },
+            },
+        ),
+    }
+
+    def writer(p: Path) -> None:
+        with p.open("wb") as fh:
+            w = Writer(fh, compression=CompressionType.ZSTD)
+            w.start(profile="", library=f"amtlog {__version__}")
+            ids = {}
+            for topic, data in schemas.items():
+                title = json.loads(data)["title"]
+                sid = w.register_schema(name=title, encoding="jsonschema", data=data)
+                ids[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            seq = dict.fromkeys(ids, 0)
+            for topic, t, msg in msgs:
+                data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+                w.add_message(
+                    ids[topic], log_time=t, data=data, publish_time=t, sequence=seq[topic]
+                )
+                seq[topic] += 1
+            w.finish()  # type: ignore[no-untyped-call]
+
+    atomic_write(path, writer)
+
+
+def read_estimates_mcap(path: str | Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
+    """Topic -> [(log_time_ns, message)] of an estimates.mcap, read by the official reader."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+    with Path(path).open("rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages():
+            out.setdefault(ch.topic, []).append((m.log_time, json.loads(m.data)))
+    return out
