@@ -168,3 +168,42 @@ def test_shell_completion_lists_the_commands() -> None:
     env = {"_AMTLOG_COMPLETE": "bash_complete", "COMP_WORDS": "amtlog es", "COMP_CWORD": "1"}
     r = CliRunner().invoke(cli, [], env=env, prog_name="amtlog", complete_var="_AMTLOG_COMPLETE")
     assert "estimate" in r.output
+
+
+def test_counts_are_pluralised(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _run(capsys, "simulate", str(tmp_path / "one.csv"), "--startups", "1")
+    assert code == 0 and "1 start-up, 0 kiss tests)" in err
+
+
+def test_gear_unit_reads_as_a_dash(samples: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, "info", str(samples / "new_clutch.csv"))
+    gear = next(line for line in out.splitlines() if line.lstrip().startswith("gear"))
+    assert code == 0 and [c.strip() for c in gear.split("│")][2] == "–"  # the unit column
+
+
+def _wear_doc(t_s: list[float], n: list[int]) -> dict[str, object]:
+    from amtlog.clutch import fit_wear_trend
+
+    off = [0.1 + 0.001 * k for k in range(len(t_s))]
+    tr = fit_wear_trend(t_s, off, n, max_wear_offset_mm=1.5)
+    return {
+        "wear": [{"t_s": t, "startups_before": k} for t, k in zip(t_s, n, strict=True)],
+        "trend": {
+            "offset_mm_per_s": tr.offset_mm_per_s, "offset_mm_per_startup": tr.offset_mm_per_startup,
+            "limit_mm": tr.limit_mm, "t_limit_s": tr.t_limit_s, "startups_limit": tr.startups_limit,
+        },
+    }  # fmt: skip
+
+
+def test_wear_trend_per_day_and_per_1000_start_ups_and_warns_when_short() -> None:
+    from amtlog.cli.clutch_cmd import trend_lines, trend_span_warning
+
+    short = _wear_doc([4.0, 36.0, 69.0], [0, 2, 4])
+    text = "\n".join(trend_lines(short))
+    assert "mm per day of recording" in text and "mm per 1,000 start-ups" in text
+    assert "per recorded hour" not in text
+    warning = trend_span_warning(short)
+    assert warning is not None and "65 s of recording and 4 start-ups" in warning
+    week = _wear_doc([0.0, 3 * 86400.0, 7 * 86400.0], [0, 900, 2100])
+    assert trend_span_warning(week) is None
+    assert "days of recording or after" in "\n".join(trend_lines(week))

@@ -124,6 +124,8 @@ def _render(docs: list[dict[str, Any]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from amtlog.fmt import NONE, UNITLESS
+
     console = Console(width=None if stdout_is_terminal() else 120)
     for doc in docs:
         if "recording_error" in doc:
@@ -152,13 +154,11 @@ def _render(docs: list[dict[str, Any]]) -> None:
         ):
             table.add_column(col, justify=justify)  # type: ignore[arg-type]
         for c in doc["channels"]:
-            rate = "-" if c["rate_hz"] is None else f"{c['rate_hz']:.1f}"
-            longest = f"{c['longest_gap_s']:.3f}" if c["gaps"] else "-"
-            unit = (
-                c["unit"]
-                if c["unit"] == c["canonical_unit"]
-                else f"{c['unit']} -> {c['canonical_unit']}"
-            )
+            rate = NONE if c["rate_hz"] is None else f"{c['rate_hz']:.1f}"
+            longest = f"{c['longest_gap_s']:.3f}" if c["gaps"] else NONE
+            # a dimensionless channel (gear) reads "–", not "1" (the JSON keeps "1")
+            shown, canon = (UNITLESS if u == "1" else u for u in (c["unit"], c["canonical_unit"]))
+            unit = shown if shown == canon else f"{shown} -> {canon}"
             table.add_row(
                 c["name"], c["source"], unit, str(c["samples"]), rate, str(c["gaps"]), longest
             )

@@ -254,6 +254,7 @@ def simulate(
     """Simulate start-ups of the seed paper's bed and write OUT (MCAP or CSV) with its truth."""
     from amtlog import simulate as sim_mod
     from amtlog.config import ClutchCurve
+    from amtlog.fmt import plural
     from amtlog.io.fileio import atomic_write_text
 
     suffix = out.suffix.lower()
@@ -310,6 +311,7 @@ def simulate(
         atomic_write_text(bed_out, sim_mod.bed_toml(cfg))
     click.echo(
         f"wrote {out} ({result.truth['duration_s']:.1f} s, "
-        f"{len(result.truth['startups'])} start-ups, {len(result.truth['kiss_tests'])} kiss tests)",
+        f"{plural(len(result.truth['startups']), 'start-up')}, "
+        f"{plural(len(result.truth['kiss_tests']), 'kiss test')})",
         err=True,
     )

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from amtlog import __version__
 from amtlog.errors import AmtlogError, BadInput, ExitCode
+from amtlog.fmt import interval, plural
 from amtlog.io.fileio import json_text
 from amtlog.report.crossgear import CHECK_CROSS_GEAR, CrossGear, cross_gear, transmission_of
 from amtlog.results import (
@@ -222,7 +223,7 @@ def _quality_check(r: StartupRow, lim: Limits) -> Check:
             else:
                 notes.append(f"{text} <= {_g(lim.max_ci_width_pct)}%")
     if lim.min_observations is not None:
-        text = f"{r.observations} observations"
+        text = plural(r.observations, "observation")
         if r.observations < lim.min_observations:
             problems.append(f"{text} < {lim.min_observations}")
         else:
@@ -488,7 +489,7 @@ def build_report(
 
 
 def _n(n: int, noun: str) -> str:
-    return f"{n} {noun}" + ("" if n == 1 else "s")
+    return plural(n, noun)
 
 
 def _g(v: float) -> str:
@@ -501,7 +502,7 @@ def _f(v: float | None, digits: int) -> str:
 
 
 def _ci(ci: tuple[float, float] | None, digits: int) -> str:
-    return "–" if ci is None else f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+    return interval(ci, digits)  # the ends rounded apart
 
 
 def display_names(rows: Sequence[StartupRow]) -> dict[str, str]:
