@@ -186,13 +186,11 @@ def _wear_doc(t_s: list[float], n: list[int]) -> dict[str, object]:
 
     off = [0.1 + 0.001 * k for k in range(len(t_s))]
     tr = fit_wear_trend(t_s, off, n, max_wear_offset_mm=1.5)
+    keys = ("offset_mm_per_s", "offset_mm_per_startup", "limit_mm", "t_limit_s", "startups_limit")
     return {
         "wear": [{"t_s": t, "startups_before": k} for t, k in zip(t_s, n, strict=True)],
-        "trend": {
-            "offset_mm_per_s": tr.offset_mm_per_s, "offset_mm_per_startup": tr.offset_mm_per_startup,
-            "limit_mm": tr.limit_mm, "t_limit_s": tr.t_limit_s, "startups_limit": tr.startups_limit,
-        },
-    }  # fmt: skip
+        "trend": {k: getattr(tr, k) for k in keys},
+    }
 
 
 def test_wear_trend_per_day_and_per_1000_start_ups_and_warns_when_short() -> None:
