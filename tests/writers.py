@@ -410,7 +410,40 @@ CSV_VARIANTS = (
     "epoch_ns",
 )
 
+
+def write_foxglove(sim: Simulation, path: Path) -> str:
+    """The Foxglove SDK: JSON channels with a JSON schema for the speeds, the gear and the
+    torques, and the SDK's built-in ``foxglove.Vector3`` (protobuf) for the clutch
+    position (its ``x``)."""
+    import warnings
+
+    import foxglove
+    from foxglove.channels import Vector3Channel
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from foxglove.messages import Vector3
+
+    ctx = foxglove.Context()
+    chans: dict[str, Any] = {}
+    with foxglove.open_mcap(path, allow_overwrite=True, context=ctx) as w:
+        for topic, t, fields in decoded(sim):
+            if topic == TOPIC_CLUTCH:
+                if topic not in chans:
+                    chans[topic] = Vector3Channel(topic, context=ctx)
+                msg = Vector3(x=fields[units.CLUTCH_POSITION], y=0.0, z=0.0)
+                chans[topic].log(msg, log_time=t)
+                continue
+            if topic not in chans:
+                schema = {"type": "object", "properties": {n: {"type": "number"} for n in fields}}
+                chans[topic] = foxglove.Channel(topic, schema=schema, context=ctx)
+            chans[topic].log(fields, log_time=t)
+        w.close()
+    return channel_map({units.CLUTCH_POSITION: (TOPIC_CLUTCH, "x")})
+
+
 MCAP_WRITERS: dict[str, Callable[[Simulation, Path], str]] = {
+    "foxglove": write_foxglove,
     "protobuf_custom": write_protobuf_custom,
     "protobuf_wrappers": write_protobuf_wrappers,
     "ros2_custom": write_ros2_custom,

@@ -333,7 +333,7 @@ def _names(f: Field) -> list[str]:
     if f.topic is not None:
         last = f.topic.rstrip("/").split("/")[-1].lower()
         out.append(f"{last}_{leaf}")  # /tcu/clutch actuator.position -> clutch_position
-        if leaf in ("data", "value"):
+        if leaf in ("data", "value", "x"):  # a wrapper's or a Vector3's one value
             out.append(last)
     return out
 
