@@ -1,4 +1,4 @@
-"""Special functions for intervals and tests: Student t, normal and chi-square (numpy + math only).
+"""Special functions (Student t, normal, chi-square) and small solvers (numpy + math only).
 
 amtlog has no scipy, so the few distribution functions its intervals and residual tests need
 live here, once:
@@ -15,6 +15,13 @@ live here, once:
 
 All are accurate to about 1e-12 relative; tests check them against published tables.
 
+and the small solvers more than one estimator uses (tests/test_numerics.py checks each against
+analytic answers):
+
+- :func:`nnls` -- non-negative least squares (Lawson-Hanson), the clutch curve's coefficients;
+- :func:`minimize_1d` -- grid then golden section, the clutch curve's free kiss point;
+- :func:`levenberg_marquardt` -- bounded nonlinear least squares, the kiss-point test's model.
+
 >>> round(t975(3), 3), round(t975(30), 3), round(t975(math.inf), 3)
 (3.182, 2.042, 1.96)
 >>> round(chi2_sf(3.841, 1), 4)
@@ -25,6 +32,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -387,3 +395,120 @@ def t975_array(dof: ArrayLike) -> FloatArray:
         res[~integer] = np.array([t975(float(u)) for u in uniq])[inverse]
     out[ok] = res
     return out
+
+
+# --- solvers --------------------------------------------------------------------------------
+
+
+def nnls(a: FloatArray, y: FloatArray) -> FloatArray:
+    """Non-negative least squares: x >= 0 minimising |a x - y| (Lawson-Hanson active set).
+
+    For a handful of columns (the clutch curve's three coefficients).
+
+    >>> nnls(np.eye(2), np.array([1.0, -2.0])).tolist()
+    [1.0, 0.0]
+    """
+    n = a.shape[1]
+    x = np.zeros(n)
+    passive = np.zeros(n, dtype=bool)
+    for _ in range(3 * n + 10):
+        w = a.T @ (y - a @ x)
+        if passive.all() or not np.any((w > 1e-12 * max(1.0, float(np.abs(w).max()))) & ~passive):
+            break
+        j = int(np.argmax(np.where(passive, -np.inf, w)))
+        passive[j] = True
+        while True:
+            z = np.zeros(n)
+            z[passive], *_ = np.linalg.lstsq(a[:, passive], y, rcond=None)
+            if np.all(z[passive] > 0):
+                x = z
+                break
+            neg = passive & (z <= 0)
+            alpha = float(np.min(x[neg] / (x[neg] - z[neg])))
+            x = x + alpha * (z - x)
+            passive &= x > 1e-15
+            x[~passive] = 0.0
+    return x
+
+
+def minimize_1d(f: Callable[[float], float], a: float, b: float, n: int = 200) -> float:
+    """The minimum of ``f`` on [a, b]: the best of ``n`` grid points, then golden section
+    between its neighbours (80 steps), so a function with several minima gives the lowest one
+    the grid resolves.
+
+    >>> round(minimize_1d(lambda x: (x - 0.3) ** 2, -1.0, 2.0), 9)
+    0.3
+    """
+    grid = np.linspace(a, b, n)
+    vals = np.array([f(float(g)) for g in grid])
+    i = int(np.argmin(vals))
+    lo, hi = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, n - 1)])
+    g = (math.sqrt(5) - 1) / 2
+    c, d = hi - g * (hi - lo), lo + g * (hi - lo)
+    fc, fd = f(c), f(d)
+    for _ in range(80):
+        if fc < fd:
+            hi, d, fd = d, c, fc
+            c = hi - g * (hi - lo)
+            fc = f(c)
+        else:
+            lo, c, fc = c, d, fd
+            d = lo + g * (hi - lo)
+            fd = f(d)
+    return (lo + hi) / 2
+
+
+def levenberg_marquardt(
+    f: Callable[[FloatArray], FloatArray],
+    p0: FloatArray,
+    steps: FloatArray,
+    lower: FloatArray,
+    iters: int = 60,
+) -> tuple[FloatArray, FloatArray]:
+    """Minimise |f(p)|^2 with p >= lower (Levenberg-Marquardt, bounds by projection).
+
+    ``f`` gives the residual vector; the Jacobian is by forward differences with ``steps``
+    (one per parameter, also the scale of convergence: a step below 1e-3 of it ends the
+    search).  Returns p and the Jacobian at it.
+    """
+    p = np.maximum(p0.astype(np.float64), lower)
+    r = f(p)
+    cost = float(r @ r)
+    lam = 1e-3
+
+    def jac(p: FloatArray, r: FloatArray) -> FloatArray:
+        cols = []
+        for i in range(p.size):
+            q = p.copy()
+            q[i] += steps[i]
+            cols.append((f(q) - r) / steps[i])
+        return np.column_stack(cols)
+
+    jm = jac(p, r)
+    for _ in range(iters):
+        jtj = jm.T @ jm
+        grad = jm.T @ r
+        accepted = False
+        for _ in range(12):
+            a = jtj + lam * np.diag(np.diag(jtj) + 1e-12)
+            try:
+                dp = -np.linalg.solve(a, grad)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            q = np.maximum(p + dp, lower)
+            rq = f(q)
+            cq = float(rq @ rq)
+            if cq < cost:
+                accepted = True
+                done = cost - cq < 1e-10 * cost or np.all(np.abs(q - p) < 1e-3 * steps)
+                p, r, cost = q, rq, cq
+                lam = max(lam / 3, 1e-9)
+                break
+            lam *= 4
+        if not accepted:
+            break
+        jm = jac(p, r)
+        if done:
+            break
+    return p, jm

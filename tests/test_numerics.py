@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
+from amtlog import numerics
 from amtlog.numerics import (
     Z975,
     betainc_reg,
@@ -176,3 +177,62 @@ def test_docstring_examples_run() -> None:
     for module in (amtlog.numerics, amtlog.diagnostics):
         result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert result.failed == 0 and result.attempted > 0, module.__name__
+
+
+# --- solvers, against analytic answers --------------------------------------------------------
+
+
+def test_nnls_is_least_squares_when_the_unconstrained_answer_is_positive() -> None:
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(20, 3))
+    x_true = np.array([1.0, 2.0, 0.5])
+    y = a @ x_true
+    np.testing.assert_allclose(numerics.nnls(a, y), x_true, rtol=1e-10)
+
+
+def test_nnls_clamps_a_negative_coefficient_to_zero_and_refits_the_rest() -> None:
+    # orthogonal columns: the answer is each projection, clipped at zero
+    a = np.array([[1.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
+    y = np.array([3.0, -4.0, 1.0])
+    np.testing.assert_allclose(numerics.nnls(a, y), [3.0, 0.0], atol=1e-15)
+    # correlated columns: with x2 = 0 the best x1 is (a1 . y) / (a1 . a1)
+    a = np.array([[1.0, 1.0], [1.0, 0.0], [1.0, -1.0]])
+    y = np.array([0.0, 1.0, 5.0])  # unconstrained: x = (2, -2.5)
+    np.testing.assert_allclose(numerics.nnls(a, y), [2.0, 0.0], atol=1e-12)
+
+
+def test_minimize_1d_finds_the_vertex_and_the_lower_of_two_minima() -> None:
+    # a parabola's vertex, to the sqrt(eps)-relative resolution a comparison of values can give
+    got = numerics.minimize_1d(lambda x: (x - 1.234) ** 2 + 7.0, -5.0, 5.0)
+    assert got == pytest.approx(1.234, abs=1e-6)
+    # minima at -1 (value 0) and near +1 (value 0.5): the grid finds the lower
+    x = numerics.minimize_1d(lambda x: (x * x - 1.0) ** 2 + 0.25 * (x + 1.0), -2.0, 2.0)
+    assert x == pytest.approx(-1.0, abs=0.05)
+    # at a bound when f is monotonic there
+    assert numerics.minimize_1d(lambda x: x, 2.0, 3.0) == pytest.approx(2.0, abs=1e-6)
+
+
+def test_levenberg_marquardt_fits_an_exponential_decay_exactly() -> None:
+    t = np.linspace(0.0, 4.0, 30)
+    y = 3.0 * np.exp(-1.7 * t) + 0.2
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        return np.asarray(p[0] * np.exp(-p[1] * t) + p[2] - y)
+
+    p, jac = numerics.levenberg_marquardt(
+        residual, np.array([1.0, 0.5, 0.0]), steps=np.full(3, 1e-6), lower=np.full(3, -10.0)
+    )
+    np.testing.assert_allclose(p, [3.0, 1.7, 0.2], rtol=1e-5)
+    # the Jacobian returned is the residual's at the answer: d r / d p2 is 1 everywhere
+    np.testing.assert_allclose(jac[:, 2], 1.0, rtol=1e-6)
+
+
+def test_levenberg_marquardt_stops_at_the_bound() -> None:
+    # min (p - 2)^2 with p >= 3: the answer is the bound
+    p, _ = numerics.levenberg_marquardt(
+        lambda p: np.asarray(p - 2.0),
+        np.array([5.0]),
+        steps=np.array([1e-6]),
+        lower=np.array([3.0]),
+    )
+    assert p[0] == pytest.approx(3.0, abs=1e-9)

@@ -30,7 +30,7 @@ from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import BadInput, FitError, InputNotFound, MissingChannel
 from amtlog.io import MCAP_MAGIC
 from amtlog.io.fileio import atomic_write
-from amtlog.numerics import t975
+from amtlog.numerics import levenberg_marquardt, minimize_1d, nnls, t975
 from amtlog.recording import Recording, Stream
 from amtlog.segment import LOCK_TOL_REL, LOCK_TOL_RPM, Startup, find_startups
 
@@ -91,31 +91,6 @@ def _lstsq(a: FloatArray, y: FloatArray) -> tuple[FloatArray, float]:
     return np.asarray(coef, dtype=np.float64), float(r @ r)
 
 
-def _nnls(a: FloatArray, y: FloatArray) -> FloatArray:
-    """Non-negative least squares (Lawson-Hanson active set) for a handful of columns."""
-    n = a.shape[1]
-    x = np.zeros(n)
-    passive = np.zeros(n, dtype=bool)
-    for _ in range(3 * n + 10):
-        w = a.T @ (y - a @ x)
-        if passive.all() or not np.any((w > 1e-12 * max(1.0, float(np.abs(w).max()))) & ~passive):
-            break
-        j = int(np.argmax(np.where(passive, -np.inf, w)))
-        passive[j] = True
-        while True:
-            z = np.zeros(n)
-            z[passive], *_ = np.linalg.lstsq(a[:, passive], y, rcond=None)
-            if np.all(z[passive] > 0):
-                x = z
-                break
-            neg = passive & (z <= 0)
-            alpha = float(np.min(x[neg] / (x[neg] - z[neg])))
-            x = x + alpha * (z - x)
-            passive &= x > 1e-15
-            x[~passive] = 0.0
-    return x
-
-
 def _is_rising(coef: FloatArray, d_lo: float, d_hi: float) -> bool:
     """Slope >= 0 from the kiss point up, and > 0 over the calibrated range [d_lo, d_hi]."""
     d = np.linspace(0.0, d_hi, 401)
@@ -129,7 +104,7 @@ def _fit_fixed(
 ) -> tuple[FloatArray, float]:
     a = _cubic_design(x - kiss)
     if constrain:
-        coef = _nnls(a, y)
+        coef = nnls(a, y)
         r = y - a @ coef
         return coef, float(r @ r)
     return _lstsq(a, y)
@@ -295,7 +270,7 @@ def _fit_free(
         return _fit_physical(x, y, k)[1]
 
     if kiss is None:
-        kiss = _minimize_1d(rss_at, lower, x_lo)
+        kiss = minimize_1d(rss_at, lower, x_lo)
     coef, rss, constrained = _fit_physical(x, y, kiss)
     if constrained:
         warnings.append(
@@ -314,27 +289,6 @@ def _fit_free(
         )
     ci = (lower if lo is None else lo, x_lo if hi is None else hi)
     return kiss, coef, rss, ci, warnings
-
-
-def _minimize_1d(f: Callable[[float], float], a: float, b: float, n: int = 200) -> float:
-    """Grid then golden-section minimum of ``f`` on [a, b]."""
-    grid = np.linspace(a, b, n)
-    vals = np.array([f(float(g)) for g in grid])
-    i = int(np.argmin(vals))
-    lo, hi = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, n - 1)])
-    g = (math.sqrt(5) - 1) / 2
-    c, d = hi - g * (hi - lo), lo + g * (hi - lo)
-    fc, fd = f(c), f(d)
-    for _ in range(80):
-        if fc < fd:
-            hi, d, fd = d, c, fc
-            c = hi - g * (hi - lo)
-            fc = f(c)
-        else:
-            lo, c, fc = c, d, fd
-            d = lo + g * (hi - lo)
-            fd = f(d)
-    return (lo + hi) / 2
 
 
 def _crossing(f: Callable[[float], float], start: float, end: float, level: float) -> float | None:
@@ -508,57 +462,6 @@ class _ShaftModel:
         return self.w - inv_j * pred, inv_j, t_on
 
 
-def _levenberg_marquardt(
-    f: Callable[[FloatArray], FloatArray],
-    p0: FloatArray,
-    steps: FloatArray,
-    lower: FloatArray,
-    iters: int = 60,
-) -> tuple[FloatArray, FloatArray]:
-    """Minimise |f(p)|^2 with p >= lower; returns p and the Jacobian at it."""
-    p = np.maximum(p0.astype(np.float64), lower)
-    r = f(p)
-    cost = float(r @ r)
-    lam = 1e-3
-
-    def jac(p: FloatArray, r: FloatArray) -> FloatArray:
-        cols = []
-        for i in range(p.size):
-            q = p.copy()
-            q[i] += steps[i]
-            cols.append((f(q) - r) / steps[i])
-        return np.column_stack(cols)
-
-    jm = jac(p, r)
-    for _ in range(iters):
-        jtj = jm.T @ jm
-        grad = jm.T @ r
-        accepted = False
-        for _ in range(12):
-            a = jtj + lam * np.diag(np.diag(jtj) + 1e-12)
-            try:
-                dp = -np.linalg.solve(a, grad)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            q = np.maximum(p + dp, lower)
-            rq = f(q)
-            cq = float(rq @ rq)
-            if cq < cost:
-                accepted = True
-                done = cost - cq < 1e-10 * cost or np.all(np.abs(q - p) < 1e-3 * steps)
-                p, r, cost = q, rq, cq
-                lam = max(lam / 3, 1e-9)
-                break
-            lam *= 4
-        if not accepted:
-            break
-        jm = jac(p, r)
-        if done:
-            break
-    return p, jm
-
-
 def find_kiss_point(
     t_s: ArrayLike,
     clutch_position_mm: ArrayLike,
@@ -653,7 +556,7 @@ def find_kiss_point(
     best: tuple[float, FloatArray, FloatArray] | None = None
     for back in (0.05, 0.15, 0.3):  # onset a little before the first reading
         q0 = np.array([x_first - back, 0.3, 0.05])[free]
-        q, jm = _levenberg_marquardt(f, q0, steps=steps, lower=lower)
+        q, jm = levenberg_marquardt(f, q0, steps=steps, lower=lower)
         rq = f(q)
         cost = float(rq @ rq)
         if best is None or cost < best[0]:
