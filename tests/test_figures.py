@@ -105,7 +105,9 @@ def test_wear_plot_counts_start_ups_in_whole_numbers(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     got: list[Any] = []
-    monkeypatch.setattr(clutch, "_save", lambda fig, path: got.append(fig))
+    from amtlog.clutch import plots as clutch_plots
+
+    monkeypatch.setattr(clutch_plots, "_save", lambda fig, path: got.append(fig))
     wear = [
         clutch.WearPoint("a.mcap", "kiss-test", 4.0, 0, 10.10, (10.09, 10.11), 0.10),
         clutch.WearPoint("b.mcap", "kiss-test", 36.0, 2, 10.20, (10.19, 10.21), 0.20),
