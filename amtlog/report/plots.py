@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     import polars as pl
 
     from amtlog.progress import Progress
-    from amtlog.report import Report
+    from amtlog.report.model import Report
 
 PLOT_FORMATS = ("png", "svg")
 TRACES_PARQUET = "traces.parquet"
