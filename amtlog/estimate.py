@@ -424,18 +424,25 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     From second differences, which cancel a ramp: var(d2 x) = 6 var(noise).  The actuator's fast
     strokes are outliers there; second differences beyond 6 RMS are dropped (twice), which
     noise alone essentially never reaches, so the estimate is not biased low.
+
+    At least the quantisation's own q/sqrt(12), q the smallest step between samples: noise
+    below half a quantum no longer dithers it, and a ramp then reads as steps whose second
+    differences vanish although the positions are q/sqrt(12) off (the clean Monte Carlo's
+    inertia intervals covered 87 % there, 95 % with the floor).
     """
     v = xs.between(t_lo, t_hi).v
     if v.size < 10:
         return 0.0
     d1 = v[1:] - v[:-1]
+    steps = np.abs(d1[d1 != 0])
+    floor2 = float(steps.min()) ** 2 / 12.0 if steps.size else 0.0
     d2 = (d1[1:] - d1[:-1]) ** 2  # np.diff(v, 2) ** 2
     for _ in range(2):
         rms2 = float(d2.sum()) / d2.size  # np.mean's sum, without its wrapper's cost
         if rms2 == 0.0:
-            return 0.0
+            return math.sqrt(floor2)
         d2 = d2[d2 <= 36.0 * rms2]
-    return math.sqrt(float(d2.sum()) / d2.size / 6.0)
+    return math.sqrt(max(float(d2.sum()) / d2.size / 6.0, floor2))
 
 
 _crossing = lm.crossing
@@ -635,13 +642,15 @@ def _joint(
     detail: bool = True,
     core: Any = None,
     load_model: str = "auto",
+    bad_r: int = 0,
 ) -> JointResult | str:
     """The joint fit, or a status string saying why there is none.  ``readings`` are the
     start-up's (from gear-in on); those up to shortly before lock-up are used.  ``core``
     chooses the implementation of the constant-load fit (default :data:`joint_core`);
-    ``load_model`` is one of :data:`amtlog.loadmodel.LOAD_MODELS` (docs/method.md)."""
+    ``load_model`` is one of :data:`amtlog.config.LOAD_MODELS` (docs/method.md); ``bad_r``
+    the glitch readings already left out of ``readings``."""
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
-    r, bad_r = _drop_glitch_readings(readings.upto(st.t_lockup_s - LOCK_MARGIN_S))
+    r = readings.upto(st.t_lockup_s - LOCK_MARGIN_S)
     n = r.speed_rad_s.size
     if n < MIN_OBSERVATIONS:
         return STATUS_TOO_FEW
@@ -660,6 +669,7 @@ def _joint(
 
     chosen: lm.Candidate | None = None
     others: list[lm.Candidate] = []
+    diag: diagnostics.ResidualDiagnostics | None = None  # the chosen fit's, once computed
     if load_model == "viscous":
         pb = make(0.0)
         f = lm.by_constraint_test(pb.fit(True, False), pb.fit(True, True))
@@ -671,22 +681,31 @@ def _joint(
         )
         if fit.ok:
             chosen = lm.Candidate("constant" if fit.p == 2 else "static friction", _as_model(fit))
-        if load_model == "auto" and (chosen is None or _departs(chosen.fit, t_mid, drive_obs)):
+        if chosen is not None:
+            diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p)
+        departs = chosen is None or not chosen.fit.constrained or _not_white(diag)
+        if load_model == "auto" and departs:
             cands = lm.candidates(make)
             if cands:
                 chosen, others = lm.choose(cands)
+                diag = None
     if chosen is None or not chosen.fit.theta[0] > 0:
         return "fit_failed"
-    return _joint_result(st, r, chosen, others, t_mid, drive_obs, bad_r + bad_x, detail)
+    if diag is None:
+        diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p + chosen.extra)
+    return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail)
 
 
 GLITCH_FLOOR_RAD_S = 0.2  # a reading this far from its neighbours' median at least
 GLITCH_REL = 0.05  # ... plus this share of it
 GLITCH_FLOOR_MM = 0.3  # a position sample this far from its neighbours' median at least
 GLITCH_SHARE_LIMIT = 0.02  # more glitches than this share of the readings: a sensor fault
-P_WHITE = 1e-3  # Ljung-Box: residuals below this p-value are not white
-P_INPUT = 1e-3  # residuals correlated with the drive torque beyond this p-value
-P_OSCILLATION = 1e-3  # a periodogram peak beyond this false-alarm probability
+# the verdict's tests (docs/method.md, "Model mismatch"): each is set so that clean recordings
+# raise it in well under 1 % of start-ups (benchmarks/mismatch.py), the noise model being only
+# nearly right
+P_WHITE = 1e-4  # Ljung-Box: residuals below this p-value are not white
+P_INPUT = 1e-6  # residuals correlated with the drive torque's rate beyond this p-value
+P_OSCILLATION = 1e-4  # a periodogram peak beyond this false-alarm probability
 AMBIGUOUS_BIC = 10.0  # models closer than this in BIC cannot be told apart (Kass-Raftery)
 LAG_CREDIBLE_S = 0.06  # a clutch lag beyond this is a symptom rather than a clock offset
 
@@ -709,13 +728,6 @@ def _drop_glitch_positions(xs: Stream) -> tuple[Stream, int]:
     return (Stream(xs.t[~bad], xs.v[~bad], xs.period_s), k) if k else (xs, 0)
 
 
-def _departs(fit: lm.ModelFit, t: NDArray[np.float64], u: NDArray[np.float64]) -> bool:
-    """Do the constant fit's residuals show a departure from its model?  Then the other load
-    models are tried (a rejected breakaway constraint counts as one)."""
-    d = _diagnose(fit.residuals, t, u, fit.p)
-    return not fit.constrained or _not_white(d)
-
-
 OSCILLATION_BAND_HZ = (1.5, 15.0)  # first modes of belt drive lines are 2-8 Hz
 
 
@@ -728,7 +740,11 @@ def _diagnose(
     return diagnostics.diagnose(e, t, np.gradient(u, t), p, f_min_hz=lo, f_max_hz=hi)
 
 
-def _not_white(d: diagnostics.ResidualDiagnostics) -> bool:
+def _not_white(d: diagnostics.ResidualDiagnostics | None) -> bool:
+    """Do the residuals show a departure from the model?  Then, with ``auto``, the other load
+    models are tried (a refused breakaway constraint counts as one too)."""
+    if d is None:
+        return False
     # a negative lag-1 autocorrelation is the tone wheel's own: an edge placed late ends one
     # reading's window late and starts the next's late (docs/method.md); it is not a departure
     return bool(
@@ -738,16 +754,12 @@ def _not_white(d: diagnostics.ResidualDiagnostics) -> bool:
     )
 
 
-def _sd(fit: lm.ModelFit, grad: NDArray[np.float64]) -> tuple[float, float]:
+def _sd(fit: lm.ModelFit, hac: NDArray[np.float64], grad: NDArray[np.float64]) -> float:
     """Standard deviation of a quantity with gradient ``grad``: the larger of the scaled
-    least-squares one and the Newey-West one (residuals correlated in time widen it), and the
-    degrees of freedom its t quantile takes (from the effective number of observations)."""
-    n = fit.residuals.size
-    s2 = max(1.0, fit.ssr / max(n - fit.p, 1))
+    least-squares one and the Newey-West one ``hac`` (residuals correlated in time widen it)."""
+    s2 = max(1.0, fit.ssr / max(fit.residuals.size - fit.p, 1))
     var_ls = float(grad @ fit.cov @ grad) * s2
-    hac = diagnostics.newey_west_cov(fit.design, fit.residuals).cov_hac
-    var_hac = float(grad @ hac @ grad)
-    return math.sqrt(max(var_ls, var_hac)), float(n - fit.p)
+    return math.sqrt(max(var_ls, float(grad @ hac @ grad)))
 
 
 def _joint_result(
@@ -755,21 +767,20 @@ def _joint_result(
     r: Readings,
     chosen: lm.Candidate,
     others: list[lm.Candidate],
-    t_mid: NDArray[np.float64],
-    drive_obs: NDArray[np.float64],
+    diag: diagnostics.ResidualDiagnostics,
     rejected: int,
     detail: bool,
 ) -> JointResult:
     """Estimates, intervals and the model-mismatch verdict of the chosen load model."""
     fit = chosen.fit
     n = fit.residuals.size
-    diag = _diagnose(fit.residuals, t_mid, drive_obs, fit.p + chosen.extra)
     dof = max(diag.effective_observations - fit.p - chosen.extra, 1.0)
     tq = t975(dof)
     grads = fit.gradients()
     j, load = fit.inertia_kgm2, fit.load_torque_nm
-    sd_j, _ = _sd(fit, grads["inertia"])
-    sd_l, _ = _sd(fit, grads["load"])
+    hac = diagnostics.newey_west_cov(fit.design, fit.residuals).cov_hac
+    sd_j = _sd(fit, hac, grads["inertia"])
+    sd_l = _sd(fit, hac, grads["load"])
     lag_ci = chosen.lag_ci95_s
     if lag_ci is not None:  # the lag's own uncertainty, carried to J and T_L by its effect
         sd_j = math.hypot(sd_j, _lag_effect(chosen, others, "inertia"))
@@ -809,7 +820,7 @@ def _joint_result(
     visc = visc_ci = None
     if fit.viscous:
         visc = fit.viscous_nms_rad
-        sd_v, _ = _sd(fit, grads["viscous"])
+        sd_v = _sd(fit, hac, grads["viscous"])
         visc_ci = (visc - tq * sd_v, visc + tq * sd_v)
     hist = None
     if detail:
@@ -1014,7 +1025,9 @@ def estimate_startup(
             rec.streams[units.CLUTCH_POSITION].v,
         )
     )
-    readings = output_speed_readings(rec, bed, ratio, st.t_start_s, st.t_end_s)
+    readings, bad_r = _drop_glitch_readings(
+        output_speed_readings(rec, bed, ratio, st.t_start_s, st.t_end_s)
+    )
     common: dict[str, Any] = {
         **base,
         "clutch_position_half_mm": x_half,
@@ -1023,7 +1036,7 @@ def estimate_startup(
         "inertia_paper_rls_kgm2": paper.inertia_kgm2,
         "observations_paper": paper.observations,
         "start_time_s": st.t_lockup_s - st.t_start_s,
-        "max_belt_accel_m_s2": max_belt_accel(_drop_glitch_readings(readings)[0], bed),
+        "max_belt_accel_m_s2": max_belt_accel(readings, bed),
     }
     if paper.inertia_kgm2 is None:
         warnings.append(f"start-up {st.index}: fewer than {PAPER_N_INIT} output-speed updates")
@@ -1039,7 +1052,9 @@ def estimate_startup(
             history=paper_hist,
             **common,
         )
-    joint = _joint(rec, st, readings, clutch, eta, ratio, detail, load_model=bed.load_model)
+    joint = _joint(
+        rec, st, readings, clutch, eta, ratio, detail, load_model=bed.load_model, bad_r=bad_r
+    )
     if isinstance(joint, str):
         warnings.append(f"start-up {st.index}: joint estimate not possible ({joint})")
         return StartupEstimate(status=joint, warnings=tuple(warnings), history=paper_hist, **common)
