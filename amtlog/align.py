@@ -122,10 +122,14 @@ def align(
 
     Examples
     --------
+    A held channel (the gear) keeps its last sample until the next one; the grid ends at the
+    last sample:
+
     >>> import numpy as np
-    >>> s = Stream(np.array([0.0, 0.015]), np.array([1.0, 2.0]))
-    >>> align({"gear": s}, 0.01)["gear"].to_list()
-    [1, 1, 2]
+    >>> s = Stream(np.array([0.0, 0.015, 0.03]), np.array([1.0, 2.0, 2.0]))
+    >>> frame = align({"gear": s}, 0.01)
+    >>> frame["time"].to_list(), frame["gear"].to_list()
+    ([0.0, 0.01, 0.02, 0.03], [1, 1, 2, 2])
     """
     ends = [float(s.t[-1]) for s in streams.values() if s.t.size]
     if t_from_s is None and t_to_s is None:
