@@ -930,7 +930,7 @@ def write_mcap(
                     ids[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq[topic]
                 )
                 seq[topic] += 1
-            w.finish()  # type: ignore[no-untyped-call]
+            w.finish()
 
     atomic_write(path, writer)
 

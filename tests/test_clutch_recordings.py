@@ -8,6 +8,7 @@ import json
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
+from typing import cast
 
 import pytest
 from click.testing import CliRunner
@@ -97,7 +98,7 @@ def test_curve_and_kiss_point_from_clutch_torque_alone(worn_rec: Recording, bed:
     fit = clutch.fit_points(x, y)
     assert abs(fit.kiss_point_mm - (10.0 + WEAR_MM)) < 0.05
     # only after the half-engagement event (the curve above the breakaway torque): far worse
-    late = [replace(s, t_start_s=s.t_half_engagement_s) for s in starts]
+    late = [replace(s, t_start_s=cast(float, s.t_half_engagement_s)) for s in starts]
     xl, yl, _ = clutch.clutch_torque_points(worn_rec, late)
     assert abs(clutch.fit_points(xl, yl).kiss_point_mm - (10.0 + WEAR_MM)) > 0.2
 

@@ -40,7 +40,7 @@ def irregular_instants(n: int, span_s: float, rng: np.random.Generator) -> np.nd
     """Instants like tone-wheel readings: spacing that varies by a factor of three."""
     dt = rng.uniform(0.5, 1.5, n)
     t = np.cumsum(dt)
-    return (t - t[0]) * span_s / (t[-1] - t[0])
+    return np.asarray((t - t[0]) * span_s / (t[-1] - t[0]), dtype=np.float64)
 
 
 def test_acf_and_ljung_box_by_hand() -> None:
@@ -106,7 +106,7 @@ def test_fast_periodogram_sums_match_direct_sums() -> None:
     df = 1 / (5 * 1.7)
     s1, sy = _fast_sums(t, y, df, 400)
     k = np.arange(400 + 1)
-    d1, dy, _ = _gls_sums(t, y, k * df)
+    d1, dy, _ = _gls_sums(t, y, np.asarray(k * df, dtype=np.float64))
     assert_allclose(s1, d1, atol=3e-5)
     assert_allclose(sy, dy, atol=3e-5)
 

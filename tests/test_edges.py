@@ -18,6 +18,7 @@ from inputs import (
     BED,
     CSV,
     MCAP,
+    Mutation,
     bed_with,
     csv_lines,
     csv_with,
@@ -29,6 +30,12 @@ from inputs import (
 from amtlog.align import MAX_GRID_STEPS
 from amtlog.cli import main
 from amtlog.errors import ExitCode
+
+
+def _changed(m: Mutation, i: int, topic: str, lt: int, data: bytes) -> bytes:
+    """The message's bytes after ``m`` (unchanged where ``m`` leaves it)."""
+    got = m(i, topic, lt, data)
+    return data if got is None else got[1]
 
 
 def amtlog(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -121,11 +128,10 @@ def test_non_numeric_payload_value_is_skipped(
 ) -> None:
     # a message that is not JSON at all as well: the batch then takes the per-line parser
     bad_json = set_field(900, "clutch_position", "}")
+    # one mutation for the whole file: it counts the messages it has seen
+    motor = set_field(800, "motor_speed", value)
     f = rewrite_mcap(
-        tmp_path / "v.mcap",
-        lambda i, t, lt, d: bad_json(
-            i, t, lt, set_field(800, "motor_speed", value)(i, t, lt, d)[1]
-        ),  # type: ignore[index]
+        tmp_path / "v.mcap", lambda i, t, lt, d: bad_json(i, t, lt, _changed(motor, i, t, lt, d))
     )
     code, doc, err = estimate(f, capsys)
     assert code == 0 and len(doc["recordings"][0]["startups"]) == 3, err
@@ -218,7 +224,8 @@ def _summary_channel_bytes(data: bytes) -> list[int]:
 
     size = len(data)
     summary_start, offset_start, _crc = struct.unpack_from("<QQI", data, size - 8 - 20)
-    out, off = [], summary_start
+    out: list[int] = []
+    off = summary_start
     while off < offset_start:
         op, ln = struct.unpack_from("<BQ", data, off)
         if op == 0x04:

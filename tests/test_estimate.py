@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from amtlog.config import Bed
-from amtlog.estimate import STATUS_UNKNOWN_GEAR, estimate_recording
+from amtlog.estimate import estimate_recording
 from amtlog.recording import Recording, Stream
-from amtlog.results import STATUS_ABORTED, STATUS_NO_BREAKAWAY
+from amtlog.results import STATUS_ABORTED, STATUS_NO_BREAKAWAY, STATUS_UNKNOWN_GEAR
 from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
 
@@ -28,10 +28,10 @@ def test_joint_within_target_and_covers(two_gear_sim: Simulation, default_bed: B
         lo, hi = e.inertia_ci95_kgm2
         assert lo < e.inertia_kgm2 < hi
         # the true breakaway is found to within 50 ms and 0.05 mm
-        assert abs(e.t_breakaway_s - tr["t_breakaway_s"]) < 0.05  # type: ignore[operator]
-        assert abs(e.clutch_position_breakaway_mm - tr["x_breakaway_mm"]) < 0.05  # type: ignore[operator]
+        assert abs(e.t_breakaway_s - tr["t_breakaway_s"]) < 0.05
+        assert abs(e.clutch_position_breakaway_mm - tr["x_breakaway_mm"]) < 0.05
         # the paper's event comes late: after the true breakaway
-        assert e.t_half_engagement_s > tr["t_breakaway_s"]  # type: ignore[operator]
+        assert e.t_half_engagement_s > tr["t_breakaway_s"]
 
 
 def test_paper_recipe_biased_where_joint_is_not(two_gear_sim: Simulation, default_bed: Bed) -> None:
@@ -45,8 +45,8 @@ def test_paper_recipe_biased_where_joint_is_not(two_gear_sim: Simulation, defaul
         assert p.load_torque_nm > tr["load_torque_nm"] * 1.1
         assert abs(j.load_torque_nm - tr["load_torque_nm"]) < abs(
             p.load_torque_nm - tr["load_torque_nm"]
-        )  # type: ignore[operator]
-        assert abs(j.inertia_kgm2 - tr["inertia_kgm2"]) < abs(p.inertia_kgm2 - tr["inertia_kgm2"])  # type: ignore[operator]
+        )
+        assert abs(j.inertia_kgm2 - tr["inertia_kgm2"]) < abs(p.inertia_kgm2 - tr["inertia_kgm2"])
         assert p.observations == j.observations_paper
 
 
@@ -129,5 +129,5 @@ def test_static_friction_above_running_load_falls_back() -> None:
         w.startswith("model mismatch:") and "static or Stribeck friction" in w for w in e.warnings
     )
     assert e.breakaway_constrained is False
-    assert abs(e.inertia_kgm2 / tr["inertia_kgm2"] - 1) < 0.02  # type: ignore[operator]
-    assert abs(e.load_torque_nm / tr["load_torque_nm"] - 1) < 0.02  # type: ignore[operator]
+    assert abs(e.inertia_kgm2 / tr["inertia_kgm2"] - 1) < 0.02
+    assert abs(e.load_torque_nm / tr["load_torque_nm"] - 1) < 0.02

@@ -146,7 +146,7 @@ def test_unsupported_encoding_names_topic_and_encoding(tmp_path: Path) -> None:
         w.start()
         cid = w.register_channel("/tcu/speeds", "cbor", 0)
         w.add_message(cid, log_time=1, data=b"\xa0", publish_time=1)
-        w.finish()  # type: ignore[no-untyped-call]
+        w.finish()
     with pytest.raises(MissingChannel, match=r"/tcu/speeds: message encoding 'cbor'"):
         load_recording(p)
     bed = bed_with('[channels.motor_speed]\ntopic = "/tcu/speeds"\n')

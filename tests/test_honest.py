@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from amtlog import units
-from amtlog.config import Bed, ConfigError, parse_bed
+from amtlog.config import Bed, parse_bed
+from amtlog.errors import ConfigError
 from amtlog.estimate import StartupEstimate, estimate_recording
 from amtlog.outliers import glitches
 from amtlog.simulate import (

@@ -11,7 +11,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -116,14 +118,15 @@ def test_second_run_into_the_same_folder_fails_at_once(
     assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
 
 
-def _subprocess(args: list[str], **kw: object) -> subprocess.Popen[str]:
-    return subprocess.Popen(
+def _subprocess(args: list[str], **kw: Any) -> subprocess.Popen[str]:
+    p: subprocess.Popen[str] = subprocess.Popen(
         [sys.executable, "-m", "amtlog", *args],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
-        **kw,  # type: ignore[call-overload]
+        **kw,
     )
+    return p
 
 
 def test_full_disk_is_exit_9_naming_the_path(tmp_path: Path) -> None:
@@ -143,10 +146,10 @@ def test_full_disk_is_exit_9_naming_the_path(tmp_path: Path) -> None:
     assert not out.exists() and leftovers(out) == []
 
 
-def _wait_for(cond: object, timeout: float = 60.0) -> bool:
+def _wait_for(cond: Callable[[], object], timeout: float = 60.0) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if cond():  # type: ignore[operator]
+        if cond():
             return True
         time.sleep(0.002)
     return False
@@ -159,7 +162,10 @@ def test_sigkill_leaves_the_old_folder_or_the_new_one(
     out = tmp_path / "res"
     assert run(["estimate", OLD, "--bed", BED, "--out", str(out)], capsys)[0] == 0
     p = _subprocess(["estimate", NEW, "--bed", BED, "--out", str(out)])
-    new_dirs = lambda: list(tmp_path.glob(".res.amtlog-new-*"))  # noqa: E731
+
+    def new_dirs() -> list[Path]:
+        return list(tmp_path.glob(".res.amtlog-new-*"))
+
     if moment == "started":
         pass
     elif moment == "building":

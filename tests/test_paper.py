@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
@@ -17,9 +18,9 @@ from amtlog.simulate import J_IN_KGM2, J_OUT_KGM2
 
 def test_eq2_paper_number() -> None:
     # section 4.1: 100 N*m at half engagement, eta 0.9, i 14.28 -> 1285.20 N*m
-    assert paper_load_torque(100.0, 0.9, 14.28) == 1285.2 or math.isclose(
-        paper_load_torque(100.0, 0.9, 14.28), 1285.20, abs_tol=1e-9
-    )
+    assert paper_load_torque(100.0, 0.9, 14.28) == pytest.approx(1285.20, rel=1e-12)
+    # eq. (2) is linear in each factor
+    assert paper_load_torque(50.0, 0.9, 14.28) == pytest.approx(1285.20 / 2, rel=1e-12)
 
 
 def test_eq10_curve_and_inverse() -> None:
@@ -42,14 +43,16 @@ def test_equivalent_inertia_matches_paper() -> None:
 
 
 def test_paper_errors_quoted() -> None:
-    # 159.49 vs 167.53 is the paper's 4.80 %; 151.10 vs 148.36 its 1.85 %
-    assert round(100 * (167.53 - 159.49) / 167.53, 2) == 4.80
-    assert round(100 * (151.10 - 148.36) / 148.36, 2) == 1.85
+    # the paper's RLS estimates, 159.49 (1st) and 151.10 kg*m^2 (3rd), are off by its quoted
+    # 4.80 % and 1.85 % from the equivalent inertias of amtlog's drive-line constants
+    for gear, estimate, error_pct in ((1, 159.49, 4.80), (3, 151.10, 1.85)):
+        true = J_OUT_KGM2 + J_IN_KGM2 * PAPER_RATIOS[gear] ** 2
+        assert round(100 * abs(estimate - true) / true, 2) == error_pct
 
 
 def test_momentum_observation_eq3_by_hand() -> None:
     dt = 0.01
-    t = np.arange(6) * dt
+    t = np.linspace(0.0, 5 * dt, 6)
     tc = np.array([100.0, 110.0, 120.0, 130.0, 140.0, 150.0])
     n_o = np.array([10.0, 10.0, 12.0, 12.0, 12.0, 15.0])
     idx = np.array([0, 2, 5])

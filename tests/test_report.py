@@ -48,7 +48,7 @@ def startup(index: int, gear: int = 1, **over: Any) -> dict[str, Any]:
 
 
 def document(startups: list[dict[str, Any]], **limits: float) -> dict[str, Any]:
-    lim = {
+    lim: dict[str, float | None] = {
         "max_belt_accel_m_s2": None,
         "max_start_time_s": None,
         "max_wear_offset_mm": None,

@@ -292,7 +292,7 @@ def test_sensor_departures_without_running_the_physics_again() -> None:
         {"clock_offset_s": 0.04},
         {"glitches": 1, "glitch_kind": "spike", "glitch_channel": units.INPUT_SPEED},
     ):
-        direct = simulate(replace(base, departures=Departures(**changes)))  # type: ignore[arg-type]
+        direct = simulate(replace(base, departures=Departures(**changes)))
         reused = with_sensor_departures(clean, **changes)
         assert reused.config == direct.config
         assert reused.truth == direct.truth

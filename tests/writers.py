@@ -76,7 +76,7 @@ def _proto_classes() -> dict[str, Any]:
     def message(name: str, fields: list[tuple[str, int, str | None]]) -> None:
         m = fd.message_type.add(name=name)
         for i, (fname, ftype, tname) in enumerate(fields, start=1):
-            f = m.field.add(name=fname, number=i, type=ftype, label=opt)  # type: ignore[arg-type]
+            f = m.field.add(name=fname, number=i, type=ftype, label=opt)
             if tname:
                 f.type_name = tname
 
@@ -253,7 +253,7 @@ def write_ros2_idl(sim: Simulation, path: Path) -> str:
                 else:
                     data = cdr([("int8", 3), ("double", next(iter(fl.values())))])
                 w.add_message(ids[tp], log_time=t, data=data, publish_time=t)
-        w.finish()  # type: ignore[no-untyped-call]
+        w.finish()
     names = [n for fs in list(_FIELDS.values())[1:] for n in fs if n in sim.samples]
     return channel_map({n: (f"/amt/{n}", "value") for n in names})
 
@@ -276,7 +276,7 @@ def write_mixed(sim: Simulation, path: Path) -> str:
                 v = json.loads(data)[units.CLUTCH_POSITION]
                 data = b"\x00\x01\x00\x00" + struct.pack("<d", v)
             w.add_message(ids[topic], log_time=t, data=data, publish_time=t)
-        w.finish()  # type: ignore[no-untyped-call]
+        w.finish()
     return channel_map({units.CLUTCH_POSITION: (TOPIC_CLUTCH, "data")})
 
 

@@ -170,7 +170,7 @@ def write_estimates_mcap(
                     ids[topic], log_time=t, data=data, publish_time=t, sequence=seq[topic]
                 )
                 seq[topic] += 1
-            w.finish()  # type: ignore[no-untyped-call]
+            w.finish()
 
     atomic_write(path, writer)
 
