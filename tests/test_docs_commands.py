@@ -14,11 +14,12 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from amtlog.report import CHECK_TITLES, GEAR_HEADER, LIMITS_HEADER, STARTUP_HEADER
-from amtlog.tables import QUANTITY_COLUMNS, STARTUP_COLUMNS, WEAR_COLUMNS, quantity_rows
+from amtlog.tables import QUANTITY_COLUMNS, STARTUP_COLUMNS, WEAR_COLUMNS, Column, quantity_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 EXIT = re.compile(r"#\s*exit\s+(\d+)\s*$")
@@ -90,7 +91,8 @@ def _glossary_headings() -> set[str]:
 def test_glossary_explains_every_heading() -> None:
     doc = {"coefficients": [1.0, 2.0, 3.0], "kiss_point_mm": 10.0, "kiss_point_ci95_mm": None,
            "wear_offset_mm": 0.0, "rmse_nm": 1.0, "points": 3}  # fmt: skip
-    printed = [c.heading for c in (*STARTUP_COLUMNS, *WEAR_COLUMNS, *QUANTITY_COLUMNS)]
+    columns: list[Column[Any]] = [*STARTUP_COLUMNS, *WEAR_COLUMNS, *QUANTITY_COLUMNS]
+    printed = [c.heading for c in columns]
     printed += [q for q, _ in quantity_rows(doc, "points")[:-1]]
     printed += [*STARTUP_HEADER, *GEAR_HEADER, *LIMITS_HEADER, *CHECK_TITLES.values(), "result"]
     printed += ["channel", "source", "unit", "samples", "rate (Hz)", "gaps", "longest gap (s)"]
