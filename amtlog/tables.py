@@ -21,7 +21,7 @@ from rich.table import Table
 from rich.text import Text
 
 from amtlog.estimate import RecordingEstimate, StartupEstimate
-from amtlog.fmt import NONE, interval, interval_digits, num
+from amtlog.fmt import NONE, UNITLESS, interval, interval_digits, num
 
 T = TypeVar("T")
 
@@ -143,7 +143,7 @@ def rich_tables(
     caption = not_shown(f, wide_hint)
     out = []
     for k, (title, rows) in enumerate(grouped):
-        t = Table(title=title, caption_justify="left")
+        t = Table(title=title or None, caption_justify="left")
         for h in f.shown:
             heads, w = lay[h]
             # no_wrap and the widest cell as the least width: rich never shortens a value
@@ -203,7 +203,8 @@ def plain_text(title: str, cols: Sequence[Column[T]], items: Sequence[T], empty:
             for t, w, c in zip(texts, widths, cols, strict=True)
         ).rstrip()
 
-    out = [title, line(heads), "  ".join("-" * w for w in widths)]
+    out = [title] if title else []
+    out += [line(heads), "  ".join("-" * w for w in widths)]
     out.extend(line([r[h] for h in heads]) for r in rows)
     if not rows:
         out.append(empty)
@@ -310,3 +311,31 @@ def quantity_rows(doc: dict[str, Any], points_label: str) -> list[tuple[str, str
             ("K1, K2, K3 (coefficients / mu')", ", ".join(_g(c) for c in doc["k_coefficients"]))
         )
     return rows
+
+
+# -- recordings (`amtlog info`) ------------------------------------------------------------
+
+
+def _unit(c: dict[str, Any]) -> str:
+    # a dimensionless channel (gear) reads "–", not "1" (the JSON keeps "1")
+    shown, canon = (UNITLESS if u == "1" else u for u in (c["unit"], c["canonical_unit"]))
+    return shown if shown == canon else f"{shown} -> {canon}"
+
+
+CHANNEL_COLUMNS: tuple[Column[dict[str, Any]], ...] = (
+    Column("channel", lambda c: c["name"], 0, "left"),
+    Column("source", lambda c: c["source"], 3, "left"),
+    Column("unit", _unit, 0, "left"),
+    Column("samples", lambda c: str(c["samples"])),
+    Column("rate (Hz)", lambda c: num(c["rate_hz"], 1)),
+    Column("gaps", lambda c: str(c["gaps"]), 1),
+    Column("longest gap (s)", lambda c: num(c["longest_gap_s"], 3) if c["gaps"] else NONE, 2),
+)
+
+FOUND_COLUMNS: tuple[Column[dict[str, Any]], ...] = (
+    Column("#", lambda s: str(s["index"])),
+    Column("gear (–)", lambda s: str(s["gear"])),
+    Column("start (s)", lambda s: num(s["t_start_s"], 3)),
+    Column("lock-up (s)", lambda s: num(s["t_lockup_s"], 3)),
+    Column("status", lambda s: str(s["status"]), 0, "left"),
+)

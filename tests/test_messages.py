@@ -178,7 +178,7 @@ def test_counts_are_pluralised(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_gear_unit_reads_as_a_dash(samples: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = _run(capsys, "info", str(samples / "new_clutch.csv"))
     gear = next(line for line in out.splitlines() if line.lstrip().startswith("gear"))
-    assert code == 0 and [c.strip() for c in gear.split("│")][2] == "–"  # the unit column
+    assert code == 0 and re.split(r"\s{2,}", gear.strip())[2] == "–"  # the unit column
 
 
 def _wear_doc(t_s: list[float], n: list[int]) -> dict[str, object]:

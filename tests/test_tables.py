@@ -196,3 +196,22 @@ def test_fit_clutch_piped_output_is_whole(samples: Path) -> None:
     lo, hi = doc["kiss_point_ci95_mm"]
     assert amtlog.fmt.interval((lo, hi), 3) in res.output
     assert amtlog.fmt.interval((lo, hi), 3) != f"[{lo:.1f}, {hi:.1f}]"
+
+
+@pytest.mark.parametrize("width", (60, *WIDTHS))
+def test_info_channel_table_fits_and_keeps_names_whole(samples: Path, width: int) -> None:
+    from amtlog.cli.info_cmd import describe
+    from amtlog.config import Bed
+    from amtlog.io.ingest import load_recording
+    from amtlog.tables import CHANNEL_COLUMNS
+
+    doc = describe(load_recording(samples / "new_clutch.mcap", Bed()), Bed())
+    tables, _ = rich_tables([("", doc["channels"])], CHANNEL_COLUMNS, width, "--json")
+    text = _render(tables[0], width)
+    assert "…" not in text and max(len(line) for line in text.splitlines()) <= width
+    dropped = _caption_names(text)
+    for c in doc["channels"]:
+        for col in CHANNEL_COLUMNS:
+            if col.heading not in dropped:
+                assert col.cell(c) in text, (width, col.heading)
+    assert "clutch_position" in text

@@ -53,6 +53,25 @@ def stdout_is_terminal() -> bool:
     return sys.stdout.isatty()
 
 
+def print_tables(groups: list[tuple[str, Any]], cols: Any, hint: str) -> None:
+    """Tables fitted to the terminal (:mod:`amtlog.tables`); every column as plain text when
+    stdout is not a terminal."""
+    from rich.console import Console
+
+    from amtlog.tables import plain_text, rich_tables
+
+    if not stdout_is_terminal():
+        for title, items in groups:
+            click.echo(plain_text(title, cols, items, "none"), nl=False)
+        return
+    console = Console(soft_wrap=False)
+    tables, f = rich_tables(groups, cols, console.width, hint)
+    if f.width > console.width:
+        console = Console(soft_wrap=False, width=f.width)  # the terminal wraps, nothing is cut
+    for t in tables:
+        console.print(t)
+
+
 @contextmanager
 def progress_bar(what: str, total: int, files: list[str] | None = None) -> Iterator[Progress]:
     """A rich progress bar on stderr when it is a terminal, with the time remaining; quiet

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from amtlog.cli._common import Option, echo_json, warn
+from amtlog.cli._common import Option, echo_json, print_tables, warn
 from amtlog.errors import BadInput, ConfigError, FitError
 
 if TYPE_CHECKING:
@@ -193,7 +193,7 @@ def _recordings(
 def _wear_table(doc: dict[str, Any]) -> None:
     from amtlog.tables import WEAR_COLUMNS
 
-    _print_tables([("wear offset", doc["wear"])], WEAR_COLUMNS, "--json")
+    print_tables([("wear offset", doc["wear"])], WEAR_COLUMNS, "--json")
     for line in trend_lines(doc):
         click.echo(line)
     warning = trend_span_warning(doc)
@@ -252,25 +252,6 @@ def trend_span_warning(doc: dict[str, Any]) -> str | None:
     )
 
 
-def _print_tables(groups: list[tuple[str, Any]], cols: Any, hint: str) -> None:
-    """Fitted rich tables on a terminal; every column as plain text when piped."""
-    from rich.console import Console
-
-    from amtlog.cli._common import stdout_is_terminal
-    from amtlog.tables import plain_text, rich_tables
-
-    if not stdout_is_terminal():
-        for title, items in groups:
-            click.echo(plain_text(title, cols, items, "none"), nl=False)
-        return
-    console = Console(soft_wrap=False)
-    tables, f = rich_tables(groups, cols, console.width, hint)
-    if f.width > console.width:
-        console = Console(soft_wrap=False, width=f.width)  # the terminal wraps, nothing is cut
-    for t in tables:
-        console.print(t)
-
-
 def _points_label(doc: dict[str, Any]) -> str:
     if "tests" not in doc:
         return "points"
@@ -280,7 +261,7 @@ def _points_label(doc: dict[str, Any]) -> str:
 def _table(doc: dict[str, Any], title: str) -> None:
     from amtlog.tables import QUANTITY_COLUMNS, quantity_rows
 
-    _print_tables([(title, quantity_rows(doc, _points_label(doc)))], QUANTITY_COLUMNS, "--json")
+    print_tables([(title, quantity_rows(doc, _points_label(doc)))], QUANTITY_COLUMNS, "--json")
     for t in doc.get("tests", []):
         click.echo(
             f"  test at {t['t_kiss_s']:.2f} s in {Path(t['path']).name}: "

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from amtlog.cli._common import echo_json, stdout_is_terminal, warn
+from amtlog.cli._common import echo_json, print_tables, stdout_is_terminal, warn
 
 if TYPE_CHECKING:
     from amtlog.config import Bed
@@ -122,9 +122,8 @@ def _render_contents(console: Any, c: dict[str, Any]) -> None:
 
 def _render(docs: list[dict[str, Any]]) -> None:
     from rich.console import Console
-    from rich.table import Table
 
-    from amtlog.fmt import NONE, UNITLESS
+    from amtlog.tables import CHANNEL_COLUMNS, FOUND_COLUMNS
 
     console = Console(width=None if stdout_is_terminal() else 120)
     for doc in docs:
@@ -142,27 +141,7 @@ def _render(docs: list[dict[str, Any]]) -> None:
             f"[bold]{doc['path']}[/bold]  {doc['format']}, {dur:.3f} s, "
             f"{doc['rows']} rows at {doc['dt_s'] * 1000:g} ms"
         )
-        table = Table(show_edge=False, pad_edge=False)
-        for col, justify in (
-            ("channel", "left"),
-            ("source", "left"),
-            ("unit", "left"),
-            ("samples", "right"),
-            ("rate (Hz)", "right"),
-            ("gaps", "right"),
-            ("longest gap (s)", "right"),
-        ):
-            table.add_column(col, justify=justify)  # type: ignore[arg-type]
-        for c in doc["channels"]:
-            rate = NONE if c["rate_hz"] is None else f"{c['rate_hz']:.1f}"
-            longest = f"{c['longest_gap_s']:.3f}" if c["gaps"] else NONE
-            # a dimensionless channel (gear) reads "–", not "1" (the JSON keeps "1")
-            shown, canon = (UNITLESS if u == "1" else u for u in (c["unit"], c["canonical_unit"]))
-            unit = shown if shown == canon else f"{shown} -> {canon}"
-            table.add_row(
-                c["name"], c["source"], unit, str(c["samples"]), rate, str(c["gaps"]), longest
-            )
-        console.print(table)
+        print_tables([("", doc["channels"])], CHANNEL_COLUMNS, "--json")
         if "contents" in doc:
             _render_contents(console, doc["contents"])
         if doc["message_counts"]:
@@ -172,15 +151,7 @@ def _render(docs: list[dict[str, Any]]) -> None:
             st = doc["startups"]
             console.print(f"start-ups: {len(st)}")
             if st:
-                t2 = Table(show_edge=False, pad_edge=False)
-                for col in ("#", "gear", "start (s)", "lock-up (s)", "status"):
-                    t2.add_column(col, justify="right" if col != "status" else "left")
-                for s in st:
-                    lock = "-" if s["t_lockup_s"] is None else f"{s['t_lockup_s']:.3f}"
-                    t2.add_row(
-                        str(s["index"]), str(s["gear"]), f"{s['t_start_s']:.3f}", lock, s["status"]
-                    )
-                console.print(t2)
+                print_tables([("", st)], FOUND_COLUMNS, "--json")
         console.print()
 
 
