@@ -11,7 +11,8 @@ $(STAMP): pyproject.toml setup.py amtlog/_jointfit.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@# no pip upgrade: Python 3.11's own pip installs editable (PEP 660), and a failed install
 	@# must stop make, not be hidden
-	$(BIN)/python -m pip install -q -e '.[test]'
+	@# the optional engines' extras too: CI runs their tests (tests/test_dask.py)
+	$(BIN)/python -m pip install -q -e '.[test,dask]'
 	@# bytecode as an installed package has it (pip compiles on install; an editable one is
 	@# compiled on first import, unless PYTHONDONTWRITEBYTECODE is set, as on this machine)
 	$(BIN)/python -m compileall -q amtlog

@@ -144,15 +144,26 @@ def estimate_files(
     progress: Progress | None = None,
     detail: bool = True,
     spill: DetailSpill | None = None,
+    dask_client: Any = None,
 ) -> tuple[list[RecordingEstimate], list[tuple[str, Exception]]]:
     """Estimate every file, ``jobs`` at a time in worker processes; results keep the input
     order.  A bad file is reported and skipped, the others still run.  ``progress.step(path)``
     is called as each file finishes, and ``progress.tick`` as a file read here (not in a
     worker) yields its start-ups.  With ``spill`` the details (``detail`` is then implied) go
-    to its part files as they come, in the input order."""
+    to its part files as they come, in the input order.  With ``dask_client`` (a
+    ``distributed.Client``) each file is one task on its cluster (:mod:`amtlog.engines.dask`)
+    and ``jobs`` is not used."""
     paths = expand_inputs(inputs)
     outcome: dict[str, RecordingEstimate | AmtlogError] = {}
-    if jobs <= 1 or len(paths) <= 1:
+    if dask_client is not None:
+        from amtlog.engines import dask as dask_engine
+
+        folder = None if spill is None else spill.folder
+        outcome, dparts = dask_engine.run(dask_client, paths, bed, method, detail, folder, progress)
+        if spill is not None:
+            for path in paths:
+                spill.adopt(dparts[path])
+    elif jobs <= 1 or len(paths) <= 1:
         for path in paths:
             tick = None
             if progress is not None:

@@ -128,7 +128,7 @@ def _commands() -> list[click.Command]:
 
 
 def test_one_option_style_across_commands() -> None:
-    allowed = {"FILE", "DIR", "PATH", "N", "NUMBER", "LIST"}
+    allowed = {"FILE", "DIR", "PATH", "N", "NUMBER", "LIST", "ADDRESS"}
     for cmd in _commands():
         for p in cmd.params:
             if not isinstance(p, click.Option) or p.is_flag:

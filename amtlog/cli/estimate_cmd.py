@@ -28,6 +28,8 @@ Examples:
   amtlog estimate 'nightly/**/*.mcap' nightly-csv/ --bed bed.toml --json > night.json
   amtlog estimate worn.mcap --bed bed.toml --clutch clutch.toml --method paper
   amtlog estimate belt.mcap --bed bed.toml --load-model viscous
+  amtlog estimate nightly/ --bed bed.toml --dask local:2 -o results/
+  amtlog estimate /shared/nightly/ --bed bed.toml --dask tcp://scheduler:8786 -o /shared/out/
 
 --out DIR writes startups.csv, startups.parquet, observations.parquet (every observation
 with its RLS history), traces.parquet, estimates.mcap (the start-ups, their events and the
@@ -71,6 +73,15 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     show_default="the number of cores",
     help="Files estimated in parallel.",
 )
+@click.option(
+    "--dask",
+    "dask_spec",
+    metavar="ADDRESS",
+    help="Run one task per recording on Dask: local (a LocalCluster, one worker process per "
+    "core), local:N (N worker processes) or a scheduler address such as tcp://scheduler:8786, "
+    "whose workers read the inputs themselves (shared storage).  Needs the extra: "
+    "pip install 'amtlog[dask]'.  Same results as --jobs (docs/scale.md).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document on stdout.")
 @click.option(
     "--wide",
@@ -91,6 +102,7 @@ def estimate(
     method: str,
     load_model: str | None,
     jobs: int | None,
+    dask_spec: str | None,
     as_json: bool,
     wide: bool,
     out_dir: Path | None,
@@ -107,6 +119,14 @@ def estimate(
     if load_model is not None:
         bed = replace(bed, load_model=load_model)
     inputs = [str(p) for p in recordings]
+    dask_spec_ = None
+    if dask_spec is not None:
+        from amtlog.engines import dask as dask_engine
+
+        if jobs is not None:
+            raise click.UsageError("--dask and --jobs cannot be used together")
+        dask_spec_ = dask_engine.parse_spec(dask_spec, os.cpu_count() or 1)
+        dask_engine.require()
     with ExitStack() as outer, ExitStack() as stack:
         # the recursive histories and traces only go to the --out files, as they come; the
         # folder is built beside --out and replaces it whole (amtlog/io/outdir.py)
@@ -121,6 +141,9 @@ def estimate(
             spill = stack.enter_context(DetailSpill(folder.path))
         from amtlog.pipeline import expand_inputs
 
+        client = None
+        if dask_spec_ is not None:
+            client = outer.enter_context(dask_engine.client_for(dask_spec_))
         with progress_bar("estimating", len(inputs), expand_inputs(inputs)) as progress:
             results, failures = estimate_files(
                 inputs,
@@ -130,6 +153,7 @@ def estimate(
                 progress,
                 detail=False,  # only the --out files carry the details: spill implies them
                 spill=spill,
+                dask_client=client,
             )
         for path, err in failures:
             for line in error_lines(path, err):

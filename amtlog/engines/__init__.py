@@ -1,0 +1,1 @@
+"""Engines that run the per-recording estimates elsewhere than this process's worker pool."""
