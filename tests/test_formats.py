@@ -349,3 +349,79 @@ def test_estimates_mcap_round_trips_through_the_official_reader(
             assert m[field] == (None if want is None or want != want else want)
     times = [t for topic in got.values() for t, _m in topic]
     assert min(times) >= EPOCH_NS
+
+
+@pytest.mark.parametrize(
+    ("toml", "match"),
+    [
+        ('[channels.time]\nunit = "min"\n', r"bed\.toml:2: time unit 'min'"),
+        ('[csv]\nseparator = ":"\n', r"bed\.toml:2: csv\.separator ':'"),
+        ('[csv]\ndecimal = ";"\n', r"bed\.toml:2: csv\.decimal ';'"),
+        ('[csv]\nquote = "x"\n', r"unknown key 'quote' in \[csv\]"),
+    ],
+)
+def test_new_bed_keys_are_checked(toml: str, match: str) -> None:
+    from amtlog.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        parse_bed(tomllib.loads(toml), toml, "bed.toml")
+
+
+def test_csv_table_of_the_bed_overrides_detection(tmp_path: Path) -> None:
+    # one column only: nothing to detect the separator from, so the bed says it
+    p = tmp_path / "r.csv"
+    rows = ["time|motor_speed|input_speed|output_speed|clutch_position|gear"]
+    rows += [f"{k / 100:.2f}|1500|0|0|7|0".replace(".", ",") for k in range(30)]
+    p.write_text("\n".join(rows) + "\n")
+    rec = load_recording(p, bed_with('[csv]\nseparator = "|"\ndecimal = ","\n'))
+    assert rec.streams[units.MOTOR_SPEED].t[-1] == pytest.approx(0.29)
+
+
+def test_mdf_without_asammdf_names_the_extra(
+    tmp_path: Path, two_gear_sim: Simulation, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import builtins
+
+    p = tmp_path / "rec.mf4"
+    W.write_mdf(two_gear_sim, p)
+    real = builtins.__import__
+
+    def no_asammdf(name: str, *args: object, **kw: object) -> object:
+        if name == "asammdf" or name.startswith("asammdf."):
+            raise ImportError("No module named 'asammdf'")
+        return real(name, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", no_asammdf)
+    with pytest.raises(BadInput, match=r"pip install 'amtlog\[mdf\]'"):
+        load_recording(p)
+
+
+def test_a_bad_protobuf_payload_is_skipped_with_a_warning(
+    tmp_path: Path, two_gear_sim: Simulation
+) -> None:
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    src = tmp_path / "pb.mcap"
+    mapping = W.write_protobuf_custom(two_gear_sim, src)
+    out = tmp_path / "pb_bad.mcap"
+    with src.open("rb") as f, out.open("wb") as g:
+        r = make_reader(f)
+        w = Writer(g)
+        w.start()
+        ids: dict[int, int] = {}
+        sids: dict[int, int] = {}
+        speeds = 0
+        for schema, ch, m in r.iter_messages():
+            assert schema is not None
+            speeds += ch.topic == "/tcu/speeds"
+            if schema.id not in sids:
+                sids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if ch.id not in ids:
+                ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sids[schema.id])
+            data = b"\xff\xff\xff" if speeds == 10 and ch.topic == "/tcu/speeds" else m.data
+            w.add_message(ids[ch.id], log_time=m.log_time, data=data, publish_time=m.log_time)
+        w.finish()  # type: ignore[no-untyped-call]
+    rec = load_recording(out, bed_with(mapping))
+    assert any("/tcu/speeds: 1 messages do not decode; skipped them" in w for w in rec.warnings)
+    assert rec.streams[units.MOTOR_SPEED].t.size == two_gear_sim.t.size - 1

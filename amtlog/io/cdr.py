@@ -347,8 +347,11 @@ class CdrDecoder:
             st.ok &= n <= 4096
             most = 4096
         for k in range(most):
+            before = st.ok.copy()
             nxt = self._one(st, f.type, None, off)
-            off = np.where(n > k, nxt, off)
+            has = n > k  # messages without a k-th element read garbage here: not theirs
+            st.ok = np.where(has, st.ok, before)
+            off = np.where(has, nxt, off)
         return off
 
     def _one(
