@@ -421,7 +421,7 @@ def test_a_bad_protobuf_payload_is_skipped_with_a_warning(
                 ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sids[schema.id])
             data = b"\xff\xff\xff" if speeds == 10 and ch.topic == "/tcu/speeds" else m.data
             w.add_message(ids[ch.id], log_time=m.log_time, data=data, publish_time=m.log_time)
-        w.finish()  # type: ignore[no-untyped-call]
+        w.finish()
     rec = load_recording(out, bed_with(mapping))
     assert any("/tcu/speeds: 1 messages do not decode; skipped them" in w for w in rec.warnings)
     assert rec.streams[units.MOTOR_SPEED].t.size == two_gear_sim.t.size - 1
