@@ -92,19 +92,35 @@ def estimate_file(
     ests: list[StartupEstimate] = []
 
     def blocks() -> Iterator[StreamBlock]:
-        # reading is most of the time: the progress moves as each block is done with too
-        for b in iter_blocks(path, bed, block_s):
-            yield b
-            if on_startup is not None:
-                on_startup(len(ests), b.t_to_s)
+        # reading is most of the time: the progress moves as each block is done with too;
+        # closed here when the work stops early (an error, Ctrl-C), not by the collector
+        it = iter_blocks(path, bed, block_s)
+        try:
+            for b in it:
+                yield b
+                if on_startup is not None:
+                    on_startup(len(ests), b.t_to_s)
+        finally:
+            _close(it)
 
-    for w in startup_windows(blocks(), bed, path, warnings):
-        starts.append(w.startup)
-        est = estimate_window(w, bed, method, detail)
-        ests.append(est if keep is None else keep(path, est))
-        if on_startup is not None:
-            on_startup(len(ests), w.startup.t_end_s)
+    windows = startup_windows(blocks(), bed, path, warnings)
+    try:
+        for w in windows:
+            starts.append(w.startup)
+            est = estimate_window(w, bed, method, detail)
+            ests.append(est if keep is None else keep(path, est))
+            if on_startup is not None:
+                on_startup(len(ests), w.startup.t_end_s)
+    finally:
+        _close(windows)
     return recording_estimate(path, method, starts, ests, warnings)
+
+
+def _close(it: Iterator[Any]) -> None:
+    """Close a generator now (its files with it) rather than when it is collected."""
+    close = getattr(it, "close", None)
+    if close is not None:
+        close()
 
 
 def _estimate_one(

@@ -116,3 +116,21 @@ def test_ctrl_c_in_estimate_out(night: Path) -> None:
     # from one folder (amtlog/io/outdir.py) stays, as it does after every run
     assert _files(night) - before <= {".out.amtlog-lock"}
     assert _gone(pids) == set()
+
+
+def test_a_ctrl_c_swallowed_by_a_finalizer_is_raised_again(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from types import SimpleNamespace
+
+    from amtlog.cli import _unraisable
+
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _unraisable(SimpleNamespace(exc_type=KeyboardInterrupt, exc_value=KeyboardInterrupt()))
+            for _ in range(1000):  # the signal is handled at the next bytecode
+                time.sleep(0.001)
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert "Exception ignored" not in capsys.readouterr().err

@@ -161,6 +161,20 @@ def _on_sigint(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _unraisable(u: Any) -> None:
+    """A Ctrl-C that came while a finalizer ran (a file or generator closed by the collector)
+    is swallowed there, with an "Exception ignored" traceback: none is printed, and it is
+    raised again in the main flow, where it stops the work."""
+    if isinstance(u.exc_value, KeyboardInterrupt) or u.exc_type is KeyboardInterrupt:
+        import os
+        import signal
+
+        signal.signal(signal.SIGINT, _on_sigint)
+        os.kill(os.getpid(), signal.SIGINT)
+        return
+    sys.__unraisablehook__(u)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI and map every amtlog error to its exit code and one line."""
     import signal
@@ -168,11 +182,14 @@ def main(argv: list[str] | None = None) -> None:
 
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGINT, _on_sigint)
+        previous_hook = sys.unraisablehook
+        sys.unraisablehook = _unraisable
     try:
         _main(argv)
     finally:
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, previous)
+            sys.unraisablehook = previous_hook
 
 
 def _main(argv: list[str] | None) -> None:
