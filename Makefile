@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench samples clean
+.PHONY: demo test lint bench samples clean fuzz
 
 # setup.py builds the C fit (amtlog/_jointfit.c); a changed C file rebuilds it
 $(STAMP): pyproject.toml setup.py amtlog/_jointfit.c
@@ -31,6 +31,12 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/pytest
 	AMTLOG_PURE_PYTHON=1 $(BIN)/pytest
+
+# a seeded campaign of 10 000 cases through the real CLI (tests/fuzz/); FUZZ_ARGS to change
+# it, e.g. make fuzz FUZZ_ARGS="--cases 50000 --seed 7"
+FUZZ_ARGS ?= --cases 10000 --seed 1
+fuzz: $(STAMP)
+	$(BIN)/python tests/fuzz/campaign.py $(FUZZ_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

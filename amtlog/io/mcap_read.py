@@ -334,13 +334,15 @@ def _with_headers(
 def _located_from_index(raw: bytes, offsets: NDArray[np.int64]) -> _Located | None:
     """Use the chunk's message indexes; check they cover every message, else give up (None)."""
     n = len(raw)
-    if offsets[0] < 0 or offsets[-1] + _MSG_HEADER > n or np.any(offsets[1:] == offsets[:-1]):
+    if offsets[0] < 0 or offsets[-1] > n - _MSG_HEADER or np.any(offsets[1:] == offsets[:-1]):
         return None
     if np.any(np.frombuffer(raw, dtype=np.uint8)[offsets] != OP_MESSAGE):
         return None
     lengths = _gather(raw, offsets + 1, "<u8")
+    if np.any(lengths < 0) or np.any(lengths > n):  # before the sum below can wrap around
+        return None
     ends = offsets + 9 + lengths
-    if np.any(lengths < 0) or np.any(ends > n) or np.any(ends[:-1] > offsets[1:]):
+    if np.any(ends > n) or np.any(ends[:-1] > offsets[1:]):
         return None
     others: list[tuple[int, bytes]] = []
     # Regions between indexed messages must hold no message: else the index is incomplete.
@@ -1445,13 +1447,15 @@ class _Prover(_Reader):
         """(start, end) bytes of a channel's payloads in this chunk, as the read selects
         them; ``None`` if its message index does not fit the chunk."""
         offsets = np.sort(self._offsets(f, span))
-        if offsets[0] < 0 or offsets[-1] + _MSG_HEADER > len(raw):
+        if offsets[0] < 0 or offsets[-1] > len(raw) - _MSG_HEADER:
             return None
         if np.any(np.frombuffer(raw, dtype=np.uint8)[offsets] != OP_MESSAGE):
             return None
         lengths = _gather(raw, offsets + 1, "<u8")
+        if np.any(lengths < _MSG_HEADER - 9) or np.any(lengths > len(raw)):
+            return None  # (before the sum below can wrap around)
         ends = offsets + 9 + lengths
-        if np.any(lengths < _MSG_HEADER - 9) or np.any(ends > len(raw)):
+        if np.any(ends > len(raw)):
             return None
         if np.any(ends[:-1] > offsets[1:]):
             return None

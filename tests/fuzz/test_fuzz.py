@@ -1,0 +1,89 @@
+"""The bounded, seeded part of the fuzz campaign that ``make test`` runs (``make fuzz`` runs
+10 000 cases: tests/fuzz/campaign.py).  Every case goes through the real CLI; none may be
+mishandled (tests/fuzz/harness.py says what that means)."""
+
+from __future__ import annotations
+
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import harness
+import pytest
+
+SEED = 20261215
+CASES = 240  # about 15 s here; make fuzz runs the same cases and 9 760 more
+
+
+@pytest.mark.parametrize("block", range(8))
+def test_fuzz_cases_are_handled(block: int, tmp_path: Path) -> None:
+    bad = []
+    per = CASES // 8
+    for case in range(block * per, (block + 1) * per):
+        o = harness.run_case(case, SEED, tmp_path)
+        if o.mishandled:
+            bad.append(f"case {o.case} [{o.kind}] {o.what}: {o.problems} ({' '.join(o.args)})")
+    assert not bad, "\n".join(bad)
+
+
+def test_every_kind_of_case_is_made(tmp_path: Path) -> None:
+    kinds = set()
+    for c in range(CASES):
+        (tmp_path / str(c)).mkdir()
+        kinds.add(harness.make_case(c, SEED, tmp_path / str(c))[0])
+    assert kinds == set(harness.KINDS)
+
+
+def test_judge_finds_what_is_mishandled(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The harness is not blind: an internal error, a line that is not amtlog's, a failure
+    without an error line and a modified input are each caught."""
+    f = tmp_path / "rec.csv"
+    f.write_text("time,x\n0,1\n")
+    o = harness.judge(0, "csv", "", ["estimate", str(f), "--bed", str(tmp_path / "no.toml")], [f])
+    assert o.code == 3 and not o.mishandled  # the missing bed is named
+    o = harness.judge(0, "csv", "", ["estimate"], [f])
+    assert o.code == 2 and not o.mishandled  # click's usage error
+
+    import amtlog.cli as cli
+
+    def boom(*a: object, **k: object) -> None:
+        f.write_text("changed")
+        print("raw text", file=sys.stderr)
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(cli.cli, "main", boom)
+    o = harness.judge(0, "csv", "", ["info", str(f)], [f])
+    text = " | ".join(o.problems)
+    assert o.code == 70 and o.message_class().startswith("MISHANDLED: exit 70")
+    for said in ("exit 70", "defective message line", "failed without", "input modified"):
+        assert said in text, said
+
+
+KNOWN_CASES = {"Maximum allowed size exceeded": 152}  # a case of SEED that reproduces each
+
+
+@pytest.mark.parametrize("key", sorted(harness.KNOWN_OPEN))
+def test_known_open_defects_still_reproduce(key: str, tmp_path: Path) -> None:
+    """Each entry of KNOWN_OPEN is a defect that is still there: once fixed, this fails and
+    the entry (and its case here) must go."""
+    o = harness.run_case(KNOWN_CASES[key], SEED, tmp_path)
+    assert o.known == harness.KNOWN_OPEN[key], (o.problems, o.err[-2:])
+
+
+def test_hang_and_memory_in_a_subprocess(tmp_path: Path) -> None:
+    """A few cases in a separate process under a 2.5 GiB address-space limit and a time
+    limit: an allocation from an absurd value or an endless loop would fail it."""
+    cases = [str(c) for c in range(CASES, CASES + 24)]
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (5 << 29, 5 << 29))
+
+    r = subprocess.run(
+        [sys.executable, str(Path(harness.__file__).with_name("campaign.py")), "--seed",
+         str(SEED), "--jobs", "1", "--keep", str(tmp_path), "--memory-gib", "2.5",
+         "--timeout", "60", "--only", *cases],
+        capture_output=True, text=True, timeout=300, preexec_fn=limit,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert "24 cases" in r.stdout and "mishandled: 0" in r.stdout
