@@ -66,4 +66,16 @@ def read_points(path: str | Path) -> tuple[FloatArray, FloatArray]:
     keep = np.isfinite(x) & np.isfinite(y)
     if not np.any(keep):
         raise BadInput(f"{p}: no rows with both {POSITION_COLUMN} and {TORQUE_COLUMN}")
+    # beyond any clutch: the cubic's terms would overflow (1e308 mm cubed)
+    absurd = keep & ((np.abs(x) > MAX_POINT_MM) | (np.abs(y) > MAX_POINT_NM))
+    if np.any(absurd):
+        i = int(np.argmax(absurd))
+        raise BadInput(
+            f"{p}: row {i + 1}: {POSITION_COLUMN} {x[i]:.6g} mm, {TORQUE_COLUMN} {y[i]:.6g} N*m is"
+            f" beyond any clutch (at most {MAX_POINT_MM:g} mm and {MAX_POINT_NM:g} N*m)"
+        )
     return x[keep], y[keep]
+
+
+MAX_POINT_MM = 1e4  # a calibration point's position, mm
+MAX_POINT_NM = 1e9  # and torque, N*m

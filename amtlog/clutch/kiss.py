@@ -393,6 +393,11 @@ def find_kiss_tests(
         except FitError as exc:
             warnings.append(f"{rec.path}: {exc.message}")
             continue
+        except np.linalg.LinAlgError as exc:  # absurd samples (a 1e308 position) in the test
+            warnings.append(
+                f"{rec.path}: the kiss-point fit of the test at {ta:.2f} s failed ({exc})"
+            )
+            continue
         tests.append(kp)
         warnings.extend(kp.warnings)
     if not tests:

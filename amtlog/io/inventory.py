@@ -11,7 +11,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 import numpy as np
 
@@ -103,6 +103,33 @@ def _jsonschema_leaves(s: Any, prefix: str = "") -> list[tuple[str, str]]:
     return out
 
 
+class _Capped:
+    """A file whose reads never ask for more than is left in it: the official reader reads a
+    record's declared length at once, and a damaged length (2^60) would be allocated."""
+
+    def __init__(self, f: Any) -> None:
+        self._f = f
+        f.seek(0, 2)
+        self._size = f.tell()
+        f.seek(0)
+
+    def read(self, n: int = -1) -> bytes:
+        left = max(self._size - self._f.tell(), 0)
+        return bytes(self._f.read(left if n is None or n < 0 else min(n, left)))
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return int(self._f.seek(offset, whence))
+
+    def tell(self) -> int:
+        return int(self._f.tell())
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+
 def _mcap(p: Path) -> dict[str, Any]:
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
@@ -110,7 +137,8 @@ def _mcap(p: Path) -> dict[str, Any]:
     from amtlog.io.mcap_decode import READ_ENCODINGS, SchemaRecord, make_decoder
 
     try:
-        with p.open("rb") as f:
+        with p.open("rb") as raw:
+            f = cast("IO[bytes]", _Capped(raw))
             reader = make_reader(f)
             summary = reader.get_summary()
             counts: dict[int, int] = {}
@@ -145,7 +173,14 @@ def _mcap(p: Path) -> dict[str, Any]:
                     ):
                         break
     except (McapError, OSError, ValueError, KeyError) as exc:
-        raise BadInput(f"{p}: cannot list its contents ({str(exc).splitlines()[0]})") from None
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise BadInput(f"{p}: cannot list its contents ({first})") from None
+    except Exception as exc:
+        # the official reader on a damaged file raises what its parts raise (struct.error,
+        # IndexError, zstd's ZstdError, lz4's RuntimeError): each means the same, damage
+        first = (str(exc).splitlines() or [""])[0]
+        why = f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+        raise BadInput(f"{p}: cannot list its contents ({why})") from None
     span = None if start is None or end is None else (end - start) / 1e9
     topics = []
     for cid, ch in sorted(channels.items(), key=lambda kv: kv[1].topic):

@@ -1246,9 +1246,11 @@ def _indexed_chunks(f: BinaryIO, size: int) -> list[_IndexedChunk] | None:
             spans: dict[int, tuple[int, int, int]] = {}
             last = pos + length
             for cid, off in sorted(offsets.items(), key=lambda o: o[1]):
+                if not last <= off <= size - 15 or cid not in channels:
+                    return None  # (an offset beyond the file cannot even be seeked to)
                 f.seek(off)
                 head = f.read(15)
-                if len(head) < 15 or off < last or cid not in channels:
+                if len(head) < 15:
                     return None
                 op, ln, cid_rec, rl = struct.unpack_from("<BQHI", head, 0)
                 if op != OP_MESSAGE_INDEX or cid_rec != cid or ln != 6 + rl or rl % 16:

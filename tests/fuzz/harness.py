@@ -58,6 +58,11 @@ KNOWN_OPEN: dict[str, str] = {
         " of ~5e-324 rpm (a tooth period of ~1e322 s) puts ~1e322 s early (joint estimator,"
         " issue 17 item 3)"
     ),
+    "LinAlgError: Singular matrix": (
+        "estimate._as_model: np.linalg.inv of the joint fit's normal matrix, singular when a"
+        " speed field of 1e17 or 1e29 rpm every 97th message swamps the rest (joint"
+        " estimator, issue 17 item 3)"
+    ),
 }
 
 

@@ -60,14 +60,38 @@ def test_judge_finds_what_is_mishandled(tmp_path: Path, monkeypatch: pytest.Monk
         assert said in text, said
 
 
-KNOWN_CASES = {"Maximum allowed size exceeded": 152}  # a case of SEED that reproduces each
+# (seed, case) that reproduces each KNOWN_OPEN entry
+KNOWN_CASES = {
+    "Maximum allowed size exceeded": (SEED, 152),
+    "LinAlgError: Singular matrix": (1, 4572),
+}
+
+# (seed, case) of campaigns that found a defect, fixed since: each must stay handled
+REGRESSIONS = [
+    (SEED, 101),  # a message index length near 2^63: its int64 sum wrapped negative
+    (1, 137),  # info: the official reader's error with an empty message (IndexError)
+    (1, 282),  # info: a record length the official reader allocated (MemoryError)
+    (1, 563),  # info: a summary Statistics record cut short (struct.error)
+    (1, 599),  # info: a zstd chunk that does not decompress (ZstdError)
+    (1, 1768),  # info: an lz4 chunk that does not decompress (RuntimeError)
+    (1, 1913),  # a chunk index's message index offset beyond 2^63 (seek ValueError)
+    (1, 4648),  # fit-clutch --kiss-test: a kiss test of 65535 values (LinAlgError)
+    (1, 7294),  # fit-clutch POINTS.csv: a torque of -1e308 (eigvals of inf)
+]
+
+
+@pytest.mark.parametrize(("seed", "case"), REGRESSIONS)
+def test_cases_once_mishandled(seed: int, case: int, tmp_path: Path) -> None:
+    o = harness.run_case(case, seed, tmp_path)
+    assert not o.mishandled and not o.known, (o.what, o.problems, o.err[-2:])
 
 
 @pytest.mark.parametrize("key", sorted(harness.KNOWN_OPEN))
 def test_known_open_defects_still_reproduce(key: str, tmp_path: Path) -> None:
     """Each entry of KNOWN_OPEN is a defect that is still there: once fixed, this fails and
     the entry (and its case here) must go."""
-    o = harness.run_case(KNOWN_CASES[key], SEED, tmp_path)
+    seed, case = KNOWN_CASES[key]
+    o = harness.run_case(case, seed, tmp_path)
     assert o.known == harness.KNOWN_OPEN[key], (o.problems, o.err[-2:])
 
 
