@@ -26,7 +26,13 @@ from typing import Any, TextIO
 SILENCED: tuple[tuple[str, type[Warning], str], ...] = (
     # matplotlib's Agg backend has no window to show: amtlog only saves figures
     (".*non-interactive.*", UserWarning, "plots are saved, never shown"),
+    # the garbage collector's note on a file some code left open: nothing about the input,
+    # and printed whenever collection happens to run (Python ignores it by default too)
+    ("", ResourceWarning, "unclosed files are the program's, not the input's"),
 )
+# shown once each: what numpy and polars say about the data (RankWarning is a
+# RuntimeWarning); the others keep the filters Python (or a test runner) has set
+SHOWN: tuple[type[Warning], ...] = (RuntimeWarning, UserWarning)
 
 _current: contextvars.ContextVar[str | None] = contextvars.ContextVar("amtlog_input", default=None)
 _seen: set[tuple[str | None, str, str]] = set()
@@ -41,6 +47,11 @@ def reading(path: str) -> Iterator[None]:
         yield
     finally:
         _current.reset(token)
+
+
+def now_reading(path: str | None) -> None:
+    """Warnings from now on name ``path`` (a loop over inputs sets it for each; None: none)."""
+    _current.set(path)
 
 
 def _where(filename: str, lineno: int) -> str:
@@ -80,7 +91,9 @@ def _show(
 def install(*_args: Any) -> None:
     """Route every warning through :func:`_show` (also a ProcessPoolExecutor initializer)."""
     _seen.clear()  # a run's warnings are told in that run (main() runs again in tests)
+    _current.set(None)
     warnings.showwarning = _show
-    warnings.simplefilter("default")  # each distinct warning once (_show dedupes further)
+    for category in SHOWN:  # each distinct warning once (_show dedupes further)
+        warnings.filterwarnings("default", category=category)
     for pattern, category, _why in SILENCED:
         warnings.filterwarnings("ignore", message=pattern, category=category)

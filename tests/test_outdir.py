@@ -118,11 +118,11 @@ def test_second_run_into_the_same_folder_fails_at_once(
     assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
 
 
-def _subprocess(args: list[str], **kw: Any) -> subprocess.Popen[str]:
+def _subprocess(args: list[str], err: bool = True, **kw: Any) -> subprocess.Popen[str]:
     p: subprocess.Popen[str] = subprocess.Popen(
         [sys.executable, "-m", "amtlog", *args],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        stderr=subprocess.PIPE if err else subprocess.DEVNULL,
         text=True,
         **kw,
     )
@@ -161,7 +161,7 @@ def test_sigkill_leaves_the_old_folder_or_the_new_one(
 ) -> None:
     out = tmp_path / "res"
     assert run(["estimate", OLD, "--bed", BED, "--out", str(out)], capsys)[0] == 0
-    p = _subprocess(["estimate", NEW, "--bed", BED, "--out", str(out)])
+    p = _subprocess(["estimate", NEW, "--bed", BED, "--out", str(out)], err=False)
 
     def new_dirs() -> list[Path]:
         return list(tmp_path.glob(".res.amtlog-new-*"))

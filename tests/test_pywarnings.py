@@ -54,7 +54,7 @@ def test_warnings_in_an_estimate_are_amtlog_lines(
         assert "test_pywarnings.py:" in line  # the line that called the library
     kinds = [line.split(": ")[3] for line in lines]
     assert sorted(kinds) == sorted(set(kinds))  # once each
-    assert {"RuntimeWarning", "UserWarning", "DeprecationWarning"} <= set(kinds)
+    assert {"RuntimeWarning", "UserWarning"} <= set(kinds)
     assert any("RankWarning" in k for k in kinds)
     # main() restored the process's warning machinery
     assert warnings.showwarning.__module__ != "amtlog.pywarnings"
@@ -83,5 +83,6 @@ def test_install_is_idempotent_and_silences_the_harmless(
             "FigureCanvasAgg is non-interactive, cannot be shown", UserWarning, stacklevel=1
         )
         warnings.warn("x", RuntimeWarning, stacklevel=1)
+        warnings.warn("unclosed file", ResourceWarning, stacklevel=1)
     err = capsys.readouterr().err
     assert err.count("amtlog: warning:") == 1 and "non-interactive" not in err

@@ -155,7 +155,10 @@ def _recordings(
 
     def recordings() -> Iterator[Recording]:
         # one at a time: a night of day-long files is never in memory at once
+        from amtlog.pywarnings import now_reading
+
         for p in paths:
+            now_reading(str(p))  # a library's warning names the file being read and fitted
             rec = load_recording(p, bed)
             for w in rec.warnings:
                 warn(w, str(p))

@@ -220,7 +220,10 @@ def info(
     errors: list[AmtlogError] = []
     unanalysable: list[AmtlogError] = []  # described, but without the channels amtlog needs
     contents: dict[str, Any] | None
+    from amtlog.pywarnings import now_reading
+
     for path in files:
+        now_reading(str(path))  # a library's warning names the file being read
         try:
             try:
                 rec = load_recording(path, bed)
