@@ -140,9 +140,10 @@ def _replace(data: bytes, rec: Record, body: bytes) -> bytes:
 
 
 def _odd_number(rng: random.Random, bits: int = 64) -> int:
-    return rng.choice(
-        [0, 1, 2 ** (bits - 1) - 1, 2**bits - 1, rng.randrange(2**bits), rng.randrange(1 << 20)]
-    )
+    odd: list[int] = [
+        0, 1, 2 ** (bits - 1) - 1, 2**bits - 1, rng.randrange(2**bits), rng.randrange(1 << 20)
+    ]  # fmt: skip
+    return rng.choice(odd)
 
 
 def mutate_payload(rng: random.Random, payload: bytes) -> tuple[bytes, str]:
