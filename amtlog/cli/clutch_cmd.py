@@ -119,6 +119,9 @@ def fit_clutch(
             plot_path,
         )
         return
+    from amtlog.pywarnings import now_reading
+
+    now_reading(str(points))  # polars' warnings on a ragged points file name it
     x, y = clutch.read_points(points)
     try:
         fit = clutch.fit_points(x, y, kiss_point_mm=kiss_point_mm, friction=friction)
