@@ -897,9 +897,14 @@ def write_mcap(
     path: str | Path,
     compression: str = "zstd",
     chunk_size: int = 256 * 1024,
+    message_indexes: bool = True,
 ) -> None:
-    """Multi-rate JSON MCAP: speeds at 100 Hz, clutch 3 ms out of phase, gear on change."""
-    from mcap.writer import CompressionType, Writer
+    """Multi-rate JSON MCAP: speeds at 100 Hz, clutch 3 ms out of phase, gear on change.
+
+    ``message_indexes=False`` writes chunk indexes but no message index records (a layout
+    some loggers produce; the benchmark of chunk layouts uses it).
+    """
+    from mcap.writer import CompressionType, IndexType, Writer
 
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
         compression
@@ -908,7 +913,8 @@ def write_mcap(
 
     def writer(p: Path) -> None:
         with p.open("wb") as fh:
-            w = Writer(fh, chunk_size=chunk_size, compression=comp)
+            index = IndexType.ALL if message_indexes else IndexType.ALL & ~IndexType.MESSAGE
+            w = Writer(fh, chunk_size=chunk_size, compression=comp, index_types=index)
             w.start(profile="", library=f"amtlog {__version__}")
             ids: dict[str, int] = {}
             for topic, fields in _SCHEMAS.items():

@@ -56,25 +56,11 @@ print(pl.read_csv(sys.argv[1]).height)
 """
 
 
-def build(folder: Path, hours: float) -> dict[str, Path]:
-    from amtlog.simulate import (
-        SimConfig,
-        bed_toml,
-        simulate,
-        startup_plan,
-        tile,
-        write_csv,
-        write_mcap,
-        write_truth,
-    )
+def tiled(hours: float) -> tuple[Any, Any]:
+    """(config, simulation) of the benchmark's recording: 20 simulated start-ups (gears 1-4,
+    loads 500-2000 N*m, ramps 0.5-1.5 mm/s) tiled to at least ``hours`` hours."""
+    from amtlog.simulate import SimConfig, simulate, startup_plan, tile
 
-    tag = f"{hours:g}h"
-    paths = {k: folder / f"run_{tag}.{k}" for k in ("mcap", "csv")}
-    paths["truth"] = folder / f"run_{tag}.truth.json"
-    paths["bed"] = folder / "bed.toml"
-    if all(p.exists() for p in paths.values()):
-        return paths
-    folder.mkdir(parents=True, exist_ok=True)
     cfg = SimConfig(
         startups=startup_plan(
             20,
@@ -86,7 +72,20 @@ def build(folder: Path, hours: float) -> dict[str, Path]:
     )
     base = simulate(cfg)
     copies = max(1, math.ceil(hours * 3600.0 / (base.t[-1] + cfg.sample_dt_s)))
-    sim = tile(base, copies)
+    return cfg, tile(base, copies)
+
+
+def build(folder: Path, hours: float) -> dict[str, Path]:
+    from amtlog.simulate import bed_toml, write_csv, write_mcap, write_truth
+
+    tag = f"{hours:g}h"
+    paths = {k: folder / f"run_{tag}.{k}" for k in ("mcap", "csv")}
+    paths["truth"] = folder / f"run_{tag}.truth.json"
+    paths["bed"] = folder / "bed.toml"
+    if all(p.exists() for p in paths.values()):
+        return paths
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg, sim = tiled(hours)
     print(
         f"building {tag}: {len(sim.truth['startups'])} start-ups, {sim.t[-1] / 3600:.2f} h",
         file=sys.stderr,

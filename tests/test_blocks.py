@@ -389,3 +389,32 @@ def test_summary_without_what_the_plan_needs(tmp_path: Path, kw: dict[str, Any])
     p = write_mcap_with(tmp_path / "x.mcap", multirate(1500), chunk_size=8000, **kw)
     assert index_scan(p, list(_mcap_requests(Bed()).values())) is None
     check_exact(p, None, 2.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_order_of_many_pieces_at_once_as_one_by_one(seed: int) -> None:
+    """_Order.add_many (all pieces read since the last block, grouped at once) counts the
+    out-of-order samples as adding each piece alone does, pieces arriving in any order, some
+    empty, some out of order inside."""
+    from amtlog.io.ingest import _Order
+
+    rng = np.random.default_rng(seed)
+    pieces = []
+    for number in range(60):
+        n = int(rng.integers(0, 12))
+        lt = np.sort(rng.integers(0, 10_000, n)).astype(np.int64)
+        if number % 7 == 3 and n > 2:
+            lt[[0, -1]] = lt[[-1, 0]]  # out of order inside the piece
+        pieces.append(lt)
+    arrival = rng.permutation(60).tolist()
+    one, many = _Order({61}), _Order({61})
+    for k in range(0, 60, 9):  # a block's worth of pieces at a time
+        batch = arrival[k : k + 9]
+        for number in batch:
+            one.add(number, pieces[number])
+        mixed = rng.permutation(batch).tolist()  # their samples in any order of pieces
+        lt = np.concatenate([pieces[i] for i in mixed] + [np.empty(0, np.int64)])
+        pcs = np.concatenate([np.full(pieces[i].size, i) for i in mixed] + [np.empty(0, int)])
+        many.add_many(batch, lt, pcs.astype(np.int64))
+        assert (many.back, many.next, many.max) == (one.back, one.next, one.max)
+    assert one.next == 60 and one.back > 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -72,3 +73,28 @@ def test_tile_repeats_samples_and_truth() -> None:
     span = sim.t[-1] + sim.config.sample_dt_s
     assert_allclose(starts[2]["t_breakaway_s"] - starts[0]["t_breakaway_s"], 2 * span)
     assert starts[1]["inertia_kgm2"] == starts[0]["inertia_kgm2"]
+
+
+def test_mcap_without_message_indexes_reads_the_same(tmp_path: Path) -> None:
+    """write_mcap(message_indexes=False): chunk indexes but no message index record, and
+    amtlog reads the same samples from it."""
+    from mcap.reader import make_reader
+
+    from amtlog.io.ingest import load_recording
+    from amtlog.simulate import write_mcap
+
+    sim = simulate(SimConfig(startups=[StartupSpec(gear=1, load_nm=900.0, ramp_mm_s=1.0)], seed=3))
+    paths = {}
+    for idx in (True, False):
+        paths[idx] = tmp_path / f"{idx}.mcap"
+        write_mcap(sim, paths[idx], chunk_size=16 * 1024, message_indexes=idx)
+    for idx, p in paths.items():
+        with p.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.chunk_indexes
+        assert all(bool(ci.message_index_offsets) == idx for ci in summary.chunk_indexes)
+    a, b = (load_recording(paths[i]).streams for i in (True, False))
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k].t, b[k].t)
+        np.testing.assert_array_equal(a[k].v, b[k].v)

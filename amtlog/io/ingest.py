@@ -797,14 +797,46 @@ class _Order:
             pm = np.maximum.accumulate(lt)
             rec = np.ones(lt.size, dtype=bool)
             rec[1:] = lt[1:] >= pm[:-1]
-            self.pending[number] = (int(pm[-1]), lt[rec], int(np.count_nonzero(~rec)))
+            self._pend(number, int(pm[-1]), lt[rec], int(np.count_nonzero(~rec)))
         else:
-            self.pending[number] = (None, lt, 0)
+            self._pend(number, None, lt, 0)
+
+    def add_many(
+        self, numbers: list[int], lt: NDArray[np.int64], pieces: NDArray[np.int64]
+    ) -> None:
+        """:meth:`add` for each of ``numbers``, its samples those of ``lt`` whose ``pieces``
+        is that number (in their order): a few array operations for all the pieces at once,
+        since a file of small chunks has thousands of them."""
+        order = np.argsort(pieces, kind="stable")
+        lt_s, pc_s = lt[order], pieces[order]
+        cut = np.flatnonzero(pc_s[1:] != pc_s[:-1]) + 1
+        starts = np.concatenate(([0], cut)).astype(np.int64) if lt.size else cut
+        ends = np.concatenate((cut, [lt.size])).astype(np.int64) if lt.size else cut
+        down = np.zeros(lt.size, dtype=bool)
+        down[1:] = lt_s[1:] < lt_s[:-1]
+        down[starts] = False  # a piece's first sample follows no sample of its piece
+        unordered = set(pc_s[down].tolist())
+        spans = {
+            g: (a, b)
+            for g, a, b in zip(pc_s[starts].tolist(), starts.tolist(), ends.tolist(), strict=True)
+        }
+        empty = lt[:0]
+        for number in numbers:
+            a, b = spans.get(number, (0, 0))
+            if a == b:
+                self._pend(number, None, empty, 0)
+            elif number in unordered:
+                self.add(number, lt_s[a:b])
+            else:  # in order: every sample is a record, the last is the largest
+                self._pend(number, int(lt_s[b - 1]), lt_s[a:b], 0)
+
+    def _pend(self, number: int, mx: int | None, records: NDArray[np.int64], inner: int) -> None:
+        self.pending[number] = (mx, records, inner)
         while True:
             if self.next in self.pending:
                 mx, records, inner = self.pending.pop(self.next)
                 self.back += inner
-                if self.max is not None:
+                if self.max is not None and records.size and records[0] < self.max:
                     self.back += int(np.searchsorted(records, self.max, side="left"))
                 if mx is not None:
                     self.max = mx if self.max is None else max(self.max, mx)
@@ -836,6 +868,9 @@ class _Buffered:
             lt, v, pc = lt[order], v[order], pc[order]
         self.lt, self.v, self.piece = [lt], [v], [pc]
         return lt, v, pc
+
+
+_AHEAD = 256  # pieces the MCAP reader may decompress ahead of the one it reads
 
 
 class _McapBlocks:
@@ -946,13 +981,12 @@ class _McapBlocks:
                 got = new.get(key, [])
                 lts = np.concatenate([a for a, _ in got]) if got else np.empty(0, np.int64)
                 pcs = np.concatenate([b for _, b in got]) if got else np.empty(0, np.int64)
-                for number in read_since:
-                    order.add(number, lts[pcs == number])
+                order.add_many(read_since, lts, pcs)
             read_since.clear()
 
         try:
             for i, (_key, piece) in enumerate(keyed):
-                reader.read(piece, keyed[i + 1][1] if i + 1 < len(keyed) else None)
+                reader.read(piece, ahead=[pc for _k, pc in keyed[i + 1 : i + 1 + _AHEAD]])
                 read_since.append(piece.number)
                 bound = keyed[i + 1][0] if i + 1 < len(keyed) else None
                 if bound is None:  # nothing unread can hold a sample: the rest is one go

@@ -55,6 +55,7 @@ _REC = struct.Struct("<BQ")  # opcode, length
 _MSG_HEADER = 31  # opcode(1) length(8) channel_id(2) sequence(4) log_time(8) publish_time(8)
 _FOOTER_LEN = 9 + 20  # record header + summary_start, summary_offset_start, summary_crc
 _BATCH_BYTES = 8 * 1024 * 1024  # NDJSON handed to polars at once: bounds memory per read
+_AHEAD_BYTES = 512 * 1024  # (compressed) chunk bytes a worker fetches and decompresses in one job
 
 
 @dataclass(frozen=True)
@@ -1082,6 +1083,9 @@ def count_samples(path: str | Path, requests: Sequence[FieldRequest]) -> dict[tu
     return out
 
 
+_Fetched = tuple[list[NDArray[np.int64]], tuple[bytes | None, str]]
+
+
 class PieceReader:
     """Reads the pieces of a scanned MCAP file in any order, values as read_fields reads them.
 
@@ -1108,8 +1112,9 @@ class PieceReader:
         self._f: BinaryIO = self.path.open("rb")
         self._g: BinaryIO = self.path.open("rb")  # the decompressing thread's own handle
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-inflate")
-        self._ahead: dict[int, Future[tuple[list[NDArray[np.int64]], tuple[bytes | None, str]]]]
-        self._ahead = {}
+        # piece number -> the job fetching and decompressing the run of pieces it is in
+        self._ahead: dict[int, Future[dict[int, _Fetched]]] = {}
+        self._left: dict[Future[dict[int, _Fetched]], int] = {}  # its pieces not yet read
 
     @staticmethod
     def _fetch(piece: Piece, f: BinaryIO) -> tuple[list[NDArray[np.int64]], bytes]:
@@ -1123,26 +1128,52 @@ class PieceReader:
             index = _add_index(index, f.read(n))
         return index, body
 
-    def _fetch_inflated(
-        self, piece: Piece
-    ) -> tuple[list[NDArray[np.int64]], tuple[bytes | None, str]]:
-        index, body = self._fetch(piece, self._g)
-        return index, _inflate(body, piece.pos)
+    def _fetch_inflated(self, pieces: Sequence[Piece]) -> dict[int, _Fetched]:
+        out: dict[int, _Fetched] = {}
+        for piece in pieces:
+            index, body = self._fetch(piece, self._g)
+            out[piece.number] = (index, _inflate(body, piece.pos))
+        return out
 
-    def read(self, piece: Piece, then: Piece | None = None) -> None:
-        """Read ``piece``; ``then``, the piece read next, is decompressed meanwhile."""
+    def read(self, piece: Piece, then: Piece | None = None, ahead: Sequence[Piece] = ()) -> None:
+        """Read ``piece``; the pieces read next (``ahead`` in the order they will be read, or
+        just ``then``) are decompressed meanwhile.
+
+        The worker takes runs of chunks of at least :data:`_AHEAD_BYTES` at a time: handing
+        it one small chunk at a time (16 KiB, as a logger that flushes often writes them)
+        cost more in thread switches than the decompression it moved.
+        """
         r, f = self._reader, self._f
         r.piece = piece.number
         if piece.chunk:
-            ahead = self._ahead.pop(piece.number, None)
-            if ahead is not None:
-                index, inflated = ahead.result()
+            job = self._ahead.pop(piece.number, None)
+            if job is not None:
+                index, inflated = job.result()[piece.number]
                 body = b""
             else:
                 index, body = self._fetch(piece, f)
                 inflated = None
-            if then is not None and then.chunk and then.number not in self._ahead:
-                self._ahead[then.number] = self._pool.submit(self._fetch_inflated, then)
+            if job is not None:
+                self._left[job] -= 1
+                if not self._left[job]:
+                    del self._left[job]
+            nxt = list(ahead) if ahead else ([then] if then is not None else [])
+            # at most two runs in flight: the next one starts while this one is being read
+            k = 0
+            while k < len(nxt) and nxt[k].number in self._ahead:
+                k += 1
+            if len(self._left) < 2 and k < len(nxt) and nxt[k].chunk:
+                run: list[Piece] = []
+                size = 0
+                for pc in nxt[k:]:
+                    if not pc.chunk or pc.number in self._ahead or size >= _AHEAD_BYTES:
+                        break
+                    run.append(pc)
+                    size += pc.end - pc.pos
+                fut = self._pool.submit(self._fetch_inflated, run)
+                self._left[fut] = len(run)
+                for pc in run:
+                    self._ahead[pc.number] = fut
             opened = r.open_chunk(body, index, piece.pos, inflated)
             if opened is not None:
                 r.add_messages(*opened)
@@ -1180,6 +1211,7 @@ class PieceReader:
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._ahead.clear()
+        self._left.clear()
         self._f.close()
         self._g.close()
         self._reader.pool.shutdown(wait=True, cancel_futures=True)
@@ -1298,39 +1330,55 @@ class _Prover(_Reader):
             here = {c: [p for p in self.wanted(c) if (c, p) in todo] for c in ch.spans}
             return {c: ps for c, ps in here.items() if ps}
 
-        def after(i: int) -> int | None:
-            return next((j for j in range(i, len(chunks)) if unproved(chunks[j])), None)
+        def run_from(i: int) -> tuple[list[int], int]:
+            """The chunks from the i-th on that hold something unproved, of at least
+            _AHEAD_BYTES together (one job for the worker: one job per small chunk cost more
+            in thread switches than the decompression it moved); and where it stopped."""
+            run: list[int] = []
+            size = 0
+            while i < len(chunks) and size < _AHEAD_BYTES:
+                if unproved(chunks[i]):
+                    run.append(i)
+                    size += chunks[i].end - chunks[i].pos
+                i += 1
+            return run, i
 
         with self.path.open("rb") as g:  # the worker's own handle: it reads while f is used
 
-            def fetch(ch: _IndexedChunk) -> tuple[bytes, bytes | None]:
-                g.seek(ch.pos + 9)
-                body = g.read(ch.end - ch.pos - 9)
-                return body, self._decompressed(body)
+            def fetch(run: list[int]) -> list[tuple[bytes, bytes | None]]:
+                out = []
+                for j in run:
+                    ch = chunks[j]
+                    g.seek(ch.pos + 9)
+                    body = g.read(ch.end - ch.pos - 9)
+                    out.append((body, self._decompressed(body)))
+                return out
 
-            i = after(0)
-            ahead = self.pool.submit(fetch, chunks[i]) if i is not None else None
-            while i is not None and ahead is not None:
-                body, raw = ahead.result()
-                ch = chunks[i]
-                here = unproved(ch)  # fewer than when it was fetched, maybe none
-                # the next chunk decompresses while this one is searched
-                i = after(i + 1)
-                ahead = self.pool.submit(fetch, chunks[i]) if i is not None else None
-                if not here:
-                    continue
-                if raw is None:
-                    return None
-                found = self._prove_chunk(f, raw, ch, here)
-                if found is None:
-                    return None
-                if found:
-                    # a number counts only from a chunk the read will keep
-                    index = [self._offsets(f, span) for span in ch.spans.values()]
-                    if self.open_chunk(body, index, ch.pos) is None:
+            run, nxt = run_from(0)
+            ahead = self.pool.submit(fetch, run) if run else None
+            while ahead is not None:
+                got = ahead.result()
+                this = run
+                # the next run decompresses while this one is searched
+                run, nxt = run_from(nxt)
+                ahead = self.pool.submit(fetch, run) if run else None
+                for j, (body, raw) in zip(this, got, strict=True):
+                    ch = chunks[j]
+                    here = unproved(ch)  # fewer than when it was fetched, maybe none
+                    if not here:
+                        continue
+                    if raw is None:
                         return None
-                    todo -= found
-                    present |= found
+                    found = self._prove_chunk(f, raw, ch, here)
+                    if found is None:
+                        return None
+                    if found:
+                        # a number counts only from a chunk the read will keep
+                        index = [self._offsets(f, span) for span in ch.spans.values()]
+                        if self.open_chunk(body, index, ch.pos) is None:
+                            return None
+                        todo -= found
+                        present |= found
         return present
 
     def _prove_chunk(

@@ -1,0 +1,312 @@
+"""Benchmark: amtlog estimate on every MCAP layout, against the official reader and a floor.
+
+One recording (``--hours``, default 0.5 h; ``--hours 2`` is issue 13's size) is written, once
+and cached in ``$TMPDIR/amtlog-bench/layouts/``, by the official Python ``mcap`` writer with
+16 KiB, 256 KiB, 1 MiB (its default) and 4 MiB chunks, zstd and lz4, with and without message
+index records (chunk indexes always), and with the Foxglove SDK's defaults when
+``foxglove-sdk`` is installed.  (The TypeScript writer is not available on this machine.)
+Every file holds the same messages.
+
+For each file, in rounds (every case of every file once a round, so a stretch of load on the
+shared machine falls on all of them alike), whole processes are timed:
+
+- ``bare``      the official reader's bare iteration (``make_reader(f).iter_messages()``);
+- ``floor``     a physical floor: a process that imports polars, zstandard and lz4, then reads
+                and decompresses every chunk and runs one ``polars.read_ndjson`` over all the
+                payloads.  Finding the chunks and the payloads is done in Python, message by
+                message, and is *not* counted: the floor is the process's wall time less
+                that part (so interpreter start, imports, reading, decompression and parse);
+- ``estimate``  ``amtlog estimate FILE --bed BED --json``, run through ``amtlog.cli.main`` with
+                the per-start-up estimator (``amtlog.pipeline.estimate_window``) timed from
+                inside, so its own cost per start-up, and its share of the ratio, is known.
+
+It prints one table: every target of issue 13 that this benchmark measures, with the measured
+ratio and a verdict, and checks every start-up's estimate against the simulator's truth.
+
+Run:  .venv/bin/python benchmarks/bench_layouts.py [--hours 0.5] [--runs 3] [--only 16k]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+PY = sys.executable
+
+from bench_ingest import BARE  # noqa: E402
+from bench_scale import check_accuracy, tiled  # noqa: E402
+
+KIB = 1024
+CHUNKS = {"16k": 16 * KIB, "256k": 256 * KIB, "1m": 1024 * KIB, "4m": 4096 * KIB}
+
+FLOOR = r"""
+import json, struct, sys, time
+t0 = time.perf_counter()
+import polars as pl, zstandard, lz4.frame
+t_imp = time.perf_counter() - t0
+path = sys.argv[1]
+with open(path, "rb") as f:
+    data = f.read()
+# the chunks, found by walking the top-level records (not timed: the summary would do)
+pos, chunks = 8, []
+while pos + 9 <= len(data) - 8:
+    op, ln = struct.unpack_from("<BQ", data, pos)
+    if op == 0x06:
+        chunks.append((pos, ln))
+    pos += 9 + ln
+t1 = time.perf_counter()
+raws = []
+with open(path, "rb") as f:
+    for pos, ln in chunks:
+        f.seek(pos + 9)
+        body = f.read(ln)
+        usize, clen = struct.unpack_from("<Q", body, 16)[0], struct.unpack_from("<I", body, 28)[0]
+        comp = body[32:32 + clen].decode()
+        dlen = struct.unpack_from("<Q", body, 32 + clen)[0]
+        blob = body[40 + clen:40 + clen + dlen]
+        if comp == "zstd":
+            raws.append(zstandard.ZstdDecompressor().decompress(blob, max_output_size=usize))
+        elif comp == "lz4":
+            raws.append(lz4.frame.decompress(blob))
+        else:
+            raws.append(bytes(blob))
+t_dec = time.perf_counter() - t1
+payloads = []
+keys = {}
+for raw in raws:  # not timed: locating every message in Python
+    off = 0
+    while off + 9 <= len(raw):
+        op, ln = struct.unpack_from("<BQ", raw, off)
+        if op == 0x05:
+            p = raw[off + 31:off + 9 + ln]
+            payloads.append(p)
+            cid = struct.unpack_from("<H", raw, off + 9)[0]
+            if cid not in keys:
+                keys[cid] = list(json.loads(p))
+        off += 9 + ln
+text = b"\n".join(payloads)
+schema = {k: pl.Float64 for ks in keys.values() for k in ks}
+t2 = time.perf_counter()
+df = pl.read_ndjson(text, schema=schema)
+t_parse = time.perf_counter() - t2
+untimed = time.perf_counter() - t0 - t_imp - t_dec - t_parse
+print(json.dumps({"imports_s": t_imp, "decompress_s": t_dec, "parse_s": t_parse,
+                  "untimed_s": untimed, "chunks": len(chunks), "messages": df.height}))
+"""
+
+# amtlog estimate, with the estimator's own time measured inside the process
+ESTIMATE = r"""
+import json, os, sys, time
+import amtlog.pipeline as pipeline
+from amtlog.cli import main
+inner = pipeline.estimate_window
+spent = [0.0, 0]
+def timed(*a, **k):
+    t = time.perf_counter()
+    try:
+        return inner(*a, **k)
+    finally:
+        spent[0] += time.perf_counter() - t
+        spent[1] += 1
+pipeline.estimate_window = timed
+try:
+    main(sys.argv[1:])
+except SystemExit as e:
+    code = e.code
+else:
+    code = 0
+with open(os.environ["AMTLOG_BENCH_SPENT"], "w") as f:
+    json.dump({"estimate_s": spent[0], "startups": spent[1]}, f)
+sys.exit(code)
+"""
+
+
+def build(folder: Path, hours: float, foxglove: bool) -> tuple[dict[str, Path], Path, Path]:
+    """The layouts' files, the bed file and the truth (written once, then cached)."""
+    from amtlog.simulate import bed_toml, write_mcap, write_truth
+
+    tag = f"{hours:g}h"
+    files: dict[str, Path] = {}
+    for cname in CHUNKS:
+        for comp in ("zstd", "lz4"):
+            for idx in (True, False):
+                files[f"{cname} {comp}{'' if idx else ' no-msg-index'}"] = (
+                    folder / f"{tag}_{cname}_{comp}_{'idx' if idx else 'noidx'}.mcap"
+                )
+    if foxglove:
+        files["foxglove-sdk defaults"] = folder / f"{tag}_foxglove.mcap"
+    bed, truth = folder / "bed.toml", folder / f"{tag}.truth.json"
+    if all(p.exists() for p in (*files.values(), bed, truth)):
+        return files, bed, truth
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg, sim = tiled(hours)
+    print(f"building {tag}: {len(sim.truth['startups'])} start-ups", file=sys.stderr)
+    for name, p in files.items():
+        if p.exists():
+            continue
+        if name.startswith("foxglove"):
+            write_foxglove(sim, p)
+            continue
+        cname, comp = name.split()[:2]
+        write_mcap(
+            sim, p, compression=comp, chunk_size=CHUNKS[cname], message_indexes="no-" not in name
+        )
+    write_truth(sim, truth)
+    bed.write_text(bed_toml(cfg))
+    return files, bed, truth
+
+
+def write_foxglove(sim: Any, path: Path) -> None:
+    """The same messages through the Foxglove SDK's MCAP writer, with its default options."""
+    import foxglove
+
+    from amtlog import simulate
+
+    ctx = foxglove.Context()
+    tmp = path.with_suffix(".part")
+    writer = foxglove.open_mcap(tmp, allow_overwrite=True, context=ctx)
+    channels = {}
+    for topic, fields in simulate._SCHEMAS.items():
+        schema = {"type": "object", "properties": {f: {"type": "number"} for f in fields}}
+        channels[topic] = foxglove.Channel(
+            topic,
+            message_encoding="json",
+            schema=foxglove.Schema(
+                name=topic.strip("/").replace("/", "."),
+                encoding="jsonschema",
+                data=json.dumps(schema).encode(),
+            ),
+            context=ctx,
+        )
+    for topic, t_ns, data in simulate.mcap_messages(sim):
+        channels[topic].log(data, log_time=t_ns)
+    writer.close()
+    tmp.replace(path)
+
+
+def wall_of(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, str]:
+    """(wall s, stdout) of one whole process."""
+    t = time.perf_counter()
+    proc = subprocess.run(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, check=False
+    )
+    wall = time.perf_counter() - t
+    if proc.returncode:
+        raise SystemExit(f"{cmd[-5:]}: exit {proc.returncode}")
+    return wall, proc.stdout
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--hours", type=float, default=0.5, help="recording length (2: issue 13's)")
+    ap.add_argument("--runs", type=int, default=3, help="rounds; the median is reported")
+    ap.add_argument("--only", default="", help="only layouts whose name contains this")
+    a = ap.parse_args()
+    subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
+    try:
+        import foxglove  # noqa: F401
+
+        have_fox = True
+    except ImportError:
+        have_fox = False
+    folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "layouts"
+    files, bed, truth = build(folder, a.hours, have_fox)
+    files = {k: v for k, v in files.items() if a.only in k}
+    bare: dict[str, list[float]] = {k: [] for k in files}
+    floor: dict[str, list[float]] = {k: [] for k in files}
+    est: dict[str, list[float]] = {k: [] for k in files}
+    own: dict[str, list[float]] = {k: [] for k in files}
+    info: dict[str, dict[str, Any]] = {}
+    n_startups = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        spent = Path(tmp) / "spent.json"
+        env = {**os.environ, "AMTLOG_BENCH_SPENT": str(spent)}
+        for r in range(a.runs):
+            for name, path in files.items():
+                w, _ = wall_of([PY, "-c", BARE, str(path)])
+                bare[name].append(w)
+                w, out = wall_of([PY, "-c", FLOOR, str(path)])
+                d = json.loads(out)
+                info[name] = d
+                floor[name].append(w - d["untimed_s"])  # the process less its untimed parts
+                res = Path(tmp) / f"est_{r}.json"
+                w, out = wall_of(
+                    [PY, "-c", ESTIMATE, "estimate", str(path), "--bed", str(bed), "--json"],
+                    env=env,
+                )
+                res.write_text(out)
+                est[name].append(w)
+                s = json.loads(spent.read_text())
+                own[name].append(s["estimate_s"])
+                n_startups = s["startups"]
+                if r == 0:
+                    acc = check_accuracy(res, truth)
+                    info[name]["acc"] = acc
+            print(f"round {r + 1} of {a.runs} done", file=sys.stderr)
+    med = statistics.median
+    print(
+        f"\nmachine: {platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f}; recording "
+        f"{a.hours:g} h, {n_startups} start-ups; median of {a.runs} rounds; whole processes"
+    )
+    print("the TypeScript writer's default layout: not measured (no TypeScript writer here)")
+    head = (
+        f"{'layout':28} {'MiB':>5} {'chunks':>6} {'bare s':>7} {'floor s':>7} {'est s':>6} "
+        f"{'est/bare':>8} {'est/floor':>9} {'own/bare':>8} {'ms/start-up':>11} {'verdict':>8}"
+    )
+    print(head)
+    worst_b = worst_f = 0.0
+    for name, path in files.items():
+        b, fl, e, o = med(bare[name]), med(floor[name]), med(est[name]), med(own[name])
+        rb, rf = e / b, e / fl
+        worst_b, worst_f = max(worst_b, rb), max(worst_f, rf)
+        verdict = "met" if rb <= 0.3 else "NOT met"
+        print(
+            f"{name:28} {path.stat().st_size / 2**20:5.1f} {info[name]['chunks']:6d} {b:7.2f} "
+            f"{fl:7.2f} {e:6.2f} {rb:8.3f} {rf:9.2f} {o / b:8.3f} "
+            f"{1000 * o / max(n_startups, 1):11.2f} {verdict:>8}"
+        )
+    print("own/bare: the estimator's own share of est/bare (amtlog.pipeline.estimate_window)")
+    bad = [
+        n
+        for n, d in info.items()
+        if d["acc"]["ok"] != d["acc"]["truth"]
+        or d["acc"]["inertia_max_pct"] > 1.0
+        or d["acc"]["load_max_pct"] > 1.0
+    ]
+    acc0 = next(iter(info.values()))["acc"]
+    print("\ntarget                                         got       verdict")
+    rows = [
+        ("estimate / bare iteration <= 0.3, every layout", f"{worst_b:.3f}", worst_b <= 0.3),
+        ("  aim 0.15, every layout", f"{worst_b:.3f}", worst_b <= 0.15),
+        ("estimate / floor, aim <= 2, every layout", f"{worst_f:.2f}", worst_f <= 2.0),
+        (
+            "every start-up ok and within 1 %, every layout",
+            f"{len(files) - len(bad)}/{len(files)}",
+            not bad,
+        ),
+    ]
+    for label, got, ok in rows:
+        print(f"{label:46} {got:>9}  {'met' if ok else 'NOT met'}")
+    print(
+        f"accuracy (first layout): {acc0['ok']}/{acc0['truth']} ok, inertia error median "
+        f"{acc0['inertia_median_pct']:.2f} %, max {acc0['inertia_max_pct']:.2f} %, "
+        f"load torque max {acc0['load_max_pct']:.2f} %"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
