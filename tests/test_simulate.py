@@ -83,7 +83,7 @@ def test_mcap_without_message_indexes_reads_the_same(tmp_path: Path) -> None:
     from amtlog.io.ingest import load_recording
     from amtlog.simulate import write_mcap
 
-    sim = simulate(SimConfig(startups=[StartupSpec(gear=1, load_nm=900.0, ramp_mm_s=1.0)], seed=3))
+    sim = simulate(SimConfig(startups=(StartupSpec(gear=1, load_nm=900.0, ramp_mm_s=1.0),), seed=3))
     paths = {}
     for idx in (True, False):
         paths[idx] = tmp_path / f"{idx}.mcap"

@@ -626,13 +626,22 @@ class _Reader:
         return keep_ids
 
     def add_messages(self, raw: bytes, loc: _Located) -> None:
+        self.add_joined(raw, loc, None)
+
+    def add_joined(self, raw: bytes, loc: _Located, pieces: NDArray[np.int64] | None) -> None:
+        """The messages of several pieces joined, ``pieces`` the piece number of each message
+        (None: all of the piece being read); :class:`PieceReader` joins small chunks."""
         if loc.offsets.size == 0:
             return
         self.pieces_seen += 1
         keep_ids = self.count(loc)
         if not keep_ids:
             return
-        sel = np.isin(loc.channel_ids, keep_ids) & (loc.lengths > _MSG_HEADER - 9 + 1)
+        if len(keep_ids) == 1:
+            sel = loc.channel_ids == keep_ids[0]
+        else:
+            sel = np.isin(loc.channel_ids, keep_ids)
+        sel &= loc.lengths > _MSG_HEADER - 9 + 1
         offs = loc.offsets[sel]
         if offs.size == 0:
             return
@@ -642,7 +651,9 @@ class _Reader:
         self.batch.append(data)
         self.batch_cids.append(loc.channel_ids[sel])
         self.batch_lts.append(loc.log_times[sel])
-        self.batch_pieces.append(np.full(offs.size, self.piece, dtype=np.int64))
+        self.batch_pieces.append(
+            np.full(offs.size, self.piece, dtype=np.int64) if pieces is None else pieces[sel]
+        )
         self.batch_size += len(data)
         self.batch_n += int(offs.size)
         if self.batch_size >= _BATCH_BYTES:
@@ -1115,6 +1126,9 @@ class PieceReader:
         # piece number -> the job fetching and decompressing the run of pieces it is in
         self._ahead: dict[int, Future[dict[int, _Fetched]]] = {}
         self._left: dict[Future[dict[int, _Fetched]], int] = {}  # its pieces not yet read
+        # chunks opened and checked, not yet handed to the parser (see _hand_on)
+        self._opened: list[tuple[int, bytes, _Located]] = []
+        self._opened_bytes = 0
 
     @staticmethod
     def _fetch(piece: Piece, f: BinaryIO) -> tuple[list[NDArray[np.int64]], bytes]:
@@ -1175,9 +1189,13 @@ class PieceReader:
                 for pc in run:
                     self._ahead[pc.number] = fut
             opened = r.open_chunk(body, index, piece.pos, inflated)
-            if opened is not None:
-                r.add_messages(*opened)
+            if opened is not None and opened[1].offsets.size:
+                self._opened.append((piece.number, *opened))
+                self._opened_bytes += len(opened[0])
+                if self._opened_bytes >= _AHEAD_BYTES:
+                    self._hand_on()
             return
+        self._hand_on()
         f.seek(piece.pos)
         recs: list[bytes] = []
         pos = piece.pos
@@ -1191,8 +1209,34 @@ class PieceReader:
             pos += 9 + ln
         r.loose(b"".join(recs), piece.pos, piece.end)
 
+    def _hand_on(self) -> None:
+        """The chunks opened since the last call, to the parser's batch as one piece of
+        joined chunks, each message with its own piece number: per-chunk array work was
+        most of the time on small chunks."""
+        opened, self._opened, self._opened_bytes = self._opened, [], 0
+        if len(opened) == 1:
+            self._reader.piece = opened[0][0]
+            self._reader.add_messages(opened[0][1], opened[0][2])
+        elif opened:
+            raws = [raw for _n, raw, _loc in opened]
+            bases = np.cumsum([0, *(len(raw) for raw in raws[:-1])]).tolist()
+            locs = [loc for _n, _raw, loc in opened]
+            joined = _Located(
+                np.concatenate([loc.offsets + b for loc, b in zip(locs, bases, strict=True)]),
+                np.concatenate([loc.lengths for loc in locs]),
+                np.concatenate([loc.channel_ids for loc in locs]),
+                np.concatenate([loc.log_times for loc in locs]),
+                [rec for loc in locs for rec in loc.others],
+            )
+            numbers = np.repeat(
+                np.array([n for n, _raw, _loc in opened], dtype=np.int64),
+                [loc.offsets.size for loc in locs],
+            )
+            self._reader.add_joined(b"".join(raws), joined, numbers)
+
     def sync(self) -> dict[tuple[int, str], list[_Part]]:
         r = self._reader
+        self._hand_on()
         r.flush()
         r.collect()
         parts, r.parts = r.parts, {}
