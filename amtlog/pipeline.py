@@ -20,6 +20,7 @@ from amtlog.estimate import (
     recording_estimate,
 )
 from amtlog.io.fileio import atomic_write, atomic_write_text, json_text, refuse_overwrite_inputs
+from amtlog.io.remote import is_url
 from amtlog.progress import Progress
 from amtlog.results import StartupRecord, startup_table_columns, startup_table_row
 from amtlog.segment import Startup
@@ -41,7 +42,11 @@ def expand_inputs(inputs: list[str]) -> list[str]:
     out: list[str] = []
     for item in inputs:
         p = Path(item)
-        if p.is_dir():
+        if is_url(item):  # fsspec: a file or a glob (amtlog.io.remote)
+            from amtlog.io.remote import expand_url
+
+            found = expand_url(item)
+        elif p.is_dir():
             found = sorted(str(f) for f in p.iterdir() if f.suffix.lower() in RECORDING_SUFFIXES)
             if not found:
                 others = sorted(f.name for f in p.iterdir())
@@ -73,12 +78,14 @@ def estimate_file(
     block_s: float = BLOCK_S,
     on_startup: Callable[[int, float], None] | None = None,
     keep: Keep | None = None,
+    local: str | None = None,
 ) -> RecordingEstimate:
-    """One recording, read block by block (:mod:`amtlog.windows`): memory stays bounded
-    however long it is.  ``on_startup(count, t_s)`` is called as each start-up is done and
-    as each block has been used (the count so far, how far into the recording),
-    and ``keep(path, estimate)`` may take what the estimate carries for the result files
-    (:class:`amtlog.details.DetailSpill`): it returns the estimate to keep.
+    """One recording (read from ``local`` when given: a local copy of the URL ``path``),
+    read block by block (:mod:`amtlog.windows`): memory stays bounded however long it is.
+    ``on_startup(count, t_s)`` is called as each start-up is done and as each block has been
+    used (the count so far, how far into the recording), and ``keep(path, estimate)`` may
+    take what the estimate carries for the result files (:class:`amtlog.details.DetailSpill`):
+    it returns the estimate to keep.
 
     One file's start-ups are not spread over processes: measured on 2 cores, the spawned
     workers' imports and the pickling cost more than they save (polars already reads on
@@ -94,7 +101,7 @@ def estimate_file(
     def blocks() -> Iterator[StreamBlock]:
         # reading is most of the time: the progress moves as each block is done with too;
         # closed here when the work stops early (an error, Ctrl-C), not by the collector
-        it = iter_blocks(path, bed, block_s)
+        it = iter_blocks(path if local is None else local, bed, block_s)
         try:
             for b in it:
                 yield b
@@ -135,7 +142,17 @@ def _estimate_one(
 
     try:
         with reading(path):
-            return estimate_file(path, bed, method, detail, on_startup=on_startup, keep=keep)
+            if not is_url(path):
+                return estimate_file(path, bed, method, detail, on_startup=on_startup, keep=keep)
+            from amtlog.io.remote import local_copy, renamed
+
+            with local_copy(path) as local:
+                try:
+                    return estimate_file(
+                        path, bed, method, detail, on_startup=on_startup, keep=keep, local=local
+                    )
+                except AmtlogError as exc:
+                    raise renamed(exc, local, path) from None
     except AmtlogError as exc:
         return exc
 

@@ -160,3 +160,21 @@ def test_a_bad_dask_address_is_a_usage_error(night: tuple[Path, list[str]]) -> N
     assert code == 2 and "--dask nowhere: expected local, local:N" in err
     code, _, err = _estimate([files[0], "--bed", str(bed), "--dask", "local:2", "-j", "2"])
     assert code == 2 and "--dask and --jobs" in err
+
+
+def test_a_dataset_made_on_dask_has_the_rows_of_one_job(
+    night: tuple[Path, list[str]], tmp_path: Path
+) -> None:
+    from amtlog.dataset import scan
+
+    bed, files = night
+    good = [f for f in files if "broken" not in f]
+    frames = []
+    for name, how in (("a", ["-j", "1"]), ("b", ["--dask", "local:2"])):
+        code, _, err = _estimate(
+            [*good, "--bed", str(bed), *how, "-o", str(tmp_path / name), "--dataset"]
+        )
+        assert code == 0, err
+        frames.append(scan(tmp_path / name).collect().drop("estimated_unix_s"))
+    assert frames[0].height == 2 * len(LOADS)
+    assert frames[0].equals(frames[1])

@@ -37,7 +37,7 @@ estimate histories on the recording's own time base, to open beside it in Foxglo
 estimate.json, each atomically. The JSON format is in
 docs/json.md; exit codes in docs/exit-codes.md."""
 )
-@click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("recordings", nargs=-1, required=True, type=click.Path())  # str: URLs keep //
 @click.option(
     "--bed", "bed_path", required=True, type=click.Path(path_type=Path), help="Test-bed TOML file."
 )
@@ -95,8 +95,17 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     type=click.Path(file_okay=False, path_type=Path),
     help="Write result files here.",
 )
+@click.option(
+    "--dataset",
+    "as_dataset",
+    is_flag=True,
+    help="--out is a fleet dataset: start it in a new or empty folder, or add this run's "
+    "start-ups to it (hive-partitioned Parquet, bed=<bed>/date=<day>/startups.parquet; a "
+    "recording estimated again replaces its rows).  An --out that is a dataset is always "
+    "added to.  `amtlog report DATASET` shows the trends (docs/scale.md).",
+)
 def estimate(
-    recordings: tuple[Path, ...],
+    recordings: tuple[str, ...],
     bed_path: Path,
     clutch_path: Path | None,
     method: str,
@@ -106,6 +115,7 @@ def estimate(
     as_json: bool,
     wide: bool,
     out_dir: Path | None,
+    as_dataset: bool,
 ) -> int:
     """Estimate load torque and equivalent inertia for every start-up in RECORDINGS."""
     from amtlog import config
@@ -118,7 +128,7 @@ def estimate(
         bed = bed.with_clutch(config.load_clutch(clutch_path))
     if load_model is not None:
         bed = replace(bed, load_model=load_model)
-    inputs = [str(p) for p in recordings]
+    inputs = list(recordings)
     dask_spec_ = None
     if dask_spec is not None:
         from amtlog.engines import dask as dask_engine
@@ -127,6 +137,15 @@ def estimate(
             raise click.UsageError("--dask and --jobs cannot be used together")
         dask_spec_ = dask_engine.parse_spec(dask_spec, os.cpu_count() or 1)
         dask_engine.require()
+    dataset_dir = None
+    if out_dir is not None:
+        from amtlog import dataset
+
+        if as_dataset or dataset.is_dataset(out_dir):
+            dataset.open_dataset(out_dir, create=as_dataset)
+            dataset_dir, out_dir = out_dir, None
+    elif as_dataset:
+        raise click.UsageError("--dataset needs --out DIR (the dataset's folder)")
     with ExitStack() as outer, ExitStack() as stack:
         # the recursive histories and traces only go to the --out files, as they come; the
         # folder is built beside --out and replaces it whole (amtlog/io/outdir.py)
@@ -170,6 +189,13 @@ def estimate(
             write_outputs(folder.path, results, doc, inputs, spill, bed)
             stack.close()  # the spill's part files go before the folder moves into place
             folder.commit()
+        if dataset_dir is not None and results:
+            from amtlog.results import bed_summary
+
+            ids = dataset.identify_all([r.path for r in results], bed, client)
+            frame = dataset.dataset_frame(results, bed, ids)
+            hashes = sorted({sha for sha, _ in ids.values()})
+            dataset.append(dataset_dir, frame, dataset.bed_name(bed), bed_summary(bed), hashes)
     if as_json:
         echo_json(doc)
     elif results or not failures:

@@ -24,10 +24,12 @@ Examples:
   amtlog report nightly/*/ --plots figs/ -j 2         # figures on two cores
   amtlog report run.json --max-belt-accel 0.25 --max-start-time 8
   amtlog report results/ --inertia-nominal 167.5 --tolerance 2 --format json
+  amtlog report fleet/ --horizon-days 14            # a dataset: trends across nights
 
 \b
 RESULTS are `amtlog estimate --json` files or `amtlog estimate --out` folders
-(estimate.json + observations.parquet; the HTML figures need the latter).
+(estimate.json + observations.parquet; the HTML figures need the latter), or one
+fleet dataset (`amtlog estimate --out DIR --dataset`): its trends per bed and gear.
 Limits default to the bed's [limits] the estimate ran with; flags override them.
 A check without a limit is "not checked".  Checks and formats: docs/report.md.
 
@@ -92,6 +94,14 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     show_default="the number of cores",
     help="Figures drawn in parallel.",
 )
+@click.option(
+    "--horizon-days",
+    type=_POSITIVE,
+    cls=Option,
+    default=None,
+    show_default="30",
+    help="Dataset trends: fail a trend that will cross a bed limit within this many days.",
+)
 @click.pass_context
 def report(
     ctx: click.Context,
@@ -108,8 +118,10 @@ def report(
     plots_dir: Path | None,
     plot_format: str,
     jobs: int | None,
+    horizon_days: float | None,
 ) -> None:
     """Report start-ups, check them against soft-start limits, set the exit status."""
+    from amtlog.dataset import is_dataset
     from amtlog.io.fileio import atomic_write_text
 
     flags = Limits(
@@ -121,6 +133,20 @@ def report(
         max_ci_width_pct=max_ci_width_pct,
         min_observations=min_observations,
     )
+    if any(is_dataset(p) for p in results):
+        from amtlog.report.trends import DEFAULT_HORIZON_DAYS, fleet_report
+
+        if len(results) > 1:
+            raise click.UsageError("a fleet dataset is reported alone: give one DATASET")
+        if fmt not in ("markdown", "json"):
+            raise click.UsageError("a fleet dataset's report is --format markdown or json")
+        horizon = DEFAULT_HORIZON_DAYS if horizon_days is None else horizon_days
+        text, code = fleet_report(results[0], fmt, flags, horizon)
+        if out_file is None:
+            click.echo(text, nl=False)
+        else:
+            atomic_write_text(out_file, text)
+        ctx.exit(code)
     with progress_bar("drawing figures", 0) as progress:
         rep, text = rpt.run(
             [str(p) for p in results], fmt, flags, plot_format, plots_dir,

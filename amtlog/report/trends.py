@@ -1,0 +1,234 @@
+"""Trends across a fleet dataset (:mod:`amtlog.dataset`): per bed and gear, how the load torque
+and the inertia move against calendar time, and whether a trend will cross a bed limit.
+
+Each trend is the least-squares line through the start-ups that estimated (status ok), value
+against time in days; its slope comes with a 95 % interval (Student t, n - 2 degrees of
+freedom).  The check fails when the slope's interval excludes zero and the line, from the last
+start-up on, crosses a limit of the bed within the horizon (``--horizon-days``); a level
+already outside a limit is reported as crossed now.  The limits are the nominal ± tolerance of
+the bed's [limits] (``inertia_nominal_kgm2``, ``load_nominal_nm``, ``tolerance_pct``), which
+``amtlog report``'s flags override.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from amtlog.results import Limits, effective_limits
+
+DEFAULT_HORIZON_DAYS = 30.0
+DAY_S = 86_400.0
+QUANTITIES = (
+    # (column, label, the limits' nominal)
+    ("load_torque_nm", "load torque (N·m)", "load_nominal_nm"),
+    ("inertia_kgm2", "inertia (kg·m²)", "inertia_nominal_kgm2"),
+)
+
+
+@dataclass(frozen=True)
+class Trend:
+    bed: str
+    gear: int
+    quantity: str  # the column
+    label: str
+    n: int
+    nights: int
+    first_date: str
+    last_date: str
+    level: float  # the line at the last start-up
+    slope_per_day: float
+    slope_ci95_per_day: tuple[float, float] | None
+    limits: tuple[float | None, float | None]  # (low, high)
+    days_to_limit: float | None  # from the last start-up, along the line; 0 if already past
+    status: str  # "pass", "fail", "not checked" (no limit), "too few" (n < 3 or one instant)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "bed": self.bed,
+            "gear": self.gear,
+            "quantity": self.quantity,
+            "startups": self.n,
+            "nights": self.nights,
+            "first_date": self.first_date,
+            "last_date": self.last_date,
+            "level": self.level,
+            "slope_per_day": self.slope_per_day,
+            "slope_ci95_per_day": None
+            if self.slope_ci95_per_day is None
+            else list(self.slope_ci95_per_day),
+            "limit_low": self.limits[0],
+            "limit_high": self.limits[1],
+            "days_to_limit": self.days_to_limit,
+            "status": self.status,
+        }
+
+
+def line_fit(x: list[float], y: list[float]) -> tuple[float, float, tuple[float, float] | None]:
+    """(value at max(x), slope, the slope's 95 % interval) of the least-squares line; no
+    interval below three points or with every x the same."""
+    from amtlog.numerics import t_quantile
+
+    n = len(x)
+    mx, my = sum(x) / n, sum(y) / n
+    sxx = sum((a - mx) ** 2 for a in x)
+    if n < 2 or sxx <= 0.0:
+        return my, 0.0, None
+    b = sum((a - mx) * (c - my) for a, c in zip(x, y, strict=True)) / sxx
+    a0 = my - b * mx
+    level = a0 + b * max(x)
+    if n < 3:
+        return level, b, None
+    rss = sum((c - a0 - b * a) ** 2 for a, c in zip(x, y, strict=True))
+    se = math.sqrt(rss / (n - 2) / sxx)
+    h = t_quantile(0.975, n - 2) * se
+    return level, b, (b - h, b + h)
+
+
+def _band(lim: Limits, nominal_key: str) -> tuple[float | None, float | None]:
+    nominal = getattr(lim, nominal_key)
+    if nominal is None or lim.tolerance_pct is None:
+        return None, None
+    tol = lim.tolerance_pct / 100.0
+    return nominal * (1.0 - tol), nominal * (1.0 + tol)
+
+
+def _days_to(level: float, slope: float, band: tuple[float | None, float | None]) -> float | None:
+    lo, hi = band
+    if (lo is not None and level < lo) or (hi is not None and level > hi):
+        return 0.0
+    if slope > 0 and hi is not None:
+        return (hi - level) / slope
+    if slope < 0 and lo is not None:
+        return (lo - level) / slope
+    return None
+
+
+def trends(
+    frame: pl.DataFrame,
+    bed_docs: dict[str, dict[str, Any]],
+    flags: Limits,
+    horizon_days: float = DEFAULT_HORIZON_DAYS,
+) -> list[Trend]:
+    """Every (bed, gear, quantity) trend of the dataset's rows ``frame``."""
+    out: list[Trend] = []
+    ok = frame.filter(pl.col("status") == "ok")
+    for (bed, gear), g in sorted(
+        ok.partition_by(["bed", "gear"], as_dict=True).items(), key=lambda kv: kv[0]
+    ):
+        lim = effective_limits((bed_docs.get(str(bed)) or {}).get("limits") or {}, flags)
+        for col, label, nominal_key in QUANTITIES:
+            rows = g.filter(pl.col(col).is_not_null()).sort("startup_unix_s")
+            if rows.height == 0:
+                continue
+            x = [t / DAY_S for t in rows["startup_unix_s"].to_list()]
+            y = rows[col].to_list()
+            level, slope, ci = line_fit(x, y)
+            band = _band(lim, nominal_key)
+            days = _days_to(level, slope, band)
+            if ci is None:
+                status = "too few"
+            elif band == (None, None):
+                status = "not checked"
+            else:
+                significant = ci[0] > 0 or ci[1] < 0
+                crossing = days is not None and (
+                    days == 0.0 or (significant and days <= horizon_days)
+                )
+                status = "fail" if crossing else "pass"
+            dates = rows["date"].cast(pl.Utf8)
+            out.append(
+                Trend(
+                    str(bed),
+                    int(gear),
+                    col,
+                    label,
+                    rows.height,
+                    dates.n_unique(),
+                    str(dates.min()),
+                    str(dates.max()),
+                    level,
+                    slope,
+                    ci,
+                    band,
+                    days,
+                    status,
+                )
+            )
+    return out
+
+
+def load_dataset(folder: Path) -> tuple[pl.DataFrame, dict[str, dict[str, Any]]]:
+    """The dataset's rows needed for trends (read lazily: only these columns) and its beds."""
+    from amtlog.dataset import bed_docs, scan
+
+    cols = ["bed", "date", "gear", "status", "startup_unix_s", "content_sha256"]
+    cols += [q[0] for q in QUANTITIES]
+    return scan(folder).select(cols).collect(), bed_docs(folder)
+
+
+def _fmt(v: float | None, digits: int = 4) -> str:
+    return "–" if v is None else f"{v:.{digits}g}"
+
+
+def markdown(folder: Path, frame: pl.DataFrame, rows: list[Trend], horizon_days: float) -> str:
+    """The trends report as markdown."""
+    n_rec = frame["content_sha256"].n_unique()
+    lines = [
+        f"# amtlog fleet report: {folder}",
+        "",
+        f"{frame.height} start-ups of {n_rec} recordings, {frame['date'].n_unique()} nights,"
+        f" {frame['bed'].n_unique()} beds.",
+        "",
+        f"## Trends (horizon {horizon_days:g} days)",
+        "",
+        "| bed | gear | quantity | start-ups | nights | from | to | level | slope (/day) "
+        "| slope 95% (/day) | limits | days to limit | check |",
+        "| --- | ---: | --- | ---: | ---: | --- | --- | ---: | ---: | --- | --- | ---: | --- |",
+    ]
+    for t in rows:
+        ci = (
+            "–"
+            if t.slope_ci95_per_day is None
+            else (f"[{_fmt(t.slope_ci95_per_day[0], 3)}, {_fmt(t.slope_ci95_per_day[1], 3)}]")
+        )
+        lim = "–" if t.limits == (None, None) else f"{_fmt(t.limits[0])}–{_fmt(t.limits[1])}"
+        days = "–" if t.days_to_limit is None else f"{t.days_to_limit:.1f}"
+        lines.append(
+            f"| {t.bed} | {t.gear} | {t.label} | {t.n} | {t.nights} | {t.first_date} "
+            f"| {t.last_date} | {_fmt(t.level)} | {_fmt(t.slope_per_day, 3)} | {ci} | {lim} "
+            f"| {days} | {t.status} |"
+        )
+    failed = [t for t in rows if t.status == "fail"]
+    lines += ["", f"**{len(failed)} of {len(rows)} trends cross a limit within the horizon.**", ""]
+    return "\n".join(lines)
+
+
+def fleet_report(folder: Path, fmt: str, flags: Limits, horizon_days: float) -> tuple[str, int]:
+    """The dataset's report text (markdown or json) and its exit code (1: a trend fails)."""
+    from amtlog.errors import BadInput, ExitCode
+    from amtlog.io.fileio import json_text
+
+    frame, beds = load_dataset(folder)
+    if frame.height == 0:
+        raise BadInput(f"{folder}: the dataset holds no start-up yet")
+    rows = trends(frame, beds, flags, horizon_days)
+    failed = any(t.status == "fail" for t in rows)
+    code = int(ExitCode.CHECK_FAILED if failed else ExitCode.OK)
+    if fmt == "json":
+        doc = {
+            "format": "amtlog-fleet-report/1",
+            "dataset": str(folder),
+            "startups": frame.height,
+            "recordings": frame["content_sha256"].n_unique(),
+            "nights": frame["date"].n_unique(),
+            "horizon_days": horizon_days,
+            "trends": [t.to_json() for t in rows],
+            "passed": not failed,
+        }
+        return json_text(doc), code
+    return markdown(folder, frame, rows, horizon_days), code
