@@ -1,6 +1,6 @@
 """Benchmark: amtlog estimate on every MCAP layout, against the official reader and a floor.
 
-One recording (``--hours``, default 0.5 h; ``--hours 2`` is issue 13's size) is written, once
+One recording (``--hours``, default 0.25 h; ``--hours 2`` is issue 13's size) is written, once
 and cached in ``$TMPDIR/amtlog-bench/layouts/``, by the official Python ``mcap`` writer with
 16 KiB, 256 KiB, 1 MiB (its default) and 4 MiB chunks, zstd and lz4, with and without message
 index records (chunk indexes always), and with the Foxglove SDK's defaults when
@@ -23,7 +23,10 @@ shared machine falls on all of them alike), whole processes are timed:
 It prints one table: every target of issue 13 that this benchmark measures, with the measured
 ratio and a verdict, and checks every start-up's estimate against the simulator's truth.
 
-Run:  .venv/bin/python benchmarks/bench_layouts.py [--hours 0.5] [--runs 3] [--only 16k]
+Run:  .venv/bin/python benchmarks/bench_layouts.py [--hours 0.25] [--runs 2] [--only 16k]
+
+The default (0.25 h, 2 rounds, 17 files) took about 9 minutes on the loaded 2-core machine of
+docs/performance.md; ``--hours 2`` is issue 13's size.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -51,9 +55,9 @@ CHUNKS = {"16k": 16 * KIB, "256k": 256 * KIB, "1m": 1024 * KIB, "4m": 4096 * KIB
 
 FLOOR = r"""
 import json, struct, sys, time
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 import polars as pl, zstandard, lz4.frame
-t_imp = time.perf_counter() - t0
+t_imp, c_imp = time.perf_counter() - t0, time.process_time() - c0
 path = sys.argv[1]
 with open(path, "rb") as f:
     data = f.read()
@@ -64,7 +68,7 @@ while pos + 9 <= len(data) - 8:
     if op == 0x06:
         chunks.append((pos, ln))
     pos += 9 + ln
-t1 = time.perf_counter()
+t1, c1 = time.perf_counter(), time.process_time()
 raws = []
 with open(path, "rb") as f:
     for pos, ln in chunks:
@@ -80,7 +84,7 @@ with open(path, "rb") as f:
             raws.append(lz4.frame.decompress(blob))
         else:
             raws.append(bytes(blob))
-t_dec = time.perf_counter() - t1
+t_dec, c_dec = time.perf_counter() - t1, time.process_time() - c1
 payloads = []
 keys = {}
 for raw in raws:  # not timed: locating every message in Python
@@ -96,12 +100,14 @@ for raw in raws:  # not timed: locating every message in Python
         off += 9 + ln
 text = b"\n".join(payloads)
 schema = {k: pl.Float64 for ks in keys.values() for k in ks}
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 df = pl.read_ndjson(text, schema=schema)
-t_parse = time.perf_counter() - t2
+t_parse, c_parse = time.perf_counter() - t2, time.process_time() - c2
 untimed = time.perf_counter() - t0 - t_imp - t_dec - t_parse
+untimed_cpu = time.process_time() - c0 - c_imp - c_dec - c_parse
 print(json.dumps({"imports_s": t_imp, "decompress_s": t_dec, "parse_s": t_parse,
-                  "untimed_s": untimed, "chunks": len(chunks), "messages": df.height}))
+                  "untimed_s": untimed, "untimed_cpu_s": untimed_cpu, "chunks": len(chunks),
+                  "messages": df.height}))
 """
 
 # amtlog estimate, with the estimator's own time measured inside the process
@@ -194,24 +200,27 @@ def write_foxglove(sim: Any, path: Path) -> None:
     tmp.replace(path)
 
 
-def wall_of(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, str]:
-    """(wall s, stdout) of one whole process."""
+def wall_of(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, str]:
+    """(wall s, CPU s (user + system, every thread), stdout) of one whole process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.run(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, check=False
     )
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode:
         raise SystemExit(f"{cmd[-5:]}: exit {proc.returncode}")
-    return wall, proc.stdout
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return wall, cpu, proc.stdout
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--hours", type=float, default=0.5, help="recording length (2: issue 13's)")
-    ap.add_argument("--runs", type=int, default=3, help="rounds; the median is reported")
+    ap.add_argument("--hours", type=float, default=0.25, help="recording length (2: issue 13's)")
+    ap.add_argument("--runs", type=int, default=2, help="rounds; the median is reported")
     ap.add_argument("--only", default="", help="only layouts whose name contains this")
     a = ap.parse_args()
     subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
@@ -224,36 +233,38 @@ def main() -> int:
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "layouts"
     files, bed, truth = build(folder, a.hours, have_fox)
     files = {k: v for k, v in files.items() if a.only in k}
-    bare: dict[str, list[float]] = {k: [] for k in files}
-    floor: dict[str, list[float]] = {k: [] for k in files}
-    est: dict[str, list[float]] = {k: [] for k in files}
+    # per layout and case: (wall s, CPU s) of each round
+    got: dict[str, dict[str, list[tuple[float, float]]]] = {
+        k: {"bare": [], "floor": [], "est": []} for k in files
+    }
     own: dict[str, list[float]] = {k: [] for k in files}
-    info: dict[str, dict[str, Any]] = {}
+    chunks: dict[str, int] = {}
+    acc: dict[str, dict[str, Any]] = {}
     n_startups = 0
     with tempfile.TemporaryDirectory() as tmp:
         spent = Path(tmp) / "spent.json"
         env = {**os.environ, "AMTLOG_BENCH_SPENT": str(spent)}
         for r in range(a.runs):
             for name, path in files.items():
-                w, _ = wall_of([PY, "-c", BARE, str(path)])
-                bare[name].append(w)
-                w, out = wall_of([PY, "-c", FLOOR, str(path)])
+                w, c, _ = wall_of([PY, "-c", BARE, str(path)])
+                got[name]["bare"].append((w, c))
+                w, c, out = wall_of([PY, "-c", FLOOR, str(path)])
                 d = json.loads(out)
-                info[name] = d
-                floor[name].append(w - d["untimed_s"])  # the process less its untimed parts
-                res = Path(tmp) / f"est_{r}.json"
-                w, out = wall_of(
+                chunks[name] = d["chunks"]
+                # the process less its untimed parts (finding the payloads in Python)
+                got[name]["floor"].append((w - d["untimed_s"], c - d["untimed_cpu_s"]))
+                w, c, out = wall_of(
                     [PY, "-c", ESTIMATE, "estimate", str(path), "--bed", str(bed), "--json"],
                     env=env,
                 )
-                res.write_text(out)
-                est[name].append(w)
+                got[name]["est"].append((w, c))
                 s = json.loads(spent.read_text())
                 own[name].append(s["estimate_s"])
                 n_startups = s["startups"]
                 if r == 0:
-                    acc = check_accuracy(res, truth)
-                    info[name]["acc"] = acc
+                    res = Path(tmp) / "est.json"
+                    res.write_text(out)
+                    acc[name] = check_accuracy(res, truth)
             print(f"round {r + 1} of {a.runs} done", file=sys.stderr)
     med = statistics.median
     print(
@@ -262,44 +273,54 @@ def main() -> int:
         f"{a.hours:g} h, {n_startups} start-ups; median of {a.runs} rounds; whole processes"
     )
     print("the TypeScript writer's default layout: not measured (no TypeScript writer here)")
-    head = (
-        f"{'layout':28} {'MiB':>5} {'chunks':>6} {'bare s':>7} {'floor s':>7} {'est s':>6} "
-        f"{'est/bare':>8} {'est/floor':>9} {'own/bare':>8} {'ms/start-up':>11} {'verdict':>8}"
+    print(
+        f"{'layout':24} {'MiB':>5} {'chunks':>6} {'bare s':>6} {'est/bare':>8} {'cpu':>5} "
+        f"{'est/floor':>9} {'cpu':>5} {'own/bare':>8} {'ms/start-up':>11} {'<= 0.3':>7}"
     )
-    print(head)
-    worst_b = worst_f = 0.0
+    worst = {"bare": 0.0, "bare_cpu": 0.0, "floor": 0.0, "floor_cpu": 0.0}
     for name, path in files.items():
-        b, fl, e, o = med(bare[name]), med(floor[name]), med(est[name]), med(own[name])
-        rb, rf = e / b, e / fl
-        worst_b, worst_f = max(worst_b, rb), max(worst_f, rf)
-        verdict = "met" if rb <= 0.3 else "NOT met"
+        g = got[name]
+        b, fl, e = (med(w for w, _ in g[k]) for k in ("bare", "floor", "est"))
+        bc, flc, ec = (med(c for _, c in g[k]) for k in ("bare", "floor", "est"))
+        o = med(own[name])
+        ratios = {"bare": e / b, "bare_cpu": ec / bc, "floor": e / fl, "floor_cpu": ec / flc}
+        for k, v in ratios.items():
+            worst[k] = max(worst[k], v)
         print(
-            f"{name:28} {path.stat().st_size / 2**20:5.1f} {info[name]['chunks']:6d} {b:7.2f} "
-            f"{fl:7.2f} {e:6.2f} {rb:8.3f} {rf:9.2f} {o / b:8.3f} "
-            f"{1000 * o / max(n_startups, 1):11.2f} {verdict:>8}"
+            f"{name:24} {path.stat().st_size / 2**20:5.1f} {chunks[name]:6d} {b:6.2f} "
+            f"{ratios['bare']:8.3f} {ratios['bare_cpu']:5.2f} {ratios['floor']:9.2f} "
+            f"{ratios['floor_cpu']:5.2f} {o / b:8.3f} {1000 * o / max(n_startups, 1):11.2f} "
+            f"{'met' if ratios['bare'] <= 0.3 else 'NOT met':>7}"
         )
-    print("own/bare: the estimator's own share of est/bare (amtlog.pipeline.estimate_window)")
+    print(
+        "cpu: the same ratio in CPU seconds (user + system, all threads), less moved by the "
+        "other sessions on the machine;\nown/bare: the estimator's own share of est/bare "
+        "(amtlog.pipeline.estimate_window, wall); ms/start-up: its wall time per start-up"
+    )
     bad = [
         n
-        for n, d in info.items()
-        if d["acc"]["ok"] != d["acc"]["truth"]
-        or d["acc"]["inertia_max_pct"] > 1.0
-        or d["acc"]["load_max_pct"] > 1.0
+        for n, d in acc.items()
+        if d["ok"] != d["truth"] or d["inertia_max_pct"] > 1.0 or d["load_max_pct"] > 1.0
     ]
-    acc0 = next(iter(info.values()))["acc"]
-    print("\ntarget                                         got       verdict")
+    acc0 = next(iter(acc.values()))
+    print(f"\n{'target (every layout, the worst one)':46} {'got':>13}  verdict")
     rows = [
-        ("estimate / bare iteration <= 0.3, every layout", f"{worst_b:.3f}", worst_b <= 0.3),
-        ("  aim 0.15, every layout", f"{worst_b:.3f}", worst_b <= 0.15),
-        ("estimate / floor, aim <= 2, every layout", f"{worst_f:.2f}", worst_f <= 2.0),
         (
-            "every start-up ok and within 1 %, every layout",
-            f"{len(files) - len(bad)}/{len(files)}",
-            not bad,
+            "estimate / bare iteration <= 0.3",
+            f"{worst['bare']:.3f} ({worst['bare_cpu']:.2f})",
+            worst["bare"] <= 0.3,
         ),
+        ("  aim 0.15", f"{worst['bare']:.3f}", worst["bare"] <= 0.15),
+        (
+            "estimate / floor, aim <= 2",
+            f"{worst['floor']:.2f} ({worst['floor_cpu']:.2f})",
+            worst["floor"] <= 2.0,
+        ),
+        ("every start-up ok and within 1 %", f"{len(acc) - len(bad)}/{len(acc)}", not bad),
     ]
-    for label, got, ok in rows:
-        print(f"{label:46} {got:>9}  {'met' if ok else 'NOT met'}")
+    for label, value, ok in rows:
+        print(f"{label:46} {value:>13}  {'met' if ok else 'NOT met'}")
+    print("(in brackets: the same in CPU seconds)")
     print(
         f"accuracy (first layout): {acc0['ok']}/{acc0['truth']} ok, inertia error median "
         f"{acc0['inertia_median_pct']:.2f} %, max {acc0['inertia_max_pct']:.2f} %, "

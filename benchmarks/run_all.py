@@ -13,7 +13,7 @@ BENCHES = [
     ["clutch_accuracy.py"],
     ["bench_ingest.py"],
     ["bench_decode.py"],
-    ["bench_layouts.py", "--hours", "0.5"],
+    ["bench_layouts.py"],
     ["bench_scale.py", "--hours", "2", "--memory-curve", "0.5,2,8", "--huge-hours", "24"],
 ]
 
