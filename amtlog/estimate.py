@@ -811,7 +811,7 @@ def _joint_result(
             ci_l = (min(ci_l[0], ol), max(ci_l[1], ol))
     if causes:
         warnings.append(f"model mismatch: start-up {st.index}: " + "; ".join(causes))
-    if chosen.name == "clutch lag" and lag_ci is not None:
+    if lag_ci is not None:
         warnings.append(
             f"start-up {st.index}: the clutch-position clock lags the speeds by "
             f"{1e3 * fit.lag_s:.0f} ms [{1e3 * lag_ci[0]:.0f}, {1e3 * lag_ci[1]:.0f}]; "
@@ -864,8 +864,9 @@ def _lag_effect(chosen: lm.Candidate, others: list[lm.Candidate], what: str) -> 
     span = hi - lo
     if not span > 0:
         return 0.0
-    # the quantity's slope in the lag, from the constant fit without lag when there is one
-    ref = next((o.fit for o in others if o.name == "constant"), None)
+    # the quantity's slope in the lag, from the same load model's fit without a lag
+    base = {"clutch lag": "constant", "viscous, clutch lag": "viscous"}.get(chosen.name)
+    ref = next((o.fit for o in others if o.name == base), None)
     if ref is None or f.lag_s == 0.0:
         return 0.0
     if what == "inertia":
@@ -891,7 +892,7 @@ def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[st
             "friction): J and T_L rest on the slip alone, where a load that falls with speed "
             "cannot be told from inertia"
         )
-    if chosen.name == "clutch lag" and abs(fit.lag_s) > LAG_CREDIBLE_S:
+    if chosen.lag_ci95_s is not None and abs(fit.lag_s) > LAG_CREDIBLE_S:
         out.append(
             f"only a clutch clock lag of {1e3 * fit.lag_s:.0f} ms would fit the breakaway "
             "(static or Stribeck friction is as likely)"
@@ -902,7 +903,7 @@ def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[st
             f"autocorrelation {d.lag1_autocorr:.2f}): the load or drive line departs from "
             f"the {chosen.name} model"
         )
-    if d.input_xcorr_p < P_INPUT and chosen.name != "clutch lag":
+    if d.input_xcorr_p < P_INPUT and chosen.lag_ci95_s is None:
         out.append(
             "the residuals follow the drive torque (a clock offset between the "
             "clutch-position and speed topics, or a clutch curve that is off)"

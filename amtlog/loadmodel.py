@@ -317,6 +317,7 @@ PARAMETERS: dict[str, frozenset[str]] = {
     "viscous": frozenset({"d"}),
     "viscous, static friction": frozenset({"c", "d"}),
     "clutch lag": frozenset({"tau"}),
+    "viscous, clutch lag": frozenset({"d", "tau"}),
 }
 
 
@@ -348,9 +349,10 @@ def candidates(make: Any) -> list[Candidate]:
         if f is not None:
             out.append(Candidate(name, f))
     ref = min((c.fit.ssr / max(c.fit.residuals.size - c.fit.p, 1) for c in out), default=1.0)
-    prof = profile_lag(make, False, max(1.0, ref))
-    if prof is not None:
-        out.append(Candidate("clutch lag", prof.best, 1, prof.lag_ci95_s))
+    for viscous, name in ((False, "clutch lag"), (True, "viscous, clutch lag")):
+        prof = profile_lag(make, viscous, max(1.0, ref))
+        if prof is not None:
+            out.append(Candidate(name, prof.best, 1, prof.lag_ci95_s))
     return out
 
 
