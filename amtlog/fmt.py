@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 NONE = "–"  # a value that is not there (no lock-up, no limit)
 UNITLESS = "–"  # the unit of a dimensionless quantity (gear, counts), as in "gear (–)"
@@ -55,3 +56,17 @@ def plural(n: int, noun: str, many: str | None = None) -> str:
     ('1 start-up', '0 start-ups', '3 kiss tests')
     """
     return f"{n} {noun if n == 1 else (many or noun + 's')}"
+
+
+def model_cell(s: Any) -> str:
+    """A start-up's joint load model, its clutch lag, and MISMATCH when it departs from every
+    model amtlog fits (its numbers are then not to be trusted): docs/method.md.  ``s`` has
+    ``load_model``, ``breakaway_constrained``, ``clutch_lag_s`` and ``model_mismatch``."""
+    if s.load_model is None:
+        return "–"
+    text = str(s.load_model)
+    if s.breakaway_constrained is False:
+        text += ", static"
+    if s.clutch_lag_s is not None:
+        text += f", lag {1e3 * s.clutch_lag_s:.0f} ms"
+    return text + (" MISMATCH" if s.model_mismatch else "")

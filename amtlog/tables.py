@@ -21,7 +21,7 @@ from rich.table import Table
 from rich.text import Text
 
 from amtlog.estimate import RecordingEstimate, StartupEstimate
-from amtlog.fmt import NONE, UNITLESS, interval, interval_digits, num
+from amtlog.fmt import NONE, UNITLESS, interval, interval_digits, model_cell, num
 
 T = TypeVar("T")
 
@@ -213,6 +213,7 @@ def plain_text(title: str, cols: Sequence[Column[T]], items: Sequence[T], empty:
 
 # -- start-ups (`amtlog estimate`) ---------------------------------------------------------
 
+
 Row = tuple[str, StartupEstimate]  # (recording path, start-up)
 
 STARTUP_COLUMNS: tuple[Column[Row], ...] = (
@@ -234,6 +235,7 @@ STARTUP_COLUMNS: tuple[Column[Row], ...] = (
     Column("paper RLS (kg·m²)", lambda r: num(r[1].inertia_paper_rls_kgm2, 2), 6),
     Column("obs", lambda r: str(r[1].observations), 5),
     Column("belt acc (m/s²)", lambda r: num(r[1].max_belt_accel_m_s2, 3), 2),
+    Column("model", lambda r: model_cell(r[1]), 1, "left"),
     Column("status", lambda r: r[1].status, 0, "left"),
 )
 COLUMNS = STARTUP_COLUMNS  # the name the tests and older callers use

@@ -267,7 +267,7 @@ def test_markdown_rows_as_text(tmp_path: Path) -> None:
     )
     assert (
         "| run.mcap | 0 | 0.50 | 1 | 1288.0 | [1282.0, 1294.0] | 1913.3 | 167.00 "
-        "| [166.00, 168.00] | 66.90 | 224 | 4.90 | 4.40 | 0.200 | ok |"
+        "| [166.00, 168.00] | 66.90 | 224 | 4.90 | 4.40 | 0.200 | – | ok |"
     ) in lines
     assert "| run.mcap | 1 | 1 | **FAIL** | – | – | – | pass | **FAIL** |" in lines
     assert "- run.mcap #1 (gear 1): peak belt acceleration 0.35 m/s² " \

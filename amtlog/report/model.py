@@ -116,6 +116,15 @@ class StartupRow:
     max_belt_accel_m_s2: float | None
     warnings: tuple[str, ...]
     model_mismatch: bool | None = None
+    load_model: str | None = None
+    breakaway_constrained: bool | None = None
+    clutch_lag_s: float | None = None
+    residual_chi2_per_dof: float | None = None
+    residual_lag1_autocorr: float | None = None
+    residual_ljung_box_p: float | None = None
+    residual_oscillation_hz: float | None = None
+    residual_oscillation_p: float | None = None
+    observations_effective: float | None = None
     checks: tuple[Check, ...] = ()
     t_breakaway_s: float | None = None  # the figures mark it
 

@@ -8,7 +8,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from amtlog.fmt import interval, plural
+from amtlog.fmt import interval, model_cell, plural
 from amtlog.results import (
     STATUS_OK,
 )
@@ -65,7 +65,7 @@ def _md_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]
 STARTUP_HEADER = (
     "recording", "#", "t start (s)", "gear", "load (N·m)", "load 95% (N·m)", "paper eq. 2 (N·m)",
     "inertia (kg·m²)", "inertia 95% (kg·m²)", "paper RLS (kg·m²)", "obs", "t lock-up (s)",
-    "start time (s)", "belt acc (m/s²)", "status",
+    "start time (s)", "belt acc (m/s²)", "model", "status",
 )  # fmt: skip
 
 
@@ -75,7 +75,8 @@ def _startup_cells(r: StartupRow, names: Mapping[str, str]) -> list[str]:
         _f(r.load_torque_nm, 1), _ci(r.load_torque_ci95_nm, 1),
         _f(r.load_torque_half_engagement_nm, 1), _f(r.inertia_kgm2, 2),
         _ci(r.inertia_ci95_kgm2, 2), _f(r.inertia_paper_rls_kgm2, 2), str(r.observations),
-        _f(r.t_lockup_s, 2), _f(r.start_time_s, 2), _f(r.max_belt_accel_m_s2, 3), r.status,
+        _f(r.t_lockup_s, 2), _f(r.start_time_s, 2), _f(r.max_belt_accel_m_s2, 3),
+        model_cell(r), r.status,
     ]  # fmt: skip
 
 
