@@ -679,8 +679,9 @@ def _joint(
         fit: CoreFit = (core or joint_core)(
             r, xs, clutch, eta, ratio, t_ref, st.t_start_s, sigma_x, True
         )
-        if fit.ok:
-            chosen = lm.Candidate("constant" if fit.p == 2 else "static friction", _as_model(fit))
+        model = _as_model(fit) if fit.ok else None
+        if model is not None:
+            chosen = lm.Candidate("constant" if fit.p == 2 else "static friction", model)
         if chosen is not None:
             diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p)
         departs = chosen is None or not chosen.fit.constrained or _not_white(diag)
@@ -710,12 +711,16 @@ AMBIGUOUS_BIC = 10.0  # models closer than this in BIC cannot be told apart (Kas
 LAG_CREDIBLE_S = 0.06  # a clutch lag beyond this is a symptom rather than a clock offset
 
 
+MAX_TOOTH_PERIOD_S = 2.0  # a reading over a longer tooth period is no reading (TCUs time out)
+
+
 def _drop_glitch_readings(r: Readings) -> tuple[Readings, int]:
-    """The readings without glitch samples (each wheel judged on its own readings)."""
-    bad = np.zeros(r.table.shape[1], dtype=bool)
+    """The readings without glitch samples (each wheel judged on its own readings), nor
+    readings of an absurd tooth period (a speed of 5e-324 rpm reads as 1e322 s: fuzzing)."""
+    bad = ~(np.isfinite(r.window_s) & (r.window_s <= MAX_TOOTH_PERIOD_S))
     code = r.table[5]
     for c in np.unique(code):
-        sel = np.nonzero(code == c)[0]
+        sel = np.nonzero((code == c) & ~bad)[0]
         bad[sel] = glitches(r.speed_rad_s[sel], GLITCH_FLOOR_RAD_S, GLITCH_REL)
     k = int(bad.sum())
     return (Readings(r.table[:, ~bad]), k) if k else (r, 0)
@@ -911,7 +916,7 @@ def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[st
     return out
 
 
-def _as_model(fit: CoreFit) -> lm.ModelFit:
+def _as_model(fit: CoreFit) -> lm.ModelFit | None:
     """The constant-load core fit as a :class:`amtlog.loadmodel.ModelFit`."""
     assert fit.xw is not None and fit.yw is not None
     th = np.zeros(4)
@@ -921,7 +926,10 @@ def _as_model(fit: CoreFit) -> lm.ModelFit:
         col = fit.xw[:, 2]
         th[2] = float(col @ e) / float(col @ col)
         e = e - th[2] * col
-    cov = np.asarray(np.linalg.inv(fit.xw.T @ fit.xw), dtype=np.float64)
+    try:
+        cov = np.asarray(np.linalg.inv(fit.xw.T @ fit.xw), dtype=np.float64)
+    except np.linalg.LinAlgError:  # absurd values make the C fit's design singular (fuzzing)
+        return None
     return lm.ModelFit(
         False, fit.p == 2, 0.0, th, cov, float(e @ e), e, fit.xw,
         fit.t_breakaway_s, fit.clutch_position_breakaway_mm,
@@ -979,7 +987,10 @@ def max_belt_accel(r: Readings, bed: Bed) -> float | None:
     if r.speed_rad_s.size < 3:
         return None
     tm = r.t_mid_s  # in time order
-    g = np.arange(float(tm[0]), float(tm[-1]), 0.01)
+    # within the readings' own sample times: a reading of an absurdly low speed has an absurdly
+    # long tooth period, and its middle lies far before the recording (fuzzing found 1e322 s)
+    lo, hi = float(r.t_sample_s.min()) - 1.0, float(r.t_sample_s.max())
+    g = np.arange(max(float(tm[0]), lo), min(float(tm[-1]), hi), 0.01)
     if g.size < 21:
         return None
     w = np.interp(g, tm, r.speed_rad_s)
@@ -1065,6 +1076,10 @@ def estimate_startup(
         hist = _tagged(joint.history, "method", "joint")
         if paper_hist is not None:
             hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
+    disagree = _wheels_disagree(readings, st)
+    if disagree:
+        warnings.append(f"model mismatch: start-up {st.index}: {disagree}")
+        joint = replace(joint, model_mismatch=True)
     implausible = _implausible(joint, rec, st, bed, ratio, eta)
     if implausible:
         warnings.append(f"start-up {st.index}: implausible estimate: {implausible}")
@@ -1089,6 +1104,31 @@ def estimate_startup(
         warnings=tuple(warnings),
         history=hist,
         **common,
+    )
+
+
+WHEEL_AGREEMENT = 0.01  # locked in gear, the two tone wheels must agree within 1 %
+LOCKED_AFTER_S = 0.3  # readings this long after lock-up on are of locked shafts
+
+
+def _wheels_disagree(r: Readings, st: Startup) -> str:
+    """After lock-up, in gear, the input wheel's readings divided by i_g must match the output
+    wheel's: a wheel with the wrong tooth count or scale, or a wrong ratio, shows here ("" when
+    they agree or there are too few readings to tell)."""
+    assert st.t_lockup_s is not None
+    t0, t1 = st.t_lockup_s + LOCKED_AFTER_S, st.t_end_s - 0.1
+    sel = (r.t_sample_s >= t0) & (r.t_sample_s <= t1)
+    code = r.table[5][sel]
+    v = r.speed_rad_s[sel]
+    out, inp = v[code == 0], v[code == 1]
+    if out.size < 5 or inp.size < 5:
+        return ""
+    rel = float(np.median(inp) / np.median(out) - 1.0)
+    if abs(rel) <= WHEEL_AGREEMENT:
+        return ""
+    return (
+        f"locked in gear, the input tone wheel reads {100 * rel:+.1f} % against the output's "
+        "(a tooth count, a sensor scale or the gear ratio is off); the fit mixes the two"
     )
 
 
@@ -1192,6 +1232,52 @@ def estimate_window(
     return replace(est, trace=startup_trace(w.recording, w.startup)) if detail else est
 
 
+LAG_AGREEMENT_Z = 3.0  # start-ups' clutch lags further apart than this (in sigmas) disagree
+
+
+def _lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
+    """A clock offset between topics is the recording's, not a start-up's: every start-up of the
+    recording must show it alike.  A start-up whose clutch lag stands alone (the others fit
+    without one) or disagrees with the others' is flagged: the lag model then stood in for
+    something else (static or Stribeck friction, a poorly excited start-up)."""
+    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+    lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
+    if len(ok) < 2 or not lagged:
+        return ests
+    plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
+    sd = {
+        e.index: max((e.clutch_lag_ci95_s[1] - e.clutch_lag_ci95_s[0]) / 3.92, 1e-3)
+        for e in lagged
+        if e.clutch_lag_ci95_s is not None
+    }
+    w = {k: 1.0 / v**2 for k, v in sd.items()}
+    lag_idx = set(sd)
+    mean = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged) / sum(w.values())
+    out = []
+    for e in ests:
+        why = ""
+        if e.index in lag_idx and len(plain) >= len(lagged):
+            why = (
+                f"only {len(lagged)} of {len(ok)} start-ups need a clutch lag; a clock offset "
+                "between the topics would show in all of them"
+            )
+        elif e.index in lag_idx and len(lagged) > 1:
+            z = ((e.clutch_lag_s or 0.0) - mean) / sd[e.index]
+            if abs(z) > LAG_AGREEMENT_Z:
+                why = (
+                    f"its clutch lag {1e3 * (e.clutch_lag_s or 0.0):.0f} ms disagrees with the "
+                    f"recording's ({1e3 * mean:.0f} ms, z = {z:+.1f})"
+                )
+        if why:
+            e = replace(
+                e,
+                model_mismatch=True,
+                warnings=(*e.warnings, f"model mismatch: start-up {e.index}: {why}"),
+            )
+        out.append(e)
+    return out
+
+
 def recording_estimate(
     path: str,
     method: str,
@@ -1199,7 +1285,9 @@ def recording_estimate(
     ests: list[StartupEstimate],
     warnings: list[str],
 ) -> RecordingEstimate:
-    """The recording's result, with a warning when it has no (complete) start-up."""
+    """The recording's result, with a warning when it has no (complete) start-up; start-ups
+    whose clutch lags the recording contradicts are flagged (:func:`_lags_agree`)."""
+    ests = _lags_agree(ests)
     out = list(warnings)
     if not starts:
         out.append(f"{path}: no start-up found (no gear was ever engaged)")

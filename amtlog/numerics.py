@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -512,3 +512,26 @@ def levenberg_marquardt(
         if done:
             break
     return p, jm
+
+
+def fuse_inverse_variance(
+    values: Sequence[float], sds: Sequence[float]
+) -> tuple[float, float, float | None]:
+    """Inverse-variance weighted mean of estimates with standard deviations ``sds`` (> 0), its
+    standard deviation, and the scatter's chi^2/dof (None for one estimate).  The standard
+    deviation is widened by the Birge ratio sqrt(max(1, chi^2/dof)): estimates that scatter
+    beyond their own intervals do not make a fused interval that is too narrow.
+
+    >>> m, sd, chi2 = fuse_inverse_variance([10.0, 12.0], [1.0, 1.0])
+    >>> round(m, 6), round(sd, 6), chi2
+    (11.0, 1.0, 2.0)
+    """
+    w = [1.0 / s**2 for s in sds]
+    sw = sum(w)
+    mean = sum(wi * v for wi, v in zip(w, values, strict=True)) / sw
+    sd = 1.0 / math.sqrt(sw)
+    chi2 = None
+    if len(w) > 1:
+        chi2 = sum(wi * (v - mean) ** 2 for wi, v in zip(w, values, strict=True)) / (len(w) - 1)
+        sd *= math.sqrt(max(1.0, chi2))
+    return mean, sd, chi2

@@ -158,3 +158,35 @@ def test_the_bed_sets_the_load_model_and_refuses_an_unknown_one() -> None:
     with pytest.raises(ConfigError, match="load_model"):
         parse_bed({"estimate": {"load_model": "quadratic"}}, "", "bed.toml")
     assert replace(bed, load_model="constant").load_model == "constant"
+
+
+def test_a_wheel_that_reads_off_is_caught_after_lock_up() -> None:
+    # the input tone wheel 4 % high (a wrong tooth count or scale): both wheels enter the fit,
+    # the inertia goes about 4 % off, and locked in gear the two wheels disagree
+    from amtlog.align import align
+
+    rec = to_recording(_sim())
+    s = rec.streams[units.INPUT_SPEED]
+    streams = {**rec.streams, units.INPUT_SPEED: replace(s, v=s.v * 1.04)}
+    bad = replace(rec, streams=streams, frame=align(streams, rec.dt_s))
+    for e in estimate_recording(bad, Bed(), detail=False).startups:
+        assert e.model_mismatch is True
+        assert any("input tone wheel reads +4.0 %" in w for w in e.warnings)
+
+
+def test_a_clutch_lag_only_one_start_up_needs_is_flagged() -> None:
+    # a clock offset is the recording's: a start-up whose lag the others do not share is not
+    # corrected silently (fast ramps and low loads made the lag model stand in for the
+    # constant fit's poor conditioning: inertia 20-27 % off, unflagged, before this)
+    plan = [(1, 500.0, 3.0), (3, 550.0, 4.0), (1, 600.0, 3.0), (3, 500.0, 4.0)] * 2
+    starts = tuple(StartupSpec(g, load, ramp_mm_s=ramp) for g, load, ramp in plan)
+    sim = simulate(SimConfig(startups=starts, output_teeth=100, input_teeth=50, seed=4))
+    for e, tr in _estimates(sim, Bed(output_teeth=100, input_teeth=50)):
+        j, t = _err(e, tr)
+        inside = (
+            e.inertia_ci95_kgm2 is not None
+            and e.inertia_ci95_kgm2[0] <= tr["inertia_kgm2"] <= e.inertia_ci95_kgm2[1]
+        )
+        assert e.model_mismatch or e.status != "ok" or inside or max(j, t) < 0.03, (
+            e.index, j, t, e.clutch_lag_s, e.warnings,
+        )  # fmt: skip

@@ -82,18 +82,29 @@ def make(tmp_path: Path, doc: dict[str, Any], flags: results.Limits | None = Non
 
 
 def test_fuse_equal_weights_is_the_mean_with_sqrt2_smaller_interval() -> None:
+    f = rpt.fuse([10.0, 10.5], [1.96, 1.96])
+    assert f is not None
+    assert f.value == pytest.approx(10.25)
+    # consistent estimates (chi2/dof 0.125 < 1): the interval sqrt(2) smaller than each
+    assert f.ci95[1] - f.value == pytest.approx(1.96 / math.sqrt(2))
+    assert f.chi2_per_dof == pytest.approx(0.125)
+
+
+def test_fuse_widens_by_the_birge_ratio_when_estimates_disagree() -> None:
+    # sigma 1 each, values 1 apart from the mean: chi2 = 2 over 1 dof, so the fused interval is
+    # sqrt(2) wider than the one the intervals alone would give
     f = rpt.fuse([10.0, 12.0], [1.96, 1.96])
     assert f is not None
-    assert f.value == pytest.approx(11.0)
-    assert f.ci95[1] - f.value == pytest.approx(1.96 / math.sqrt(2))
-    # sigma 1 each, values 1 apart from the mean: chi2 = 2 over 1 dof
     assert f.chi2_per_dof == pytest.approx(2.0)
+    assert f.ci95[1] - f.value == pytest.approx(1.96 / math.sqrt(2) * math.sqrt(2))
 
 
 def test_fuse_weights_by_inverse_variance() -> None:
-    f = rpt.fuse([100.0, 110.0], [1.96, 2 * 1.96])  # sigmas 1 and 2: weights 4:1 (in 1/sigma^2)
+    # sigmas 1 and 2: weights 4:1 (in 1/sigma^2); 1.5 apart, within their intervals
+    f = rpt.fuse([100.0, 101.5], [1.96, 2 * 1.96])
     assert f is not None
-    assert f.value == pytest.approx((100.0 * 1 + 110.0 * 0.25) / 1.25)
+    assert f.value == pytest.approx((100.0 * 1 + 101.5 * 0.25) / 1.25)
+    assert f.chi2_per_dof is not None and f.chi2_per_dof < 1
     assert f.ci95[1] - f.value == pytest.approx(1.96 / math.sqrt(1.25))
 
 

@@ -23,7 +23,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from amtlog.numerics import t975
+from amtlog.numerics import fuse_inverse_variance, t975
 
 Z_LIMIT = 4.0  # |z| of a pair beyond this fails (two-sided p about 6e-5 per pair)
 CHECK_CROSS_GEAR = "cross_gear"
@@ -168,12 +168,7 @@ def gear_inertias(rows: Sequence[_Row], ratios: Mapping[int, float]) -> list[Gea
                 sds.append((r.inertia_ci95_kgm2[1] - r.inertia_ci95_kgm2[0]) / (2 * 1.959964))
         if not vals:
             continue
-        w = 1.0 / np.square(sds)
-        mean = float(np.sum(w * np.array(vals)) / np.sum(w))
-        sd = 1.0 / math.sqrt(float(np.sum(w)))
-        if len(vals) > 1:  # scatter beyond the intervals widens the fused one (Birge ratio)
-            chi2 = float(np.sum(w * (np.array(vals) - mean) ** 2)) / (len(vals) - 1)
-            sd *= math.sqrt(max(1.0, chi2))
+        mean, sd, _ = fuse_inverse_variance(vals, sds)
         out.append(GearInertia(g, float(ratios[g]), mean, sd, len(vals)))
     return out
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from amtlog.errors import ExitCode
+from amtlog.numerics import fuse_inverse_variance
 from amtlog.report.crossgear import CrossGear
 from amtlog.results import (
     STATUS_OK,
@@ -154,23 +155,18 @@ class Fused:
 
 
 def fuse(values: Sequence[float], half_widths_95: Sequence[float]) -> Fused | None:
-    """Inverse-variance fusion; each sigma is the 95% half-width / 1.96.
+    """Inverse-variance fusion; each sigma is the 95% half-width / 1.96, the fused one widened
+    by the Birge ratio when the estimates scatter beyond their intervals
+    (:func:`amtlog.numerics.fuse_inverse_variance`).
 
     >>> f = fuse([10.0, 12.0], [1.96, 1.96])
-    >>> round(f.value, 6), round(f.ci95[1] - f.value, 6)
-    (11.0, 1.385929)
+    >>> round(f.value, 6), round(f.ci95[1] - f.value, 6), f.chi2_per_dof
+    (11.0, 1.96, 2.0)
     """
     pairs = [(v, h / Z95) for v, h in zip(values, half_widths_95, strict=True) if h > 0]
     if not pairs:
         return None
-    w = [1.0 / s**2 for _, s in pairs]
-    sw = sum(w)
-    mean = sum(wi * v for wi, (v, _) in zip(w, pairs, strict=True)) / sw
-    sd = 1.0 / math.sqrt(sw)
-    chi2 = None
-    if len(pairs) > 1:
-        chi2 = sum(wi * (v - mean) ** 2 for wi, (v, _) in zip(w, pairs, strict=True))
-        chi2 /= len(pairs) - 1
+    mean, sd, chi2 = fuse_inverse_variance([v for v, _ in pairs], [s for _, s in pairs])
     return Fused(mean, (mean - Z95 * sd, mean + Z95 * sd), len(pairs), chi2)
 
 

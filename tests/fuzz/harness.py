@@ -52,18 +52,7 @@ KINDS = {
 # Defects the campaign still finds in code this suite does not own, each with where it is
 # and who fixes it: such a case is counted as "known open", apart from the mishandled ones
 # (tests/fuzz/test_fuzz.py checks every entry still reproduces: a fixed one must go).
-KNOWN_OPEN: dict[str, str] = {
-    "Maximum allowed size exceeded": (
-        "estimate.max_belt_accel: np.arange over the readings' t_mid, which a speed sample"
-        " of ~5e-324 rpm (a tooth period of ~1e322 s) puts ~1e322 s early (joint estimator,"
-        " issue 17 item 3)"
-    ),
-    "LinAlgError: Singular matrix": (
-        "estimate._as_model: np.linalg.inv of the joint fit's normal matrix, singular when a"
-        " speed field of 1e17 or 1e29 rpm every 97th message swamps the rest (joint"
-        " estimator, issue 17 item 3)"
-    ),
-}
+KNOWN_OPEN: dict[str, str] = {}
 
 
 class CaseTimeout(BaseException):

@@ -62,7 +62,7 @@ def test_judge_finds_what_is_mishandled(tmp_path: Path, monkeypatch: pytest.Monk
 
 # (seed, case) that reproduces a KNOWN_OPEN entry (the singular matrix of seed 1, case 4572
 # is borderline: it reproduces with the C fit, not with AMTLOG_PURE_PYTHON's numpy fit)
-KNOWN_CASES = {"Maximum allowed size exceeded": (SEED, 152)}
+KNOWN_CASES: dict[str, tuple[int, int]] = {}
 
 # (seed, case) of campaigns that found a defect, fixed since: each must stay handled
 REGRESSIONS = [
@@ -75,6 +75,8 @@ REGRESSIONS = [
     (1, 1913),  # a chunk index's message index offset beyond 2^63 (seek ValueError)
     (1, 4648),  # fit-clutch --kiss-test: a kiss test of 65535 values (LinAlgError)
     (1, 7294),  # fit-clutch POINTS.csv: a torque of -1e308 (eigvals of inf)
+    (SEED, 152),  # a speed of ~5e-324 rpm: max_belt_accel's grid from a 1e322 s tooth period
+    (1, 4572),  # speeds of 1e17 rpm: the C fit's design singular (LinAlgError in _as_model)
 ]
 
 
