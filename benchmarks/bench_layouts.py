@@ -25,7 +25,7 @@ ratio and a verdict, and checks every start-up's estimate against the simulator'
 
 Run:  .venv/bin/python benchmarks/bench_layouts.py [--hours 0.25] [--runs 2] [--only 16k]
 
-The default (0.25 h, 2 rounds, 17 files) took about 9 minutes on the loaded 2-core machine of
+The default (0.25 h, 2 rounds, 17 files) took about 5 minutes on the loaded 2-core machine of
 docs/performance.md; ``--hours 2`` is issue 13's size.
 """
 
