@@ -14,6 +14,7 @@ BENCHES = [
     ["bench_ingest.py"],
     ["bench_decode.py"],
     ["bench_layouts.py"],
+    ["bench_dask.py", "--recordings", "200", "--runs", "3"],
     ["bench_scale.py", "--hours", "2", "--memory-curve", "0.5,2,8", "--huge-hours", "24"],
 ]
 

@@ -1,0 +1,94 @@
+"""Benchmark: `amtlog estimate --dask local:2` against `--jobs 2` and `--jobs 1`, in one run.
+
+Builds (once, cached in ``$TMPDIR/amtlog-bench/dask/N/``) ``--recordings`` small simulated
+recordings (two start-ups each: gears 1 and 3, loads 600-1800 N*m) as JSON MCAP, with their
+bed.  Then times whole processes (interpreter start, imports and, for Dask, the LocalCluster's
+start included), every case once a round for ``--runs`` rounds (a stretch of load on the
+shared machine falls on all cases alike), and prints the median wall time of each, the Dask
+overhead against ``--jobs 2`` (target: within 15 %), and whether the three runs wrote the same
+estimate.json and startups.csv.
+
+Run:  .venv/bin/python benchmarks/bench_dask.py [--recordings 200] [--runs 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+AMTLOG = str(BIN / "amtlog")
+CASES = {"--dask local:2": ["--dask", "local:2"], "--jobs 2": ["-j", "2"], "--jobs 1": ["-j", "1"]}
+TARGET_OVERHEAD = 0.15
+
+
+def build(folder: Path, n: int) -> Path:
+    from amtlog.simulate import SimConfig, StartupSpec, bed_toml, simulate, write_mcap
+
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg = SimConfig(startups=(StartupSpec(1, 1000.0, 1.0),))
+    for k in range(n):
+        p = folder / f"rec{k:04d}.mcap"
+        if p.exists():
+            continue
+        load = 600.0 + 1200.0 * ((k * 37) % 100) / 100
+        cfg = SimConfig(
+            startups=(StartupSpec(1, load, 1.0), StartupSpec(3, load * 0.9, 0.8)), seed=k
+        )
+        write_mcap(simulate(cfg), p)
+    bed = folder / "bed.toml"
+    if not bed.exists():
+        bed.write_text(bed_toml(cfg))
+    return bed
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recordings", type=int, default=200)
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    root = Path(tempfile.gettempdir()) / "amtlog-bench" / "dask" / str(args.recordings)
+    data = root / "recordings"
+    t0 = time.perf_counter()
+    bed = build(data, args.recordings)
+    print(f"{args.recordings} recordings in {data} ({time.perf_counter() - t0:.1f} s to build)")
+    times: dict[str, list[float]] = {c: [] for c in CASES}
+    for r in range(args.runs):
+        for case, flags in CASES.items():
+            out = root / f"out-{case.replace(' ', '').replace(':', '').strip('-')}"
+            t = time.perf_counter()
+            subprocess.run(
+                [AMTLOG, "estimate", str(data), "--bed", str(bed), *flags, "-o", str(out)],
+                check=True,
+                stdout=subprocess.DEVNULL,
+                env={**os.environ, "PYTHONWARNINGS": "ignore"},
+            )
+            times[case].append(time.perf_counter() - t)
+            print(f"  round {r + 1}: {case:15s} {times[case][-1]:7.1f} s", flush=True)
+    med = {c: statistics.median(v) for c, v in times.items()}
+    print()
+    print(f"| case ({args.recordings} recordings) | wall (s) | recordings/s | vs --jobs 1 |")
+    print("| --- | ---: | ---: | ---: |")
+    for c, v in med.items():
+        print(f"| `{c}` | {v:.1f} | {args.recordings / v:.2f} | {med['--jobs 1'] / v:.2f}x |")
+    overhead = med["--dask local:2"] / med["--jobs 2"] - 1
+    verdict = "within" if overhead <= TARGET_OVERHEAD else "OVER"
+    print(f"\nDask overhead against --jobs 2: {overhead * 100:+.1f} % ({verdict} the 15 % target)")
+    outs = [root / f"out-{c.replace(' ', '').replace(':', '').strip('-')}" for c in CASES]
+    docs = [json.loads((o / "estimate.json").read_text()) for o in outs]
+    csvs = [(o / "startups.csv").read_text() for o in outs]
+    same = all(d == docs[0] for d in docs) and all(c == csvs[0] for c in csvs)
+    n_startups = sum(len(r["startups"]) for r in docs[0]["recordings"])
+    print(f"same estimate.json and startups.csv in all three: {same} ({n_startups} start-ups)")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
