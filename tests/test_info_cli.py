@@ -128,3 +128,30 @@ def test_help_has_examples() -> None:
     r = CliRunner().invoke(cli, ["info", "--help"])
     assert r.exit_code == 0
     assert "Examples:" in r.output and "amtlog info run.mcap" in r.output
+
+
+def test_the_contents_table_folds_long_values_instead_of_cutting_them() -> None:
+    import io
+
+    from rich.console import Console
+
+    from amtlog.cli.info_cmd import _render_contents
+
+    topic = "/some/very/long/topic/name/for/the/transmission/speeds"
+    contents = {
+        "format": "mcap",
+        "topics": [
+            {
+                "topic": topic, "message_encoding": "json", "schema": "a.b.Speeds",
+                "schema_encoding": "jsonschema", "messages": 100, "rate_hz": 100.0,
+                "fields": [{"name": "motor_speed_measured_value", "type": "number"}],
+            }
+        ],
+    }  # fmt: skip
+    out = io.StringIO()
+    _render_contents(Console(file=out, width=60, color_system=None), contents)
+    text = out.getvalue()
+    assert "…" not in text
+    # every value whole once the folds are undone, column by column
+    first_col = "".join(line.split("│")[0].strip() for line in text.splitlines() if "│" in line)
+    assert topic in first_col

@@ -83,13 +83,15 @@ def describe(rec: Recording, bed: Bed) -> dict[str, Any]:
 
 
 def _render_contents(console: Any, c: dict[str, Any]) -> None:
-    """The file's own contents (:func:`amtlog.io.inventory.inventory`) as a table."""
+    """The file's own contents (:func:`amtlog.io.inventory.inventory`) as a table; a value too
+    long for the terminal folds onto the next line, it is never cut."""
     from rich.table import Table
 
     table = Table(show_edge=False, pad_edge=False)
     if c["format"] == "mcap":
         for col in ("topic", "encoding", "schema", "messages", "rate (Hz)", "numeric fields"):
-            table.add_column(col, justify="right" if col in ("messages", "rate (Hz)") else "left")
+            right = col in ("messages", "rate (Hz)")
+            table.add_column(col, justify="right" if right else "left", overflow="fold")
         for t in c["topics"]:
             fields = ", ".join(f"{f['name']} ({f['type']})" for f in t["fields"])
             rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.1f}"
@@ -104,7 +106,9 @@ def _render_contents(console: Any, c: dict[str, Any]) -> None:
             )
     elif c["format"] == "mdf":
         for col in ("group", "samples", "rate (Hz)", "channels"):
-            table.add_column(col, justify="left" if col in ("group", "channels") else "right")
+            table.add_column(
+                col, justify="left" if col in ("group", "channels") else "right", overflow="fold"
+            )
         for g in c["groups"]:
             chans = ", ".join(
                 f"{ch['name']} ({ch['unit']})" if ch["unit"] else ch["name"] for ch in g["channels"]
@@ -114,7 +118,7 @@ def _render_contents(console: Any, c: dict[str, Any]) -> None:
             table.add_row(name, str(g["samples"]), rate, chans)
     else:
         for col in ("column", "type", "unit"):
-            table.add_column(col)
+            table.add_column(col, overflow="fold")
         for col in c["columns"]:
             table.add_row(col["name"], col["type"], col["unit"] or "-")
     console.print(table)
