@@ -178,3 +178,21 @@ def test_a_dataset_made_on_dask_has_the_rows_of_one_job(
         frames.append(scan(tmp_path / name).collect().drop("estimated_unix_s"))
     assert frames[0].height == 2 * len(LOADS)
     assert frames[0].equals(frames[1])
+
+
+def test_a_scheduler_address_runs_on_that_cluster(
+    night: tuple[Path, list[str]], tmp_path: Path
+) -> None:
+    from distributed import LocalCluster
+
+    bed, files = night
+    good = [f for f in files if "broken" not in f][:2]
+    code1, out1, _ = _estimate([*good, "--bed", str(bed), "-j", "1", "--json"])
+    with LocalCluster(  # type: ignore[no-untyped-call]
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        code2, out2, err2 = _estimate([*good, "--bed", str(bed), "--dask", address, "--json"])
+    assert code1 == code2 == 0, err2
+    assert json.loads(out1) == json.loads(out2)
