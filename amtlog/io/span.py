@@ -7,6 +7,8 @@ import csv
 import io
 from pathlib import Path
 
+from amtlog.io import MCAP_MAGIC
+
 TAIL_BYTES = 8192
 
 
@@ -17,7 +19,7 @@ def recorded_span_s(path: str | Path) -> float | None:
     try:
         with p.open("rb") as f:
             head = f.read(8)
-        if head.startswith(b"\x89MCAP"):
+        if head.startswith(MCAP_MAGIC[:5]):  # any MCAP version
             return _mcap_span_s(p)
         if p.suffix.lower() == ".csv":
             return _csv_span_s(p)

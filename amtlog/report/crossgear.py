@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from amtlog.numerics import fuse_inverse_variance, t975
+from amtlog.results import STATUS_OK
 
 Z_LIMIT = 4.0  # |z| of a pair beyond this fails (two-sided p about 6e-5 per pair)
 CHECK_CROSS_GEAR = "cross_gear"
@@ -148,7 +149,7 @@ class CrossGear:
 
 def _trusted(r: _Row) -> bool:
     return (
-        r.status == "ok"
+        r.status == STATUS_OK
         and r.model_mismatch is not True
         and r.inertia_kgm2 is not None
         and r.inertia_ci95_kgm2 is not None

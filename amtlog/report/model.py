@@ -192,6 +192,8 @@ def _mean_std(y: Sequence[float]) -> tuple[float | None, float | None]:
 
 @dataclass(frozen=True)
 class GearSummary:
+    """One gear's start-ups: counts, fused inertia and load torque, their spread and trend."""
+
     gear: int
     startups: int
     estimated: int  # start-ups with status ok and both estimates
@@ -252,6 +254,8 @@ def gear_summaries(rows: Sequence[StartupRow]) -> list[GearSummary]:
 
 @dataclass(frozen=True)
 class SourceInfo:
+    """One results input as the report read it: its limits, version, format and failures."""
+
     source: str
     limits: Limits
     amtlog_version: str
@@ -263,6 +267,9 @@ class SourceInfo:
 
 @dataclass(frozen=True)
 class Report:
+    """Every start-up row with its checks, the sources read and those that could not be; its
+    :attr:`exit_code` is what ``amtlog report`` exits with."""
+
     rows: tuple[StartupRow, ...]
     sources: tuple[SourceInfo, ...]
     unreadable: tuple[tuple[str, str], ...]  # (path, one-line error) of inputs not read

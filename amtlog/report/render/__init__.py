@@ -18,6 +18,7 @@ __all__ = ["FORMATS", "render"]
 
 
 def render(rep: Report, fmt: str, figs: Figures | None = None) -> str:
+    """The report as text in ``fmt`` (one of :data:`FORMATS`); ``figs`` for the HTML page."""
     if fmt == "markdown":
         return render_markdown(rep)
     if fmt == "html":

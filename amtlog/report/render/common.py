@@ -118,6 +118,8 @@ def _gear_cells(g: GearSummary) -> list[str]:
 
 
 def headline(rep: Report) -> str:
+    """One line: the start-ups, recordings and results read; how many were estimated ok, failed
+    a check or could not be read."""
     n = len(rep.rows)
     ok = sum(r.status == STATUS_OK for r in rep.rows)
     recs = sum(s.recordings for s in rep.sources)

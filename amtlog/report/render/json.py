@@ -98,4 +98,5 @@ def report_document(rep: Report) -> dict[str, Any]:
 
 
 def render_json(rep: Report) -> str:
+    """The report as the ``amtlog.report/1`` JSON document (docs/report.md)."""
     return json_text(report_document(rep))
