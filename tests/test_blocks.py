@@ -243,7 +243,7 @@ def test_errors_before_any_block(tmp_path: Path) -> None:
     m.write_text("time,motor_speed,input_speed,output_speed,gear\n0,1,2,3,1\n")
     with pytest.raises(MissingChannel, match="required channel clutch_position"):
         iter_blocks(m)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="block_s must be a positive number"):
         iter_blocks(m, None, 0.0)
 
 

@@ -40,7 +40,7 @@ def test_flat_objects_one_per_line_nested_ones_indented() -> None:
 
 
 def test_json_text_refuses_nan() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not JSON compliant"):
         json_text({"x": [{"y": math.nan}]})
 
 

@@ -113,7 +113,7 @@ def test_normal_quantile() -> None:
     assert_allclose(normal_quantile(0.995), 2.5758293035489004, rtol=1e-14)
     assert_allclose(normal_quantile(1e-10), -6.361340902404056, rtol=1e-13)
     assert normal_quantile(0.5) == 0.0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"probability must be in \[0, 1\]"):
         normal_quantile(1.5)
 
 

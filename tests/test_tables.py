@@ -164,7 +164,7 @@ WEAR = [
 ]
 
 
-@pytest.mark.parametrize("width", (*WIDTHS, 60))
+@pytest.mark.parametrize("width", [*WIDTHS, 60])
 def test_wear_table_fits_and_shows_every_value_whole(width: int) -> None:
     tables, f = rich_tables([("wear offset", WEAR)], WEAR_COLUMNS, width, "--json")
     text = _render(tables[0], width)
