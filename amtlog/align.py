@@ -170,6 +170,9 @@ def align(
 
 @dataclass(frozen=True)
 class GapStats:
+    """Sampling of one channel: sample count, rate, and the gaps longer than ``GAP_PERIODS``
+    periods."""
+
     samples: int
     rate_hz: float  # 1 / median period; 0 for fewer than two samples
     gaps: int  # intervals longer than GAP_PERIODS median periods

@@ -94,6 +94,8 @@ class CsvFormat:
 
 @dataclass(frozen=True)
 class Conveyor:
+    """The belt drive after the transmission: reducer ratio and pulley diameter (m)."""
+
     reducer_ratio: float
     pulley_diameter_m: float
 
@@ -105,6 +107,9 @@ class Conveyor:
 
 @dataclass(frozen=True)
 class Bed:
+    """The test bed: ratios, efficiencies, clutch curve, tone wheels, sampling, channel mapping,
+    conveyor and limits (docs/bed-file.md)."""
+
     ratios: Mapping[int, float] = field(default_factory=lambda: dict(PAPER_RATIOS))
     efficiency: Mapping[int, float] = field(
         default_factory=lambda: {g: DEFAULT_EFFICIENCY for g in PAPER_RATIOS}
@@ -163,6 +168,8 @@ def _line_of(text: str, key: str, table: str | None = None) -> int:
 
 
 def load_toml(path: str | Path) -> tuple[dict[str, Any], str]:
+    """The parsed TOML file and its text (for line numbers in messages); InputNotFound or
+    ConfigError naming the file."""
     p = Path(path)
     if not p.is_file():
         raise InputNotFound(f"{p}: no such file")
@@ -230,6 +237,7 @@ def _gear_table(v: Any, where: str, *, at_most: float = math.inf) -> dict[int, f
 
 
 def parse_clutch(d: Mapping[str, Any], where: str, text: str = "") -> ClutchCurve:
+    """A ``[clutch]`` table as a :class:`ClutchCurve`; ConfigError naming the key at fault."""
     at = _At(where, text)
     if not isinstance(d, Mapping):
         raise ConfigError(f"{where}: [clutch] must be a table, got {d!r}")
@@ -279,7 +287,9 @@ def _check_keys(data: Mapping[str, Any], text: str, where: str) -> None:
                 raise ConfigError(f"{where}:{line}: unknown key {k!r} in [{table}]")
 
 
-def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> Bed:
+def parse_bed(data: Mapping[str, Any], text: str = "", where: str = "<bed>") -> Bed:  # noqa: C901 (one bed table after another, each checked where it is read)
+    """A bed file's tables as a :class:`Bed`; unknown keys and bad values are a ConfigError
+    naming the key, ``where`` and the line in ``text``."""
     _check_keys(data, text, where)
     at = _At(where, text)
     tr = data.get("transmission", {})

@@ -57,6 +57,7 @@ HASH_CHUNK = 8 << 20
 
 
 def is_dataset(path: Path) -> bool:
+    """Whether ``path`` is a results dataset (holds its marker file)."""
     return (path / MARKER).is_file()
 
 
@@ -67,6 +68,7 @@ def bed_name(bed: Bed) -> str:
 
 
 def dataset_schema() -> dict[str, pl.DataType]:
+    """The polars schema of a dataset partition: startups.parquet's columns and the extra ones."""
     from amtlog.pipeline import _POLARS_KINDS, startup_schema
 
     schema = dict(startup_schema())
@@ -181,6 +183,7 @@ def _locked(folder: Path) -> Iterator[None]:
 
 
 def partition_files(folder: Path, bed: str | None = None) -> list[Path]:
+    """The partition files of the dataset in ``folder`` (of one bed, or of all), sorted."""
     pattern = f"bed={bed}/date=*/{PART_FILE}" if bed else f"bed=*/date=*/{PART_FILE}"
     return sorted(folder.glob(pattern))
 

@@ -6,6 +6,8 @@ from enum import IntEnum
 
 
 class ExitCode(IntEnum):
+    """The exit codes of amtlog (docs/exit-codes.md; tests/test_docs.py checks the two agree)."""
+
     OK = 0
     CHECK_FAILED = 1  # report: a soft-start check failed
     USAGE = 2  # click's own code for a bad command line
@@ -39,26 +41,38 @@ class AmtlogError(Exception):
 
 
 class InputNotFound(AmtlogError):
+    """An input file or folder does not exist (exit 3)."""
+
     exit_code = ExitCode.NOT_FOUND
 
 
 class BadInput(AmtlogError):
+    """An input is unreadable or is not what was asked for (exit 4)."""
+
     exit_code = ExitCode.BAD_INPUT
 
 
 class ConfigError(AmtlogError):
+    """A bed or clutch TOML file is invalid (exit 5)."""
+
     exit_code = ExitCode.CONFIG
 
 
 class MissingChannel(AmtlogError):
+    """A required channel is not in a recording (exit 6)."""
+
     exit_code = ExitCode.MISSING_CHANNEL
 
 
 class FitError(AmtlogError):
+    """The data cannot support the fit asked for (exit 7)."""
+
     exit_code = ExitCode.FIT_FAILED
 
 
 class OutputError(AmtlogError):
+    """An output cannot be written (exit 9)."""
+
     exit_code = ExitCode.OUTPUT
 
 

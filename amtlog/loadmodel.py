@@ -323,6 +323,8 @@ PARAMETERS: dict[str, frozenset[str]] = {
 
 @dataclass(frozen=True)
 class Candidate:
+    """One load model fitted to a start-up, for the choice by BIC."""
+
     name: str  # a key of PARAMETERS
     fit: ModelFit
     extra: int = 0  # parameters profiled outside the linear fit (the lag)
@@ -364,5 +366,6 @@ def choose(cands: list[Candidate]) -> tuple[Candidate, list[Candidate]]:
 
 
 def bic_gap(best: Candidate, other: Candidate) -> float:
+    """BIC of ``other`` minus that of ``best``, with ``best``'s residual variance for both."""
     s2 = max(1.0, best.fit.ssr / max(best.fit.residuals.size - best.fit.p - best.extra, 1))
     return bic(other.fit, s2, other.extra) - bic(best.fit, s2, best.extra)

@@ -63,6 +63,7 @@ def _where(filename: str, lineno: int) -> str:
 
 
 def one_line(message: Warning | str, category: type[Warning], filename: str, lineno: int) -> str:
+    """A Python warning as one ``amtlog: warning:`` line naming the file being read."""
     from amtlog.errors import one_line as flat
 
     path = _current.get()

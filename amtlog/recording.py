@@ -100,6 +100,9 @@ class ChannelInfo:
 
 @dataclass(frozen=True)
 class Recording:
+    """One recording in canonical form: native streams per channel, the aligned frame, channel
+    info, message counts and warnings."""
+
     path: str
     format: str  # "mcap" | "csv"
     dt_s: float

@@ -42,6 +42,8 @@ MOTION_LEAD_S = 30.0
 
 @dataclass(frozen=True)
 class Startup:
+    """One start-up's events (s) and status, as segmentation found them."""
+
     index: int
     gear: int
     t_start_s: float  # gear engaged

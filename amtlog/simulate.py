@@ -147,6 +147,9 @@ def clutch_stamp_s(cfg: SimConfig) -> float:
 
 @dataclass(frozen=True)
 class SimConfig:
+    """What to simulate: the start-ups, the true drive line and clutch, sensors, departures from
+    the estimator's model and the seed."""
+
     startups: tuple[StartupSpec, ...]
     clutch: ClutchCurve = field(default_factory=ClutchCurve)  # the true clutch, wear included
     ratios: Mapping[int, float] = field(default_factory=lambda: dict(PAPER_RATIOS))
@@ -177,6 +180,8 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class Simulation:
+    """A simulated recording: sample instants, canonical channels and the truth."""
+
     config: SimConfig
     t: NDArray[np.float64]  # sample instants of the speed topic (s)
     samples: dict[str, NDArray[np.float64]]  # canonical channel -> values at ``t`` (+ phase)
@@ -262,7 +267,7 @@ def _breakaway_clutch_torque(load_nm: float, eta0: float, i: float, cfg: SimConf
     return (eta0 - math.sqrt(eta0 * eta0 - 4.0 * k * load_nm / i)) / (2.0 * k)
 
 
-def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+def _integrate(cfg: SimConfig) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:  # noqa: C901 (the step loop in one function: a call per step would cost)
     c = true_clutch(cfg)
     dt = cfg.integ_dt_s
     w_sync = MOTOR_SYNC_RPM * math.pi / 30.0
@@ -942,6 +947,7 @@ def write_mcap(
 
 
 def truth_document(sim: Simulation) -> dict[str, Any]:
+    """The truth as JSON (what ``--truth`` writes): the start-ups' true values and the config."""
     doc = dict(sim.truth)
     doc["config"] = {
         k: v
@@ -954,6 +960,7 @@ def truth_document(sim: Simulation) -> dict[str, Any]:
 
 
 def write_truth(sim: Simulation, path: str | Path) -> None:
+    """Write :func:`truth_document` to ``path`` atomically."""
     text = json.dumps(truth_document(sim), indent=2)
     atomic_write(path, lambda p: p.write_text(text + "\n", encoding="utf-8"))
 

@@ -114,6 +114,7 @@ def fit(cols: Sequence[Column[Any]], rows: Sequence[dict[str, str]], width: int 
 
 
 def cells(cols: Sequence[Column[T]], items: Sequence[T]) -> list[dict[str, str]]:
+    """The text of every column for every item (heading -> cell)."""
     return [{c.heading: c.cell(it) for c in cols} for it in items]
 
 
@@ -161,6 +162,7 @@ def rich_tables(
 
 
 def cols_in_order(cols: Sequence[Column[Any]], f: Fitted) -> list[str]:
+    """The headings shown or folded, in the columns' order."""
     keep = set(f.shown) | set(f.folded)
     return [c.heading for c in cols if c.heading in keep]
 

@@ -127,7 +127,7 @@ def test_a_ctrl_c_swallowed_by_a_finalizer_is_raised_again(
 
     before = signal.getsignal(signal.SIGINT)
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(KeyboardInterrupt):  # noqa: PT012 (the signal lands a bytecode later)
             _unraisable(SimpleNamespace(exc_type=KeyboardInterrupt, exc_value=KeyboardInterrupt()))
             for _ in range(1000):  # the signal is handled at the next bytecode
                 time.sleep(0.001)

@@ -198,7 +198,7 @@ def test_fit_clutch_piped_output_is_whole(samples: Path) -> None:
     assert amtlog.fmt.interval((lo, hi), 3) != f"[{lo:.1f}, {hi:.1f}]"
 
 
-@pytest.mark.parametrize("width", (60, *WIDTHS))
+@pytest.mark.parametrize("width", [60, *WIDTHS])
 def test_info_channel_table_fits_and_keeps_names_whole(samples: Path, width: int) -> None:
     from amtlog.cli.info_cmd import describe
     from amtlog.config import Bed

@@ -48,6 +48,8 @@ def with_conventions(cmd: click.Command) -> click.Command:
 
 
 class LazyGroup(click.Group):
+    """The command group: each command's module is imported only when it runs (fast ``--help``)."""
+
     def list_commands(self, ctx: click.Context) -> list[str]:
         return [n for n in COMMANDS if self._available(n)]
 

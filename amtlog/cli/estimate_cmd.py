@@ -104,7 +104,7 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     "recording estimated again replaces its rows).  An --out that is a dataset is always "
     "added to.  `amtlog report DATASET` shows the trends (docs/scale.md).",
 )
-def estimate(
+def estimate(  # noqa: C901 (one command: options, outputs and exit codes in order)
     recordings: tuple[str, ...],
     bed_path: Path,
     clutch_path: Path | None,

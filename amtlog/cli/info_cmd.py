@@ -192,7 +192,7 @@ others are still described, and the exit code is 8 (partial).""",
     help="Write a bed file whose [channels] tables map the fields recognised in the (one)"
     " recording, with comments for the rest; - writes it to stdout.",
 )
-def info(
+def info(  # noqa: C901 (one command: each kind of input and output in order)
     files: tuple[str, ...], bed_path: str | None, as_json: bool, template_path: str | None
 ) -> int:
     """Describe recordings: duration, each channel's source, unit, rate and gaps, the

@@ -38,6 +38,8 @@ class EngineMissing(AmtlogError):
 
 
 class DaskSpecError(AmtlogError):
+    """A ``--engine dask`` specification that cannot be used (a usage error)."""
+
     exit_code = ExitCode.USAGE
 
 

@@ -60,6 +60,8 @@ class SchemaError(ValueError):
 
 @dataclass(frozen=True)
 class Field:
+    """One field of a ROS 2 message definition: its name, type and array shape."""
+
     name: str
     type: str  # a primitive, "string", or a struct's normalised name
     array: int | None = None  # fixed length
@@ -138,7 +140,7 @@ def _strip_idl(text: str) -> str:
     return text
 
 
-def parse_ros2idl(text: str) -> Structs:
+def parse_ros2idl(text: str) -> Structs:  # noqa: C901 (a parser of the IDL subset ROS 2 writes: a branch per construct)
     """The structs of a ``ros2idl`` schema (all ``IDL:`` sections), by normalised name."""
     structs: Structs = {}
     typedefs: dict[str, tuple[str, int | None]] = {}
@@ -242,6 +244,7 @@ def parse_ros2idl(text: str) -> Structs:
 
 
 def parse_schema(schema_name: str, encoding: str, data: bytes) -> Structs:
+    """The structs of a ROS 2 schema (``ros2msg`` or ``ros2idl`` text)."""
     text = data.decode("utf-8")
     if encoding == "ros2idl":
         return parse_ros2idl(text)

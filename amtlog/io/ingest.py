@@ -939,7 +939,7 @@ class _McapBlocks:
             if ch.message_encoding not in READ_ENCODINGS
         }
 
-    def blocks(self) -> Iterator[StreamBlock]:
+    def blocks(self) -> Iterator[StreamBlock]:  # noqa: C901 (the block loop with its carry and damage handling)
         from amtlog.io.mcap_read import PieceReader
 
         sc, block_s = self.scan, self.block_s
@@ -1192,7 +1192,7 @@ def _csv_batches(p: Path, use: list[str], select: list[pl.Expr]) -> Iterator[pl.
                 return
 
 
-def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[StreamBlock]:
+def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[StreamBlock]:  # noqa: C901 (the CSV block reader: a branch per kind of damaged row)
     names = list(plan.columns)
     factors = {n: _unit_of(n, bed, p)[1] for n in names}
     select = [pl.col(units.TIME)] + [pl.col(c).alias(n) for n, c in plan.columns.items()]

@@ -62,6 +62,7 @@ def inventory(path: str | Path, bed: Bed | None = None) -> dict[str, Any]:
 
 
 def fields_of(doc: dict[str, Any]) -> list[Field]:
+    """Every numeric field of an inventory document (MCAP topics or table channel groups)."""
     out = []
     for t in doc.get("topics", []):
         for f in t.get("fields", []):
@@ -130,7 +131,7 @@ class _Capped:
         return True
 
 
-def _mcap(p: Path) -> dict[str, Any]:
+def _mcap(p: Path) -> dict[str, Any]:  # noqa: C901 (one pass over summary and records: a branch per record kind)
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 

@@ -30,6 +30,8 @@ READ_ENCODINGS = ("json", *DECODED_ENCODINGS)
 
 @dataclass(frozen=True)
 class SchemaRecord:
+    """An MCAP Schema record: id, name, encoding and its data."""
+
     id: int
     name: str
     encoding: str
@@ -37,6 +39,8 @@ class SchemaRecord:
 
 
 class Decoder(Protocol):
+    """What decodes one channel's messages (protobuf or ROS 2 CDR) into numeric fields."""
+
     fields: dict[str, str]
 
     def has(self, path: str) -> bool: ...
@@ -51,6 +55,7 @@ class Decoder(Protocol):
 
 
 def parse_schema_record(body: bytes) -> SchemaRecord:
+    """The fields of a Schema record's body."""
     (sid,) = struct.unpack_from("<H", body, 0)
     name, off = mr._string(body, 2)
     enc, off = mr._string(body, off)
@@ -220,6 +225,8 @@ def read_fields(path: str | Path, requests: Sequence[mr.FieldRequest]) -> mr.Mca
 def read_fields_with(
     path: str | Path, requests: Sequence[mr.FieldRequest]
 ) -> tuple[mr.McapData, DecodingReader]:
+    """Read ``requests`` from an MCAP file whose channels may be protobuf or ROS 2 CDR as well
+    as JSON; the data and the reader (which knows what it decoded)."""
     p = Path(path)
     reader = DecodingReader(p, requests, summary_schemas(p))
     with mr._walking(p, reader) as summary:

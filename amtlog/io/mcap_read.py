@@ -103,6 +103,9 @@ class FieldSamples:
 
 @dataclass(frozen=True)
 class McapData:
+    """What a read of an MCAP file gives: channels, the samples asked for, message counts,
+    warnings, the summary (if any) and whether the file was damaged."""
+
     channels: dict[int, McapChannel]
     samples: tuple[FieldSamples, ...]
     message_counts: dict[str, int]  # by topic, counted while reading
@@ -852,7 +855,7 @@ def _add_index(index: list[NDArray[np.int64]], body: bytes) -> list[NDArray[np.i
         return []
 
 
-def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:
+def _read_data(f: BinaryIO, size: int, reader: _Reader) -> None:  # noqa: C901 (the record walk: a branch per opcode and kind of damage)
     f.seek(len(MAGIC))
     pos = len(MAGIC)
     pending: tuple[bytes, int] | None = None
@@ -1284,7 +1287,7 @@ def _parse_chunk_index(body: bytes) -> tuple[int, int, int, dict[int, int]]:
     return start, pos, length, offsets
 
 
-def _indexed_chunks(f: BinaryIO, size: int) -> list[_IndexedChunk] | None:
+def _indexed_chunks(f: BinaryIO, size: int) -> list[_IndexedChunk] | None:  # noqa: C901 (the index walk: a branch per kind of damage)
     """The chunks of a file whose summary indexes every message, in file order; ``None``
     when anything is missing or does not add up (then only a full pass is exact).
 

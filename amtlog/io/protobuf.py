@@ -18,6 +18,8 @@ _MESSAGE = 11
 
 
 class ProtobufUnavailable(ImportError):
+    """The protobuf package is not installed (an MCAP file has protobuf channels)."""
+
     pass
 
 

@@ -37,6 +37,8 @@ _UNIT_IN_NAME = re.compile(r"^(.*?)\s*[\[(]([^\])]*)[\])]\s*$")
 
 @dataclass(frozen=True)
 class Column:
+    """One column of a recording table: its samples, times (s) and stated unit."""
+
     name: str  # as in the file (a header's "[unit]" taken off)
     t: NDArray[np.float64]  # s, the file's own origin
     values: NDArray[np.float64]
@@ -46,6 +48,8 @@ class Column:
 
 @dataclass(frozen=True)
 class Table:
+    """A recording read as a table (CSV, Parquet or MDF4): its columns and warnings."""
+
     format: str
     columns: dict[str, Column]
     shared_time: bool  # one time column for all (CSV, Parquet)
@@ -55,6 +59,8 @@ class Table:
 
 @dataclass(frozen=True)
 class CsvLayout:
+    """How a CSV file is written: separator, decimal comma, BOM, header and units."""
+
     separator: str
     decimal_comma: bool
     bom: bool
@@ -104,7 +110,9 @@ def refuse_bare_cr(p: Path, head: bytes) -> None:
         raise BadInput(f"{p}: lines end in a bare CR (old Mac style); convert them to LF or CRLF")
 
 
-def csv_layout(p: Path, bed: Bed) -> CsvLayout:
+def csv_layout(p: Path, bed: Bed) -> CsvLayout:  # noqa: C901 (a branch per CSV dialect detail it sniffs)
+    """The layout of CSV file ``p``, sniffed from its first bytes; BadInput when it cannot be
+    told."""
     with p.open("rb") as f:
         head = f.read(_SNIFF)
     refuse_bare_cr(p, head)

@@ -59,6 +59,9 @@ class GearInertia:
 
 @dataclass(frozen=True)
 class PairCheck:
+    """The cross-gear check of one pair of gears: the fused inertias' difference against
+    ``J_in (i_a^2 - i_b^2)`` and its z."""
+
     gear_a: int
     gear_b: int
     difference_kgm2: float  # J(a) - J(b), fused

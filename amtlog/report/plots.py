@@ -175,7 +175,7 @@ def startup_figure(
     return buf.getvalue()
 
 
-def _draw(
+def _draw(  # noqa: C901 (the four panels of one figure, each with optional series)
     fig: Any, ax: Any, ax_x: Any, ax_b: Any, ax_c: Any, ax_d: Any, title: str,
     joint: pl.DataFrame, paper: pl.DataFrame, trace: pl.DataFrame | None,
     ev: dict[str, float | None],

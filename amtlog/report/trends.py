@@ -32,6 +32,9 @@ QUANTITIES = (
 
 @dataclass(frozen=True)
 class Trend:
+    """One quantity's trend against calendar time for one bed and gear, and when it crosses a
+    limit."""
+
     bed: str
     gear: int
     quantity: str  # the column

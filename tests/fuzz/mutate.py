@@ -372,7 +372,7 @@ MCAP_MUTATIONS = [
 # --- CSV ---------------------------------------------------------------------------------------
 
 
-def csv_mutate(rng: random.Random, data: bytes) -> Mutated:
+def csv_mutate(rng: random.Random, data: bytes) -> Mutated:  # noqa: C901 (a branch per damage)
     text = data.decode("utf-8", "replace")
     lines = text.split("\n")
     r = rng.random()
