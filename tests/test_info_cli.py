@@ -155,3 +155,21 @@ def test_the_contents_table_folds_long_values_instead_of_cutting_them() -> None:
     # every value whole once the folds are undone, column by column
     first_col = "".join(line.split("│")[0].strip() for line in text.splitlines() if "│" in line)
     assert topic in first_col
+
+
+def test_the_bed_template_never_overwrites_the_bed_it_was_given(
+    samples: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    from amtlog.cli import main
+
+    bed = tmp_path / "bed.toml"
+    shutil.copy(samples / "bed.toml", bed)
+    before = bed.read_bytes()
+    args = ["info", str(samples / "new_clutch.mcap"), "--bed", str(bed), "--bed-template", str(bed)]
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 4
+    assert "the template would overwrite it" in capsys.readouterr().err
+    assert bed.read_bytes() == before

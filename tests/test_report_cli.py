@@ -165,3 +165,19 @@ def test_figures_drawn_by_workers_are_the_same(
     assert list(spread.images) == list(serial.images) and len(serial.images) == 2
     assert spread.images == serial.images
     assert seen.n == 2 and len(seen.steps) == 2 and "start-up 0" in seen.steps[0]
+
+
+def test_report_on_recordings_without_a_start_up_is_no_pass(tmp_path: Path) -> None:
+    # a recording whose estimate found no start-up (all log times 0, a conveyor that never
+    # started): nothing was analysed, and a nightly gate must not stay green
+    doc: dict[str, object] = {
+        "amtlog_version": "0.1.0", "format": "amtlog.estimate/1",
+        "bed": {"path": None, "limits": {}, "conveyor": None, "clutch": None},
+        "clutch": None, "failed": [],
+        "recordings": [{"path": "r.mcap", "method": "joint", "warnings": [], "startups": []}],
+    }  # fmt: skip
+    f = tmp_path / "r.json"
+    f.write_text(json.dumps(doc))
+    r = CliRunner().invoke(cli, ["report", str(f)])
+    assert r.exit_code == 3, r.output
+    assert "nothing analysed: the recordings hold no start-up" in r.output

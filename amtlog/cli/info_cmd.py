@@ -220,6 +220,16 @@ def info(  # noqa: C901 (one command: each kind of input and output in order)
 
     if template_path is not None and len(files) != 1:
         raise click.UsageError("--bed-template takes one recording")
+    if template_path not in (None, "-") and bed_path is not None:
+        from pathlib import Path
+
+        if Path(template_path).resolve() == Path(bed_path).resolve():
+            from amtlog.errors import BadInput
+
+            raise BadInput(
+                f"{template_path}: is the --bed file; the template would overwrite it "
+                "(write it to another name)"
+            )
     docs: list[dict[str, Any]] = []
     errors: list[AmtlogError] = []
     unanalysable: list[AmtlogError] = []  # described, but without the channels amtlog needs

@@ -299,12 +299,13 @@ class Report:
     def exit_code(self) -> ExitCode:
         """PARTIAL when an input (or a recording the estimate ran on) was unreadable, else
         CHECK_FAILED when a check failed, else OK; with no readable input, the first error's;
-        NOT_FOUND when the results hold no recording at all (nothing was analysed)."""
+        NOT_FOUND when the results hold no recording, or no start-up, at all (nothing was
+        analysed: a night whose recordings hold no start-up is no pass)."""
         if not self.sources:
             return self.first_error_code or ExitCode.BAD_INPUT
         if self.unreadable or self.estimate_failures:
             return ExitCode.PARTIAL
-        if not any(s.recordings for s in self.sources):
+        if not any(s.recordings for s in self.sources) or not self.rows:
             return ExitCode.NOT_FOUND
         if self.failed_checks:
             return ExitCode.CHECK_FAILED

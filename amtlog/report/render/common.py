@@ -135,6 +135,8 @@ def headline(rep: Report) -> str:
         parts.append(f"{_n(n_bad, 'recording')} the estimate could not read")
     if not recs and not rep.estimate_failures:
         parts.append("nothing analysed: the results hold no recording")
+    elif not n and not rep.estimate_failures:
+        parts.append("nothing analysed: the recordings hold no start-up")
     return ("PASS" if rep.outcome == PASS else "FAIL") + ": " + ", ".join(parts)
 
 
