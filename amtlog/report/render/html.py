@@ -92,7 +92,7 @@ def render_html(rep: Report, figs: Figures | None = None) -> str:
     out += _html_table(STARTUP_HEADER, (_esc_all(_startup_cells(r, names)) for r in rep.rows))
     out.append("<h2>Checks</h2>")
     out += _html_table(
-        ["recording", "#", "gear", *(CHECK_TITLES[c] for c in CHECKS), "result"],
+        ["recording", "#", "gear (–)", *(CHECK_TITLES[c] for c in CHECKS), "result"],
         (
             _esc_all([names[r.recording], str(r.index), str(r.gear)])
             + [_outcome_cell(r.check(c).outcome, r.check(c).detail) for c in CHECKS]

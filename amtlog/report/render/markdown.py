@@ -40,7 +40,7 @@ def render_markdown(rep: Report) -> str:
     out += _md_table(STARTUP_HEADER, (_startup_cells(r, names) for r in rep.rows))
     out += ["", "## Checks", ""]
     out += _md_table(
-        ["recording", "#", "gear", *(CHECK_TITLES[c] for c in CHECKS), "result"],
+        ["recording", "#", "gear (–)", *(CHECK_TITLES[c] for c in CHECKS), "result"],
         (
             [names[r.recording], str(r.index), str(r.gear)]
             + [_SYMBOL[r.check(c).outcome] for c in CHECKS]
