@@ -63,9 +63,9 @@ def _md_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]
 
 
 STARTUP_HEADER = (
-    "recording", "#", "t start (s)", "gear (–)", "load (N·m)", "load 95% (N·m)", "paper eq. 2 (N·m)",
-    "inertia (kg·m²)", "inertia 95% (kg·m²)", "paper RLS (kg·m²)", "obs", "t lock-up (s)",
-    "start time (s)", "belt acc (m/s²)", "model", "status",
+    "recording", "#", "t start (s)", "gear (–)", "load (N·m)", "load 95% (N·m)",
+    "paper eq. 2 (N·m)", "inertia (kg·m²)", "inertia 95% (kg·m²)", "paper RLS (kg·m²)", "obs",
+    "t lock-up (s)", "start time (s)", "belt acc (m/s²)", "model", "status",
 )  # fmt: skip
 
 
@@ -100,8 +100,9 @@ def _limit_cells(s: SourceInfo) -> list[str]:
 
 
 GEAR_HEADER = (
-    "gear (–)", "start-ups", "estimated", "load mean (N·m)", "load std (N·m)", "inertia mean (kg·m²)",
-    "inertia std (kg·m²)", "inertia fused (kg·m²)", "fused 95% (kg·m²)", "χ²/dof",
+    "gear (–)", "start-ups", "estimated", "load mean (N·m)", "load std (N·m)",
+    "inertia mean (kg·m²)", "inertia std (kg·m²)", "inertia fused (kg·m²)", "fused 95% (kg·m²)",
+    "χ²/dof",
     "load trend (N·m/start-up)", "inertia trend (kg·m²/start-up)",
 )  # fmt: skip
 
