@@ -35,6 +35,7 @@ from amtlog.results import (
     STATUS_TOO_FEW,
     STATUS_UNKNOWN_GEAR,
     StartupRecord,
+    recording_json,
 )
 from amtlog.rls import (
     whiten_random_walk,
@@ -48,10 +49,10 @@ METHODS = ("joint", "paper")
 PAPER_N_INIT = 4  # the paper starts its RLS from the first four observations
 JOINT_N_INIT = 6
 MIN_OBSERVATIONS = 6
-FINE_DT_S = 0.001
+FINE_DT_S = lm.FINE_DT_S  # one fine grid for the C, numpy and extended fits
 LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
-READING_FLOOR_RAD_S = 1e-3  # resolution floor of a tone-wheel reading
-BREAKAWAY_LR_LIMIT = 10.83  # chi-square(1) at p = 0.001
+READING_FLOOR_RAD_S = lm.READING_FLOOR_RAD_S  # resolution floor of a tone-wheel reading
+BREAKAWAY_LR_LIMIT = lm.BREAKAWAY_LR_LIMIT  # chi-square(1) at p = 0.001
 # physically sane bounds of a result (docs/method.md, "Plausibility")
 INERTIA_RANGE_KGM2 = (1e-3, 1e6)
 MAX_SHAFT_SPEED_RPM = 20000.0
@@ -159,12 +160,8 @@ class RecordingEstimate:
     warnings: tuple[str, ...]
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "path": self.path,
-            "method": self.method,
-            "warnings": list(self.warnings),
-            "startups": [s.to_json() for s in self.startups],
-        }
+        """The documented JSON object (:func:`amtlog.results.recording_json`)."""
+        return recording_json(self)
 
 
 # --- the paper's recipe -----------------------------------------------------------------------
@@ -489,8 +486,8 @@ def _joint_core_py(
     tf = np.arange(t0, t1 + FINE_DT_S, FINE_DT_S)
     xf = np.interp(tf, xs.t, xs.v)
     drive = eta * ratio * clutch.torque_nm(xf)
-    big_f = np.concatenate([[0.0], np.cumsum(0.5 * (drive[1:] + drive[:-1]) * FINE_DT_S)])
-    big_g = np.concatenate([[0.0], np.cumsum(0.5 * (big_f[1:] + big_f[:-1]) * FINE_DT_S)])
+    big_f = lm.cumtrapz(drive)
+    big_g = lm.cumtrapz(big_f)
     ge = np.interp(r.t_edge_s, tf, big_g)
     gs = np.interp(w0, tf, big_g)
     f_mean = (ge - gs) / r.window_s
@@ -502,7 +499,7 @@ def _joint_core_py(
     # noise of the integrated clutch torque: position noise integrates into a random walk
     slope = eta * ratio * clutch.slope_nm_per_mm(xf) * (drive > 0)
     walk_rate = (slope * sigma_x) ** 2 * xs.period_s  # (N*m*s)^2 per s
-    walk = np.concatenate([[0.0], np.cumsum(0.5 * (walk_rate[1:] + walk_rate[:-1]) * FINE_DT_S)])
+    walk = lm.cumtrapz(walk_rate)
     s_obs = np.interp(t_obs, tf, walk)
 
     ones = np.ones(n)

@@ -23,13 +23,13 @@ position noise), with the acceleration of the model being fitted.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from amtlog.config import LOAD_MODELS, ClutchCurve
+from amtlog.config import ClutchCurve
 from amtlog.recording import Stream
 from amtlog.rls import whiten_random_walk, wls
 
@@ -134,14 +134,14 @@ class Problem:
         tf = np.arange(t0, t1 + FINE_DT_S, FINE_DT_S)
         xf = np.interp(tf, xs.t - lag_s, xs.v)
         drive = gain * clutch.torque_nm(xf)
-        big_f = _cumtrapz(drive)
-        big_g = _cumtrapz(big_f)
+        big_f = cumtrapz(drive)
+        big_g = cumtrapz(big_f)
         f_mean = (np.interp(t_edge, tf, big_g) - np.interp(w0, tf, big_g)) / window
         t_mid = t_edge - 0.5 * window
         # the output's angle from the measured speed (rad); 0 before the first reading
         wf = np.interp(tf, t_mid, speed, left=0.0)
-        big_th = _cumtrapz(wf)
-        big_th2 = _cumtrapz(big_th)
+        big_th = cumtrapz(wf)
+        big_th2 = cumtrapz(big_th)
         th_mean = (np.interp(t_edge, tf, big_th2) - np.interp(w0, tf, big_th2)) / window
         self.tf, self.xf, self.drive, self.big_f = tf, xf, drive, big_f
         self.x = np.column_stack([f_mean, -(t_mid - t_ref), np.ones(n), -th_mean])
@@ -151,7 +151,7 @@ class Problem:
         self.speed_obs = speed
         slope = gain * clutch.slope_nm_per_mm(xf) * (drive > 0)
         walk_rate = (slope * sigma_x) ** 2 * xs.period_s
-        self.walk = _cumtrapz(walk_rate)
+        self.walk = cumtrapz(walk_rate)
         self.s_obs = np.interp(t_mid, tf, self.walk)
         self.moving = tf >= t_start
 
@@ -172,11 +172,11 @@ class Problem:
         n = self.y.size
         try:
             th0, _, _ = wls(self.x[:, cols], self.y, np.full(n, 1e-6))
-            th = _full(th0, viscous)
+            th = _full(th0)
             for _ in range(2):
                 xw, yw = self.whiten(th, 0.0, cols)
                 thf, covf, ssrf = wls(xw, yw, np.ones(n))
-                th = _full(thf, viscous)
+                th = _full(thf)
         except np.linalg.LinAlgError:
             return None
         if not th[0] > 0:
@@ -215,7 +215,7 @@ class Problem:
                     break
             xwc = xw_b @ m
             e = yw_b - xwc @ thc
-            th = _full(m @ thc, viscous)
+            th = _full(m @ thc)
             tb, xb = self._breakaway(th)
             got = ModelFit(viscous, True, self.lag_s, th, cov, float(e @ e), e, xwc, tb, xb)
         return got
@@ -237,14 +237,15 @@ class Problem:
         return t_b, float(np.interp(t_b, self.tf, self.xf))
 
 
-def _full(th: FloatArray, viscous: bool) -> FloatArray:
+def _full(th: FloatArray) -> FloatArray:
     """(a, b, c[, d]) as a length-4 vector (d = 0 for the constant load)."""
     out = np.zeros(4)
     out[: th.size] = th
     return out
 
 
-def _cumtrapz(y: FloatArray) -> FloatArray:
+def cumtrapz(y: FloatArray) -> FloatArray:
+    """Running trapezoid integral of ``y`` sampled on the fine grid (0 at the first sample)."""
     return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * FINE_DT_S)])
 
 
@@ -258,11 +259,9 @@ class LagProfile:
     lag_ci95_s: tuple[float, float]
 
 
-def profile_lag(make: object, viscous: bool, s2: float) -> LagProfile | None:
+def profile_lag(make: Callable[[float], Problem], viscous: bool, s2: float) -> LagProfile | None:
     """Profile the clutch lag: the constrained fit on a grid of lags, refined by a parabola
     through the best three; the interval where SSR rises by chi2(1, 0.95) * s2."""
-    assert callable(make)
-    assert LOAD_MODELS  # the models this module fits: docs/method.md
     lags = np.arange(-LAG_LIMIT_S, LAG_LIMIT_S + 1e-9, LAG_STEP_S)
     fits: list[ModelFit | None] = [make(float(lag)).fit(viscous, True) for lag in lags]
     ssr = np.array([np.inf if f is None else f.ssr for f in fits])
@@ -336,7 +335,7 @@ class Candidate:
         return a <= b or b <= a
 
 
-def candidates(make: Any) -> list[Candidate]:
+def candidates(make: Callable[[float], Problem]) -> list[Candidate]:
     """Every load model amtlog knows, fitted to one start-up (``make(lag)`` builds the
     :class:`Problem`)."""
     pb = make(0.0)
