@@ -1,4 +1,4 @@
-/* The joint estimator's fit for one start-up, in C: amtlog.estimate._joint_core_py line by line.
+/* The joint estimator's fit for one start-up, in C: amtlog.estimate.core.constant_fit_numpy line by line.
  *
  * Why C: the fit is a few hundred small array operations and three scalar Kalman (Riccati)
  * loops per start-up; numpy's per-call overhead, not arithmetic, made it 2.9 ms a start-up
@@ -221,7 +221,7 @@ typedef struct {
     double delta; /* the grid's step as numpy.arange takes it */
 } Problem;
 
-/* rls.whiten_random_walk of z with the weights estimate._joint_core_py's whiten gives for theta */
+/* rls.whiten_random_walk of z with the weights core.constant_fit_numpy's whiten gives for theta */
 static void whiten(const Problem *pb, const double theta[3], double walk0, double *out)
 {
     idx n = pb->n;
@@ -253,7 +253,7 @@ typedef struct {
     double m_t;                            /* t0 - t_half, row 3 of M */
 } Constrained;
 
-/* the breakaway-constrained fit on whitened z (estimate._joint_core_py's constrained) */
+/* the breakaway-constrained fit on whitened z (core.constant_fit_numpy's constrained) */
 static int constrained(const Problem *pb, const double *zw, double lam, Constrained *out)
 {
     double gram[9], cross[3];
@@ -325,7 +325,7 @@ PyDoc_STRVAR(fit_doc,
 "fit(t_edge, window, speed, latency, x_t, x_v, x_period_s, c1, c2, c3, engage_mm,\n"
 "    eta_ratio, t_half_s, t_start_s, sigma_x_mm, fine_dt_s, lr_limit, detail)\n"
 "--\n\n"
-"The joint fit of one start-up; see amtlog.estimate._joint_core_py for the meaning.\n"
+"The joint fit of one start-up; see amtlog.estimate.core.constant_fit_numpy for the meaning.\n"
 "Returns (ok, a, b, cov00, cov01, cov11, ssr, p, lr, t_break_s, x_break_mm, xw, yw):\n"
 "ok is False when the slope a is not positive; xw (n x p) and yw are bytes of float64\n"
 "with detail, else None.");
@@ -612,7 +612,7 @@ done:
 }
 
 
-/* --- tone-wheel readings (estimate.output_speed_readings_py) ----------------------------- */
+/* --- tone-wheel readings (readings.output_speed_readings_numpy) ----------------------------- */
 
 typedef struct {
     double row[6];

@@ -2,7 +2,8 @@
 
 Every array argument is a C-contiguous float64 array (``numpy.ascontiguousarray(a,
 dtype=numpy.float64)``; a TypeError otherwise).  The numpy references, which give the same
-numbers operation by operation, are in amtlog/estimate.py (named in each docstring).
+numbers operation by operation, are in amtlog/estimate/ (named in each docstring);
+amtlog/estimate/kernels.py is the one place that calls these.
 """
 
 import numpy as np
@@ -34,7 +35,7 @@ def fit(
     bool, float, float, float, float, float, float, int, float, float, float,
     bytes | None, bytes | None,
 ]:  # fmt: skip
-    """The joint fit of one start-up (``estimate._joint_core_py``).
+    """The joint fit of one start-up (``amtlog.estimate.core.constant_fit_numpy``).
 
     Returns (ok, a, b, cov00, cov01, cov11, ssr, p, lr, t_break_s, x_break_mm, xw, yw); xw
     (n x p) and yw are the bytes of float64 arrays with ``detail``, else None.
@@ -55,8 +56,8 @@ def readings(
     t_hi_s: float,
     /,
 ) -> bytes:
-    """Both tone wheels' readings in (t_lo, t_hi] (``estimate.output_speed_readings_py``):
-    the bytes of a (6, n) float64 table."""
+    """Both tone wheels' readings in (t_lo, t_hi]: the bytes of a (6, n) float64 table
+    (``amtlog.estimate.readings.output_speed_readings_numpy``)."""
 
 def paper(
     t: _F64,
@@ -74,4 +75,5 @@ def paper(
     load_nm: float,
     /,
 ) -> tuple[float, float, int]:
-    """The paper's eqs. (2)-(9) on grid rows [h, end): (load_nm, inertia_kgm2, m)."""
+    """The paper's eqs. (2)-(9) on grid rows [h, end): (load_nm, inertia_kgm2, m)
+    (``amtlog.estimate.paper.paper_numpy``)."""

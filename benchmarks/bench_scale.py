@@ -197,7 +197,7 @@ def main() -> int:
     # amtlog timed as installed: its bytecode compiled (pip compiles an installed package; an
     # editable install is compiled on first import, unless PYTHONDONTWRITEBYTECODE is set)
     subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
-    probe = "import amtlog.estimate as e; print('C' if e._jointfit else 'numpy')"
+    probe = "from amtlog.estimate import BACKEND; print(BACKEND)"
     fit_impl = subprocess.run([PY, "-c", probe], capture_output=True, text=True).stdout.strip()
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
     p = build(folder, a.hours)

@@ -12,9 +12,9 @@ SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
 def pytest_report_header() -> str:
     """Which joint-fit backend this run tests (`make test` runs the suite on each)."""
-    from amtlog import estimate
+    from amtlog.estimate import kernels
 
-    return f"amtlog joint fit: {'numpy' if estimate._jointfit is None else 'C (amtlog._jointfit)'}"
+    return f"amtlog joint fit: {'C (amtlog._jointfit)' if kernels.BACKEND == 'C' else 'numpy'}"
 
 
 @pytest.fixture(scope="session")

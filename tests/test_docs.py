@@ -54,7 +54,10 @@ def example(text: str) -> Any:
 
 
 def estimate_document() -> dict[str, Any]:
-    st = StartupEstimate(0, 1, results.STATUS_OK, "joint", 0.5, 3.5, 4.9)
+    st = StartupEstimate(
+        index=0, gear=1, status=results.STATUS_OK, method="joint", t_start_s=0.5,
+        t_half_engagement_s=3.5, t_lockup_s=4.9,
+    )  # fmt: skip
     rec = RecordingEstimate("run.mcap", "joint", (st,), ())
     bed = Bed(conveyor=Conveyor(reducer_ratio=20.0, pulley_diameter_m=1.0))
     return results.estimate_document([rec], bed, None, [("bad.mcap", ValueError("bad"))])

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -210,13 +213,18 @@ def test_inputs_never_written(samples: Path, tmp_path: Path) -> None:
     assert r.exit_code != 0
 
 
-def test_version_and_help(monkeypatch: pytest.MonkeyPatch) -> None:
-    from amtlog import __version__, estimate
+def test_version_and_help() -> None:
+    from amtlog import __version__
+    from amtlog.estimate import BACKEND
 
-    fit = "numpy" if estimate._jointfit is None else "C"
-    assert run("--version").output == f"amtlog {__version__} (joint fit in {fit})\n"
-    monkeypatch.setenv("AMTLOG_PURE_PYTHON", "1")
-    assert run("-V").output.endswith("(joint fit in numpy)\n")
+    assert BACKEND in ("C", "numpy")
+    assert run("--version").output == f"amtlog {__version__} (joint fit in {BACKEND})\n"
+    # the kernel is chosen once, at import: the variable speaks to a new process
+    env = {**os.environ, "AMTLOG_PURE_PYTHON": "1"}
+    got = subprocess.run(
+        [sys.executable, "-m", "amtlog", "-V"], env=env, capture_output=True, text=True
+    )
+    assert got.stdout.endswith("(joint fit in numpy)\n"), got.stderr
     h = run("estimate", "--help").output
     assert "Examples" in h and "--bed" in h
 

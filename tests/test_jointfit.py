@@ -1,4 +1,4 @@
-"""The joint fit in C (amtlog/_jointfit.c) against its numpy reference (_joint_core_py)."""
+"""The C kernel (amtlog/_jointfit.c) against its numpy reference (amtlog.estimate.kernels)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,15 @@ from hypothesis import strategies as st
 
 from amtlog import estimate, units
 from amtlog.config import Bed
-from amtlog.estimate import Readings, StartupEstimate, estimate_recording
+from amtlog.estimate import (
+    Readings,
+    StartupEstimate,
+    estimate_recording,
+    joint,
+    kernels,
+    loadmodel,
+    readings,
+)
 from amtlog.recording import Recording, Stream
 from amtlog.segment import find_startups
 from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
@@ -24,7 +32,7 @@ from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_rec
 if os.environ.get("AMTLOG_PURE_PYTHON"):
     # `make test` runs the whole suite a second time on the numpy backend; the C one is off
     pytest.skip("AMTLOG_PURE_PYTHON=1: the C fit is not loaded", allow_module_level=True)
-if estimate._jointfit is None:
+if kernels.C_MODULE is None:
     # the build is optional (setup.py) only for machines without a C compiler; where there is
     # one, a C fit that was not built is a fault to see, not to skip
     if shutil.which("cc") or shutil.which("gcc"):
@@ -34,14 +42,16 @@ if estimate._jointfit is None:
         )
     pytest.skip("no C compiler: the numpy fit runs instead", allow_module_level=True)
 
+C = kernels.kernels()["C"]
+
 
 def _both(
     sim: Simulation, bed: Bed, monkeypatch: pytest.MonkeyPatch, detail: bool
 ) -> list[tuple[StartupEstimate, StartupEstimate]]:
     rec = to_recording(sim)
-    monkeypatch.setattr(estimate, "joint_core", estimate._joint_core_py)
+    monkeypatch.setattr(kernels, "KERNEL", kernels.NUMPY)
     py = estimate_recording(rec, bed, detail=detail)
-    monkeypatch.setattr(estimate, "joint_core", estimate._joint_core_c)
+    monkeypatch.setattr(kernels, "KERNEL", C)
     c = estimate_recording(rec, bed, detail=detail)
     return list(zip(py.startups, c.startups, strict=True))
 
@@ -104,15 +114,15 @@ def test_c_fit_gives_the_same_history(
 def test_c_fit_refuses_what_is_not_a_float64_array() -> None:
     ok = np.ones(8)
     args: list[object] = [ok, ok, ok, ok, ok, ok, *([1.0] * 11), False]
-    assert estimate._jointfit is not None
+    assert kernels.C_MODULE is not None
     bad = list(args)
     bad[0] = np.ones(8, dtype=np.float32)
     with pytest.raises(TypeError, match="t_edge"):
-        estimate._jointfit.fit(*bad)
+        kernels.C_MODULE.fit(*bad)
     short = list(args)
     short[2] = np.ones(7)
     with pytest.raises(ValueError, match="lengths"):
-        estimate._jointfit.fit(*short)
+        kernels.C_MODULE.fit(*short)
 
 
 def _rec_with(streams: dict[str, Stream]) -> Recording:
@@ -145,16 +155,16 @@ def test_c_readings_are_the_numpy_readings(
         streams[name] = Stream(t, np.repeat(v[::2], 2)[:n] if n % 3 == 0 else v)
     rec = _rec_with(streams)
     bed = Bed()
-    a = estimate.output_speed_readings_py(rec, bed, 14.28, lo, lo + span)
-    b = estimate.output_speed_readings(rec, bed, 14.28, lo, lo + span)
+    a = readings.output_speed_readings_numpy(rec, bed, 14.28, lo, lo + span)
+    b = C.readings(rec, bed, 14.28, lo, lo + span)
     _same_table(a, b)
 
 
 def test_c_readings_of_a_simulated_startup(two_gear_sim: Simulation, default_bed: Bed) -> None:
     rec = to_recording(two_gear_sim)
     for s in find_startups(rec, default_bed):
-        a = estimate.output_speed_readings_py(rec, default_bed, 14.28, s.t_start_s, s.t_end_s)
-        b = estimate.output_speed_readings(rec, default_bed, 14.28, s.t_start_s, s.t_end_s)
+        a = readings.output_speed_readings_numpy(rec, default_bed, 14.28, s.t_start_s, s.t_end_s)
+        b = C.readings(rec, default_bed, 14.28, s.t_start_s, s.t_end_s)
         assert a.table.shape[1] > 100
         _same_table(a, b)
         assert set(b.source.tolist()) == {"output", "input"}
@@ -164,18 +174,22 @@ def test_c_readings_of_a_simulated_startup(two_gear_sim: Simulation, default_bed
 def test_c_paper_recipe_is_the_numpy_one(
     two_gear_sim: Simulation, default_bed: Bed, load_nm: float | None
 ) -> None:
-    # without the history the recipe runs in C; with it, in numpy
+    # the same numbers from either kernel, and with or without the history (numpy's RLS)
     rec = to_recording(two_gear_sim)
     clutch = default_bed.clutch
     for s in find_startups(rec, default_bed):
         ratio, eta = default_bed.ratios[s.gear], default_bed.efficiency[s.gear]
         w = rec.window(s.t_start_s - 1.0, s.t_end_s)
-        py = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, detail=True)
-        c = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, detail=False)
-        assert c.history is None and py.history is not None
+        py = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, True, kernels.NUMPY)
+        c = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, False, C)
+        c_hist = estimate.paper_estimate(w, s, clutch, eta, ratio, load_nm, True, C)
+        assert c.history is None and py.history is not None and c_hist.history is not None
+        assert (c_hist.load_torque_nm, c_hist.inertia_kgm2) == (c.load_torque_nm, c.inertia_kgm2)
         assert c.observations == py.observations > 20
         assert c.load_torque_nm == pytest.approx(py.load_torque_nm, rel=1e-12)
         assert c.inertia_kgm2 == pytest.approx(py.inertia_kgm2, rel=1e-9)
+        # the history ends at the estimate
+        assert py.history["inertia_rls_kgm2"][-1] == pytest.approx(c.inertia_kgm2, rel=1e-9)
 
 
 def test_c_paper_recipe_with_too_few_updates(two_gear_sim: Simulation, default_bed: Bed) -> None:
@@ -196,11 +210,11 @@ def _core_args(sim: Simulation, bed: Bed) -> tuple[Any, ...]:
     s = find_startups(rec, bed)[0]
     assert s.t_half_engagement_s is not None and s.t_lockup_s is not None
     ratio, eta = bed.ratios[s.gear], bed.efficiency[s.gear]
-    r = estimate.output_speed_readings_py(rec, bed, ratio, s.t_start_s, s.t_end_s)
-    r = r.upto(s.t_lockup_s - estimate.LOCK_MARGIN_S)
+    r = readings.output_speed_readings_numpy(rec, bed, ratio, s.t_start_s, s.t_end_s)
+    r = r.upto(s.t_lockup_s - joint.LOCK_MARGIN_S)
     xs = rec.streams[units.CLUTCH_POSITION]
     sigma = estimate.position_noise_mm(xs, s.t_half_engagement_s - 1.0, s.t_lockup_s)
-    return (r, xs, bed.clutch, eta, ratio, s.t_half_engagement_s, s.t_start_s, sigma, False)
+    return (r, xs, bed.clutch, eta * ratio, s.t_half_engagement_s, s.t_start_s, sigma)
 
 
 @pytest.mark.parametrize("case", ["no position noise estimate", "clutch that never moves"])
@@ -210,12 +224,13 @@ def test_c_fit_and_numpy_fit_fail_alike(
     # degenerate input: both say "no fit" (ok False), neither raises nor makes one up
     args = list(_core_args(two_gear_sim, default_bed))
     if case == "no position noise estimate":
-        args[7] = float("nan")  # a nan random walk: numpy's maximum keeps it
+        args[6] = float("nan")  # a nan random walk: numpy's maximum keeps it
     else:
         xs = args[1]
         args[1] = Stream(xs.t, np.full(xs.t.size, 5.0), xs.period_s)  # below the kiss point
-    py = estimate._joint_core_py(*args)
-    c = estimate._joint_core_c(*args)
+    slip = loadmodel.Slip(*args)
+    py = kernels.NUMPY.constant_fit(slip)
+    c = C.constant_fit(slip)
     assert py.ok is False and c.ok is False
     assert c.p == py.p
 

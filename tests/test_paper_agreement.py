@@ -18,11 +18,12 @@ from hypothesis import strategies as st
 from amtlog import estimate, units
 from amtlog.cli import main
 from amtlog.config import Bed, ClutchCurve
+from amtlog.estimate import kernels, paper
 from amtlog.recording import Recording
 from amtlog.segment import Startup, find_startups
 from amtlog.simulate import SimConfig, StartupSpec, simulate, to_recording
 
-pytestmark = pytest.mark.skipif(estimate._jointfit is None, reason="the C fit is not built")
+pytestmark = pytest.mark.skipif(estimate.BACKEND != "C", reason="the C fit is not built")
 
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
@@ -75,8 +76,8 @@ def test_c_and_numpy_agree_on_extreme_inputs(
         speed[int(i0 + glitch[0] * max(i1 - i0 - 1, 0))] = glitch[1]
     w = replace(w, frame=f.with_columns(pl.Series(units.OUTPUT_SPEED, speed)))
     c = ClutchCurve(coefficients=tuple(scale * x for x in Bed().clutch.coefficients))  # type: ignore[arg-type]
-    py = estimate.paper_estimate(w, s, c, 0.9, ratio, load, detail=True)  # numpy
-    cc = estimate.paper_estimate(w, s, c, 0.9, ratio, load, detail=False)  # C
+    py = estimate.paper_estimate(w, s, c, 0.9, ratio, load, False, kernels.NUMPY)
+    cc = estimate.paper_estimate(w, s, c, 0.9, ratio, load, False, kernels.kernels()["C"])
     assert cc.observations == py.observations
     assert cc.load_torque_nm == pytest.approx(py.load_torque_nm, rel=1e-12)
     if py.inertia_kgm2 is None or cc.inertia_kgm2 is None:
@@ -90,9 +91,9 @@ def test_window_sums_are_each_windows_own() -> None:
     tc = np.concatenate([np.full(1000, 1e16), np.full(10, 1.0), [5.0]])
     k = np.array([999, 1004], dtype=np.int64)
     lidx = np.array([1004, 1010], dtype=np.int64)
-    got = estimate._window_sums(tc, k, lidx)
+    got = paper._window_sums(tc, k, lidx)
     assert got.tolist() == [4.0, 5.0]
-    assert estimate._window_sums(tc, np.array([3]), np.array([4])).tolist() == [0.0]  # empty
+    assert paper._window_sums(tc, np.array([3]), np.array([4])).tolist() == [0.0]  # empty
 
 
 def test_estimate_json_and_out_give_the_same_numbers(

@@ -89,16 +89,8 @@ class LazyGroup(click.Group):
 def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
     if not value or ctx.resilient_parsing:
         return
-    import os
+    from amtlog.estimate.kernels import BACKEND as fit  # the kernel chosen at import
 
-    # where the C fit (amtlog/_jointfit.c) was not built, the same fit runs in numpy, slower;
-    # importing it is cheap (it needs no numpy)
-    try:
-        importlib.import_module("amtlog._jointfit")
-        built = True
-    except ImportError:
-        built = False
-    fit = "C" if built and not os.environ.get("AMTLOG_PURE_PYTHON") else "numpy"
     click.echo(f"amtlog {__version__} (joint fit in {fit})")
     ctx.exit()
 

@@ -94,7 +94,8 @@ def messages(
         origin = origins.get(r.path, 0)
         for s in r.startups:
             rec = _clean({"recording": r.path, **StartupRecord.of(s).to_json()})
-            out.append((TOPIC_STARTUP, _ns(origin, s.t_start_s), rec))
+            t0 = 0.0 if s.t_start_s is None else s.t_start_s  # always there in an estimate
+            out.append((TOPIC_STARTUP, _ns(origin, t0), rec))
             for event, attr in EVENTS.items():
                 t = getattr(s, attr, None)
                 if t is not None and math.isfinite(t):

@@ -1,6 +1,6 @@
 """The joint fit with extended load models: a viscous term and a clutch-clock lag (docs/method.md).
 
-The constant-load fit (:func:`amtlog.estimate.joint_core`, in C where it was built) models each
+The constant-load fit (:mod:`amtlog.estimate.kernels`, in C where it was built) models each
 tone-wheel reading as the mean over its tooth period of
 
     w(t) = a F(t) - b (t - t_ref) + c,        a = 1/J,  b = T_L/J,
@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from amtlog.config import ClutchCurve
+from amtlog.estimate.readings import Readings
 from amtlog.recording import Stream
 from amtlog.rls import whiten_random_walk, wls
 
@@ -108,23 +109,29 @@ def crossing(t: FloatArray, y: FloatArray, level: float, allowed: NDArray[np.boo
     return float(t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]))
 
 
+@dataclass(frozen=True)
+class Slip:
+    """What every fit of one start-up's slipping phase takes: its tone-wheel readings, the
+    clutch position stream (mm) and curve, the gain eta*i from clutch to output, the
+    half-engagement instant ``t_ref`` and gear-in ``t_start`` (s), and the position noise
+    ``sigma_x`` (mm, 1 sigma)."""
+
+    readings: Readings
+    xs: Stream
+    clutch: ClutchCurve
+    gain: float
+    t_ref: float
+    t_start: float
+    sigma_x: float
+
+
 class Problem:
     """One start-up's data on the fine grid, for one clutch lag."""
 
-    def __init__(
-        self,
-        t_edge: FloatArray,
-        window: FloatArray,
-        speed: FloatArray,
-        latency: FloatArray,
-        xs: Stream,
-        clutch: ClutchCurve,
-        gain: float,
-        t_ref: float,
-        t_start: float,
-        sigma_x: float,
-        lag_s: float = 0.0,
-    ) -> None:
+    def __init__(self, slip: Slip, lag_s: float = 0.0) -> None:
+        r, xs, clutch, gain = slip.readings, slip.xs, slip.clutch, slip.gain
+        t_edge, window, speed, latency = r.t_edge_s, r.window_s, r.speed_rad_s, r.latency_s
+        t_ref, t_start, sigma_x = slip.t_ref, slip.t_start, slip.sigma_x
         self.lag_s = lag_s
         self.t_ref = t_ref
         n = speed.size
@@ -138,13 +145,10 @@ class Problem:
         big_g = cumtrapz(big_f)
         f_mean = (np.interp(t_edge, tf, big_g) - np.interp(w0, tf, big_g)) / window
         t_mid = t_edge - 0.5 * window
-        # the output's angle from the measured speed (rad); 0 before the first reading
-        wf = np.interp(tf, t_mid, speed, left=0.0)
-        big_th = cumtrapz(wf)
-        big_th2 = cumtrapz(big_th)
-        th_mean = (np.interp(t_edge, tf, big_th2) - np.interp(w0, tf, big_th2)) / window
         self.tf, self.xf, self.drive, self.big_f = tf, xf, drive, big_f
-        self.x = np.column_stack([f_mean, -(t_mid - t_ref), np.ones(n), -th_mean])
+        self._t_edge, self._w0, self._t_mid, self._window = t_edge, w0, t_mid, window
+        self._x3 = np.column_stack([f_mean, -(t_mid - t_ref), np.ones(n)])
+        self._x4: FloatArray | None = None
         self.y = speed
         self.latency = latency
         self.drive_obs = np.interp(t_mid, tf, drive)
@@ -155,26 +159,43 @@ class Problem:
         self.s_obs = np.interp(t_mid, tf, self.walk)
         self.moving = tf >= t_start
 
+    def design(self, viscous: bool) -> FloatArray:
+        """The free form's regressors (F, -(t - t_ref), 1[, -Theta]), one row per reading."""
+        if not viscous:
+            return self._x3
+        if self._x4 is None:
+            # the output's angle from the measured speed (rad); 0 before the first reading
+            wf = np.interp(self.tf, self._t_mid, self.y, left=0.0)
+            big_th2 = cumtrapz(cumtrapz(wf))
+            th_mean = (
+                np.interp(self._t_edge, self.tf, big_th2) - np.interp(self._w0, self.tf, big_th2)
+            ) / self._window
+            self._x4 = np.column_stack([self._x3, -th_mean])
+        return self._x4
+
     def whiten(
-        self, theta: FloatArray, walk0: float, cols: list[int]
+        self, theta: FloatArray, walk0: float, viscous: bool
     ) -> tuple[FloatArray, FloatArray]:
+        """The regressors and readings whitened for the noise at ``theta``: the readings'
+        latency times the acceleration, and the random walk of the integrated position noise
+        from ``walk0`` on."""
         acc = theta[0] * self.drive_obs - theta[1]
-        if theta.size > 3:
+        if viscous:
             acc = acc - theta[3] * self.speed_obs
         q = (acc * self.latency) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
         wk = theta[0] ** 2 * np.maximum(self.s_obs - walk0, 0.0)
-        z = whiten_random_walk(np.column_stack([self.x[:, cols], self.y]), q, wk)
+        z = whiten_random_walk(np.column_stack([self.design(viscous), self.y]), q, wk)
         return z[:, :-1], z[:, -1]
 
-    def fit(self, viscous: bool, constrained: bool) -> ModelFit | None:
-        """The free or the breakaway-constrained fit; None where there is none."""
-        cols = [0, 1, 2, 3] if viscous else [0, 1, 2]
+    def fit(self, viscous: bool, constrained: bool, refine: int = 2) -> ModelFit | None:
+        """The free or the breakaway-constrained fit; None where there is none.  The free
+        fit's weights are refined ``refine`` times from unweighted least squares."""
         n = self.y.size
         try:
-            th0, _, _ = wls(self.x[:, cols], self.y, np.full(n, 1e-6))
+            th0, _, _ = wls(self.design(viscous), self.y, np.full(n, 1e-6))
             th = _full(th0)
-            for _ in range(2):
-                xw, yw = self.whiten(th, 0.0, cols)
+            for _ in range(refine):
+                xw, yw = self.whiten(th, 0.0, viscous)
                 thf, covf, ssrf = wls(xw, yw, np.ones(n))
                 th = _full(thf)
         except np.linalg.LinAlgError:
@@ -185,16 +206,19 @@ class Problem:
             e = yw - xw @ thf
             tb, xb = self._breakaway(th)
             return ModelFit(viscous, False, self.lag_s, th, covf, ssrf, e, xw, tb, xb)
-        return self._constrained(th, viscous, cols)
+        return self.constrained_from(th, viscous)
 
-    def _constrained(self, th: FloatArray, viscous: bool, cols: list[int]) -> ModelFit | None:
+    def constrained_from(self, th: FloatArray, viscous: bool, rounds: int = 3) -> ModelFit | None:
+        """The breakaway-constrained fit started from the free one's ``theta``: ``rounds``
+        times the weights at the estimate, then the breakaway instant iterated to its fixed
+        point.  The last round that succeeded is returned (None when none did)."""
         lam = float(th[1] / th[0])
         got = None
-        for _ in range(3):
+        for _ in range(rounds):
             tz = crossing(self.tf, self.drive, lam, self.moving)
             if not math.isfinite(tz):
                 return got
-            xw_b, yw_b = self.whiten(th, float(np.interp(tz, self.tf, self.walk)), cols)
+            xw_b, yw_b = self.whiten(th, float(np.interp(tz, self.tf, self.walk)), viscous)
             gram, cross = xw_b.T @ xw_b, xw_b.T @ yw_b
             for _ in range(30):
                 tz = crossing(self.tf, self.drive, lam, self.moving)

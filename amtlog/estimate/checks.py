@@ -1,0 +1,139 @@
+"""Checks of a start-up's result against what the recording and the bed say: the two tone
+wheels after lock-up, physical plausibility, and one clutch-clock lag per recording
+(docs/method.md, "Plausibility" and "Model mismatch").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from amtlog import units
+from amtlog.config import Bed
+from amtlog.estimate.joint import JointResult
+from amtlog.estimate.readings import Readings
+from amtlog.estimate.types import StartupEstimate
+from amtlog.recording import Recording
+from amtlog.results import STATUS_OK
+from amtlog.segment import Startup
+
+WHEEL_AGREEMENT = 0.01  # locked in gear, the two tone wheels must agree within 1 %
+
+
+LOCKED_AFTER_S = 0.3  # readings this long after lock-up on are of locked shafts
+
+
+def wheels_disagree(r: Readings, st: Startup) -> str:
+    """After lock-up, in gear, the input wheel's readings divided by i_g must match the output
+    wheel's: a wheel with the wrong tooth count or scale, or a wrong ratio, shows here ("" when
+    they agree or there are too few readings to tell)."""
+    assert st.t_lockup_s is not None
+    t0, t1 = st.t_lockup_s + LOCKED_AFTER_S, st.t_end_s - 0.1
+    sel = (r.t_sample_s >= t0) & (r.t_sample_s <= t1)
+    code = r.table[5][sel]
+    v = r.speed_rad_s[sel]
+    out, inp = v[code == 0], v[code == 1]
+    if out.size < 5 or inp.size < 5:
+        return ""
+    rel = float(np.median(inp) / np.median(out) - 1.0)
+    if abs(rel) <= WHEEL_AGREEMENT:
+        return ""
+    return (
+        f"locked in gear, the input tone wheel reads {100 * rel:+.1f} % against the output's "
+        "(a tooth count, a sensor scale or the gear ratio is off); the fit mixes the two"
+    )
+
+
+# physically sane bounds of a result (docs/method.md, "Plausibility")
+INERTIA_RANGE_KGM2 = (1e-3, 1e6)
+
+
+MAX_SHAFT_SPEED_RPM = 20000.0
+
+
+def implausible(
+    j: JointResult, rec: Recording, st: Startup, bed: Bed, ratio: float, eta: float
+) -> str:
+    """Why a joint result cannot be physically right ("" when it can): the checks of
+    docs/method.md, "Plausibility"."""
+    vals = (j.inertia_kgm2, j.load_torque_nm, *j.inertia_ci95_kgm2, *j.load_torque_ci95_nm)
+    if not all(math.isfinite(v) for v in vals):
+        return "not finite"
+    lo, hi = INERTIA_RANGE_KGM2
+    if not lo <= j.inertia_kgm2 <= hi:
+        return f"inertia {j.inertia_kgm2:.4g} kg*m^2 outside [{lo:g}, {hi:g}]"
+    if bed.input_inertia_kgm2 is not None and j.inertia_ci95_kgm2[1] < (
+        bed.input_inertia_kgm2 * ratio**2
+    ):
+        return (
+            f"inertia {j.inertia_kgm2:.4g} kg*m^2 below the transmission's own "
+            f"(input_inertia_kgm2 * i^2 = {bed.input_inertia_kgm2 * ratio**2:.4g})"
+        )
+    assert st.t_lockup_s is not None
+    xs = rec.streams[units.CLUTCH_POSITION].between(st.t_start_s, st.t_lockup_s)
+    peak = eta * ratio * float(np.max(bed.clutch.torque_nm(xs.v), initial=0.0))
+    if not -0.05 * peak <= j.load_torque_nm <= 1.05 * peak:
+        return (
+            f"load torque {j.load_torque_nm:.4g} N*m outside what the drive reached "
+            f"(0 to {peak:.4g} N*m)"
+        )
+    for name in (units.OUTPUT_SPEED, units.INPUT_SPEED):
+        s = rec.streams.get(name)
+        if s is not None:
+            top = float(np.max(np.abs(s.between(st.t_start_s, st.t_lockup_s).v), initial=0.0))
+            if top > MAX_SHAFT_SPEED_RPM and j.rejected_samples == 0:
+                return f"{name} reaches {top:.4g} rpm (above {MAX_SHAFT_SPEED_RPM:g})"
+    if not (
+        j.inertia_ci95_kgm2[0] <= j.inertia_kgm2 <= j.inertia_ci95_kgm2[1]
+        and j.load_torque_ci95_nm[0] <= j.load_torque_nm <= j.load_torque_ci95_nm[1]
+    ):
+        return "the interval does not contain the estimate"
+    return ""
+
+
+LAG_AGREEMENT_Z = 3.0  # start-ups' clutch lags further apart than this (in sigmas) disagree
+
+
+def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
+    """A clock offset between topics is the recording's, not a start-up's: every start-up of the
+    recording must show it alike.  A start-up whose clutch lag stands alone (the others fit
+    without one) or disagrees with the others' is flagged: the lag model then stood in for
+    something else (static or Stribeck friction, a poorly excited start-up)."""
+    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+    lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
+    if len(ok) < 2 or not lagged:
+        return ests
+    plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
+    sd = {
+        e.index: max((e.clutch_lag_ci95_s[1] - e.clutch_lag_ci95_s[0]) / 3.92, 1e-3)
+        for e in lagged
+        if e.clutch_lag_ci95_s is not None
+    }
+    w = {k: 1.0 / v**2 for k, v in sd.items()}
+    lag_idx = set(sd)
+    mean = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged) / sum(w.values())
+    out = []
+    for e in ests:
+        why = ""
+        if e.index in lag_idx and len(plain) >= len(lagged):
+            why = (
+                f"only {len(lagged)} of {len(ok)} start-ups need a clutch lag; a clock offset "
+                "between the topics would show in all of them"
+            )
+        elif e.index in lag_idx and len(lagged) > 1:
+            z = ((e.clutch_lag_s or 0.0) - mean) / sd[e.index]
+            if abs(z) > LAG_AGREEMENT_Z:
+                why = (
+                    f"its clutch lag {1e3 * (e.clutch_lag_s or 0.0):.0f} ms disagrees with the "
+                    f"recording's ({1e3 * mean:.0f} ms, z = {z:+.1f})"
+                )
+        if why:
+            e = replace(
+                e,
+                model_mismatch=True,
+                warnings=(*e.warnings, f"model mismatch: start-up {e.index}: {why}"),
+            )
+        out.append(e)
+    return out

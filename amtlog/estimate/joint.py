@@ -1,0 +1,386 @@
+"""amtlog's joint estimator: load torque and inertia together from the momentum balance over
+the slipping phase, the residual diagnostics of the fit, the model-mismatch verdict and the
+intervals (docs/method.md, "The joint estimator", "Model mismatch", "Intervals").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from amtlog import diagnostics, units
+from amtlog.config import ClutchCurve
+from amtlog.estimate import kernels
+from amtlog.estimate import loadmodel as lm
+from amtlog.estimate.core import CoreFit
+from amtlog.estimate.readings import (
+    GLITCH_SHARE_LIMIT,
+    Readings,
+    drop_glitch_positions,
+    position_noise_mm,
+)
+from amtlog.numerics import t975, t975_array
+from amtlog.recording import Recording
+from amtlog.results import STATUS_TOO_FEW
+from amtlog.rls import wls_history
+from amtlog.segment import Startup
+
+JOINT_N_INIT = 6
+
+
+MIN_OBSERVATIONS = 6
+
+
+LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
+
+
+# the verdict's tests (docs/method.md, "Model mismatch"): each is set so that clean recordings
+# raise it in well under 1 % of start-ups (benchmarks/mismatch.py), the noise model being only
+# nearly right
+P_WHITE = 1e-4  # Ljung-Box: residuals below this p-value are not white
+
+
+P_INPUT = 1e-6  # residuals correlated with the drive torque's rate beyond this p-value
+
+
+P_OSCILLATION = 1e-4  # a periodogram peak beyond this false-alarm probability
+
+
+AMBIGUOUS_BIC = 10.0  # models closer than this in BIC cannot be told apart (Kass-Raftery)
+
+
+LAG_CREDIBLE_S = 0.06  # a clutch lag beyond this is a symptom rather than a clock offset
+
+
+OSCILLATION_BAND_HZ = (1.5, 15.0)  # first modes of belt drive lines are 2-8 Hz
+
+
+@dataclass(frozen=True)
+class JointResult:
+    load_torque_nm: float
+    load_torque_ci95_nm: tuple[float, float]
+    inertia_kgm2: float
+    inertia_ci95_kgm2: tuple[float, float]
+    t_breakaway_s: float
+    clutch_position_breakaway_mm: float
+    observations: int
+    history: pl.DataFrame | None  # None unless asked for (detail=True)
+    constrained: bool = True
+    warnings: tuple[str, ...] = ()
+    load_model: str = "constant"
+    viscous_nms_rad: float | None = None
+    viscous_ci95_nms_rad: tuple[float, float] | None = None
+    clutch_lag_s: float | None = None
+    clutch_lag_ci95_s: tuple[float, float] | None = None
+    residuals: diagnostics.ResidualDiagnostics | None = None
+    model_mismatch: bool = False
+    rejected_samples: int = 0
+
+
+def joint_fit(
+    rec: Recording,
+    st: Startup,
+    readings: Readings,
+    clutch: ClutchCurve,
+    eta: float,
+    ratio: float,
+    detail: bool = True,
+    kernel: kernels.Kernel | None = None,
+    load_model: str = "auto",
+    bad_r: int = 0,
+) -> JointResult | str:
+    """The joint fit, or a status string saying why there is none.  ``readings`` are the
+    start-up's (from gear-in on); those up to shortly before lock-up are used.  ``kernel``
+    chooses the implementation of the constant-load fit (default :data:`kernels.KERNEL`);
+    ``load_model`` is one of :data:`amtlog.config.LOAD_MODELS` (docs/method.md); ``bad_r``
+    the glitch readings already left out of ``readings``."""
+    assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
+    r = readings.upto(st.t_lockup_s - LOCK_MARGIN_S)
+    n = r.speed_rad_s.size
+    if n < MIN_OBSERVATIONS:
+        return STATUS_TOO_FEW
+    xs, bad_x = drop_glitch_positions(rec.streams[units.CLUTCH_POSITION])
+    t_ref = st.t_half_engagement_s
+    sigma_x = position_noise_mm(xs, t_ref - 1.0, st.t_lockup_s)
+    gain = eta * ratio
+    t_mid = r.t_mid_s
+    drive_obs = gain * clutch.torque_nm(np.interp(t_mid, xs.t, xs.v))
+
+    slip = lm.Slip(r, xs, clutch, gain, t_ref, st.t_start_s, sigma_x)
+
+    def make(lag: float) -> lm.Problem:
+        return lm.Problem(slip, lag)
+
+    chosen: lm.Candidate | None = None
+    others: list[lm.Candidate] = []
+    diag: diagnostics.ResidualDiagnostics | None = None  # the chosen fit's, once computed
+    if load_model == "viscous":
+        pb = make(0.0)
+        f = lm.by_constraint_test(pb.fit(True, False), pb.fit(True, True))
+        if f is not None:
+            chosen = lm.Candidate("viscous" if f.constrained else "viscous, static friction", f)
+    else:
+        fit: CoreFit = (kernel or kernels.KERNEL).constant_fit(slip)
+        model = _as_model(fit) if fit.ok else None
+        if model is not None:
+            chosen = lm.Candidate("constant" if fit.p == 2 else "static friction", model)
+        if chosen is not None:
+            diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p)
+        departs = chosen is None or not chosen.fit.constrained or _not_white(diag)
+        if load_model == "auto" and departs:
+            cands = lm.candidates(make)
+            if cands:
+                chosen, others = lm.choose(cands)
+                diag = None
+    if chosen is None or not chosen.fit.theta[0] > 0:
+        return "fit_failed"
+    if diag is None:
+        diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p + chosen.extra)
+    return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail)
+
+
+def _diagnose(
+    e: NDArray[np.float64], t: NDArray[np.float64], u: NDArray[np.float64], p: int
+) -> diagnostics.ResidualDiagnostics:
+    """The residual diagnostics of docs/method.md; the input is the drive torque's rate, so
+    that a lead or lag shows (a residual trend correlates with the torque's level too)."""
+    lo, hi = OSCILLATION_BAND_HZ
+    return diagnostics.diagnose(e, t, np.gradient(u, t), p, f_min_hz=lo, f_max_hz=hi)
+
+
+def _not_white(d: diagnostics.ResidualDiagnostics | None) -> bool:
+    """Do the residuals show a departure from the model?  Then, with ``auto``, the other load
+    models are tried (a refused breakaway constraint counts as one too)."""
+    if d is None:
+        return False
+    # a negative lag-1 autocorrelation is the tone wheel's own: an edge placed late ends one
+    # reading's window late and starts the next's late (docs/method.md); it is not a departure
+    return bool(
+        (d.ljung_box_p < P_WHITE and d.lag1_autocorr > 0)
+        or d.input_xcorr_p < P_INPUT
+        or d.oscillation_p < P_OSCILLATION
+    )
+
+
+def _sd(fit: lm.ModelFit, hac: NDArray[np.float64], grad: NDArray[np.float64]) -> float:
+    """Standard deviation of a quantity with gradient ``grad``: the larger of the scaled
+    least-squares one and the Newey-West one ``hac`` (residuals correlated in time widen it)."""
+    s2 = max(1.0, fit.ssr / max(fit.residuals.size - fit.p, 1))
+    var_ls = float(grad @ fit.cov @ grad) * s2
+    return math.sqrt(max(var_ls, float(grad @ hac @ grad)))
+
+
+def _joint_result(
+    st: Startup,
+    r: Readings,
+    chosen: lm.Candidate,
+    others: list[lm.Candidate],
+    diag: diagnostics.ResidualDiagnostics,
+    rejected: int,
+    detail: bool,
+) -> JointResult:
+    """Estimates, intervals and the model-mismatch verdict of the chosen load model."""
+    fit = chosen.fit
+    n = fit.residuals.size
+    dof = max(diag.effective_observations - fit.p - chosen.extra, 1.0)
+    tq = t975(dof)
+    grads = fit.gradients()
+    j, load = fit.inertia_kgm2, fit.load_torque_nm
+    hac = diagnostics.newey_west_cov(fit.design, fit.residuals).cov_hac
+    sd_j = _sd(fit, hac, grads["inertia"])
+    sd_l = _sd(fit, hac, grads["load"])
+    lag_ci = chosen.lag_ci95_s
+    if lag_ci is not None:  # the lag's own uncertainty, carried to J and T_L by its effect
+        sd_j = math.hypot(sd_j, _lag_effect(chosen, others, "inertia"))
+        sd_l = math.hypot(sd_l, _lag_effect(chosen, others, "load"))
+    ci_j = (j - tq * sd_j, j + tq * sd_j)
+    ci_l = (load - tq * sd_l, load + tq * sd_l)
+    warnings: list[str] = []
+    causes = _causes(chosen, diag)
+    if rejected:
+        warnings.append(
+            f"start-up {st.index}: {rejected} glitch sample{'s' if rejected > 1 else ''} "
+            "(a value far from its neighbours) left out of the fit"
+        )
+        if rejected > GLITCH_SHARE_LIMIT * n:
+            causes.append(f"sensor faults: {rejected} glitch samples in {n} readings")
+    # models that are no special case of the chosen one (nor it of them), that the data cannot
+    # tell from it, and that give other numbers: the interval takes them in
+    for o in others:
+        if o.nested(chosen) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
+            continue
+        oj, ol = o.fit.inertia_kgm2, o.fit.load_torque_nm
+        if not (ci_j[0] <= oj <= ci_j[1] and ci_l[0] <= ol <= ci_l[1]):
+            causes.append(
+                f"a {o.name} load fits about as well and gives J {oj:.4g} kg*m^2, "
+                f"T_L {ol:.4g} N*m (the interval takes it in)"
+            )
+            ci_j = (min(ci_j[0], oj), max(ci_j[1], oj))
+            ci_l = (min(ci_l[0], ol), max(ci_l[1], ol))
+    if causes:
+        warnings.append(f"model mismatch: start-up {st.index}: " + "; ".join(causes))
+    if lag_ci is not None:
+        warnings.append(
+            f"start-up {st.index}: the clutch-position clock lags the speeds by "
+            f"{1e3 * fit.lag_s:.0f} ms [{1e3 * lag_ci[0]:.0f}, {1e3 * lag_ci[1]:.0f}]; "
+            "estimated and corrected (clutch_lag_s)"
+        )
+    visc = visc_ci = None
+    if fit.viscous:
+        visc = fit.viscous_nms_rad
+        sd_v = _sd(fit, hac, grads["viscous"])
+        visc_ci = (visc - tq * sd_v, visc + tq * sd_v)
+    hist = None
+    if detail:
+        hist = _joint_history(fit.design, fit.residuals + fit.design @ _fitted(fit), r)
+    return JointResult(
+        constrained=fit.constrained,
+        warnings=tuple(warnings),
+        load_torque_nm=load,
+        load_torque_ci95_nm=ci_l,
+        inertia_kgm2=j,
+        inertia_ci95_kgm2=ci_j,
+        t_breakaway_s=fit.t_breakaway_s,
+        clutch_position_breakaway_mm=fit.clutch_position_breakaway_mm,
+        observations=n,
+        history=hist,
+        load_model="viscous" if fit.viscous else "constant",
+        viscous_nms_rad=visc,
+        viscous_ci95_nms_rad=visc_ci,
+        clutch_lag_s=fit.lag_s if lag_ci is not None else None,
+        clutch_lag_ci95_s=lag_ci,
+        residuals=diag,
+        model_mismatch=bool(causes),
+        rejected_samples=rejected,
+    )
+
+
+def _fitted(fit: lm.ModelFit) -> NDArray[np.float64]:
+    """The fitted parameters in the order of the fit's design columns."""
+    th = fit.theta
+    if fit.constrained:
+        return np.array([th[0], th[1], th[3]]) if fit.viscous else th[:2].copy()
+    return th.copy() if fit.viscous else th[:3].copy()
+
+
+def _lag_effect(chosen: lm.Candidate, others: list[lm.Candidate], what: str) -> float:
+    """The standard deviation a lag uncertain within its interval adds to a quantity: half the
+    quantity's change across the interval, over 1.96 (from the profile's fits at its ends)."""
+    assert chosen.lag_ci95_s is not None
+    lo, hi = chosen.lag_ci95_s
+    f = chosen.fit
+    span = hi - lo
+    if not span > 0:
+        return 0.0
+    # the quantity's slope in the lag, from the same load model's fit without a lag
+    base = {"clutch lag": "constant", "viscous, clutch lag": "viscous"}.get(chosen.name)
+    ref = next((o.fit for o in others if o.name == base), None)
+    if ref is None or f.lag_s == 0.0:
+        return 0.0
+    if what == "inertia":
+        slope = (f.inertia_kgm2 - ref.inertia_kgm2) / f.lag_s
+    else:
+        slope = (f.load_torque_nm - ref.load_torque_nm) / f.lag_s
+    return abs(slope) * 0.5 * span / 1.96
+
+
+def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[str]:
+    """What the chosen model leaves unexplained, each with its likely cause (docs/method.md,
+    "Model mismatch")."""
+    out: list[str] = []
+    fit = chosen.fit
+    if d.oscillation_p < P_OSCILLATION and d.oscillation_hz is not None:
+        out.append(
+            f"the residuals oscillate at {d.oscillation_hz:.1f} Hz (a compliant belt or "
+            "shaft: a two-mass drive line)"
+        )
+    if not fit.constrained:
+        out.append(
+            "the drive torque at breakaway is above the running load (static or Stribeck "
+            "friction): J and T_L rest on the slip alone, where a load that falls with speed "
+            "cannot be told from inertia"
+        )
+    if chosen.lag_ci95_s is not None and abs(fit.lag_s) > LAG_CREDIBLE_S:
+        out.append(
+            f"only a clutch clock lag of {1e3 * fit.lag_s:.0f} ms would fit the breakaway "
+            "(static or Stribeck friction is as likely)"
+        )
+    if d.ljung_box_p < P_WHITE and d.lag1_autocorr > 0:
+        out.append(
+            f"the residuals are not white (Ljung-Box p {d.ljung_box_p:.1g}, lag-1 "
+            f"autocorrelation {d.lag1_autocorr:.2f}): the load or drive line departs from "
+            f"the {chosen.name} model"
+        )
+    if d.input_xcorr_p < P_INPUT and chosen.lag_ci95_s is None:
+        out.append(
+            "the residuals follow the drive torque (a clock offset between the "
+            "clutch-position and speed topics, or a clutch curve that is off)"
+        )
+    return out
+
+
+def _as_model(fit: CoreFit) -> lm.ModelFit | None:
+    """The constant-load core fit as a :class:`amtlog.loadmodel.ModelFit`."""
+    assert fit.xw is not None and fit.yw is not None
+    th = np.zeros(4)
+    th[0], th[1] = fit.a, fit.b
+    e = fit.yw - fit.xw[:, :2] @ th[:2]
+    if fit.p == 3:  # the intercept of the free fit: least squares given a and b is its own
+        col = fit.xw[:, 2]
+        th[2] = float(col @ e) / float(col @ col)
+        e = e - th[2] * col
+    try:
+        cov = np.asarray(np.linalg.inv(fit.xw.T @ fit.xw), dtype=np.float64)
+    except np.linalg.LinAlgError:  # absurd values make the C fit's design singular (fuzzing)
+        return None
+    return lm.ModelFit(
+        False, fit.p == 2, 0.0, th, cov, float(e @ e), e, fit.xw,
+        fit.t_breakaway_s, fit.clutch_position_breakaway_mm,
+    )  # fmt: skip
+
+
+def _joint_history(xw: NDArray[np.float64], yw: NDArray[np.float64], r: Readings) -> pl.DataFrame:
+    """The recursive form: estimate and 95% interval after each observation.
+
+    ``xw``, ``yw`` are the whitened observations (unit variance, independent); whitening by a
+    lower-triangular factor keeps them causal, so RLS over them after m observations is the
+    generalised least squares of the first m.
+    """
+    n, p = xw.shape
+    h = wls_history(xw, yw, JOINT_N_INIT)
+    a, b = h.theta[:, 0], h.theta[:, 1]
+    dof = np.arange(1, n + 1) - float(p)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s2 = np.maximum(1.0, h.ssr / dof)
+        tq = np.where(dof > 0, t975_array(np.maximum(dof, 1.0)), np.nan)
+        sd_j = np.sqrt(h.cov[:, 0, 0] * s2) / a**2
+        var_l = (
+            (b / a**2) ** 2 * h.cov[:, 0, 0]
+            - 2 * (b / a**2) / a * h.cov[:, 0, 1]
+            + h.cov[:, 1, 1] / a**2
+        ) * s2
+        j = 1.0 / a
+        load = b / a
+        sd_l = np.sqrt(var_l)
+        prev = np.concatenate([[np.nan], j[:-1]])
+        accuracy = np.abs(j - prev) / np.abs(prev)
+    return pl.DataFrame(
+        {
+            "observation": np.arange(1, n + 1),
+            "t_s": r.t_sample_s,
+            "source": pl.Series("source", r.source.tolist(), dtype=pl.Utf8),
+            "speed_rad_s": r.speed_rad_s,
+            "window_s": r.window_s,
+            "inertia_rls_kgm2": j,
+            "inertia_lo_kgm2": j - tq * sd_j,
+            "inertia_hi_kgm2": j + tq * sd_j,
+            "load_torque_rls_nm": load,
+            "load_torque_lo_nm": load - tq * sd_l,
+            "load_torque_hi_nm": load + tq * sd_l,
+            "estimation_accuracy": accuracy,
+        }
+    )

@@ -1,0 +1,157 @@
+"""The one seam between C and numpy.
+
+The hot loops of the estimators exist twice: in C (amtlog/_jointfit.c, built by setup.py on
+install) and in numpy (the reference, and what runs where no compiler was at hand).  This module
+chooses one **once, at import**, as :data:`KERNEL`, and every estimator calls through it, with
+or without ``--out``:
+
+* ``readings``: both tone wheels' readings of a start-up as output-shaft speeds;
+* ``constant_fit``: the constant-load joint fit (:class:`amtlog.estimate.core.CoreFit`);
+* ``paper``: the paper's recipe, eqs. (2)-(9), without its history.
+
+``AMTLOG_PURE_PYTHON=1`` in the environment chooses numpy even where C was built (the test
+suite runs once each way: ``make test``).  ``amtlog --version`` says which one runs;
+:data:`BACKEND` is ``"C"`` or ``"numpy"``.
+"""
+
+from __future__ import annotations
+
+import os
+from types import ModuleType
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from amtlog import units
+from amtlog.config import Bed
+from amtlog.estimate import loadmodel as lm
+from amtlog.estimate.core import CoreFit, constant_fit_numpy
+from amtlog.estimate.paper import PAPER_N_INIT, PaperInputs, PaperResult, paper_numpy
+from amtlog.estimate.readings import Readings, output_speed_readings_numpy
+from amtlog.recording import Recording
+
+FloatArray = NDArray[np.float64]
+
+
+class Kernel(Protocol):
+    """What the estimators need from an implementation (numpy or C)."""
+
+    name: str
+
+    def readings(
+        self, rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
+    ) -> Readings:
+        """Both tone wheels' readings in (t_lo, t_hi] as output-shaft speeds, in time order."""
+        ...
+
+    def constant_fit(self, slip: lm.Slip) -> CoreFit:
+        """The constant-load joint fit (docs/method.md), its whitened design kept."""
+        ...
+
+    def paper(self, d: PaperInputs) -> PaperResult:
+        """The paper's recipe on the aligned grid, without its history."""
+        ...
+
+
+class NumpyKernel:
+    """The numpy implementations: the references of the C ones."""
+
+    name = "numpy"
+
+    def readings(
+        self, rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
+    ) -> Readings:
+        """:func:`amtlog.estimate.readings.output_speed_readings_numpy`."""
+        return output_speed_readings_numpy(rec, bed, ratio, t_lo, t_hi)
+
+    def constant_fit(self, slip: lm.Slip) -> CoreFit:
+        """:func:`amtlog.estimate.core.constant_fit_numpy`."""
+        return constant_fit_numpy(slip)
+
+    def paper(self, d: PaperInputs) -> PaperResult:
+        """:func:`amtlog.estimate.paper.paper_numpy`."""
+        return paper_numpy(d)
+
+
+def _f64(a: NDArray[Any]) -> FloatArray:
+    """A contiguous float64 array, as the C functions take them (no copy when it is one)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class CKernel:
+    """amtlog/_jointfit.c, its arguments and results converted (amtlog/_jointfit.pyi)."""
+
+    name = "C"
+
+    def __init__(self) -> None:
+        from amtlog import _jointfit  # typed by amtlog/_jointfit.pyi
+
+        self.module = _jointfit
+
+    def readings(
+        self, rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
+    ) -> Readings:
+        """The C version of :func:`amtlog.estimate.readings.output_speed_readings_numpy`."""
+        out = rec.streams[units.OUTPUT_SPEED]
+        inp = rec.streams.get(units.INPUT_SPEED)
+        table = self.module.readings(
+            _f64(out.t), _f64(out.v), float(out.period_s), float(bed.output_teeth),
+            None if inp is None else _f64(inp.t), None if inp is None else _f64(inp.v),
+            float("nan") if inp is None else float(inp.period_s), float(bed.input_teeth),
+            float(ratio), units.RPM_PER_RAD_S, float(t_lo), float(t_hi),
+        )  # fmt: skip
+        return Readings(np.frombuffer(table, dtype=np.float64).reshape(6, -1))
+
+    def constant_fit(self, slip: lm.Slip) -> CoreFit:
+        """The C version of :func:`amtlog.estimate.core.constant_fit_numpy`."""
+        r, xs, clutch = slip.readings, slip.xs, slip.clutch
+        c1, c2, c3 = clutch.coefficients
+        got = self.module.fit(
+            _f64(r.t_edge_s), _f64(r.window_s), _f64(r.speed_rad_s), _f64(r.latency_s),
+            _f64(xs.t), _f64(xs.v), float(xs.period_s),
+            float(c1), float(c2), float(c3), float(clutch.engage_mm), float(slip.gain),
+            float(slip.t_ref), float(slip.t_start), float(slip.sigma_x),
+            lm.FINE_DT_S, lm.BREAKAWAY_LR_LIMIT, True,
+        )  # fmt: skip
+        ok, a, b, c00, c01, c11, ssr, p, lr, t_break, x_break, xw_b, yw_b = got
+        n = r.speed_rad_s.size
+        xw = None if xw_b is None else np.frombuffer(xw_b, dtype=np.float64).reshape(n, p)
+        yw = None if yw_b is None else np.frombuffer(yw_b, dtype=np.float64)
+        cov = np.array([[c00, c01], [c01, c11]])
+        return CoreFit(ok, a, b, cov, ssr, p, lr, t_break, x_break, xw, yw)
+
+    def paper(self, d: PaperInputs) -> PaperResult:
+        """The C version of :func:`amtlog.estimate.paper.paper_numpy`."""
+        c1, c2, c3 = d.clutch.coefficients
+        load, j, m = self.module.paper(
+            _f64(d.t), _f64(d.n_out), _f64(d.x), d.h, d.end, c1, c2, c3, d.clutch.engage_mm,
+            d.eta, d.ratio, d.dt_s, float("nan") if d.load_nm is None else d.load_nm,
+        )  # fmt: skip
+        return PaperResult(load, None if m < PAPER_N_INIT else j, m, None)
+
+
+def _load_c() -> ModuleType | None:
+    """amtlog/_jointfit.c, built by setup.py; None where it was not built, or with
+    AMTLOG_PURE_PYTHON=1."""
+    if os.environ.get("AMTLOG_PURE_PYTHON"):
+        return None
+    try:
+        from amtlog import _jointfit
+    except ImportError:
+        return None
+    return _jointfit
+
+
+C_MODULE = _load_c()  # None where the C kernel is not used
+NUMPY: Kernel = NumpyKernel()
+KERNEL: Kernel = NUMPY if C_MODULE is None else CKernel()
+BACKEND: str = KERNEL.name
+
+
+def kernels() -> dict[str, Kernel]:
+    """Every kernel this installation can run, by name (the tests compare them)."""
+    out: dict[str, Kernel] = {"numpy": NUMPY}
+    if C_MODULE is not None:
+        out["C"] = CKernel()
+    return out

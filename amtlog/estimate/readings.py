@@ -1,0 +1,195 @@
+"""Tone-wheel readings as observations of the output-shaft speed, and the glitch samples left
+out of them (docs/method.md, "The joint estimator" and "Glitches").
+
+Pure numpy: :mod:`amtlog.estimate.kernels` chooses between the numpy reading of the speed
+streams here and the C one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+from amtlog import units
+from amtlog.config import Bed
+from amtlog.outliers import glitches
+from amtlog.recording import Recording, Stream
+
+SOURCES = ("output", "input")  # the tone wheel a reading came from, by its code
+
+
+@dataclass(frozen=True)
+class Readings:
+    """Tone-wheel readings as observations of the output-shaft speed, in time order.
+
+    One (6, n) array, a column per reading, so that a start-up's readings are cut and put in
+    order by one indexing instead of six; its rows are the properties below.
+    """
+
+    table: NDArray[np.float64]
+
+    @property
+    def t_sample_s(self) -> NDArray[np.float64]:
+        return cast("NDArray[np.float64]", self.table[0])
+
+    @property
+    def t_edge_s(self) -> NDArray[np.float64]:
+        """Estimated instant of the tooth edge that made the reading."""
+        return cast("NDArray[np.float64]", self.table[1])
+
+    @property
+    def window_s(self) -> NDArray[np.float64]:
+        """The tooth period the reading averages over."""
+        return cast("NDArray[np.float64]", self.table[2])
+
+    @property
+    def speed_rad_s(self) -> NDArray[np.float64]:
+        """Output-shaft speed (input readings divided by i_g)."""
+        return cast("NDArray[np.float64]", self.table[3])
+
+    @property
+    def latency_s(self) -> NDArray[np.float64]:
+        """Spread of the edge instant (uniform width)."""
+        return cast("NDArray[np.float64]", self.table[4])
+
+    @property
+    def source(self) -> NDArray[np.str_]:
+        """The wheel each reading came from: "output" or "input"."""
+        return cast("NDArray[np.str_]", np.array(SOURCES)[self.table[5].astype(np.int64)])
+
+    @property
+    def t_mid_s(self) -> NDArray[np.float64]:
+        """Middle of each reading's tooth period: the instant its mean speed stands for."""
+        return self.t_edge_s - 0.5 * self.window_s
+
+    def upto(self, t_hi: float) -> Readings:
+        """The readings sampled at or before ``t_hi`` (time order kept)."""
+        return Readings(self.table[:, self.t_sample_s <= t_hi])
+
+
+def tone_wheel_readings(
+    stream: Stream, teeth: int, scale: float, t_lo: float, t_hi: float, source: str
+) -> NDArray[np.float64]:
+    """Readings of a tone-wheel speed stream (rpm) that updated in (t_lo, t_hi], as the
+    columns of a :class:`Readings` table (in sample order).
+
+    A reading is the mean speed over the last tooth period tau = 2*pi/(teeth*w); its edge lies
+    within the last sample period Delta before the sample, or within tau when tau < Delta
+    (then an edge falls in every period).  The edge is put at the middle of that spread.
+    """
+    upd = stream.updates()
+    period = stream.period_s
+    sel = (upd.t > t_lo) & (upd.t <= t_hi) & (upd.v > 0)
+    ts = upd.t[sel]
+    w = units.rpm_to_rad_s(upd.v[sel])
+    tau = 2.0 * math.pi / (teeth * w)
+    spread = np.minimum(tau, period)
+    out = np.empty((6, ts.size))
+    out[0] = ts
+    out[1] = ts - 0.5 * spread
+    out[2] = tau
+    out[3] = w / scale
+    out[4] = spread
+    out[5] = SOURCES.index(source)
+    return out
+
+
+def output_speed_readings_numpy(
+    rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
+) -> Readings:
+    """Both tone wheels' readings in (t_lo, t_hi] as output-shaft speeds, in time order: the
+    output wheel's, and the input wheel's divided by the gear ratio (in gear they turn together).
+
+    The reference of the C version (:mod:`amtlog.estimate.kernels`)."""
+    table = tone_wheel_readings(
+        rec.streams[units.OUTPUT_SPEED], bed.output_teeth, 1.0, t_lo, t_hi, "output"
+    )
+    if units.INPUT_SPEED in rec.streams:
+        inp = tone_wheel_readings(
+            rec.streams[units.INPUT_SPEED], bed.input_teeth, ratio, t_lo, t_hi, "input"
+        )
+        table = np.concatenate([table, inp], axis=1)
+    order = np.argsort(table[1] - 0.5 * table[2], kind="stable")
+    return Readings(table[:, order])
+
+
+def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
+    """Noise (1 sigma, mm) of the clutch position samples in [t_lo, t_hi], quantisation included.
+
+    From second differences, which cancel a ramp: var(d2 x) = 6 var(noise).  The actuator's fast
+    strokes are outliers there; second differences beyond 6 RMS are dropped (twice), which
+    noise alone essentially never reaches, so the estimate is not biased low.
+
+    At least the quantisation's own q/sqrt(12), q the smallest step between samples: noise
+    below half a quantum no longer dithers it, and a ramp then reads as steps whose second
+    differences vanish although the positions are q/sqrt(12) off (the clean Monte Carlo's
+    inertia intervals covered 87 % there, 95 % with the floor).
+    """
+    v = xs.between(t_lo, t_hi).v
+    if v.size < 10:
+        return 0.0
+    d1 = v[1:] - v[:-1]
+    steps = np.abs(d1[d1 != 0])
+    floor2 = float(steps.min()) ** 2 / 12.0 if steps.size else 0.0
+    d2 = (d1[1:] - d1[:-1]) ** 2  # np.diff(v, 2) ** 2
+    for _ in range(2):
+        rms2 = float(d2.sum()) / d2.size  # np.mean's sum, without its wrapper's cost
+        if rms2 == 0.0:
+            return math.sqrt(floor2)
+        d2 = d2[d2 <= 36.0 * rms2]
+    return math.sqrt(max(float(d2.sum()) / d2.size / 6.0, floor2))
+
+
+def max_belt_accel(r: Readings, bed: Bed) -> float | None:
+    """Peak belt acceleration (m/s^2) over the start-up, from its speed readings (0.2 s
+    slope); ``r`` from gear-in to the start-up's end."""
+    if bed.conveyor is None:
+        return None
+    if r.speed_rad_s.size < 3:
+        return None
+    tm = r.t_mid_s  # in time order
+    # within the readings' own sample times: a reading of an absurdly low speed has an absurdly
+    # long tooth period, and its middle lies far before the recording (fuzzing found 1e322 s)
+    lo, hi = float(r.t_sample_s.min()) - 1.0, float(r.t_sample_s.max())
+    g = np.arange(max(float(tm[0]), lo), min(float(tm[-1]), hi), 0.01)
+    if g.size < 21:
+        return None
+    w = np.interp(g, tm, r.speed_rad_s)
+    acc = (w[20:] - w[:-20]) / (g[20:] - g[:-20])
+    return float(np.max(bed.conveyor.belt_speed_m_s(acc)))
+
+
+GLITCH_FLOOR_RAD_S = 0.2  # a reading this far from its neighbours' median at least
+
+
+GLITCH_REL = 0.05  # ... plus this share of it
+
+
+GLITCH_FLOOR_MM = 0.3  # a position sample this far from its neighbours' median at least
+GLITCH_SHARE_LIMIT = 0.02  # more glitches than this share of the readings: a sensor fault
+
+
+MAX_TOOTH_PERIOD_S = 2.0  # a reading over a longer tooth period is no reading (TCUs time out)
+
+
+def drop_glitch_readings(r: Readings) -> tuple[Readings, int]:
+    """The readings without glitch samples (each wheel judged on its own readings), nor
+    readings of an absurd tooth period (a speed of 5e-324 rpm reads as 1e322 s: fuzzing)."""
+    bad = ~(np.isfinite(r.window_s) & (r.window_s <= MAX_TOOTH_PERIOD_S))
+    code = r.table[5]
+    for c in np.unique(code):
+        sel = np.nonzero((code == c) & ~bad)[0]
+        bad[sel] = glitches(r.speed_rad_s[sel], GLITCH_FLOOR_RAD_S, GLITCH_REL)
+    k = int(bad.sum())
+    return (Readings(r.table[:, ~bad]), k) if k else (r, 0)
+
+
+def drop_glitch_positions(xs: Stream) -> tuple[Stream, int]:
+    """The clutch position stream without glitch samples."""
+    bad = glitches(xs.v, GLITCH_FLOOR_MM)
+    k = int(bad.sum())
+    return (Stream(xs.t[~bad], xs.v[~bad], xs.period_s), k) if k else (xs, 0)
