@@ -56,9 +56,10 @@ print(pl.read_csv(sys.argv[1]).height)
 """
 
 
-def tiled(hours: float) -> tuple[Any, Any]:
+def tiled(hours: float, copies: int | None = None) -> tuple[Any, Any]:
     """(config, simulation) of the benchmark's recording: 20 simulated start-ups (gears 1-4,
-    loads 500-2000 N*m, ramps 0.5-1.5 mm/s) tiled to at least ``hours`` hours."""
+    loads 500-2000 N*m, ramps 0.5-1.5 mm/s) tiled to at least ``hours`` hours (or ``copies``
+    times)."""
     from amtlog.simulate import SimConfig, simulate, startup_plan, tile
 
     cfg = SimConfig(
@@ -71,7 +72,8 @@ def tiled(hours: float) -> tuple[Any, Any]:
         seed=7,
     )
     base = simulate(cfg)
-    copies = max(1, math.ceil(hours * 3600.0 / (base.t[-1] + cfg.sample_dt_s)))
+    if copies is None:
+        copies = max(1, math.ceil(hours * 3600.0 / (base.t[-1] + cfg.sample_dt_s)))
     return cfg, tile(base, copies)
 
 
@@ -162,19 +164,20 @@ CGROUP = Path("/sys/fs/cgroup/memory/amtlog-bench")  # cgroup v1 memory controll
 
 
 def capped(
-    cmd: list[str], cap_mib: int, stdout: Path | None = None
+    cmd: list[str], cap_mib: int, stdout: Path | None = None, group: Path = CGROUP
 ) -> tuple[float, float, int] | None:
-    """(wall s, peak MiB, exit code) of ``cmd`` in a memory cgroup limited to ``cap_mib``
-    (swap included), or None where no such cgroup can be made here.  (An address-space cap,
-    ``ulimit -v``, does not do: polars' allocator reserves far more than it uses.)"""
+    """(wall s, peak MiB, exit code) of ``cmd`` in a memory cgroup (``group``, one per
+    benchmark: they may run at once) limited to ``cap_mib`` (swap included), or None where no
+    such cgroup can be made here.  (An address-space cap, ``ulimit -v``, does not do: polars'
+    allocator reserves far more than it uses.)"""
     try:
-        CGROUP.mkdir(exist_ok=True)
+        group.mkdir(exist_ok=True)
         for name in ("memory.limit_in_bytes", "memory.memsw.limit_in_bytes"):
-            if (CGROUP / name).exists():
-                (CGROUP / name).write_text(str(cap_mib * 2**20))
+            if (group / name).exists():
+                (group / name).write_text(str(cap_mib * 2**20))
     except OSError:
         return None
-    shell = f'echo $$ > {CGROUP / "cgroup.procs"}; exec "$@"'
+    shell = f'echo $$ > {group / "cgroup.procs"}; exec "$@"'
     return _gnu_time(cmd, stdout, ("bash", "-c", shell, "bash"))
 
 

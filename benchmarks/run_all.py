@@ -16,6 +16,7 @@ BENCHES = [
     ["bench_layouts.py"],
     ["bench_dask.py", "--recordings", "200", "--runs", "3"],
     ["bench_scale.py", "--hours", "2", "--memory-curve", "0.5,2,8", "--huge-hours", "24"],
+    ["bench_report.py", "--startups", "480", "--runs", "3"],
 ]
 
 

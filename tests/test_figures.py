@@ -58,16 +58,20 @@ def test_resolution_and_fonts() -> None:
 def test_png_files_are_100_dpi_or_more_and_zero_padded(results: Path, tmp_path: Path) -> None:
     figs = tmp_path / "figs"
     with pytest.raises(SystemExit) as e:
-        main(["report", str(results), "--plots", str(figs)])
+        main(["report", str(results), "--plots", str(figs), "--figures", "all"])
     assert e.value.code == 0
     names = sorted(p.name for p in figs.iterdir())
-    assert names == [f"new_clutch-startup{k:03d}.png" for k in range(3)]
-    data = (figs / names[0]).read_bytes()
-    w, h = struct.unpack(">II", data[16:24])
-    assert (w, h) == (10 * DPI, 7 * DPI)
-    k = data.index(b"pHYs")  # pixels per metre
-    ppm = struct.unpack(">I", data[k + 4 : k + 8])[0]
-    assert ppm * 0.0254 >= 100
+    assert names == [f"new_clutch-startup{k:03d}.png" for k in range(3)] + [
+        "summary-1-per-gear.png", "summary-2-checks.png",
+    ]  # fmt: skip
+    for name in names:
+        data = (figs / name).read_bytes()
+        w, h = struct.unpack(">II", data[16:24])
+        assert w == 10 * DPI and h >= 6 * DPI
+        k = data.index(b"pHYs")  # pixels per metre
+        ppm = struct.unpack(">I", data[k + 4 : k + 8])[0]
+        assert ppm * 0.0254 >= 100
+    assert struct.unpack(">II", (figs / names[0]).read_bytes()[16:24]) == (10 * DPI, 7 * DPI)
 
 
 def test_file_names_keep_order_past_999() -> None:

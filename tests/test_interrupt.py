@@ -96,7 +96,7 @@ def _files(d: Path) -> set[str]:
 def test_ctrl_c_in_report_plots(night: Path) -> None:
     before = _files(night)
     code, err, pids = _interrupt_when_working(
-        ["report", "res", "--plots", "figs", "-j", "2"], night, 2
+        ["report", "res", "--plots", "figs", "--figures", "all", "-j", "2"], night, 2
     )
     assert code == 130, err
     assert "amtlog: aborted" in err and "Traceback" not in err and "Error" not in err

@@ -319,5 +319,32 @@ def test_csv_and_json(tmp_path: Path) -> None:
 def test_html_without_observations_says_so(tmp_path: Path) -> None:
     page = rpt.render_html(make(tmp_path, document([startup(0)])))
     assert page.startswith("<!DOCTYPE html>")
-    assert "no observations.parquet beside the results, so no figures" in page
-    assert "<img" not in page
+    assert "no observations.parquet beside the results, so no figures per start-up" in page
+    # the summary figures need only the results; a start-up's own figure needs observations
+    assert page.count("<img") == 2 and 'alt="summary-1-per-gear"' in page
+
+
+def test_flagged_figures_are_capped_and_take_each_kind_in_turn(tmp_path: Path) -> None:
+    from amtlog.report.plots import MAX_FLAGGED_FIGURES, flagged, selected
+
+    starts = [startup(k, max_belt_accel_m_s2=0.35) for k in range(25)]  # above the limit
+    starts += [startup(25 + k, status="no_lockup") for k in range(3)]
+    starts += [startup(28 + k, warnings=["rejected 3 samples"]) for k in range(2)]
+    starts += [startup(30 + k) for k in range(10)]  # nothing to say
+    rep = make(tmp_path, document(starts, max_belt_accel_m_s2=0.3))
+    assert len(flagged(rep.rows)) == 30
+    got = [r.index for r in selected(rep.rows, "flagged")]
+    assert len(got) == MAX_FLAGGED_FIGURES == 20
+    # every start-up of the rarer kinds, the most common kind filling the rest, in order
+    assert got == sorted(got) and {25, 26, 27, 28, 29} <= set(got)
+    assert [k for k in got if k < 25] == list(range(15))
+    assert [r.index for r in selected(rep.rows, "all")] == list(range(40))
+    assert selected(rep.rows, "none") == []
+    page = rpt.render_html(rep)
+    assert "Figures for 20 of the 30 start-ups (of 40) that failed a check" in page
+
+
+def test_html_opens_with_the_summary_figures(tmp_path: Path) -> None:
+    page = rpt.render_html(make(tmp_path, document([startup(0), startup(1, gear=2)])))
+    assert page.index("All start-ups at a glance") < page.index("<h2>Start-ups</h2>")
+    assert page.index('alt="summary-1-per-gear"') < page.index('alt="summary-2-checks"')

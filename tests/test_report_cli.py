@@ -87,12 +87,15 @@ def test_json_and_csv_to_a_file(results: Path, tmp_path: Path) -> None:
 def test_html_is_one_file_with_embedded_figures(results: Path, tmp_path: Path) -> None:
     page_path, plots = tmp_path / "r.html", tmp_path / "figs"
     code, _, _ = invoke(str(results / "out"), "--format", "html", "--out", str(page_path),
-                        "--plots", str(plots))  # fmt: skip
+                        "--plots", str(plots), "--figures", "all")  # fmt: skip
     assert code == 0
     page = page_path.read_text(encoding="utf-8")
-    assert page.count('src="data:image/png;base64,') == 2
+    assert page.count('src="data:image/png;base64,') == 2 + 2  # the summary ones, then each
     assert "(c) RLS convergence of the inertia" in page
-    assert sorted(p.name for p in plots.iterdir()) == ["run-startup000.png", "run-startup001.png"]
+    assert sorted(p.name for p in plots.iterdir()) == [
+        "run-startup000.png", "run-startup001.png", "summary-1-per-gear.png",
+        "summary-2-checks.png",
+    ]  # fmt: skip
     assert list(tmp_path.iterdir()) != []
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
@@ -158,10 +161,10 @@ def test_figures_drawn_by_workers_are_the_same(
 
     good, bad = res.load_results([str(results / "out")])
     rep = report.build_report(good, res.Limits(), bad)
-    serial = plots.draw_figures(rep, "png", jobs=1)
+    serial = plots.draw_figures(rep, "png", jobs=1, which="all")
     monkeypatch.setattr(plots, "PARALLEL_MIN_FIGURES", 1)  # two figures are worth workers here
     seen = Seen()
-    spread = plots.draw_figures(rep, "png", jobs=2, progress=seen)
+    spread = plots.draw_figures(rep, "png", jobs=2, progress=seen, which="all")
     assert list(spread.images) == list(serial.images) and len(serial.images) == 2
     assert spread.images == serial.images
     assert seen.n == 2 and len(seen.steps) == 2 and "start-up 0" in seen.steps[0]
@@ -181,3 +184,19 @@ def test_report_on_recordings_without_a_start_up_is_no_pass(tmp_path: Path) -> N
     r = CliRunner().invoke(cli, ["report", str(f)])
     assert r.exit_code == 3, r.output
     assert "nothing analysed: the recordings hold no start-up" in r.output
+
+
+def test_html_draws_a_start_up_figure_only_when_flagged_by_default(
+    results: Path, tmp_path: Path
+) -> None:
+    def images(*args: str) -> tuple[int, int]:
+        page_path = tmp_path / "r.html"
+        code, _, _ = invoke(str(results / "out"), "--format", "html", "--out", str(page_path),
+                            *args)  # fmt: skip
+        page = page_path.read_text(encoding="utf-8")
+        return code, page.count('<img alt="run.mcap start-up ')
+
+    assert images() == (0, 0)  # both start-ups pass, without a warning: the summary only
+    assert images("--max-belt-accel", "0.01") == (ExitCode.CHECK_FAILED, 2)  # both fail
+    assert images("--max-belt-accel", "0.01", "--figures", "none") == (ExitCode.CHECK_FAILED, 0)
+    assert images("--figures", "all") == (0, 2)

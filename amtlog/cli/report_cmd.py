@@ -9,6 +9,7 @@ import click
 
 from amtlog import report as rpt
 from amtlog.cli._common import Option, progress_bar, warn
+from amtlog.report.plots import FIGURE_CHOICES, FIGURES_FLAGGED
 from amtlog.results import DEFAULT_MAX_CI_WIDTH_PCT, DEFAULT_MIN_OBSERVATIONS, Limits
 
 _POSITIVE = click.FloatRange(min=0.0, min_open=True)
@@ -21,6 +22,8 @@ Examples:
   amtlog report results/ --format markdown >> "$GITHUB_STEP_SUMMARY"
   amtlog report nightly/*/ --format junit --out report.xml
   amtlog report results/ --format html --out report.html --plots figs/
+  amtlog report results/ --format html --out all.html --figures all   # every start-up
+  amtlog report nightly/*/ --format html --out r.html --figures none  # summary only
   amtlog report nightly/*/ --plots figs/ -j 2         # figures on two cores
   amtlog report run.json --max-belt-accel 0.25 --max-start-time 8
   amtlog report results/ --inertia-nominal 167.5 --tolerance 2 --format json
@@ -76,7 +79,17 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     "--plots",
     "plots_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    help="Also write one figure per start-up into this folder.",
+    help="Also write the figures into this folder: the summary ones and one per start-up "
+    "that --figures selects.",
+)
+@click.option(
+    "--figures",
+    type=click.Choice(FIGURE_CHOICES),
+    default=FIGURES_FLAGGED,
+    show_default=True,
+    help="Which start-ups get a figure of their own (HTML and --plots): those that failed a "
+    "check or carry a warning, every one, or none.  The summary figures over all start-ups "
+    "are always drawn.",
 )
 @click.option(
     "--plot-format",
@@ -116,6 +129,7 @@ def report(
     max_ci_width_pct: float | None,
     min_observations: int | None,
     plots_dir: Path | None,
+    figures: str,
     plot_format: str,
     jobs: int | None,
     horizon_days: float | None,
@@ -150,7 +164,7 @@ def report(
     with progress_bar("drawing figures", 0) as progress:
         rep, text = rpt.run(
             [str(p) for p in results], fmt, flags, plot_format, plots_dir,
-            jobs or os.cpu_count() or 1, progress,
+            jobs or os.cpu_count() or 1, progress, figures,
         )  # fmt: skip
     for _, message in rep.unreadable + rep.estimate_failures:
         warn(message)

@@ -117,11 +117,12 @@ __all__ = [
 def run(
     inputs: Sequence[str | Path], fmt: str = "markdown", flags: Limits = Limits(),
     plot_format: str = "png", plots_dir: str | Path | None = None, jobs: int = 1,
-    progress: Progress | None = None,
+    progress: Progress | None = None, figures: str = "flagged",
 ) -> tuple[Report, str]:  # fmt: skip
-    """Load, check and render (and write the figures into ``plots_dir``; they are drawn
-    ``jobs`` at a time, ``progress.step`` as each is done).  With no readable input, raises
-    the error (the only one's, or a BadInput naming them all)."""
+    """Load, check and render (and write the figures into ``plots_dir``: the summary ones
+    and those of the start-ups ``figures`` selects, see :func:`~amtlog.report.plots.selected`;
+    they are drawn ``jobs`` at a time, ``progress.step`` as each is done).  With no readable
+    input, raises the error (the only one's, or a BadInput naming them all)."""
     good, bad = load_results(inputs)
     if not good:
         if len(bad) == 1:
@@ -134,7 +135,7 @@ def run(
     if fmt == "html" or plots_dir is not None:
         from amtlog.report.plots import draw_figures, write_plots
 
-        figs = draw_figures(rep, plot_format, jobs, progress)
+        figs = draw_figures(rep, plot_format, jobs, progress, figures)
         if plots_dir is not None:
             write_plots(figs, plots_dir)
     return rep, render(rep, fmt, figs)

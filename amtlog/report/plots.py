@@ -17,18 +17,21 @@ from __future__ import annotations
 import io
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from amtlog.errors import BadInput
+from amtlog.report.model import CHECK_QUALITY
+from amtlog.results import STATUS_OK
 
 if TYPE_CHECKING:
     import polars as pl
 
     from amtlog.progress import Progress
-    from amtlog.report.model import Report
+    from amtlog.report.model import Report, StartupRow
+    from amtlog.report.summary_plots import SummaryFigure
 
 PLOT_FORMATS = ("png", "svg")
 TRACES_PARQUET = "traces.parquet"
@@ -37,14 +40,28 @@ PAPER = "paper"
 
 
 def read_observations(
-    path: str | Path, required: tuple[str, ...] = ("recording", "startup", "method")
+    path: str | Path,
+    required: tuple[str, ...] = ("recording", "startup", "method"),
+    wanted: Collection[tuple[str, int]] | None = None,
 ) -> pl.DataFrame:
-    """observations.parquet (or traces.parquet) as written by ``amtlog estimate --out``;
-    BadInput if unreadable."""
+    """observations.parquet (or traces.parquet) as written by ``amtlog estimate --out``, or
+    only the rows of the ``wanted`` (recording, start-up) pairs (and perhaps a few more: pick
+    each with :func:`startup_observations`); BadInput if unreadable."""
     import polars as pl
 
     try:
-        df = pl.read_parquet(path)
+        if wanted is None:
+            df = pl.read_parquet(path)
+        else:
+            # only the start-ups to draw: a night's observations are far larger than a few
+            # start-ups' (the report's memory stays bounded by what it draws)
+            lazy = pl.scan_parquet(path)
+            names = lazy.collect_schema().names()
+            if not set(required) - set(names):
+                recs = sorted({rec for rec, _ in wanted})
+                idx = sorted({k for _, k in wanted})
+                lazy = lazy.filter(pl.col("recording").is_in(recs) & pl.col("startup").is_in(idx))
+            df = lazy.collect()
     except Exception as exc:  # polars raises several types for a damaged file
         raise BadInput(f"{path}: cannot read observations: {exc}") from None
     missing = set(required) - set(df.columns)
@@ -263,13 +280,73 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "recording"
 
 
+# which start-ups get their own figure (``amtlog report --figures``)
+FIGURES_FLAGGED = "flagged"
+FIGURES_ALL = "all"
+FIGURES_NONE = "none"
+FIGURE_CHOICES = (FIGURES_FLAGGED, FIGURES_ALL, FIGURES_NONE)
+
+
+# at most this many figures per start-up under --figures flagged: a night where a limit is
+# crossed by most start-ups must still give a page a browser opens and a report that takes
+# less time than the estimate (docs/report.md); the summary figures show every start-up
+MAX_FLAGGED_FIGURES = 20
+
+
+def flag_rank(r: StartupRow) -> int | None:
+    """How severe a start-up's flag is, 0 the most (status not ok, model mismatch, a failed
+    estimate-quality check, another failed check, a warning of the estimate only), or None
+    when it is not flagged."""
+    if r.status != STATUS_OK:
+        return 0
+    if r.model_mismatch:
+        return 1
+    if r.failed:
+        return 2 if any(c.name == CHECK_QUALITY for c in r.failed) else 3
+    return 4 if r.warnings else None
+
+
+def flagged(rows: Sequence[StartupRow]) -> list[StartupRow]:
+    """Every start-up that failed a check or whose estimate carries a warning."""
+    return [r for r in rows if flag_rank(r) is not None]
+
+
+def selected(rows: Sequence[StartupRow], which: str) -> list[StartupRow]:
+    """The rows that get a figure of their own under ``--figures which``, in report order.
+
+    ``flagged``: at most :data:`MAX_FLAGGED_FIGURES` of :func:`flagged`, taken in turn from
+    each kind of flag, the most severe kind first (:func:`flag_rank`), each kind in report
+    order: every kind of trouble is shown by examples, however many start-ups share one."""
+    if which not in FIGURE_CHOICES:
+        raise ValueError(f"figures must be one of {FIGURE_CHOICES}, got {which!r}")
+    if which == FIGURES_ALL:
+        return list(rows)
+    if which == FIGURES_NONE:
+        return []
+    kinds: dict[int, list[int]] = {}
+    for i, r in enumerate(rows):
+        rank = flag_rank(r)
+        if rank is not None:
+            kinds.setdefault(rank, []).append(i)
+    queues = [kinds[k] for k in sorted(kinds)]
+    chosen: list[int] = []
+    while len(chosen) < MAX_FLAGGED_FIGURES and any(queues):
+        for q in queues:
+            if q and len(chosen) < MAX_FLAGGED_FIGURES:
+                chosen.append(q.pop(0))
+    return [rows[i] for i in sorted(chosen)]
+
+
 @dataclass(frozen=True)
 class Figures:
-    """The figure of every start-up that has observations, drawn once for HTML and files."""
+    """The summary figures and the figure of each selected start-up that has observations,
+    drawn once for HTML and files."""
 
     fmt: str
     images: dict[tuple[str, str, int], bytes]  # (source, recording, start-up) -> image bytes
     notes: dict[str, str]  # source -> why it has no figures
+    summary: tuple[SummaryFigure, ...] = ()
+    which: str = FIGURES_ALL  # the --figures selection the images were drawn for
 
 
 # below this many figures the workers' start (matplotlib's import) costs more than it saves
@@ -285,24 +362,33 @@ def _draw_all(jobs: list[_Job]) -> list[bytes]:
 
 
 def draw_figures(
-    rep: Report, fmt: str = "png", jobs: int = 1, progress: Progress | None = None
-) -> Figures:
-    """Draw each start-up's figure, ``jobs`` worker processes at a time (a figure takes about
-    half a second: a night's start-ups are minutes); a result without (readable)
+    rep: Report, fmt: str = "png", jobs: int = 1, progress: Progress | None = None,
+    which: str = FIGURES_FLAGGED,
+) -> Figures:  # fmt: skip
+    """Draw the summary figures over all start-ups and the figure of each start-up that
+    ``which`` selects (:func:`selected`), ``jobs`` worker processes at a time (a figure
+    takes about half a second: a night's start-ups are minutes); a result without (readable)
     observations gets a note.  ``progress.step`` is called as each figure is done."""
+    from amtlog.report.summary_plots import summary_figures
+
     images: dict[tuple[str, str, int], bytes] = {}
     notes: dict[str, str] = {}
     keys: list[tuple[str, str, int]] = []
     todo: list[_Job] = []
+    chosen = selected(rep.rows, which)
     for src in rep.sources:
         if src.observations_path is None:
             notes[src.source] = (
                 f"{src.source}: no observations.parquet beside the results, so no figures "
-                "(give the `amtlog estimate --out` folder for them)"
+                "per start-up (give the `amtlog estimate --out` folder for them)"
             )
             continue
+        rows = [r for r in chosen if r.source == src.source]
+        if not rows:
+            continue
+        wanted = {(r.recording, r.index) for r in rows}
         try:
-            obs = read_observations(src.observations_path)
+            obs = read_observations(src.observations_path, wanted=wanted)
         except BadInput as exc:
             notes[src.source] = f"{exc.message}; no figures"
             continue
@@ -310,10 +396,12 @@ def draw_figures(
         trace_path = Path(src.observations_path).with_name(TRACES_PARQUET)
         if trace_path.exists():
             try:
-                traces = read_observations(trace_path, required=("recording", "startup", "t_s"))
+                traces = read_observations(
+                    trace_path, required=("recording", "startup", "t_s"), wanted=wanted
+                )
             except BadInput as exc:
                 notes[src.source] = f"{exc.message}; speed panels show the readings only"
-        for r in (r for r in rep.rows if r.source == src.source):
+        for r in rows:
             title = f"{Path(r.recording).name} start-up {r.index} (gear {r.gear})"
             df = startup_observations(obs, r.recording, r.index)
             tr = None if traces is None else startup_observations(traces, r.recording, r.index)
@@ -322,9 +410,10 @@ def draw_figures(
             todo.append((df, title, fmt, tr, events))
     if progress is not None:
         progress.total(len(todo))
+    summary = summary_figures(rep, fmt)
     for key, data in zip(keys, _drawn(todo, jobs, progress), strict=True):
         images[key] = data
-    return Figures(fmt, images, notes)
+    return Figures(fmt, images, notes, summary, which)
 
 
 def _drawn(todo: list[_Job], jobs: int, progress: Progress | None) -> list[bytes]:
@@ -368,8 +457,11 @@ def figure_names(figs: Figures) -> list[str]:
 
 
 def write_plots(figs: Figures, out_dir: str | Path) -> list[Path]:
-    """Each figure into ``out_dir`` (named by :func:`figure_names`), all of them or, on an
-    error or Ctrl-C, none; returns the files."""
+    """The summary figures (``summary-1-per-gear.<fmt>``, ``summary-2-checks.<fmt>``) and
+    each start-up's figure (named by :func:`figure_names`) into ``out_dir``, all of them or,
+    on an error or Ctrl-C, none; returns the files."""
     from amtlog.io.together import write_together
 
-    return write_together(out_dir, dict(zip(figure_names(figs), figs.images.values(), strict=True)))
+    files = {f"{s.stem}.{figs.fmt}": s.data for s in figs.summary}
+    files.update(zip(figure_names(figs), figs.images.values(), strict=True))
+    return write_together(out_dir, files)

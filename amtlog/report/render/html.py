@@ -64,9 +64,10 @@ def _outcome_cell(outcome: str, title: str = "") -> str:
 
 
 def render_html(rep: Report, figs: Figures | None = None) -> str:
-    """One self-contained HTML file: the tables and, per start-up, the paper's figures drawn
-    from observations.parquet (``figs``, drawn here as PNG when not given), embedded as
-    base64 data URIs."""
+    """One self-contained HTML file: the summary figures over all start-ups, the tables and,
+    per selected start-up (the failed and flagged ones unless ``figs`` says otherwise), the
+    paper's figures drawn from observations.parquet (``figs``, drawn here as PNG when not
+    given), embedded as base64 data URIs."""
     if figs is None:
         from amtlog.report.plots import draw_figures
 
@@ -88,6 +89,7 @@ def render_html(rep: Report, figs: Figures | None = None) -> str:
         out.append("<h2>Recordings the estimate could not read</h2><ul>")
         out += [f"<li>{html.escape(m)}</li>" for _, m in rep.estimate_failures]
         out.append("</ul>")
+    out += _html_summary(figs)
     out.append("<h2>Start-ups</h2>")
     out += _html_table(STARTUP_HEADER, (_esc_all(_startup_cells(r, names)) for r in rep.rows))
     out.append("<h2>Checks</h2>")
@@ -124,17 +126,58 @@ def render_html(rep: Report, figs: Figures | None = None) -> str:
         out += [f"<li>{html.escape(w)}</li>" for w in ws]
         out.append("</ul>")
     out.append("<h2>Figures per start-up</h2>")
+    out.append(f"<p>{html.escape(_selection_line(rep, figs))}</p>")
     out += _html_figures(rep, names, figs)
     out.append(f"<p><small>amtlog {html.escape(__version__)}, {REPORT_FORMAT}</small></p>")
     out.append("</body></html>")
     return "\n".join(out) + "\n"
 
 
-def _html_figures(rep: Report, names: Mapping[str, str], figs: Figures) -> list[str]:
+def _img(figs: Figures, data: bytes, alt: str) -> str:
     import base64
 
-    out: list[str] = []
     mime = "image/svg+xml" if figs.fmt == "svg" else "image/png"
+    b64 = base64.b64encode(data).decode("ascii")
+    return f'<img alt="{html.escape(alt)}" src="data:{mime};base64,{b64}">'
+
+
+def _html_summary(figs: Figures) -> list[str]:
+    """The figures over all start-ups, first on the page."""
+    if not figs.summary:
+        return []
+    out = ["<h2>All start-ups at a glance</h2>"]
+    for s in figs.summary:
+        out.append(
+            f"<figure>{_img(figs, s.data, s.stem)}"
+            f"<figcaption>{html.escape(s.caption)}</figcaption></figure>"
+        )
+    return out
+
+
+def _selection_line(rep: Report, figs: Figures) -> str:
+    """Which start-ups have a figure below, and how to get the others."""
+    from amtlog.report.plots import FIGURES_ALL, FIGURES_NONE, flagged, selected
+
+    n = len(rep.rows)
+    if figs.which == FIGURES_ALL:
+        return f"Every start-up ({n}) has its figure (--figures all)."
+    if figs.which == FIGURES_NONE:
+        return f"No figure per start-up (--figures none); --figures all draws all {n}."
+    k, m = len(selected(rep.rows, figs.which)), len(flagged(rep.rows))
+    if k == m:
+        return (
+            f"Figures for the {m} of {n} start-ups that failed a check or carry a warning "
+            "of the estimate; --figures all draws every one."
+        )
+    return (
+        f"Figures for {k} of the {m} start-ups (of {n}) that failed a check or carry a "
+        "warning of the estimate, taken in turn from each kind of flag, the most severe "
+        "first; the figures at the top show them all, and --figures all draws every one."
+    )
+
+
+def _html_figures(rep: Report, names: Mapping[str, str], figs: Figures) -> list[str]:
+    out: list[str] = []
     for src in rep.sources:
         if src.source in figs.notes:
             out.append(f"<p>{html.escape(figs.notes[src.source])}.</p>")
@@ -143,9 +186,8 @@ def _html_figures(rep: Report, names: Mapping[str, str], figs: Figures) -> list[
             if data is None:
                 continue
             title = f"{names[r.recording]} start-up {r.index} (gear {r.gear})"
-            b64 = base64.b64encode(data).decode("ascii")
             out.append(
-                f'<figure><img alt="{html.escape(title)}" src="data:{mime};base64,{b64}">'
+                f"<figure>{_img(figs, data, title)}"
                 f"<figcaption>{html.escape(title)}: (a) observed speeds, cf. Figs. 5/9; "
                 "(b) momentum observations, Figs. 6/10; (c) RLS convergence of the inertia, "
                 "Figs. 7/11; (d) estimation accuracy, Figs. 8/12.</figcaption></figure>"
