@@ -10,7 +10,7 @@ both alike), it times whole processes:
 - ``amtlog estimate REC --bed BED --out RES`` (what the report reads: estimate.json and
   observations.parquet);
 - ``amtlog report RES --format html --out report.html`` with the defaults (the summary
-  figures, the figures of at most 20 flagged start-ups, ``--jobs`` = the cores), in a memory
+  figures, the figures of at most 12 flagged start-ups, ``--jobs`` = the cores), in a memory
   cgroup of ``--cap-mib`` (benchmarks/memcap.py).
 
 and prints the targets: the page's size (<= 10 MB), report time / estimate time (<= 1), the

@@ -334,14 +334,14 @@ def test_flagged_figures_are_capped_and_take_each_kind_in_turn(tmp_path: Path) -
     rep = make(tmp_path, document(starts, max_belt_accel_m_s2=0.3))
     assert len(flagged(rep.rows)) == 30
     got = [r.index for r in selected(rep.rows, "flagged")]
-    assert len(got) == MAX_FLAGGED_FIGURES == 20
+    assert len(got) == MAX_FLAGGED_FIGURES == 12
     # every start-up of the rarer kinds, the most common kind filling the rest, in order
     assert got == sorted(got) and {25, 26, 27, 28, 29} <= set(got)
-    assert [k for k in got if k < 25] == list(range(15))
+    assert [k for k in got if k < 25] == list(range(7))
     assert [r.index for r in selected(rep.rows, "all")] == list(range(40))
     assert selected(rep.rows, "none") == []
     page = rpt.render_html(rep)
-    assert "Figures for 20 of the 30 start-ups (of 40) that failed a check" in page
+    assert "Figures for 12 of the 30 start-ups (of 40) that failed a check" in page
 
 
 def test_html_opens_with_the_summary_figures(tmp_path: Path) -> None:

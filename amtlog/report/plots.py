@@ -290,7 +290,7 @@ FIGURE_CHOICES = (FIGURES_FLAGGED, FIGURES_ALL, FIGURES_NONE)
 # at most this many figures per start-up under --figures flagged: a night where a limit is
 # crossed by most start-ups must still give a page a browser opens and a report that takes
 # less time than the estimate (docs/report.md); the summary figures show every start-up
-MAX_FLAGGED_FIGURES = 20
+MAX_FLAGGED_FIGURES = 12
 
 
 def flag_rank(r: StartupRow) -> int | None:
