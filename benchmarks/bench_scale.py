@@ -55,6 +55,16 @@ import polars as pl
 print(pl.read_csv(sys.argv[1]).height)
 """
 
+# amtlog's reading of a CSV alone: the blocks and the start-ups' windows, no estimate
+READ_AMTLOG = """
+import sys
+from amtlog.config import load_bed
+from amtlog.io.ingest import iter_blocks
+from amtlog.windows import startup_windows
+bed = load_bed(sys.argv[2])
+print(sum(1 for _ in startup_windows(iter_blocks(sys.argv[1], bed), bed, sys.argv[1])))
+"""
+
 
 def tiled(hours: float, copies: int | None = None) -> tuple[Any, Any]:
     """(config, simulation) of the benchmark's recording: 20 simulated start-ups (gears 1-4,
@@ -223,6 +233,8 @@ def main() -> int:
                 (),
                 a.runs,
             ),
+            ("amtlog read (CSV, no estimate)³", [PY, "-c", READ_AMTLOG, csv, bed], None, (),
+             a.runs),
             ("amtlog estimate (CSV, numpy fit)²", [*est, csv, "--bed", bed, "--json"], None, pure,
              a.runs),
             ("amtlog estimate (MCAP, topics)¹", [*est, mcap, "--bed", str(bed_topics), "--json"],
@@ -251,6 +263,7 @@ def main() -> int:
     acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
     base_mcap = next(r[1] for r in rows if r[0] == "mcap bare iteration")
     base_csv = next(r[1] for r in rows if r[0] == "polars.read_csv")
+    read_csv_amtlog = next(r[1] for r in rows if r[0].startswith("amtlog read (CSV"))
     size_mb = p["mcap"].stat().st_size / 2**20
     print(
         f"\nmachine: {platform.machine()}, {os.cpu_count()} cores, "
@@ -265,9 +278,11 @@ def main() -> int:
         print(f"{name:34} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
     print("¹ the same, with a bed file that names each channel's topic: nothing to search for")
     print("² AMTLOG_PURE_PYTHON=1: the joint fit in numpy (what runs where the C one is not built)")
+    print("³ the CSV read in blocks and cut into start-up windows, as estimate does, no estimate")
     print(
         f"\ntargets: estimate(MCAP) <= 0.3 x mcap bare (got {est_mcap[0] / base_mcap:.3f}); "
-        f"estimate(CSV) <= 3 x read_csv (got {est_csv[0] / base_csv:.2f}); "
+        f"estimate(CSV) <= 2 x read_csv (got {est_csv[0] / base_csv:.2f}; reading alone "
+        f"{read_csv_amtlog / base_csv:.2f}); "
         f"peak < 1024 MiB (got {max(est_mcap[1], est_csv[1]):.0f})"
     )
     for label, acc_d in (("MCAP", acc), ("CSV", acc_csv)):

@@ -17,6 +17,8 @@ BENCHES = [
     ["bench_dask.py", "--recordings", "200", "--runs", "3"],
     ["bench_scale.py", "--hours", "2", "--memory-curve", "0.5,2,8", "--huge-hours", "24"],
     ["bench_report.py", "--startups", "480", "--runs", "3"],
+    # 24 h unless AMTLOG_BENCH_MEMORY_HOURS says less (bench_scale builds the 24 h file)
+    ["bench_memory.py"],
 ]
 
 

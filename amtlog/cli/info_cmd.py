@@ -12,6 +12,7 @@ from amtlog.cli._common import echo_json, print_tables, stdout_is_terminal, warn
 
 if TYPE_CHECKING:
     from amtlog.config import Bed
+    from amtlog.io.streaminfo import StreamedRecording
     from amtlog.recording import Recording
 
 
@@ -20,34 +21,43 @@ def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def _startups(rec: Recording, bed: Bed) -> list[dict[str, Any]] | None:
-    try:
+def _startups(rec: Recording | StreamedRecording, bed: Bed) -> list[dict[str, Any]]:
+    from amtlog.io.streaminfo import StreamedRecording
+
+    if isinstance(rec, StreamedRecording):
+        found = list(rec.startups)
+    else:
         from amtlog.segment import find_startups
-    except ImportError:
-        return None
+
+        found = [
+            (s.index, s.gear, s.t_start_s, s.t_lockup_s, s.status) for s in find_startups(rec, bed)
+        ]
     return [
         {
-            "index": int(s.index),
-            "gear": int(s.gear),
-            "t_start_s": _num(s.t_start_s),
-            "t_lockup_s": None if s.t_lockup_s is None else _num(s.t_lockup_s),
-            "status": str(s.status),
+            "index": int(index),
+            "gear": int(gear),
+            "t_start_s": _num(t_start),
+            "t_lockup_s": None if t_lockup is None else _num(t_lockup),
+            "status": str(status),
         }
-        for s in find_startups(rec, bed)
+        for index, gear, t_start, t_lockup, status in found
     ]
 
 
-def describe(rec: Recording, bed: Bed) -> dict[str, Any]:
-    """The JSON document of one recording (the schema is in docs/recordings.md)."""
+def describe(rec: Recording | StreamedRecording, bed: Bed) -> dict[str, Any]:
+    """The JSON document of one recording (the schema is in docs/recordings.md), from the
+    whole recording or from one read in blocks."""
     from amtlog import units
     from amtlog.io.mcap_read import read_summary
+    from amtlog.io.streaminfo import StreamedRecording
 
+    rows = rec.rows if isinstance(rec, StreamedRecording) else rec.frame.height
     doc: dict[str, Any] = {
         "path": rec.path,
         "format": rec.format,
         "duration_s": _num(rec.duration_s),
         "dt_s": rec.dt_s,
-        "rows": rec.frame.height,
+        "rows": rows,
         "channels": [
             {
                 "name": c.name,
@@ -76,9 +86,7 @@ def describe(rec: Recording, bed: Bed) -> dict[str, Any]:
                 "topics": sorted({c.topic for c in s.channels.values()}),
             }
         )
-    startups = _startups(rec, bed)
-    if startups is not None:
-        doc["startups"] = startups
+    doc["startups"] = _startups(rec, bed)
     return doc
 
 
@@ -208,6 +216,7 @@ def info(  # noqa: C901 (one command: each kind of input and output in order)
     from amtlog.config import Bed, load_bed
     from amtlog.errors import AmtlogError, ExitCode, InputNotFound
     from amtlog.io.ingest import load_recording
+    from amtlog.io.streaminfo import describe_streamed
     from amtlog.pipeline import expand_inputs
 
     bed = load_bed(bed_path) if bed_path else Bed()
@@ -240,7 +249,8 @@ def info(  # noqa: C901 (one command: each kind of input and output in order)
         now_reading(str(path))  # a library's warning names the file being read
         try:
             try:
-                rec = load_recording(path, bed)
+                # in blocks where the format allows: memory bounded however long the file
+                rec = describe_streamed(path, bed) or load_recording(path, bed)
             except MissingChannel as exc:  # not analysable as it is: say what it holds
                 try:
                     contents = inventory(path, bed)

@@ -723,6 +723,35 @@ def iter_blocks(
     if not (block_s > 0 and math.isfinite(block_s)):
         raise ValueError(f"block_s must be a positive number of seconds, not {block_s!r}")
     bed = Bed() if bed is None else bed
+    streamed = described_blocks(path, bed, block_s)
+    if streamed is not None:
+        return streamed.blocks
+    p = Path(path)
+    try:
+        # no streaming reader for this format (yet): read whole, hand out in blocks
+        _fmt, raws, _counts, warnings = _read_any(p, bed)
+        return _whole_blocks(raws, warnings, block_s)
+    except OSError as exc:
+        raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
+
+
+@dataclass(frozen=True)
+class DescribedBlocks:
+    """:func:`iter_blocks`' blocks with what they do not carry, for ``amtlog info``."""
+
+    format: str
+    sources: dict[str, tuple[str, str]]  # channel -> (where in the file, its unit there)
+    message_counts: dict[str, int]  # by topic (MCAP; empty for CSV)
+    blocks: Iterator[StreamBlock]
+
+
+def described_blocks(
+    path: str | Path, bed: Bed | None = None, block_s: float = 600.0
+) -> DescribedBlocks | None:
+    """As :func:`iter_blocks`, with each channel's source and unit as
+    :func:`load_recording`'s ``channels`` give them, for the files read in bounded memory
+    (JSON MCAP, plain CSV); None for the others, which are read whole."""
+    bed = Bed() if bed is None else bed
     p = Path(path)
     if not p.exists():
         raise InputNotFound(f"{p}: no such file")
@@ -731,14 +760,16 @@ def iter_blocks(
     try:
         fmt = _format_of(p)
         if fmt == "mcap" and not _decoded_channels(p):
-            return _guard(p, _McapBlocks(p, bed, block_s).blocks())
+            mb = _McapBlocks(p, bed, block_s)
+            src = {n: (f"{t}/{pa}", _unit_of(n, bed, p)[0]) for n, (t, pa) in mb.chosen.items()}
+            return DescribedBlocks(fmt, src, dict(mb.scan.message_counts), _guard(p, mb.blocks()))
         if fmt == "csv" and _csv_plan(p, bed) is None:
-            return _guard(p, _csv_blocks(p, bed, block_s, _CsvPlan.of(p, bed)))
-        # no streaming reader for this format (yet): read whole, hand out in blocks
-        _fmt, raws, _counts, warnings = _read_any(p, bed)
-        return _whole_blocks(raws, warnings, block_s)
+            plan = _CsvPlan.of(p, bed)
+            src = {n: (c, _unit_of(n, bed, p)[0]) for n, c in plan.columns.items()}
+            return DescribedBlocks(fmt, src, {}, _guard(p, _csv_blocks(p, bed, block_s, plan)))
     except OSError as exc:
         raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
+    return None
 
 
 def _decoded_channels(p: Path) -> bool:
