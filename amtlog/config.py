@@ -170,7 +170,10 @@ def _line_of(text: str, key: str, table: str | None = None) -> int:
 def load_toml(path: str | Path) -> tuple[dict[str, Any], str]:
     """The parsed TOML file and its text (for line numbers in messages); InputNotFound or
     ConfigError naming the file."""
+    from amtlog.io.detect import refuse_non_regular
+
     p = Path(path)
+    refuse_non_regular(p)  # a FIFO would wait for a writer
     if not p.is_file():
         raise InputNotFound(f"{p}: no such file")
     try:

@@ -430,7 +430,10 @@ def load_result(path: str | Path) -> ResultSet:
     named estimate.json) is used for the HTML figures.  Raises :class:`InputNotFound` or
     :class:`BadInput` with a message naming the file.
     """
+    from amtlog.io.detect import refuse_non_regular
+
     p = Path(path)
+    refuse_non_regular(p)  # a FIFO would wait for a writer
     if not p.exists():
         raise InputNotFound(f"{p}: no such file or folder")
     if p.is_dir():

@@ -11,6 +11,7 @@ import numpy as np
 from amtlog import units
 from amtlog.errors import BadInput, InputNotFound, MissingChannel
 from amtlog.io import MCAP_MAGIC
+from amtlog.io.detect import refuse_non_regular
 from amtlog.numerics import FloatArray
 
 # Re-exported so callers can spell the point-file columns without reaching into units.
@@ -21,6 +22,7 @@ TORQUE_COLUMN = units.CLUTCH_TORQUE
 def is_points_file(path: str | Path) -> bool:
     """Whether ``path`` is a calibration-points CSV (no ``time`` column) and not a recording."""
     p = Path(path)
+    refuse_non_regular(p)  # a FIFO would wait for a writer
     if not p.is_file():
         raise InputNotFound(f"{p}: no such file")
     try:
@@ -47,6 +49,7 @@ def read_points(path: str | Path) -> tuple[FloatArray, FloatArray]:
     import polars as pl
 
     p = Path(path)
+    refuse_non_regular(p)  # a FIFO would wait for a writer
     if not p.is_file():
         raise InputNotFound(f"{p}: no such file")
     try:

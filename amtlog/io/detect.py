@@ -9,6 +9,7 @@ mislabelled file is not read as CSV).
 
 from __future__ import annotations
 
+import stat
 from pathlib import Path
 
 from amtlog.errors import BadInput
@@ -23,8 +24,35 @@ _SNIFF = 4096
 _NAMED = {".mcap": "MCAP", ".mf4": "MDF4", ".mdf": "MDF", ".parquet": "Parquet"}
 
 
+def refuse_non_regular(p: Path) -> None:
+    """BadInput for a path that is not a regular file (a FIFO, a socket, a device): reading
+    one would wait for a writer, or never end (``/dev/zero``).  A symlink to a file is a
+    file."""
+    try:
+        mode = p.stat().st_mode
+    except OSError:
+        return  # the reader says what is wrong (no such file, no permission)
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return
+    what = (
+        "a FIFO (named pipe)"
+        if stat.S_ISFIFO(mode)
+        else "a socket"
+        if stat.S_ISSOCK(mode)
+        else "a device"
+        if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+        else "not a regular file"
+    )
+    raise BadInput(
+        f"{p}: {what}, not a regular file; amtlog reads only regular files"
+        " (copy the stream to a file first)"
+    )
+
+
 def format_of(p: Path) -> str:
-    """``"mcap"``, ``"mdf"``, ``"parquet"`` or ``"csv"``; BadInput for anything else."""
+    """``"mcap"``, ``"mdf"``, ``"parquet"`` or ``"csv"``; BadInput for anything else
+    (and for a FIFO, socket or device: :func:`refuse_non_regular`)."""
+    refuse_non_regular(p)
     with p.open("rb") as f:
         head = f.read(_SNIFF)
     if head.startswith(MCAP_MAGIC):

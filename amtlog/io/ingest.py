@@ -601,9 +601,15 @@ def _read_mdf(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
         if col in table.columns:
             chosen[ch.name] = table.columns[col]
         elif ch.required:
-            missing.append((ch.name, "" if col == ch.name else f"no MDF channel {col!r}"))
+            if col in table.unreadable:
+                why = f"MDF channel {col!r} cannot be read: {table.unreadable[col]}"
+            else:
+                why = "" if col == ch.name else f"no MDF channel {col!r}"
+            missing.append((ch.name, why))
     if missing:
         where = f"MDF channels: {', '.join(names)}"
+        if table.unreadable:
+            where += "; not read: " + "; ".join(f"{n!r}: {w}" for n, w in table.unreadable.items())
         raise missing_channels(p, missing, where, ['column = "CHANNEL NAME"'])
     warnings = list(table.warnings)
     finite = {n: np.isfinite(c.t) & np.isfinite(c.values) for n, c in chosen.items()}

@@ -230,13 +230,9 @@ def _mcap(p: Path) -> dict[str, Any]:  # noqa: C901 (one pass over summary and r
 
 
 def _mdf(p: Path) -> dict[str, Any]:
-    from amtlog.io.tabular import _asammdf
+    from amtlog.io.tabular import open_mdf
 
-    MDF = _asammdf()
-    try:
-        mdf = MDF(str(p))
-    except Exception as exc:  # asammdf raises many kinds for a damaged file
-        raise BadInput(f"{p}: not a readable MDF file ({str(exc).splitlines()[0]})") from None
+    mdf = open_mdf(p)
     groups = []
     try:
         for gi, grp in enumerate(mdf.groups):
@@ -265,6 +261,9 @@ def _mdf(p: Path) -> dict[str, Any]:
                     "channels": chans,
                 }
             )
+    except Exception as exc:  # a damaged block asammdf opened but cannot read
+        why = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise BadInput(f"{p}: cannot list its contents ({type(exc).__name__}: {why})") from None
     finally:
         mdf.close()
     return {"groups": groups}

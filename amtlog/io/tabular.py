@@ -15,8 +15,10 @@ time (s, on the file's time origin) and the unit the file states.
 
 from __future__ import annotations
 
+import gc
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +57,7 @@ class Table:
     shared_time: bool  # one time column for all (CSV, Parquet)
     warnings: list[str] = field(default_factory=list)
     rows: int = 0
+    unreadable: dict[str, str] = field(default_factory=dict)  # MDF channel -> why not read
 
 
 @dataclass(frozen=True)
@@ -307,13 +310,10 @@ def time_factor(
 def read_mdf(p: Path, wanted: dict[str, str] | None = None) -> Table:
     """Every numeric channel of an MDF file (``wanted``: only those names -> canonical),
     each on its own group's time base (s)."""
-    MDF = _asammdf()
-    try:
-        mdf = MDF(str(p))
-    except Exception as exc:  # asammdf raises many kinds for a damaged file
-        raise BadInput(f"{p}: not a readable MDF file ({str(exc).splitlines()[0]})") from None
+    mdf = open_mdf(p)
     cols: dict[str, Column] = {}
     warnings: list[str] = []
+    unreadable: dict[str, str] = {}
     try:
         seen: dict[str, int] = {}
         for gi, grp in enumerate(mdf.groups):
@@ -328,7 +328,15 @@ def read_mdf(p: Path, wanted: dict[str, str] | None = None) -> Table:
                     continue
                 if wanted is not None and name not in wanted:
                     continue
-                sig = mdf.get(group=gi, index=ci, raw=False)
+                try:
+                    sig = mdf.get(group=gi, index=ci, raw=False)
+                except Exception as exc:  # a damaged channel block: the others are read
+                    why = (str(exc).splitlines() or [type(exc).__name__])[0]
+                    unreadable.setdefault(name, why)
+                    warnings.append(
+                        f"{p}: MDF channel {name!r} (group {gi}) cannot be read ({why}); skipped it"
+                    )
+                    continue
                 v = np.asarray(sig.samples)
                 if v.dtype.kind not in "biuf":
                     continue
@@ -345,14 +353,45 @@ def read_mdf(p: Path, wanted: dict[str, str] | None = None) -> Table:
                 )
     finally:
         mdf.close()
-    return Table("mdf", cols, False, warnings)
+    return Table("mdf", cols, False, warnings, unreadable=unreadable)
+
+
+def open_mdf(p: Path) -> Any:
+    """asammdf's ``MDF`` of file ``p``; BadInput, in one line, when it cannot be read.
+
+    asammdf's object half-built from a damaged file fails again in its finalizer
+    (``'MDF4' object has no attribute '_file'``), which Python prints as an "Exception
+    ignored ... Traceback" after amtlog's error line: the object is collected here, with
+    that finalizer's failure (only asammdf's) kept quiet."""
+    MDF = _asammdf()
+    previous = sys.unraisablehook
+
+    def quiet(u: Any) -> None:
+        if not str(getattr(u.object, "__module__", "") or "").startswith("asammdf"):
+            previous(u)
+
+    sys.unraisablehook = quiet
+    try:
+        try:
+            return MDF(str(p))
+        except Exception as exc:  # asammdf raises many kinds for a damaged file
+            why = (str(exc).splitlines() or [type(exc).__name__])[0]
+        gc.collect()  # the half-built object, freed with the exception's frames
+        raise BadInput(f"{p}: not a readable MDF file ({why})")
+    finally:
+        sys.unraisablehook = previous
 
 
 def _asammdf() -> Any:
+    import logging
+
     try:
         from asammdf import MDF
     except ImportError:
         raise BadInput(
             "reading MDF4 needs the asammdf package: pip install 'amtlog[mdf]'"
         ) from None
+    # asammdf logs what it finds wrong in a file on its own handler ("asammdf - ERROR - ...",
+    # with a stray "NoneType: None"); amtlog says it once, in its own error or warning line
+    logging.getLogger("asammdf").setLevel(logging.CRITICAL + 1)
     return MDF
