@@ -165,10 +165,15 @@ def test_unknown_format_names_the_formats_read(tmp_path: Path) -> None:
         load_recording(p)
 
 
-def test_a_text_file_named_mdf_is_refused(tmp_path: Path) -> None:
-    p = tmp_path / "rec.mf4"
+@pytest.mark.parametrize(
+    ("suffix", "says"), [(".mf4", "an MDF4"), (".parquet", "a Parquet"), (".mcap", "an MCAP")]
+)
+def test_a_text_file_named_as_a_binary_format_is_refused(
+    suffix: str, says: str, tmp_path: Path
+) -> None:
+    p = tmp_path / f"rec{suffix}"
     p.write_text("time,motor_speed\n0,1\n")
-    with pytest.raises(BadInput, match=r"rec\.mf4: not an MDF4 file"):
+    with pytest.raises(BadInput, match=rf"rec\{suffix}: not {says} file \(first bytes"):
         load_recording(p)
 
 
@@ -425,3 +430,74 @@ def test_a_bad_protobuf_payload_is_skipped_with_a_warning(
     rec = load_recording(out, bed_with(mapping))
     assert any("/tcu/speeds: 1 messages do not decode; skipped them" in w for w in rec.warnings)
     assert rec.streams[units.MOTOR_SPEED].t.size == two_gear_sim.t.size - 1
+
+
+@pytest.mark.parametrize(
+    ("kind", "bed_unit"),
+    [("ns", "s"), ("us", None), ("ms", "s"), ("duration_us", "ms"), ("stamp_ns", None)],
+)
+def test_parquet_temporal_time_is_read_in_its_own_unit(
+    kind: str,
+    bed_unit: str | None,
+    tmp_path: Path,
+    two_gear_sim: Simulation,
+    originals: dict[str, Path],
+) -> None:
+    """A Datetime (ns, us, ms) or Duration time column is read by its own unit, whatever
+    ``[channels.time] unit`` says (a unit other than s is said not to apply); a column
+    named otherwise is the time when it is the only Datetime."""
+    import polars as pl
+
+    frame = pl.DataFrame(W.csv_frame(two_gear_sim))
+    ns = (pl.col("time") * 1e9).round().cast(pl.Int64)
+    name = "stamp" if kind.startswith("stamp") else "time"
+    if kind.startswith("duration"):
+        t = ns.cast(pl.Duration("ns")).dt.cast_time_unit("us")
+    else:
+        tu = kind.removeprefix("stamp_")
+        epoch = pl.lit(1_765_800_000_000_000_000)  # 2025-12-15 in ns
+        t = (epoch + ns).cast(pl.Datetime("ns", "UTC")).dt.cast_time_unit(tu)  # type: ignore[arg-type]
+    p = tmp_path / "rec.parquet"
+    frame.with_columns(t.alias(name)).drop("time" if name != "time" else []).write_parquet(p)
+    mapping = "" if bed_unit is None else f'[channels.time]\nunit = "{bed_unit}"\n'
+    rec = load_recording(p, bed_with(mapping))
+    if bed_unit in (None, "s"):
+        assert not rec.warnings
+    else:
+        assert rec.warnings == (
+            f"{p}: time column 'time' is Duration(time_unit='us'), which carries its own"
+            f" unit; [channels.time] unit = {bed_unit!r} does not apply to it",
+        )
+    ref = load_recording(originals["csv"])
+    for k, s in ref.streams.items():
+        np.testing.assert_allclose(rec.streams[k].t, s.t, atol=1e-6, err_msg=k)
+    _same(_startups(p, bed_with(mapping)), _startups(originals["csv"], bed_with("")))
+
+
+def test_parquet_text_columns_are_named_as_not_numeric(
+    tmp_path: Path, two_gear_sim: Simulation
+) -> None:
+    import polars as pl
+
+    frame = pl.DataFrame(W.csv_frame(two_gear_sim))
+    p = tmp_path / "rec.parquet"
+    frame.with_columns(pl.col("gear").cast(pl.String)).write_parquet(p)
+    with pytest.raises(
+        MissingChannel,
+        match=rf"^{p}: column 'gear' \(channel gear\) is there but is not numeric \(String\)",
+    ):
+        load_recording(p)
+    frame.with_columns(pl.col("time").cast(pl.String)).write_parquet(p)
+    with pytest.raises(MissingChannel, match=r"column 'time' \(the time\) is there but is not"):
+        load_recording(p)
+    # mapped by the bed under another name, the same
+    frame.rename({"gear": "Gang"}).with_columns(pl.col("Gang").cast(pl.String)).write_parquet(p)
+    with pytest.raises(MissingChannel, match=r"column 'Gang' \(channel gear\) is there but"):
+        load_recording(p, bed_with('[channels.gear]\ncolumn = "Gang"\n'))
+    # an optional channel as text: absent, with a warning
+    frame.with_columns(pl.lit("n/a").alias("clutch_torque")).write_parquet(p)
+    rec = load_recording(p)
+    assert units.CLUTCH_TORQUE not in rec.streams
+    assert rec.warnings == (
+        f"{p}: column 'clutch_torque' (clutch_torque) is not numeric (String); ignored it",
+    )

@@ -99,3 +99,45 @@ def test_a_fifo_is_refused_not_waited_on(tmp_path: Path) -> None:
 def test_a_device_is_refused() -> None:
     with pytest.raises(BadInput, match=r"/dev/zero: a device, not a regular file"):
         load_recording("/dev/zero")
+
+
+@pytest.mark.parametrize(
+    ("module", "package"),
+    [("google.protobuf", "protobuf"), ("mcap_protobuf", "mcap-protobuf-support")],
+)
+def test_a_missing_protobuf_package_is_named_with_its_install(
+    module: str,
+    package: str,
+    tmp_path: Path,
+    short_sim: Simulation,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Not "required channels not found": the package that cannot be imported, and how to
+    install it."""
+    import builtins
+
+    from amtlog.cli import main
+
+    p = tmp_path / "pb.mcap"
+    bed = tmp_path / "bed.toml"
+    bed.write_text(BED.read_text() + "\n" + W.write_protobuf_custom(short_sim, p))
+    real = builtins.__import__
+
+    def without(name: str, *args: object, **kw: object) -> object:
+        if name == module or name.startswith(module + "."):
+            raise ImportError(f"No module named {name!r}", name=name)
+        return real(name, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", without)
+    with pytest.raises(SystemExit) as exc:
+        main(["estimate", str(p), "--bed", str(bed)])
+    assert exc.value.code == 4
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith(
+        f"amtlog: error: {p}: topics /tcu/clutch, /tcu/gear, /tcu/speeds cannot be read:"
+        f" reading protobuf messages needs the package {package}, which cannot be imported"
+        f" here (No module named '{module}"
+    )
+    assert err[0].endswith(f"): pip install {package}")
+    assert "not found" not in err[0]

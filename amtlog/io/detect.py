@@ -21,7 +21,7 @@ FORMATS = ("mcap", "mdf", "parquet", "csv")
 READS = "MCAP (JSON, protobuf or ROS 2 CDR messages), MDF4, Parquet or CSV"
 
 _SNIFF = 4096
-_NAMED = {".mcap": "MCAP", ".mf4": "MDF4", ".mdf": "MDF", ".parquet": "Parquet"}
+_NAMED = {".mcap": "an MCAP", ".mf4": "an MDF4", ".mdf": "an MDF", ".parquet": "a Parquet"}
 
 
 def refuse_non_regular(p: Path) -> None:
@@ -64,7 +64,7 @@ def format_of(p: Path) -> str:
     named = _NAMED.get(p.suffix.lower())
     if named is not None:  # a binary format by name whose bytes are not that format
         raise BadInput(
-            f"{p}: not an {named} file (first bytes {head[:8].hex(' ') or 'none'});"
+            f"{p}: not {named} file (first bytes {head[:8].hex(' ') or 'none'});"
             f" amtlog reads {READS}"
         )
     if not head:

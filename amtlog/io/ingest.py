@@ -233,7 +233,7 @@ def _missing_where(
 
 def _topics_where(topics: Sequence[str], unread: dict[str, str]) -> str:
     """The topics of a file, and those whose messages could not be read, and why."""
-    where = f"topics: {', '.join(topics)}"
+    where = f"topics: {', '.join(topics)}" if topics else "the file has no topic"
     if unread:
         where += "; not read: " + "; ".join(f"{t}: {w}" for t, w in sorted(unread.items()))
     return where
@@ -322,6 +322,13 @@ def _read_mcap_origin(p: Path, bed: Bed) -> tuple[list[_Raw], dict[str, int], li
                 " log_time order; sorted them by log_time"
             )
         chosen[ch.name] = best
+    if missing and reader.unavailable:  # not "not found": a package is missing
+        lost = sorted(t for t, why in unread.items() if why.startswith("message encoding"))
+        raise BadInput(
+            f"{p}: topic{'s' if len(lost) > 1 else ''} {', '.join(lost)} cannot be read:"
+            f" {reader.unavailable}",
+            "they are dependencies of amtlog: reinstalling it (pip install amtlog) brings them",
+        )
     if missing:
         raise missing_channels(p, missing, _topics_where(topics, unread), _mcap_mapping())
 
@@ -567,24 +574,64 @@ def _read_csv_layout(
 
 
 def _read_parquet(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:
-    from amtlog.io.tabular import TIME_NAMES, read_parquet_table, time_factor
+    from amtlog.io.tabular import TIME_NAMES, read_parquet_table, sole_temporal, time_factor
 
-    df, file_units = read_parquet_table(p)
+    table = read_parquet_table(p)
+    df = table.frame
     tmap = bed.channels.get(units.TIME)
     time_col = (
         tmap.column
         if tmap is not None and tmap.column
-        else next((n for n in TIME_NAMES if n in df.columns), None)
+        else next((n for n in TIME_NAMES if n in table.columns), None)
+        or sole_temporal(table.temporal)
     )
-    columns = _table_columns(p, bed, df.columns, time_col)
+    warnings = _not_numeric(p, bed, table.other, time_col)
+    columns = _table_columns(p, bed, df.columns, time_col)  # text ones: said above
     assert time_col is not None
+    if time_col in table.temporal:  # a Datetime or Duration carries its unit: now seconds
+        unit: str | None = "s"
+        if tmap is not None and tmap.unit and tmap.unit != "s":
+            warnings.append(
+                f"{p}: time column {time_col!r} is {table.temporal[time_col]}, which carries"
+                f" its own unit; [channels.time] unit = {tmap.unit!r} does not apply to it"
+            )
+    else:
+        unit = tmap.unit if tmap is not None and tmap.unit else None
     t = df[time_col].to_numpy()
-    unit = tmap.unit if tmap is not None and tmap.unit else file_units.get(time_col)
     factor, _u, note = time_factor(p, time_col, t[:50], unit, bed)
     df = df.select(
         [pl.col(time_col).alias(units.TIME)] + [pl.col(c).alias(n) for n, c in columns.items()]
     )
-    return _table_raws(p, bed, df, columns, file_units, 1, [note] if note else [], factor)
+    warnings += [note] if note else []
+    return _table_raws(p, bed, df, columns, {}, 1, warnings, factor)
+
+
+def _not_numeric(p: Path, bed: Bed, other: dict[str, str], time_col: str | None) -> list[str]:
+    """A mapped column that is there but holds no numbers (text, lists): said so, with its
+    type, rather than "not found": for the time or a required channel an error (exit 6),
+    for an optional one a warning (the channel is then absent, as for a CSV)."""
+    wanted = {units.TIME: time_col} if time_col is not None else {}
+    for ch in units.CHANNELS:
+        cm = bed.channels.get(ch.name)
+        wanted[ch.name] = cm.column if cm is not None and cm.column else ch.name
+    warnings = []
+    for name, col in wanted.items():
+        if col not in other:
+            continue
+        if name != units.TIME and not units.CHANNEL_BY_NAME[name].required:
+            warnings.append(
+                f"{p}: column {col!r} ({name}) is not numeric ({other[col]}); ignored it"
+            )
+        else:
+            what = "the time" if name == units.TIME else f"channel {name}"
+            kinds = "numbers, or a Datetime or Duration" if name == units.TIME else "numbers"
+            raise MissingChannel(
+                f"{p}: column {col!r} ({what}) is there but is not numeric ({other[col]});"
+                f" amtlog reads it from {kinds}",
+                "write the column as numbers (for the gear: integers), or map another"
+                f' with [channels.{name}] column = "..." (docs/recordings.md)',
+            )
+    return warnings
 
 
 def _read_mdf(p: Path, bed: Bed) -> tuple[list[_Raw], list[str]]:

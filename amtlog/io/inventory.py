@@ -326,7 +326,7 @@ def _csv(p: Path, bed: Bed) -> dict[str, Any]:
 def _parquet(p: Path, bed: Bed) -> dict[str, Any]:
     import polars as pl
 
-    from amtlog.io.tabular import TIME_NAMES
+    from amtlog.io.tabular import TIME_NAMES, sole_temporal
 
     try:
         schema = pl.read_parquet_schema(p)
@@ -344,6 +344,7 @@ def _parquet(p: Path, bed: Bed) -> dict[str, Any]:
     tmap = bed.channels.get(units.TIME)
     time_col = tmap.column if tmap is not None and tmap.column else None
     time_col = time_col or next((n for n in TIME_NAMES if n in schema), None)
+    time_col = time_col or sole_temporal(dict(schema))
     return {"rows": rows, "time_column": time_col, "columns": cols}
 
 

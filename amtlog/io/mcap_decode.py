@@ -111,6 +111,7 @@ class DecodingReader(mr._Reader):
         self.not_decoded: dict[str, str] = {}  # topic -> why its messages cannot be read
         self.bad_payloads: dict[str, int] = {}  # topic -> payloads that did not decode
         self._decoded_now: list[int] = []
+        self.unavailable: str | None = None  # a decoder's package that cannot be imported
 
     def decoder(self, cid: int) -> Decoder | None:
         if cid in self.decoders:
@@ -120,6 +121,9 @@ class DecodingReader(mr._Reader):
         if ch is not None and ch.message_encoding in DECODED_ENCODINGS:
             try:
                 dec = make_decoder(ch.message_encoding, self.schemas.get(ch.schema_id))
+            except ImportError as exc:  # the decoder's package: said first, not per topic
+                self.unavailable = str(exc).splitlines()[0]
+                self.not_decoded[ch.topic] = f"message encoding {ch.message_encoding!r}"
             except Exception as exc:  # any schema the decoder refuses: say why, per topic
                 self.not_decoded[ch.topic] = (
                     f"message encoding {ch.message_encoding!r}: {str(exc).splitlines()[0]}"

@@ -17,10 +17,26 @@ _NUMERIC = {1, 2, 3, 4, 5, 6, 7, 8, 13, 14, 15, 16, 17, 18}  # FieldDescriptor.T
 _MESSAGE = 11
 
 
-class ProtobufUnavailable(ImportError):
-    """The protobuf package is not installed (an MCAP file has protobuf channels)."""
+PACKAGES = ("mcap-protobuf-support", "protobuf")
 
-    pass
+
+class ProtobufUnavailable(ImportError):
+    """The protobuf packages cannot be imported (an MCAP file has protobuf channels): the
+    message says which and how to install them."""
+
+    def __init__(self, exc: ImportError) -> None:
+        module = exc.name or str(exc)
+        if "mcap_protobuf" in module:
+            lacking = [PACKAGES[0]]
+        elif "google" in module:
+            lacking = [PACKAGES[1]]
+        else:
+            lacking = list(PACKAGES)
+        s = "s" if len(lacking) > 1 else ""
+        super().__init__(
+            f"reading protobuf messages needs the package{s} {' and '.join(lacking)}, which"
+            f" cannot be imported here ({exc}): pip install {' '.join(lacking)}"
+        )
 
 
 def _varint(n: int) -> bytes:
@@ -43,8 +59,8 @@ class ProtobufDecoder:
             from google.protobuf import descriptor_pb2, message_factory
             from mcap.records import Schema
             from mcap_protobuf.decoder import DecoderFactory
-        except ImportError as exc:  # pragma: no cover - a dependency of amtlog
-            raise ProtobufUnavailable(str(exc)) from None
+        except ImportError as exc:  # dependencies of amtlog, yet an install may lack them
+            raise ProtobufUnavailable(exc) from None
         decode = DecoderFactory().decoder_for(
             "protobuf", Schema(id=schema_id, name=schema_name, encoding="protobuf", data=data)
         )

@@ -256,26 +256,73 @@ def read_csv_table(p: Path, bed: Bed, layout: CsvLayout) -> pl.DataFrame:
     return pl.DataFrame(out)
 
 
-def read_parquet_table(p: Path) -> tuple[pl.DataFrame, dict[str, str]]:
-    """Numeric columns of a Parquet file as float64 (a datetime column as epoch ns; epoch
-    integers counted from the first), and the units of the columns (none: Parquet has no
-    standard place for them, so the bed's ``unit`` keys say them)."""
+@dataclass(frozen=True)
+class ParquetTable:
+    """A Parquet file's columns as float64 (:func:`read_parquet_table`)."""
+
+    frame: pl.DataFrame  # the numeric, boolean and temporal columns
+    temporal: dict[str, str]  # column -> its type (Datetime, Duration ...), now s from the first
+    other: dict[str, str]  # column -> its type, for the columns not read (text, lists ...)
+
+    @property
+    def columns(self) -> list[str]:
+        """Every column of the file, read or not, in the file's order."""
+        return [*self.frame.columns, *(c for c in self.other if c not in self.frame.columns)]
+
+
+# seconds per unit of a temporal type's physical integer
+_TEMPORAL_S = {"ns": 1e-9, "us": 1e-6, "ms": 1e-3}
+
+
+def temporal_seconds(s: pl.Series) -> pl.Series:
+    """A Datetime, Duration, Date or Time column as float64 seconds from its first value,
+    by its own unit (Datetime[ns] / [us] / [ms], Date in days): exact, the integers are
+    subtracted before they become floats (as the CSV reader does for epoch times)."""
+    dt = s.dtype
+    if isinstance(dt, pl.Datetime | pl.Duration):
+        factor = _TEMPORAL_S[dt.time_unit or "us"]
+    elif dt == pl.Date:
+        factor = 86400.0
+    else:  # Time: nanoseconds since midnight
+        factor = 1e-9
+    ints = s.to_physical().cast(pl.Int64)
+    first = ints.drop_nulls()
+    if first.len() == 0:
+        return ints.cast(pl.Float64)
+    return (ints - int(first[0])).cast(pl.Float64) * factor
+
+
+def sole_temporal(schema: dict[str, Any]) -> str | None:
+    """The one Datetime or Duration column of a table, if it has exactly one: its time."""
+    found = [c for c, dt in schema.items() if str(dt).startswith(("Datetime", "Duration"))]
+    return found[0] if len(found) == 1 else None
+
+
+def read_parquet_table(p: Path) -> ParquetTable:
+    """Numeric and boolean columns of a Parquet file as float64 (integers above 2^53, epoch
+    ns, counted from the first exactly), temporal columns (Datetime, Duration, Date, Time)
+    as seconds from their first value in their own unit, and the types of the columns not
+    read.  Parquet has no standard place for units of numbers: the bed's ``unit`` keys say
+    them."""
     try:
         df = pl.read_parquet(p)
     except (pl.exceptions.PolarsError, OSError) as exc:
         raise BadInput(f"{p}: not a readable Parquet file ({str(exc).splitlines()[0]})") from None
     cols = []
+    temporal: dict[str, str] = {}
+    other: dict[str, str] = {}
     for c, dt in df.schema.items():
         s = df[c]
         if dt.is_temporal():
-            s = s.cast(pl.Datetime("ns")).dt.epoch("ns") if dt != pl.Duration else s
-            s = s.cast(pl.Int64)
-        if s.dtype.is_integer():
+            cols.append(temporal_seconds(s).alias(c))
+            temporal[c] = str(dt)
+        elif dt.is_integer():
             cols.append(exact_time(s).alias(c))  # exact for epoch ns too
-        elif s.dtype.is_numeric() or s.dtype == pl.Boolean:
+        elif dt.is_numeric() or dt == pl.Boolean:
             cols.append(s.cast(pl.Float64).alias(c))
-    found: dict[str, str] = {}
-    return pl.DataFrame(cols), found
+        else:
+            other[c] = str(dt)
+    return ParquetTable(pl.DataFrame(cols), temporal, other)
 
 
 def time_factor(
