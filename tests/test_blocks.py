@@ -198,7 +198,7 @@ def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.Mon
     p = tmp_path / "b.csv"
     p.write_text(HEADER + "\n" + "\n".join(rows) + "\n")
     rec = load_recording(p)
-    assert any("line 452" in w for w in rec.warnings)
+    assert any("line 452" in w and "(column 'motor_speed': 2)" in w for w in rec.warnings)
     assert any("time runs backwards at line 1502" in w for w in rec.warnings)
     blocks = check_exact(p, None, 2.0)
     assert len(blocks) > 5

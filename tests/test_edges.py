@@ -135,6 +135,39 @@ def test_non_numeric_payload_value_is_skipped(
     )
     code, doc, err = estimate(f, capsys)
     assert code == 0 and len(doc["recordings"][0]["startups"]) == 3, err
+    (note,) = [w for w in lines_of(err) if "not finite numbers" in w]
+    assert str(f) in note and "topic /tcu/speeds field motor_speed: 1 values" in note
+    assert "messages are not valid JSON" in err  # the line that is no JSON, apart
+
+
+@pytest.mark.parametrize("command", ["estimate", "info"])
+@pytest.mark.parametrize("value", ['"abc"', "[]", "NaN", "null"])
+def test_non_numeric_payload_values_are_counted(
+    command: str, value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every 7th input_speed junk: the warning counts exactly those, for the file, topic
+    and field, whether the file is read in blocks (estimate) or whole (info); a JSON null is
+    an absent value, not junk."""
+    done = [0]
+
+    def every_7th(i: int, topic: str, lt: int, data: bytes) -> tuple[int, bytes] | None:
+        obj = json.loads(data)
+        if "input_speed" not in obj or i % 7:
+            return lt, data
+        done[0] += 1
+        obj["input_speed"] = "@@"
+        return lt, json.dumps(obj).replace('"@@"', value).encode()
+
+    f = rewrite_mcap(tmp_path / "v.mcap", every_7th)
+    code, _out, err = amtlog([command, str(f), "--bed", str(BED), "--json"], capsys)
+    assert code == 0, err
+    notes = [w for w in lines_of(err) if "not finite numbers" in w]
+    if value == "null":
+        assert not notes
+        return
+    (note,) = notes
+    assert done[0] > 100
+    assert f"{f}: topic /tcu/speeds field input_speed: {done[0]} values" in note, note
 
 
 def test_csv_gear_beyond_integers_drops_the_row(

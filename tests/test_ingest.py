@@ -248,6 +248,7 @@ def test_csv_garbage_and_nan_rows_are_dropped_with_warning(tmp_path: Path) -> No
     rec = load_recording(write_csv(tmp_path / "r.csv", rows))
     (w,) = rec.warnings
     assert "dropped 3 rows" in w and "line 6" in w and "r.csv" in w  # row 4 is on line 6
+    assert "(column 'motor_speed': 3)" in w  # the channel and its count
     assert rec.streams["motor_speed"].v.size == 17
     assert rec.frame.height == 20  # the grid still covers the whole time span
 

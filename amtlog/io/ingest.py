@@ -501,8 +501,10 @@ def _table_raws(
     if not good.all():
         bad = int(np.count_nonzero(~good))
         first = int(lines[~good][0])
+        cells = _bad_cells(arrays, good, {units.TIME: units.TIME, **columns})
         warnings.append(
-            f"{p}: dropped {bad} rows with garbage, empty or NaN values, the first at line {first}"
+            f"{p}: dropped {bad} rows with garbage, empty or NaN values"
+            f" ({_per_column(cells)}), the first at line {first}"
         )
         arrays = {c: a[good] for c, a in arrays.items()}
         lines = lines[good]
@@ -720,6 +722,29 @@ def _usable_rows(arrays: dict[str, NDArray[np.float64]]) -> NDArray[np.bool_]:
     if units.GEAR in arrays:
         good &= np.abs(arrays[units.GEAR]) <= align.MAX_GEAR
     return good
+
+
+def _bad_cells(
+    arrays: dict[str, NDArray[np.float64]], good: NDArray[np.bool_], columns: dict[str, str]
+) -> dict[str, int]:
+    """Per file column (``columns``: name in ``arrays`` -> the file's), the values of the
+    rows not ``good`` that are not finite numbers (or not a gear's integer)."""
+    out: dict[str, int] = {}
+    for name, a in arrays.items():
+        v = a[~good]
+        n = int(np.count_nonzero(~np.isfinite(v)))
+        if name == units.GEAR:
+            n += int(np.count_nonzero(np.abs(v[np.isfinite(v)]) > align.MAX_GEAR))
+        if n:
+            col = columns.get(name, name)
+            out[col] = out.get(col, 0) + n
+    return out
+
+
+def _per_column(cells: dict[str, int]) -> str:
+    """``column 'a': 2, 'b': 1`` (most first): which channels held the bad values."""
+    items = sorted(cells.items(), key=lambda kv: (-kv[1], kv[0]))
+    return "column " + ", ".join(f"{c!r}: {n}" for c, n in items)
 
 
 def _late_note(p: Path, n: int, where: int | str, bed: Bed, channel: str | None = None) -> str:
@@ -1283,6 +1308,8 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
     rows = 0
     any_number: dict[str, bool] = {c: False for c in [units.TIME, *names]}
     bad, first_bad = 0, 0
+    cells: dict[str, int] = {}  # per file column: its values in the rows dropped as bad
+    file_column = {units.TIME: units.TIME, **plan.columns}
     back, back_note = 0, ""
     run_max = -math.inf
     first_t: float | None = None  # the first usable row's time: the span is counted from it
@@ -1337,6 +1364,8 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
                 if not bad:
                     first_bad = int(lines[~good][0])
                 bad += int(np.count_nonzero(~good))
+                for col, k in _bad_cells(arrays, good, file_column).items():
+                    cells[col] = cells.get(col, 0) + k
                 arrays = {c: a[good] for c, a in arrays.items()}
                 lines = lines[good]
             t = arrays[units.TIME]
@@ -1389,8 +1418,8 @@ def _csv_blocks(p: Path, bed: Bed, block_s: float, plan: _CsvPlan) -> Iterator[S
     final: list[str] = []
     if bad:
         final.append(
-            f"{p}: dropped {bad} rows with garbage, empty or NaN values, the first at line"
-            f" {first_bad}"
+            f"{p}: dropped {bad} rows with garbage, empty or NaN values"
+            f" ({_per_column(cells)}), the first at line {first_bad}"
         )
     if n_late:
         final.append(_late_note(p, n_late, first_late, bed))

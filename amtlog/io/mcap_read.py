@@ -478,6 +478,18 @@ def _parse_batch(
     return {p: cols[p].to_numpy().astype(np.float64, copy=False) for p in paths}, bad
 
 
+class _Lines:
+    """The lines of an NDJSON batch by number (``newlines``: where each line ends)."""
+
+    def __init__(self, data: bytes, newlines: NDArray[np.int64]) -> None:
+        self.data = data
+        self.ends = newlines
+
+    def __getitem__(self, i: int) -> bytes:
+        start = int(self.ends[i - 1]) + 1 if i else 0
+        return self.data[start : int(self.ends[i])]
+
+
 def _parse_lines(data: bytes, n: int, schema: dict[str, pl.DataType]) -> tuple[pl.DataFrame, int]:
     """Slow path for a batch polars refused: each line alone; unreadable lines become nulls,
     and so does a wanted value that is not a number (``"abc"``, ``""``, ``{}``, ``true``): it
@@ -563,6 +575,7 @@ class _Reader:
         self.batch_cids: list[NDArray[np.int64]] = []
         self.batch_lts: list[NDArray[np.int64]] = []
         self.batch_pieces: list[NDArray[np.int64]] = []
+        self.batch_lens: list[NDArray[np.int64]] = []  # each message's payload length
         self.piece = 0  # number of the piece (chunk / run of loose messages) being read
         self.pieces_seen = 0  # pieces handed to add_messages, damaged ones excluded
         self.batch_size = 0
@@ -570,8 +583,11 @@ class _Reader:
         self.unreadable = 0
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-ndjson")
         self.in_flight: (
-            tuple[Future[_Parsed], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None
+            tuple[Future[_Parsed], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], _Lines]
+            | None
         ) = None
+        # per (topic, path): payload values that are there but not numbers, and the first
+        self.not_numbers: dict[tuple[str, str], tuple[int, str]] = {}
         self.chunks_ok = 0
         self.skipped_encodings: dict[str, str] = {}
         self.unknown_channel = 0
@@ -652,6 +668,7 @@ class _Reader:
         ends = offs + 9 + loc.lengths[sel]
         data = _ndjson(raw, starts, ends)
         self.batch.append(data)
+        self.batch_lens.append(ends - starts)
         self.batch_cids.append(loc.channel_ids[sel])
         self.batch_lts.append(loc.log_times[sel])
         self.batch_pieces.append(
@@ -674,17 +691,19 @@ class _Reader:
         cids = np.concatenate(self.batch_cids)
         lts = np.concatenate(self.batch_lts)
         pieces = np.concatenate(self.batch_pieces)
+        newlines = np.cumsum(np.concatenate(self.batch_lens) + 1) - 1
         n = self.batch_n
         self.batch, self.batch_cids, self.batch_lts, self.batch_pieces = [], [], [], []
+        self.batch_lens = []
         self.batch_size = self.batch_n = 0
         future = self.pool.submit(_parse_batch, data, n, self.schema, self.paths)
         self.collect()
-        self.in_flight = (future, cids, lts, pieces)
+        self.in_flight = (future, cids, lts, pieces, _Lines(data, newlines))
 
     def collect(self) -> None:
         if self.in_flight is None:
             return
-        future, cids, lts, pieces = self.in_flight
+        future, cids, lts, pieces, lines = self.in_flight
         self.in_flight = None
         values, bad = future.result()
         self.unreadable += bad
@@ -694,9 +713,48 @@ class _Reader:
                 if self.keep is not None and (self.channels[cid].topic, p) not in self.keep:
                     continue  # parsed all the same: its bad JSON is counted
                 v = values[p]
-                m = on & ~np.isnan(v)
+                nan = np.isnan(v)
+                m = on & ~nan
                 if m.any():
                     self.parts.setdefault((cid, p), []).append((lts[m], v[m], pieces[m]))
+                miss = on & nan
+                if miss.any():
+                    self._not_numbers(lines, cid, p, np.flatnonzero(miss), every=not m.any())
+
+    def _not_numbers(
+        self, lines: _Lines, cid: int, path: str, rows: NDArray[np.intp], every: bool
+    ) -> None:
+        """Count the messages of ``rows`` (channel ``cid``, no number for ``path``) whose
+        payload holds ``path`` with a value that is not a finite number (``"abc"``, ``""``,
+        ``{}``, ``true``, ``NaN``), as against messages without it (another topic's kind).
+
+        A channel with no number at all in the batch is looked at message by message only
+        when its first message holds the field: a field absent from a topic costs one parse.
+        """
+        keys = path.split(".")
+        needle = b'"' + keys[-1].encode() + b'"'
+        n, first = self.not_numbers.get((self.channels[cid].topic, path), (0, ""))
+        for k, r in enumerate(rows.tolist()):
+            line = lines[r]
+            if needle not in line and b"\\u" not in line:
+                if every and k == 0:
+                    return
+                continue
+            try:
+                obj: Any = json.loads(line)
+            except (ValueError, RecursionError):
+                continue  # not JSON: counted as unreadable
+            for key in keys:
+                obj = obj.get(key) if isinstance(obj, dict) else None
+            if obj is None:
+                if every and k == 0:
+                    return
+                continue
+            if not n:
+                first = json.dumps(obj)[:24]
+            n += 1
+        if n:
+            self.not_numbers[(self.channels[cid].topic, path)] = (n, first)
 
     def chunk(
         self,
@@ -749,9 +807,14 @@ class _Reader:
         return out
 
     def unreadable_warnings(self) -> list[str]:
+        out = [
+            f"{self.path}: topic {topic} field {path}: {n} values are not finite numbers"
+            f" (the first: {first}); skipped them"
+            for (topic, path), (n, first) in sorted(self.not_numbers.items())
+        ]
         if self.unreadable:
-            return [f"{self.path}: {self.unreadable} messages are not valid JSON; skipped"]
-        return []
+            out.append(f"{self.path}: {self.unreadable} messages are not valid JSON; skipped")
+        return out
 
     def topic_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
