@@ -186,3 +186,96 @@ def test_sigkill_leaves_the_old_folder_or_the_new_one(
     # the next run cleans up what the killed one left
     assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
     assert whole(out) == NEW and leftovers(out) == []
+
+
+# A run killed at an exact step of building and replacing its folder: the wrapper counts the
+# calls that move names (os.replace of a file into the new folder, the one exchange, the
+# fallback's two renames) and SIGKILLs itself just before or after the n-th one.
+_KILLER = r"""
+import os, signal, sys
+what, n, when, exchange = os.environ["AMTLOG_TEST_KILL_AT"].split(":")
+seen = {"replace": 0, "rename": 0, "exchange": 0}
+
+def hook(name, real, ours):
+    def f(*a, **k):
+        if not ours(*a):
+            return real(*a, **k)
+        seen[name] += 1
+        hit = name == what and seen[name] == int(n)
+        if hit and when == "before":
+            os.kill(os.getpid(), signal.SIGKILL)
+        r = real(*a, **k)
+        if hit and when == "after":
+            os.kill(os.getpid(), signal.SIGKILL)
+        return r
+    return f
+
+import amtlog.io.outdir as od
+os.replace = hook("replace", os.replace, lambda s, d, *r: ".amtlog-new-" in str(d))
+os.rename = hook("rename", os.rename, lambda s, d, *r: True)
+od._exchange = hook("exchange", od._exchange if exchange == "x" else (lambda a, b: False),
+                    lambda a, b: True)
+from amtlog.cli import main
+main(sys.argv[1:])
+"""
+
+
+def _exchange_works(tmp_path: Path) -> bool:
+    from amtlog.io.outdir import _exchange
+
+    a, b = tmp_path / "xa", tmp_path / "xb"
+    a.mkdir()
+    b.mkdir()
+    return _exchange(a, b)
+
+
+# (step, the state right after the kill): the folder is the old one until the one exchange
+# (or the fallback's second rename), the new one after it; only between the fallback's two
+# renames is it missing, and the next run puts the old one back
+KILLS = [
+    ("replace:1:after:x", OLD),  # the first file of the new folder written (the issue's case)
+    ("replace:3:after:x", OLD),
+    ("exchange:1:before:x", OLD),  # every file written, the exchange next
+    ("exchange:1:after:x", NEW),  # exchanged, the old folder not yet removed
+    ("rename:1:after:-", None),  # fallback: the old folder moved aside, the new one not in
+    ("rename:2:after:-", NEW),  # fallback: the new folder in, the old one not yet removed
+]
+
+
+@pytest.mark.skipif(
+    bool(os.environ.get("AMTLOG_PURE_PYTHON")), reason="the folder's code is the same for both fits"
+)
+@pytest.mark.parametrize(("step", "state"), KILLS)
+def test_killed_at_each_step_the_folder_is_old_or_new(
+    step: str, state: str | None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    if step.endswith(":x") and not _exchange_works(tmp_path):
+        pytest.skip("this file system cannot exchange two names")
+    out = tmp_path / "res"
+    assert run(["estimate", OLD, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    env = {**os.environ, "AMTLOG_TEST_KILL_AT": step}
+    p = subprocess.run(
+        [sys.executable, "-c", _KILLER, "estimate", NEW, "--bed", BED, "--out", str(out)],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert p.returncode == -signal.SIGKILL, p.stderr  # killed where asked, not finished
+    if state is None:
+        assert not out.exists() and len(list(tmp_path.glob(".res.amtlog-old-*"))) == 1
+    else:
+        assert whole(out) == state
+        assert run(["report", str(out)], capsys)[0] in (ExitCode.OK, ExitCode.CHECK_FAILED)
+    # the next run cleans up what the killed one left (and puts a moved-aside folder back)
+    assert run(["estimate", NEW, "--bed", BED, "--out", str(out)], capsys)[0] == 0
+    assert whole(out) == NEW and leftovers(out) == []
+
+
+def test_a_mixed_folder_is_caught(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The check of the kill tests is not blind: one file of another run in a folder (what
+    writing the files in place and being killed after the first gives) fails it."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run(["estimate", OLD, "--bed", BED, "--out", str(a)], capsys)[0] == 0
+    assert run(["estimate", NEW, "--bed", BED, "--out", str(b)], capsys)[0] == 0
+    assert whole(a) == OLD and whole(b) == NEW
+    (a / "observations.parquet").write_bytes((b / "observations.parquet").read_bytes())
+    with pytest.raises(AssertionError, match="observations"):
+        whole(a)
