@@ -35,6 +35,9 @@ SILENCED: tuple[tuple[str, type[Warning], str], ...] = (
 SHOWN: tuple[type[Warning], ...] = (RuntimeWarning, UserWarning)
 
 _current: contextvars.ContextVar[str | None] = contextvars.ContextVar("amtlog_input", default=None)
+# the same for threads that are not the reader's own: polars warns from its Rust threads
+# (filename "sys", line 1), where the reader's context is not seen
+_process_input: str | None = None
 _seen: set[tuple[str | None, str, str]] = set()
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 
@@ -42,16 +45,27 @@ _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 @contextmanager
 def reading(path: str) -> Iterator[None]:
     """Warnings raised inside name ``path`` (the input being read or estimated)."""
+    global _process_input
     token = _current.set(path)
+    before, _process_input = _process_input, path
     try:
         yield
     finally:
         _current.reset(token)
+        _process_input = before
 
 
 def now_reading(path: str | None) -> None:
     """Warnings from now on name ``path`` (a loop over inputs sets it for each; None: none)."""
+    global _process_input
     _current.set(path)
+    _process_input = path
+
+
+def _input() -> str | None:
+    """The input being read: this thread's, else the process's (a library's own thread)."""
+    path = _current.get()
+    return path if path is not None else _process_input
 
 
 def _where(filename: str, lineno: int) -> str:
@@ -66,7 +80,7 @@ def one_line(message: Warning | str, category: type[Warning], filename: str, lin
     """A Python warning as one ``amtlog: warning:`` line naming the file being read."""
     from amtlog.errors import one_line as flat
 
-    path = _current.get()
+    path = _input()
     text = " ".join(str(message).split())
     head = f"{path}: " if path else ""
     return flat(f"amtlog: warning: {head}{category.__name__}: {text} ({_where(filename, lineno)})")
@@ -80,7 +94,7 @@ def _show(
     file: TextIO | None = None,
     line: str | None = None,
 ) -> None:
-    key = (_current.get(), category.__name__, str(message))
+    key = (_input(), category.__name__, str(message))
     if key in _seen:
         return
     _seen.add(key)
@@ -91,8 +105,10 @@ def _show(
 
 def install(*_args: Any) -> None:
     """Route every warning through :func:`_show` (also a ProcessPoolExecutor initializer)."""
+    global _process_input
     _seen.clear()  # a run's warnings are told in that run (main() runs again in tests)
     _current.set(None)
+    _process_input = None
     warnings.showwarning = _show
     for category in SHOWN:  # each distinct warning once (_show dedupes further)
         warnings.filterwarnings("default", category=category)

@@ -86,3 +86,21 @@ def test_install_is_idempotent_and_silences_the_harmless(
         warnings.warn("unclosed file", ResourceWarning, stacklevel=1)
     err = capsys.readouterr().err
     assert err.count("amtlog: warning:") == 1 and "non-interactive" not in err
+
+
+@pytest.mark.parametrize("command", ["estimate", "info"])
+def test_a_warning_from_a_library_thread_names_the_input(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """polars warns about a malformed CSV chunk from its own thread ("sys:1"), where the
+    reader's context is not seen: the line names the file all the same (a fuzz class)."""
+    lines = (SAMPLES / "new_clutch.csv").read_text().splitlines()
+    lines[2000] = '"' + lines[2000]  # an open quote
+    f = tmp_path / "q.csv"
+    f.write_text("\n".join(lines) + "\n")
+    with pytest.raises(SystemExit) as e:
+        main([command, str(f), "--bed", str(SAMPLES / "bed.toml"), "--json"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 0
+    (said,) = [ln for ln in err if "CSV malformed" in ln]
+    assert said.startswith(f"amtlog: warning: {f}: UserWarning: "), said
