@@ -26,19 +26,21 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
 
-def worker(seed: int, root: Path, memory_gib: float, seconds: float) -> None:
+def worker(
+    seed: int, root: Path, memory_gib: float, seconds: float, kinds: list[str] | None
+) -> None:
     """Read case numbers on stdin, answer one JSON line each on stdout."""
     limit = int(memory_gib * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    sys.path.insert(0, str(HERE))
     import harness
 
     real_stdout = sys.stdout
     for line in sys.stdin:
         case = int(line)
-        o = harness.run_case(case, seed, root, seconds)
+        o = harness.run_case(case, seed, root, seconds, kinds)
         rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         doc = {
             "case": o.case,
@@ -50,6 +52,9 @@ def worker(seed: int, root: Path, memory_gib: float, seconds: float) -> None:
             "class": o.message_class(),
             "problems": [] if o.known else o.problems,
             "known": o.known,
+            "implausible": o.implausible,
+            "known_implausible": o.known_implausible,
+            "startups_ok": o.startups_ok,
             "err": o.err[:5],
             "rss_mib": round(rss_mib),
         }
@@ -61,7 +66,8 @@ class Worker:
     def __init__(self, args: argparse.Namespace, root: Path) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, __file__, "--worker", "--seed", str(args.seed), "--keep", str(root),
-             "--memory-gib", str(args.memory_gib), "--timeout", str(args.timeout)],
+             "--memory-gib", str(args.memory_gib), "--timeout", str(args.timeout),
+             *(["--kinds", args.kinds] if args.kinds else [])],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -110,7 +116,8 @@ def campaign(args: argparse.Namespace) -> int:
         w.kill()
         results.append(
             {"case": w.case, "kind": "?", "what": "", "args": [], "code": -1, "seconds": 0.0,
-             "class": f"MISHANDLED: {why}", "problems": [why], "err": [], "rss_mib": 0}
+             "class": f"MISHANDLED: {why}", "problems": [why], "err": [], "rss_mib": 0,
+             "implausible": [], "known_implausible": [], "startups_ok": 0}
         )  # fmt: skip
         feed(start())
 
@@ -145,7 +152,8 @@ def report(
     by_code = collections.Counter(r["code"] for r in results)
     by_kind = collections.Counter(r["kind"] for r in results)
     by_class = collections.Counter((r["code"], r["class"]) for r in results)
-    print(f"amtlog fuzz campaign: {len(results)} cases, seed {args.seed}, {seconds:.0f} s")
+    only = f", kinds {args.kinds}" if args.kinds else ""
+    print(f"amtlog fuzz campaign: {len(results)} cases, seed {args.seed}{only}, {seconds:.0f} s")
     print("kinds: " + ", ".join(f"{k} {n}" for k, n in sorted(by_kind.items())))
     print("\n| exit code | cases |\n|---:|---:|")
     for code, n in sorted(by_code.items()):
@@ -161,15 +169,39 @@ def report(
     print(f"\nknown open (not this suite's code, harness.KNOWN_OPEN): {sum(known.values())}")
     for why, n in known.items():
         print(f"- {n} cases: {why}")
+    import harness
+
+    odd = [r for r in results if r.get("implausible")]
+    checked = sum(r.get("startups_ok", 0) for r in results)
+    print(
+        f"\nstatus-ok start-ups checked for plausibility: {checked} in"
+        f" {sum(1 for r in results if r.get('startups_ok'))} cases;"
+        f" unflagged implausible: {sum(len(r['implausible']) for r in odd)} in {len(odd)} cases"
+    )
+    for r in odd:
+        print(f"- case {r['case']} [{r['kind']}] {r['what']}: {'; '.join(r['implausible'])}")
+        print(f"  amtlog {' '.join(r['args'])}")
+    for key, why in harness.KNOWN_IMPLAUSIBLE.items():
+        hit = [r for r in results if any(w.startswith(key) for w in r.get("known_implausible", []))]
+        n = sum(1 for r in hit for w in r["known_implausible"] if w.startswith(key))
+        print(f"known open implausible ({why}): {n} start-ups in {len(hit)} cases")
+        for r in hit[:5]:
+            print(f"- case {r['case']} [{r['kind']}] {r['what']}: {r['known_implausible'][0]}")
+            print(f"  amtlog {' '.join(r['args'])}")
+    unmade = [r for r in results if r["kind"] == "make"]
+    if unmade:
+        print(f"\ncases the fuzzer could not make (its own bug): {len(unmade)}")
+        for r in unmade[:5]:
+            print(f"- case {r['case']}: {r['what'][:150]}")
     print(f"\nmishandled: {len(bad)}")
     for r in bad:
         print(f"- case {r['case']} [{r['kind']}] {r['what']}: {'; '.join(r['problems'])}")
         print(f"  amtlog {' '.join(r['args'])}")
         for ln in r["err"][-2:]:
             print(f"    {ln[:200]}")
-    if bad:
-        print(f"inputs of the mishandled cases: {root}/case-N (rerun: --only N --keep {root})")
-    return 1 if bad else 0
+    if bad or odd:
+        print(f"inputs of those cases: {root}/case-N (rerun: --only N --keep {root})")
+    return 1 if bad or odd else 0
 
 
 def main() -> int:
@@ -182,11 +214,13 @@ def main() -> int:
     ap.add_argument("--memory-gib", type=float, default=3.0, help="address space per worker")
     ap.add_argument("--keep", help="folder for the cases' inputs (kept when mishandled)")
     ap.add_argument("--only", type=int, nargs="*", help="run just these case numbers")
+    ap.add_argument("--kinds", help="only these kinds of case, comma-separated (harness.KINDS)")
     ap.add_argument("--progress", action="store_true")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        worker(args.seed, Path(args.keep), args.memory_gib, args.timeout)
+        kinds = args.kinds.split(",") if args.kinds else None
+        worker(args.seed, Path(args.keep), args.memory_gib, args.timeout, kinds)
         return 0
     return campaign(args)
 

@@ -13,13 +13,14 @@ import contextlib
 import hashlib
 import io
 import json
+import math
 import random
 import re
 import shutil
 import signal
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # tests/: inputs.py
 
 import mutate  # noqa: E402
-from inputs import BED, CSV, MCAP, SAMPLES, rewrite_mcap  # noqa: E402
+from inputs import BED, CSV, MCAP, SAMPLES, messages, rewrite_mcap  # noqa: E402
 
 from amtlog.cli import main  # noqa: E402
 from amtlog.errors import ExitCode  # noqa: E402
@@ -46,6 +47,11 @@ KINDS = {
     "bed": 10,
     "clutch": 5,
     "points": 5,
+    # values an estimate rests on: glitches in a slip, scaled channels, the bed's physics
+    # (their estimates are checked for plausibility: see implausible)
+    "mcap-values": 10,
+    "csv-values": 8,
+    "bed-physics": 6,
 }
 
 
@@ -53,6 +59,12 @@ KINDS = {
 # and who fixes it: such a case is counted as "known open", apart from the mishandled ones
 # (tests/fuzz/test_fuzz.py checks every entry still reproduces: a fixed one must go).
 KNOWN_OPEN: dict[str, str] = {}
+# Unflagged implausible estimates (see implausible) of code this suite does not own, by the
+# start of the finding: counted apart; tests/fuzz/test_fuzz.py checks each still reproduces
+KNOWN_IMPLAUSIBLE: dict[str, str] = {
+    "paper start-up": "estimate.py, estimate_startup: the paper method's result is status ok"
+    " without the plausibility check (_implausible is the joint fit's only)",
+}
 
 
 class CaseTimeout(BaseException):
@@ -71,6 +83,11 @@ class Outcome:
     err: list[str]
     problems: list[str] = field(default_factory=list)
     known: str = ""  # a KNOWN_OPEN defect this case ran into (its problems are that one)
+    # status-ok, unflagged start-ups whose numbers cannot be physically right (implausible),
+    # and those of a KNOWN_IMPLAUSIBLE defect
+    implausible: list[str] = field(default_factory=list)
+    known_implausible: list[str] = field(default_factory=list)
+    startups_ok: int = 0  # status-ok start-ups that were checked
 
     @property
     def mishandled(self) -> bool:
@@ -84,6 +101,9 @@ class Outcome:
             return "KNOWN OPEN: " + self.known[:70]
         if self.problems:
             return "MISHANDLED: " + self.problems[0][:70]
+        if self.implausible:
+            why = re.sub(r"-?\d[\d.e+-]*", "#", self.implausible[0])
+            return "UNFLAGGED IMPLAUSIBLE: " + why[:60]
         line = errors[0] if errors else (warns[0] if warns else "")
         if not line:
             return "ok, silent"
@@ -130,11 +150,14 @@ def run_cli(args: list[str], seconds: float = CASE_SECONDS) -> tuple[int, str, s
     return code, out.getvalue(), err.getvalue(), timed_out
 
 
-def make_case(case: int, seed: int, folder: Path) -> tuple[str, str, list[str], list[Path]]:
-    """The case's kind, what was mutated, its command line and its inputs (written into
-    ``folder``)."""
+def make_case(
+    case: int, seed: int, folder: Path, kinds: Sequence[str] | None = None
+) -> tuple[str, str, list[str], list[Path]]:
+    """The case's kind (one of ``kinds``, by their weights; default all), what was mutated,
+    its command line and its inputs (written into ``folder``)."""
     rng = random.Random(f"amtlog-fuzz:{seed}:{case}")
-    kind = rng.choices(list(KINDS), weights=list(KINDS.values()))[0]
+    pool = list(kinds or KINDS)
+    kind = rng.choices(pool, weights=[KINDS[k] for k in pool])[0]
     bed = folder / "bed.toml"
     shutil.copy(BED, bed)
     if kind in ("mcap", "mcap-writer"):
@@ -163,13 +186,34 @@ def make_case(case: int, seed: int, folder: Path) -> tuple[str, str, list[str], 
             args = ["estimate", str(f), "--bed", str(bed), "--json"]
             args += ["--method", "paper"] if cmd == "estimate-paper" else []
         return kind, what, args, [f, bed]
-    if kind == "csv":
+    if kind == "mcap-values":
+        src = rng.choice([MCAP, WORN])
+        f = folder / "rec.mcap"
+        fn, what = mutate.mcap_values(rng, messages(src))
+        rewrite_mcap(f, fn, src)  # type: ignore[arg-type]
+        args = ["estimate", str(f), "--bed", str(bed), "--json"]
+        args += rng.choice([[], [], ["--method", "paper"], ["--load-model", "auto"]])
+        return kind, f"{what} ({src.stem})", args, [f, bed]
+    if kind == "csv" or kind == "csv-values":
         f = folder / "rec.csv"
-        m = mutate.csv_mutate(rng, CSV.read_bytes())
+        if kind == "csv":
+            m = mutate.csv_mutate(rng, CSV.read_bytes())
+            cmd = rng.choice(["estimate", "estimate", "info"])
+        else:
+            m = mutate.csv_values(rng, CSV.read_bytes())
+            cmd = "estimate"
         f.write_bytes(m.data)
-        cmd = rng.choice(["estimate", "estimate", "info"])
         args = [cmd, str(f), "--bed", str(bed), "--json"]
+        if kind == "csv-values":
+            args += rng.choice([[], ["--method", "paper"]])
         return kind, m.what, args, [f, bed]
+    if kind == "bed-physics":
+        m = mutate.bed_physics(rng, BED.read_bytes())
+        bed.write_bytes(m.data)
+        rec = rng.choice([CSV, MCAP, WORN])
+        args = ["estimate", str(rec), "--bed", str(bed), "--json"]
+        args += rng.choice([[], [], ["--method", "paper"]])
+        return kind, m.what, args, [bed]
     if kind == "points":
         f = folder / "points.csv"
         m = mutate.csv_mutate(rng, POINTS.read_bytes())
@@ -218,17 +262,17 @@ def judge(
         if bad:
             p.append(f"defective message line: {bad[0][:100]!r}")
     errors = [ln for ln in o.err if ln.startswith("amtlog: error: ")]
+    names = [str(x) for x in inputs] + [a for a in args if "/" in a]
     if code not in (0, ExitCode.USAGE, -1):
-        names = [str(x) for x in inputs] + [a for a in args if "/" in a]
         if not errors:
             p.append("failed without an error line")
         elif not any(n in ln for ln in errors for n in names):
             p.append(f"error names no input: {errors[0][:100]!r}")
+    blind = [ln for ln in o.err if ln.startswith("amtlog: warning: ") and not _names(ln, names)]
+    if blind:
+        p.append(f"warning names no input: {blind[0][:100]!r}")
     if code == 0 and "--json" in args:
-        try:
-            json.loads(out, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
-        except ValueError as exc:
-            p.append(f"stdout is not finite JSON ({str(exc)[:60]})")
+        _check_document(o, out)
     after = _hash([*inputs, BED, CSV, MCAP, WORN, POINTS])
     changed = [k for k in before if after.get(k) != before[k]]
     if changed:
@@ -238,15 +282,119 @@ def judge(
     return o
 
 
-def run_case(case: int, seed: int, root: Path, seconds: float = CASE_SECONDS) -> Outcome:
+# what no start-up of a belt conveyor's drive can be (docs/method.md, "Plausibility"): set
+# here, not taken from amtlog, so that the check is one amtlog did not write
+INERTIA_KGM2 = (1e-3, 1e6)
+LOAD_OF_PEAK = (-0.05, 1.05)  # the load against the largest drive torque of the start-up
+
+
+def _option(args: list[str], name: str) -> str | None:
+    return args[args.index(name) + 1] if name in args else None
+
+
+def implausible(doc: dict[str, Any], args: list[str]) -> tuple[int, list[str]]:
+    """The status-ok start-ups of an ``estimate --json`` document (and how many there were)
+    that are not flagged (``model_mismatch``) and yet cannot be physically right: an inertia
+    or load that is missing or not finite, an inertia outside INERTIA_KGM2 or whose interval
+    lies below the transmission's own J_in i^2, an interval without its estimate, a load
+    outside LOAD_OF_PEAK of the largest drive torque (eta i T_c(x)) the start-up reached."""
+    ok = [
+        (rec, st)
+        for rec in doc.get("recordings", [])
+        for st in rec.get("startups", [])
+        if st.get("status") == "ok"
+    ]
+    if not ok:
+        return 0, []
+    from dataclasses import replace
+
+    from amtlog import units
+    from amtlog.config import load_bed, load_clutch
+    from amtlog.io.ingest import load_recording
+
+    bed = load_bed(_option(args, "--bed") or BED)
+    clutch = _option(args, "--clutch")
+    if clutch is not None:
+        bed = replace(bed, clutch=load_clutch(clutch))
+    found: list[str] = []
+    recs: dict[str, Any] = {}
+    for rec, st in ok:
+        if st.get("model_mismatch"):
+            continue  # flagged: its numbers are not to be trusted, and say so
+        j, load = st.get("inertia_kgm2"), st.get("load_torque_nm")
+        j_ci, load_ci = st.get("inertia_ci95_kgm2"), st.get("load_torque_ci95_nm")
+        joint = st.get("method") == "joint"
+        why = ""
+        nums = [j, load, *(j_ci or [None] * 2), *(load_ci or [None] * 2)] if joint else [j, load]
+        if any(not isinstance(v, int | float) or not math.isfinite(v) for v in nums):
+            why = "a number missing or not finite"
+        elif not INERTIA_KGM2[0] <= j <= INERTIA_KGM2[1]:
+            why = f"inertia {j:.4g} kg*m^2"
+        elif joint and not (j_ci[0] <= j <= j_ci[1] and load_ci[0] <= load <= load_ci[1]):
+            why = "an interval without its estimate"
+        elif (
+            joint
+            and bed.input_inertia_kgm2 is not None
+            and (j_ci[1] < bed.input_inertia_kgm2 * bed.ratios[st["gear"]] ** 2)
+        ):
+            why = f"inertia {j:.4g} kg*m^2 below the transmission's own"
+        else:
+            path = rec["path"]
+            if path not in recs:
+                recs[path] = load_recording(path, bed)
+            xs = (
+                recs[path].streams[units.CLUTCH_POSITION].between(st["t_start_s"], st["t_lockup_s"])
+            )
+            g = st["gear"]
+            peak = (
+                bed.efficiency[g]
+                * bed.ratios[g]
+                * float(max(bed.clutch.torque_nm(xs.v).max(initial=0.0), 0.0))
+            )
+            if not LOAD_OF_PEAK[0] * peak <= load <= LOAD_OF_PEAK[1] * peak:
+                why = f"load {load:.4g} N*m against a drive torque of at most {peak:.4g} N*m"
+        if why:
+            found.append(f"{st.get('method')} start-up {st.get('index')}: {why}")
+    return len(ok), found
+
+
+def _names(line: str, names: list[str]) -> bool:
+    """Whether a message line names one of the inputs (or a path of the command line)."""
+    return any(n in line for n in names)
+
+
+def _check_document(o: Outcome, out: str) -> None:
+    """An exit-0 ``--json`` document: finite JSON; an estimate's start-ups plausible."""
+    try:
+        doc = json.loads(out, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+    except ValueError as exc:
+        o.problems.append(f"stdout is not finite JSON ({str(exc)[:60]})")
+        return
+    if o.args[0] == "estimate":
+        try:
+            o.startups_ok, found = implausible(doc, o.args)
+        except Exception as exc:  # the check's own failure: shown, not hidden
+            found = [f"plausibility not checked: {exc!r}"[:200]]
+        for why in found:
+            known = any(why.startswith(k) for k in KNOWN_IMPLAUSIBLE)
+            (o.known_implausible if known else o.implausible).append(why)
+
+
+def run_case(
+    case: int,
+    seed: int,
+    root: Path,
+    seconds: float = CASE_SECONDS,
+    kinds: Sequence[str] | None = None,
+) -> Outcome:
     folder = root / f"case-{case}"
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     try:
-        kind, what, args, inputs = make_case(case, seed, folder)
+        kind, what, args, inputs = make_case(case, seed, folder, kinds)
     except Exception as exc:  # the fuzzer's own failure, not amtlog's
         return Outcome(case, "make", f"case could not be made: {exc!r}", [], 0, 0.0, [])
     o = judge(case, kind, what, args, inputs, seconds)
-    if not o.mishandled:
+    if not o.mishandled and not o.implausible:
         shutil.rmtree(folder, ignore_errors=True)
     return o

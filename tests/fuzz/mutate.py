@@ -457,10 +457,11 @@ def toml_mutate(rng: random.Random, data: bytes) -> Mutated:
         v = rng.choice(TOML_JUNK)
         if m.group(4).lstrip().startswith("{") and rng.random() < 0.5:
             # inside an inline table: one entry's value
-            v2 = re.sub(r"=\s*[^,}]+", f"= {v}", m.group(4), count=1)
+            # a function, not a template: a value such as "\\u0000" is not an escape
+            v2 = re.sub(r"=\s*[^,}]+", lambda _m: f"= {v}", m.group(4), count=1)
             lines[i] = m.group(1) + m.group(2) + m.group(3) + v2
         elif m.group(4).lstrip().startswith("[") and rng.random() < 0.5:
-            v2 = re.sub(r"\[\s*[^,\]]+", f"[{v}", m.group(4), count=1)
+            v2 = re.sub(r"\[\s*[^,\]]+", lambda _m: f"[{v}", m.group(4), count=1)
             lines[i] = m.group(1) + m.group(2) + m.group(3) + v2
         else:
             lines[i] = m.group(1) + m.group(2) + m.group(3) + v
@@ -485,3 +486,153 @@ def toml_mutate(rng: random.Random, data: bytes) -> Mutated:
     for _ in range(rng.choice([1, 3, 16])):
         b[rng.randrange(len(b))] = rng.randrange(256)
     return Mutated(bytes(b), "toml: bytes")
+
+
+# --- values a start-up's estimate depends on (plausibility) -----------------------------------
+
+# what a sensor or a logger puts into one sample of a slipping start-up: an error code, a
+# dropout, a sign flip, a spike
+GLITCH_VALUES = ["65535", "0", "-65535", "4294967295", "-1", "1e6"]
+SPEED_FIELDS = ("motor_speed", "input_speed", "output_speed")
+# a wrong scale on a channel or on the whole file (a unit, a gain, a sign)
+SCALES = [1e6, 1e-6, 1e3, -1.0, 65535.0, 1e-3]
+
+
+def slipping(rows: list[dict[str, float]]) -> list[int]:
+    """The rows (speed samples with the gear they were taken in) of a slipping start-up: in
+    gear, the input shaft or the output turning, the clutch not locked."""
+    return [
+        k
+        for k, r in enumerate(rows)
+        if r.get("gear", 0) != 0
+        and r["input_speed"] < 0.98 * r["motor_speed"]
+        and (r["input_speed"] > 0 or r["output_speed"] > 0)
+    ]
+
+
+def mcap_values(
+    rng: random.Random, msgs: list[tuple[str, int, int, bytes]]
+) -> tuple[Callable[..., object], str]:
+    """A mutation of the values a start-up rests on (tests/inputs.rewrite_mcap): one or a few
+    glitch samples (65535, a dropout to 0, ...) during a slip, on one speed field or the clutch
+    position; or a field, or every value, scaled."""
+    gear = 0.0
+    rows: list[dict[str, float]] = []
+    where: list[int] = []  # message index of each row
+    clutch: list[int] = []  # clutch messages while the last speed sample slipped
+    slip_now = False
+    for i, (_topic, _lt, _pt, d) in enumerate(msgs):
+        obj = json.loads(d)
+        if "gear" in obj:
+            gear = float(obj["gear"])
+        elif "motor_speed" in obj:
+            rows.append({**obj, "gear": gear})
+            where.append(i)
+            slip_now = bool(slipping(rows[-1:]))
+        elif "clutch_position" in obj and slip_now:
+            clutch.append(i)
+    slip = [where[k] for k in slipping(rows)]
+    kind = rng.choice(["glitch", "glitch", "glitches", "scale field", "scale all"])
+    if kind.startswith("glitch") and slip:
+        field = rng.choice([*SPEED_FIELDS, "clutch_position"])
+        pool = clutch if field == "clutch_position" and clutch else slip
+        n = 1 if kind == "glitch" else rng.choice([2, 3, 5])
+        at = set(rng.sample(pool, min(n, len(pool))))
+        value = rng.choice(GLITCH_VALUES)
+
+        def glitch(i: int, topic: str, lt: int, d: bytes) -> tuple[int, bytes] | None:
+            if i not in at:
+                return lt, d
+            obj = json.loads(d)
+            if field not in obj:
+                return lt, d
+            obj[field] = "@@"
+            return lt, json.dumps(obj).replace('"@@"', value).encode()
+
+        return glitch, f"values: {field} = {value} at {len(at)} slip samples"
+    factor = rng.choice(SCALES)
+    fields = {rng.choice([*SPEED_FIELDS, "clutch_position"])} if kind == "scale field" else None
+
+    def scale(i: int, topic: str, lt: int, d: bytes) -> tuple[int, bytes] | None:
+        obj = json.loads(d)
+        for k, v in obj.items():
+            if k != "gear" and (fields is None or k in fields) and isinstance(v, int | float):
+                obj[k] = v * factor
+        return lt, json.dumps(obj).encode()
+
+    return scale, f"values: {'every value' if fields is None else min(fields)} x {factor:g}"
+
+
+def csv_values(rng: random.Random, data: bytes) -> Mutated:
+    """The CSV counterpart of :func:`mcap_values` (columns time, motor_speed, input_speed,
+    output_speed, clutch_position, gear)."""
+    lines = data.decode().split("\n")
+    head = lines[0].split(",")
+    rows: list[dict[str, float]] = []
+    at_line: list[int] = []
+    for i, ln in enumerate(lines[1:], 1):
+        cells = ln.split(",")
+        if len(cells) == len(head):
+            rows.append(dict(zip(head, map(float, cells), strict=True)))
+            at_line.append(i)
+    slip = [at_line[k] for k in slipping(rows)]
+    kind = rng.choice(["glitch", "glitch", "glitches", "scale column", "scale all"])
+    if kind.startswith("glitch") and slip:
+        col = head.index(rng.choice([*SPEED_FIELDS, "clutch_position"]))
+        n = 1 if kind == "glitch" else rng.choice([2, 3, 5])
+        at = rng.sample(slip, min(n, len(slip)))
+        value = rng.choice(GLITCH_VALUES)
+        for i in at:
+            cells = lines[i].split(",")
+            cells[col] = value
+            lines[i] = ",".join(cells)
+        return Mutated("\n".join(lines).encode(), f"values: {head[col]} = {value} at {n} slip rows")
+    factor = rng.choice(SCALES)
+    names = [*SPEED_FIELDS, "clutch_position"]
+    cols = (
+        {head.index(rng.choice(names))}
+        if kind == "scale column"
+        else {head.index(c) for c in names}
+    )
+    for i in at_line:
+        cells = lines[i].split(",")
+        for j in cols:
+            cells[j] = repr(float(cells[j]) * factor)
+        lines[i] = ",".join(cells)
+    what = "every value" if len(cols) > 1 else head[min(cols)]
+    return Mutated("\n".join(lines).encode(), f"values: {what} x {factor:g}")
+
+
+def bed_physics(rng: random.Random, data: bytes) -> Mutated:
+    """The bed's physics changed to numbers that parse but may not be true: the clutch
+    curve negated or scaled, ratios, efficiencies or the input inertia off by orders."""
+    text = data.decode()
+    kind = rng.choice(["coefficients", "coefficients", "ratios", "efficiency", "input inertia"])
+    factor = rng.choice([-1.0, 1e6, 1e-6, 65535.0, -1e-3, 1e3])
+
+    def scaled(m: re.Match[str]) -> str:
+        return repr(float(m.group(0)) * factor)
+
+    def in_table(m: re.Match[str]) -> str:  # a gear's value in an inline table
+        return "= " + repr(float(m.group(1)) * factor)
+
+    num = r"-?\d+\.?\d*(?:e[-+]?\d+)?"
+    out = []
+    for ln in text.split("\n"):
+        key = ln.split("=", 1)[0].strip()
+        if kind == "coefficients" and key == "coefficients":
+            body = ln.partition("#")[0]
+            lo, _, hi = body.partition("[")
+            if rng.random() < 0.3:  # one coefficient only
+                vals = hi.split("]")[0].split(",")
+                j = rng.randrange(len(vals))
+                vals[j] = repr(float(vals[j]) * factor)
+                ln = f"{lo}[{', '.join(v.strip() for v in vals)}]"
+            else:
+                ln = lo + "[" + re.sub(num, scaled, hi)
+        elif kind in ("ratios", "efficiency") and key == kind:
+            ln = re.sub(r"=\s*(" + num + ")", in_table, ln)
+        elif kind == "input inertia" and key == "input_inertia_kgm2":
+            ln = f"input_inertia_kgm2 = {float(ln.split('=')[1]) * abs(factor)!r}"
+        out.append(ln)
+    return Mutated("\n".join(out).encode(), f"bed physics: {kind} x {factor:g}")

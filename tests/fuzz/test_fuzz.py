@@ -4,6 +4,7 @@ mishandled (tests/fuzz/harness.py says what that means)."""
 
 from __future__ import annotations
 
+import json
 import resource
 import subprocess
 import sys
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import harness
 import pytest
+from inputs import BED, CSV
 
 SEED = 20261215
 CASES = 240  # about 15 s here; make fuzz runs the same cases and 9 760 more
@@ -22,9 +24,40 @@ def test_fuzz_cases_are_handled(block: int, tmp_path: Path) -> None:
     per = CASES // 8
     for case in range(block * per, (block + 1) * per):
         o = harness.run_case(case, SEED, tmp_path)
-        if o.mishandled:
-            bad.append(f"case {o.case} [{o.kind}] {o.what}: {o.problems} ({' '.join(o.args)})")
+        if o.mishandled or o.implausible or o.kind == "make":
+            why = o.problems + o.implausible + ([o.what] if o.kind == "make" else [])
+            bad.append(f"case {o.case} [{o.kind}] {o.what}: {why} ({' '.join(o.args)})")
     assert not bad, "\n".join(bad)
+
+
+def test_plausibility_check_finds_what_cannot_be(tmp_path: Path) -> None:
+    """The check of every exit-0 estimate is not blind: an ok start-up with a negative or
+    absurd inertia, an interval without its estimate, a load beyond the drive torque, or a
+    missing number is caught; a flagged one (model_mismatch, a status) is not counted."""
+    args = ["estimate", str(CSV), "--bed", str(BED), "--json"]
+    code, out, _err, _ = harness.run_cli(args)
+    assert code == 0
+    doc = json.loads(out)
+    assert harness.implausible(doc, args) == (3, [])
+    st = doc["recordings"][0]["startups"][0]
+    j, (lo, hi) = st["inertia_kgm2"], st["inertia_ci95_kgm2"]
+    for change, said in [
+        ({"inertia_kgm2": -j, "inertia_ci95_kgm2": [-hi, -lo]}, "inertia -"),
+        ({"inertia_kgm2": 7e13, "inertia_ci95_kgm2": [6e13, 8e13]}, "inertia 7e+13"),
+        ({"inertia_kgm2": 1.3e-15, "inertia_ci95_kgm2": [0, 1e-14]}, "inertia 1.3e-15"),
+        ({"inertia_ci95_kgm2": [hi + 1, hi + 2]}, "interval without"),
+        ({"load_torque_nm": 1e7, "load_torque_ci95_nm": [0, 2e7]}, "drive torque of at most"),
+        ({"load_torque_nm": None}, "missing"),
+        ({"inertia_kgm2": 0.5, "inertia_ci95_kgm2": [0.4, 0.6]}, "transmission's own"),
+    ]:
+        bad = json.loads(json.dumps(doc))
+        bad["recordings"][0]["startups"][0].update(change)
+        n, found = harness.implausible(bad, args)
+        assert n == 3 and len(found) == 1 and said in found[0], (change, found)
+        for flag in ({"model_mismatch": True}, {"status": "implausible"}):
+            bad["recordings"][0]["startups"][0].update(flag)
+            assert harness.implausible(bad, args)[1] == []
+            bad["recordings"][0]["startups"][0].update({"model_mismatch": False, "status": "ok"})
 
 
 def test_every_kind_of_case_is_made(tmp_path: Path) -> None:
@@ -111,3 +144,18 @@ def test_hang_and_memory_in_a_subprocess(tmp_path: Path) -> None:
     )  # fmt: skip
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     assert "24 cases" in r.stdout and "mishandled: 0" in r.stdout
+
+
+# (seed, case, kinds) that reproduces a KNOWN_IMPLAUSIBLE entry
+KNOWN_IMPLAUSIBLE_CASES = {"paper start-up": (11, 662, ["csv-values"])}
+
+
+@pytest.mark.parametrize("key", sorted(harness.KNOWN_IMPLAUSIBLE))
+def test_known_implausible_estimates_still_reproduce(key: str, tmp_path: Path) -> None:
+    """Each KNOWN_IMPLAUSIBLE entry is still there (a CSV whose clutch positions are x1000:
+    the paper method's inertia of 7e10 kg*m^2 comes out ok): once fixed, this fails and the
+    entry must go."""
+    seed, case, kinds = KNOWN_IMPLAUSIBLE_CASES[key]
+    o = harness.run_case(case, seed, tmp_path, kinds=kinds)
+    assert o.known_implausible and all(w.startswith(key) for w in o.known_implausible)
+    assert not o.implausible and not o.mishandled
