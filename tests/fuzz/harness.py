@@ -20,6 +20,7 @@ import shutil
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -372,7 +373,9 @@ def _check_document(o: Outcome, out: str) -> None:
         return
     if o.args[0] == "estimate":
         try:
-            o.startups_ok, found = implausible(doc, o.args)
+            with warnings.catch_warnings():  # the run has told them; the check reads again
+                warnings.simplefilter("ignore")
+                o.startups_ok, found = implausible(doc, o.args)
         except Exception as exc:  # the check's own failure: shown, not hidden
             found = [f"plausibility not checked: {exc!r}"[:200]]
         for why in found:
