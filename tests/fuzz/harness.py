@@ -59,12 +59,17 @@ KINDS = {
 # Defects the campaign still finds in code this suite does not own, each with where it is
 # and who fixes it: such a case is counted as "known open", apart from the mishandled ones
 # (tests/fuzz/test_fuzz.py checks every entry still reproduces: a fixed one must go).
-KNOWN_OPEN: dict[str, str] = {}
+KNOWN_OPEN: dict[str, str] = {
+    "LinAlgError: Singular matrix": "estimate/joint.py _joint_result -> diagnostics.newey_west_cov:"
+    " np.linalg.inv of a singular X'X (speed fields of 4294967295 every 97th message)",
+    "ValueError: math domain error": "estimate/joint.py _sd: math.sqrt of a negative variance"
+    " (var_ls and the HAC form both negative or NaN; speed fields of 4294967295)",
+}
 # Unflagged implausible estimates (see implausible) of code this suite does not own, by the
 # start of the finding: counted apart; tests/fuzz/test_fuzz.py checks each still reproduces
 KNOWN_IMPLAUSIBLE: dict[str, str] = {
-    "paper start-up": "estimate.py, estimate_startup: the paper method's result is status ok"
-    " without the plausibility check (_implausible is the joint fit's only)",
+    "paper start-up": "estimate/startup.py, estimate_startup: the paper method's result is ok"
+    " without the plausibility check (checks.implausible is the joint fit's only)",
 }
 
 
@@ -309,9 +314,11 @@ def implausible(doc: dict[str, Any], args: list[str]) -> tuple[int, list[str]]:
         return 0, []
     from dataclasses import replace
 
+    import numpy as np
+
     from amtlog import units
     from amtlog.config import load_bed, load_clutch
-    from amtlog.io.ingest import load_recording
+    from amtlog.io.ingest import iter_blocks
 
     bed = load_bed(_option(args, "--bed") or BED)
     clutch = _option(args, "--clutch")
@@ -341,16 +348,17 @@ def implausible(doc: dict[str, Any], args: list[str]) -> tuple[int, list[str]]:
             why = f"inertia {j:.4g} kg*m^2 below the transmission's own"
         else:
             path = rec["path"]
-            if path not in recs:
-                recs[path] = load_recording(path, bed)
-            xs = (
-                recs[path].streams[units.CLUTCH_POSITION].between(st["t_start_s"], st["t_lockup_s"])
-            )
+            if path not in recs:  # read as estimate reads it: in blocks
+                parts = [b.streams[units.CLUTCH_POSITION] for b in iter_blocks(path, bed)]
+                t = np.concatenate([x.t for x in parts])
+                recs[path] = (t, np.concatenate([x.v for x in parts]))
+            t, x = recs[path]
+            xs = x[(t >= st["t_start_s"]) & (t <= st["t_lockup_s"])]
             g = st["gear"]
             peak = (
                 bed.efficiency[g]
                 * bed.ratios[g]
-                * float(max(bed.clutch.torque_nm(xs.v).max(initial=0.0), 0.0))
+                * float(max(bed.clutch.torque_nm(xs).max(initial=0.0), 0.0))
             )
             if not LOAD_OF_PEAK[0] * peak <= load <= LOAD_OF_PEAK[1] * peak:
                 why = f"load {load:.4g} N*m against a drive torque of at most {peak:.4g} N*m"

@@ -95,7 +95,10 @@ def test_judge_finds_what_is_mishandled(tmp_path: Path, monkeypatch: pytest.Monk
 
 # (seed, case) that reproduces a KNOWN_OPEN entry (the singular matrix of seed 1, case 4572
 # is borderline: it reproduces with the C fit, not with AMTLOG_PURE_PYTHON's numpy fit)
-KNOWN_CASES: dict[str, tuple[int, int]] = {}
+KNOWN_CASES: dict[str, tuple[int, int]] = {
+    "LinAlgError: Singular matrix": (1, 2595),
+    "ValueError: math domain error": (1, 9180),  # exit 0 before d6bf1ec (the estimate package)
+}
 
 # (seed, case) of campaigns that found a defect, fixed since: each must stay handled
 REGRESSIONS = [
