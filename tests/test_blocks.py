@@ -418,3 +418,25 @@ def test_order_of_many_pieces_at_once_as_one_by_one(seed: int) -> None:
         many.add_many(batch, lt, pcs.astype(np.int64))
         assert (many.back, many.next, many.max) == (one.back, one.next, one.max)
     assert one.next == 60 and one.back > 0
+
+
+@pytest.mark.parametrize("length", [19, 242605, 2**63 - 1])
+def test_a_damaged_header_record_is_refused_in_blocks_as_whole(length: int, tmp_path: Path) -> None:
+    """The header record's length damaged: the record walk cannot reach the first chunk, and
+    the block reader, which could through the summary's index, refuses the file alike (it read
+    it without a word before: a fuzz case, seed 1, case 1569)."""
+    import struct
+
+    data = bytearray(
+        (Path(__file__).resolve().parent.parent / "samples/new_clutch.mcap").read_bytes()
+    )
+    assert data[8] == 0x01  # the header record follows the magic
+    struct.pack_into("<Q", data, 9, length)
+    p = tmp_path / "h.mcap"
+    p.write_bytes(bytes(data))
+    with pytest.raises(BadInput) as whole:
+        load_recording(p)
+    with pytest.raises(BadInput) as blocks:
+        list(iter_blocks(p))
+    assert str(blocks.value) == str(whole.value)
+    assert "damaged before its first complete chunk" in str(whole.value)

@@ -1623,6 +1623,20 @@ class _Prover(_Reader):
         return offsets[sel] + _MSG_HEADER, ends[sel]
 
 
+def _records_reach(f: BinaryIO, start: int, target: int) -> bool:
+    """Whether the records from byte ``start`` tile the file up to byte ``target`` (the
+    first chunk): a damaged length there makes the record walk of :func:`read_fields` stop,
+    so the index must not read past it either."""
+    pos = start
+    while pos < target:
+        f.seek(pos)
+        head = f.read(9)
+        if len(head) < 9:
+            return False
+        pos += 9 + _REC.unpack(head)[1]
+    return pos == target
+
+
 def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan | None:
     """What :func:`scan` finds, learnt from the summary section wherever it can be.
 
@@ -1649,6 +1663,8 @@ def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan |
             chunks = _indexed_chunks(f, size) if summary is not None else None
             if summary is None or chunks is None:
                 return None
+            if chunks and not _records_reach(f, len(MCAP_MAGIC), chunks[0].pos):
+                return None  # a damaged header (or schema, channel) record: scan says so
             for channel in summary.channels.values():
                 prover.add_channel(channel)
             present = prover.prove(f, chunks)
