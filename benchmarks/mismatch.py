@@ -70,6 +70,7 @@ CASES = [
     Case("viscous", "c*w_lock 5 %", {"viscous_frac": 0.05}),
     Case("viscous", "c*w_lock 15 %", {"viscous_frac": 0.15}),
     Case("viscous", "c*w_lock 30 %", {"viscous_frac": 0.30}),
+    Case("stribeck", "static +5 %", {"stribeck_frac": 0.05}),
     Case("stribeck", "static +15 %", {"stribeck_frac": 0.15}),
     Case("stribeck", "static +30 %", {"stribeck_frac": 0.30}),
     Case("clock_offset", "+20 ms", {"clock_offset_s": 0.020}, sensor=True),

@@ -124,10 +124,14 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     strokes are outliers there; second differences beyond 6 RMS are dropped (twice), which
     noise alone essentially never reaches, so the estimate is not biased low.
 
-    At least the quantisation's own q/sqrt(12), q the smallest step between samples: noise
-    below half a quantum no longer dithers it, and a ramp then reads as steps whose second
-    differences vanish although the positions are q/sqrt(12) off (the clean Monte Carlo's
-    inertia intervals covered 87 % there, 95 % with the floor).
+    At least the quantisation's own q/sqrt(12), q the smallest step between samples.  Noise
+    well below a quantum no longer dithers the quantiser: a ramp then reads as steps whose
+    second differences vanish, and the error is a pattern of the ramp's steps against the
+    quantum that holds over many samples, so its integral grows faster than a white error's
+    would.  There (noise variance below twice q^2/12) the long-run variance of the error
+    (:func:`long_run_var`) is used when it is larger: the clean Monte Carlo's inertia intervals
+    covered 70 % of the start-ups with position noise below 0.3 q with the floor alone, 98 %
+    with it (docs/method.md, "Intervals").
     """
     v = xs.between(t_lo, t_hi).v
     if v.size < 10:
@@ -141,7 +145,51 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
         if rms2 == 0.0:
             return math.sqrt(floor2)
         d2 = d2[d2 <= 36.0 * rms2]
-    return math.sqrt(max(float(d2.sum()) / d2.size / 6.0, floor2))
+    est2 = float(d2.sum()) / d2.size / 6.0
+    if est2 < UNDITHERED * floor2:
+        # undithered: the error is the quantiser's, a pattern that holds over many samples
+        return math.sqrt(max(est2, floor2, long_run_var(v, LRV_HALF_WIDTH, LRV_LAGS)))
+    return math.sqrt(max(est2, floor2))
+
+
+UNDITHERED = 2.0  # noise variance below this many q^2/12: the quantiser is not dithered
+LRV_HALF_WIDTH = 25  # samples each side of the moving average the error is taken from
+LRV_LAGS = 10  # Bartlett window of the long-run variance (samples)
+
+
+def long_run_var(v: NDArray[np.float64], w: int, lags: int) -> float:
+    """Long-run variance (mm^2) of the error of positions ``v``: the residuals from a centred
+    moving average of 2w+1 samples (exact on a ramp), outliers (the actuator's fast strokes)
+    zeroed, then the Bartlett-weighted sum of their autocovariances up to ``lags``.
+
+    The integral of a correlated error grows as if it were white with this variance.  For
+    white noise it is the variance, less what the moving average takes (about a fifth); for
+    a ramp quantised without dither (its error uniform over a quantum q) it is above q^2/12:
+
+    >>> rng = np.random.default_rng(1)
+    >>> ramp = np.linspace(0.0, 5.0, 2000)
+    >>> round(long_run_var(ramp + rng.normal(0, 0.01, 2000), 25, 10) / 0.01**2, 1)
+    0.8
+    >>> q = 0.01
+    >>> round(long_run_var(np.round(np.linspace(0, 3, 300) / q) * q, 25, 10) / (q**2 / 12), 1)
+    1.4
+    """
+    n = v.size
+    if n < 4 * w:
+        return 0.0
+    sm = np.convolve(v, np.full(2 * w + 1, 1.0 / (2 * w + 1)), mode="valid")
+    r = v[w : n - w] - sm
+    for _ in range(2):
+        rms2 = float(r @ r) / r.size
+        if rms2 == 0.0:
+            return 0.0
+        r = np.where(r * r <= 36.0 * rms2, r, 0.0)
+    r = r - r.mean()
+    m = r.size
+    lrv = float(r @ r) / m
+    for j in range(1, lags + 1):
+        lrv += 2.0 * (1.0 - j / (lags + 1)) * float(r[j:] @ r[:-j]) / m
+    return max(lrv, 0.0)
 
 
 def max_belt_accel(r: Readings, bed: Bed) -> float | None:
