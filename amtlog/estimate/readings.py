@@ -189,7 +189,7 @@ def long_run_var(v: NDArray[np.float64], w: int, lags: int) -> float:
     lrv = float(r @ r) / m
     for j in range(1, lags + 1):
         lrv += 2.0 * (1.0 - j / (lags + 1)) * float(r[j:] @ r[:-j]) / m
-    return max(lrv, 0.0)
+    return float(max(lrv, 0.0))
 
 
 def max_belt_accel(r: Readings, bed: Bed) -> float | None:
