@@ -190,3 +190,35 @@ def test_a_clutch_lag_only_one_start_up_needs_is_flagged() -> None:
         assert e.model_mismatch or e.status != "ok" or inside or max(j, t) < 0.03, (
             e.index, j, t, e.clutch_lag_s, e.warnings,
         )  # fmt: skip
+
+
+@pytest.mark.parametrize("noise_mm", [0.002, 0.008])
+def test_undithered_position_noise_widens_the_interval_not_the_estimate(
+    noise_mm: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a quantum of 0.01 mm: noise of 0.002 mm does not dither it, 0.008 mm does
+    from amtlog.estimate import joint
+    from amtlog.estimate.readings import position_noise_mm, undithered_noise_mm
+
+    sim = simulate(SimConfig(startups=STARTS, seed=5, position_noise_mm=noise_mm))
+    rec = to_recording(sim)
+    xs = rec.streams[units.CLUTCH_POSITION]
+    est = estimate_recording(rec, Bed(), detail=False).startups
+    st = est[0]
+    assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
+    window = (st.t_half_engagement_s - 1.0, st.t_lockup_s)
+    wide = undithered_noise_mm(xs, *window)
+    monkeypatch.setattr(joint, "undithered_noise_mm", lambda *_: None)
+    floor_only = estimate_recording(rec, Bed(), detail=False).startups
+    for a, b in zip(est, floor_only, strict=True):
+        assert (a.inertia_kgm2, a.load_torque_nm) == (b.inertia_kgm2, b.load_torque_nm)
+        assert a.inertia_ci95_kgm2 is not None and b.inertia_ci95_kgm2 is not None
+        width, width0 = (ci[1] - ci[0] for ci in (a.inertia_ci95_kgm2, b.inertia_ci95_kgm2))
+        if noise_mm < 0.005:
+            assert width > 1.2 * width0
+        else:
+            assert width == width0
+    if noise_mm < 0.005:
+        assert wide is not None and wide > position_noise_mm(xs, *window)
+    else:
+        assert wide is None

@@ -6,7 +6,7 @@ intervals (docs/method.md, "The joint estimator", "Model mismatch", "Intervals")
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import polars as pl
@@ -22,6 +22,7 @@ from amtlog.estimate.readings import (
     Readings,
     drop_glitch_positions,
     position_noise_mm,
+    undithered_noise_mm,
 )
 from amtlog.numerics import t975, t975_array
 from amtlog.recording import Recording
@@ -140,7 +141,14 @@ def joint_fit(
         return "fit_failed"
     if diag is None:
         diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p + chosen.extra)
-    return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail)
+    # undithered position noise: the same fit under the error's long-run variance gives the
+    # intervals, the fit above the estimates, weights and tests (docs/method.md, "Intervals")
+    wide = None
+    sigma_wide = undithered_noise_mm(xs, t_ref - 1.0, st.t_lockup_s)
+    if sigma_wide is not None:
+        f = chosen.fit
+        wide = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s).fit(f.viscous, f.constrained)
+    return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail, wide)
 
 
 def _diagnose(
@@ -182,8 +190,11 @@ def _joint_result(
     diag: diagnostics.ResidualDiagnostics,
     rejected: int,
     detail: bool,
+    wide: lm.ModelFit | None = None,
 ) -> JointResult:
-    """Estimates, intervals and the model-mismatch verdict of the chosen load model."""
+    """Estimates, intervals and the model-mismatch verdict of the chosen load model; ``wide``
+    is the same model fitted under a larger position noise, whose inertia variance the interval
+    takes where it is larger."""
     fit = chosen.fit
     n = fit.residuals.size
     dof = max(diag.effective_observations - fit.p - chosen.extra, 1.0)
@@ -193,6 +204,12 @@ def _joint_result(
     hac = diagnostics.newey_west_cov(fit.design, fit.residuals).cov_hac
     sd_j = _sd(fit, hac, grads["inertia"])
     sd_l = _sd(fit, hac, grads["load"])
+    if wide is not None and wide.p == fit.p:
+        # the inertia's only: the load torque's intervals held without it (92 % of the clean
+        # undithered start-ups, 100 % with it; the inertia's 70 % and 97 %, docs/method.md)
+        gw = wide.gradients()["inertia"]
+        s2w = max(1.0, wide.ssr / max(wide.residuals.size - wide.p, 1))
+        sd_j = max(sd_j, math.sqrt(float(gw @ wide.cov @ gw) * s2w))
     lag_ci = chosen.lag_ci95_s
     if lag_ci is not None:  # the lag's own uncertainty, carried to J and T_L by its effect
         sd_j = math.hypot(sd_j, _lag_effect(chosen, others, "inertia"))

@@ -124,18 +124,39 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     strokes are outliers there; second differences beyond 6 RMS are dropped (twice), which
     noise alone essentially never reaches, so the estimate is not biased low.
 
-    At least the quantisation's own q/sqrt(12), q the smallest step between samples.  Noise
-    well below a quantum no longer dithers the quantiser: a ramp then reads as steps whose
-    second differences vanish, and the error is a pattern of the ramp's steps against the
-    quantum that holds over many samples, so its integral grows faster than a white error's
-    would.  There (noise variance below twice q^2/12) the long-run variance of the error
-    (:func:`long_run_var`) is used when it is larger: the clean Monte Carlo's inertia intervals
-    covered 70 % of the start-ups with position noise below 0.3 q with the floor alone, 98 %
-    with it (docs/method.md, "Intervals").
+    At least the quantisation's own q/sqrt(12), q the smallest step between samples: noise
+    below half a quantum no longer dithers it, and a ramp then reads as steps whose second
+    differences vanish although the positions are q/sqrt(12) off.
     """
     v = xs.between(t_lo, t_hi).v
+    est2, floor2 = _noise_parts(v)
+    return math.sqrt(max(est2, floor2))
+
+
+def undithered_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float | None:
+    """Where the position noise is too small to dither the quantiser (its variance below
+    twice q^2/12), the error is a pattern of the ramp's steps against the quantum that holds
+    over many samples, and its integral grows faster than a white error's would: the noise
+    level (1 sigma, mm) a white error would need to match it (:func:`long_run_var`), when that
+    is above :func:`position_noise_mm`'s.  None where the quantiser is dithered or the long-run
+    variance is no larger.
+
+    The joint fit keeps :func:`position_noise_mm` for its weights and tests, and takes its
+    intervals from this noise level too (the clean Monte Carlo's inertia intervals covered
+    70 % of the start-ups with position noise below 0.3 q without it, docs/method.md).
+    """
+    v = xs.between(t_lo, t_hi).v
+    est2, floor2 = _noise_parts(v)
+    if not est2 < UNDITHERED * floor2:
+        return None
+    lrv = long_run_var(v, LRV_HALF_WIDTH, LRV_LAGS)
+    return math.sqrt(lrv) if lrv > max(est2, floor2) else None
+
+
+def _noise_parts(v: NDArray[np.float64]) -> tuple[float, float]:
+    """(variance from trimmed second differences, q^2/12) of positions ``v`` (mm^2)."""
     if v.size < 10:
-        return 0.0
+        return 0.0, 0.0
     d1 = v[1:] - v[:-1]
     steps = np.abs(d1[d1 != 0])
     floor2 = float(steps.min()) ** 2 / 12.0 if steps.size else 0.0
@@ -143,13 +164,9 @@ def position_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float:
     for _ in range(2):
         rms2 = float(d2.sum()) / d2.size  # np.mean's sum, without its wrapper's cost
         if rms2 == 0.0:
-            return math.sqrt(floor2)
+            return 0.0, floor2
         d2 = d2[d2 <= 36.0 * rms2]
-    est2 = float(d2.sum()) / d2.size / 6.0
-    if est2 < UNDITHERED * floor2:
-        # undithered: the error is the quantiser's, a pattern that holds over many samples
-        return math.sqrt(max(est2, floor2, long_run_var(v, LRV_HALF_WIDTH, LRV_LAGS)))
-    return math.sqrt(max(est2, floor2))
+    return float(d2.sum()) / d2.size / 6.0, floor2
 
 
 UNDITHERED = 2.0  # noise variance below this many q^2/12: the quantiser is not dithered
