@@ -177,8 +177,8 @@ def test_a_text_file_named_as_a_binary_format_is_refused(
         load_recording(p)
 
 
-def _amtlog(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
-    """Exit code and stdout + stderr of ``amtlog ARGS`` (errors mapped as the shell sees)."""
+def amtlog_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    """Exit code, stdout and stderr of ``amtlog ARGS`` (errors mapped as the shell sees)."""
     from amtlog.cli import main
 
     try:
@@ -187,7 +187,13 @@ def _amtlog(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
     except SystemExit as exc:
         code = int(exc.code or 0)
     cap = capsys.readouterr()
-    return code, cap.out + cap.err
+    return code, cap.out, cap.err
+
+
+def _amtlog(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """Exit code and stdout + stderr of ``amtlog ARGS``."""
+    code, out, err = amtlog_cli(args, capsys)
+    return code, out + err
 
 
 def test_a_folder_without_recordings_is_not_found(

@@ -133,7 +133,7 @@ class _Capped:
 
 def _mcap(p: Path) -> dict[str, Any]:  # noqa: C901 (one pass over summary and records: a branch per record kind)
     from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    from mcap.reader import NonSeekingReader, make_reader
 
     from amtlog.io.mcap_decode import READ_ENCODINGS, SchemaRecord, make_decoder
 
@@ -155,9 +155,26 @@ def _mcap(p: Path) -> dict[str, Any]:  # noqa: C901 (one pass over summary and r
                     end = summary.statistics.message_end_time
             need_counts = summary is None or summary.statistics is None
             json_ids = {c for c, ch in channels.items() if ch.message_encoding == "json"}
-            if need_counts or json_ids:
+            # a summary need not repeat the channels or schemas (they are then only in the
+            # data): the file is read for them, in its own order (the official seeking reader
+            # takes a message's channel and schema from the summary: KeyError)
+            unlisted = summary is not None and (
+                not channels
+                or any(c not in channels for c in counts)
+                or any(ch.schema_id and ch.schema_id not in schemas for ch in channels.values())
+                or (
+                    summary.statistics is not None
+                    and summary.statistics.channel_count > len(channels)
+                )
+            )
+            if need_counts or json_ids or unlisted:
                 f.seek(0)
-                for n, (schema, ch, msg) in enumerate(make_reader(f).iter_messages(), start=1):
+                scan = (
+                    NonSeekingReader(f).iter_messages()
+                    if unlisted
+                    else make_reader(f).iter_messages()
+                )
+                for n, (schema, ch, msg) in enumerate(scan, start=1):
                     channels.setdefault(ch.id, ch)
                     if schema is not None:
                         schemas.setdefault(schema.id, schema)
@@ -167,10 +184,13 @@ def _mcap(p: Path) -> dict[str, Any]:  # noqa: C901 (one pass over summary and r
                         counts[ch.id] = counts.get(ch.id, 0) + 1
                         start = msg.log_time if start is None else min(start, msg.log_time)
                         end = msg.log_time if end is None else max(end, msg.log_time)
-                    elif n >= _FIRST_MESSAGES or all(
-                        c in samples
-                        for c, chn in channels.items()
-                        if chn.message_encoding == "json"
+                    elif n >= _FIRST_MESSAGES or (
+                        all(
+                            c in samples
+                            for c, chn in channels.items()
+                            if chn.message_encoding == "json"
+                        )
+                        and all(c in channels for c in counts)
                     ):
                         break
     except (McapError, OSError, ValueError, KeyError) as exc:
