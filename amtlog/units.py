@@ -61,6 +61,10 @@ _RPM_PER_RAD_S: Final = 30.0 / math.pi
 RPM_PER_RAD_S: Final = _RPM_PER_RAD_S  # for code that converts without numpy (amtlog/_jointfit.c)
 UNIT_FACTORS: Final[dict[str, tuple[str, float]]] = {
     RPM: (RPM, 1.0),
+    # as MDF4 tools (Vector, ETAS; ASAM's spelling) and German DAQs write rpm
+    "1/min": (RPM, 1.0),
+    "rev/min": (RPM, 1.0),
+    "U/min": (RPM, 1.0),
     RAD_S: (RPM, _RPM_PER_RAD_S),
     MM: (MM, 1.0),
     M: (MM, 1000.0),
@@ -68,6 +72,7 @@ UNIT_FACTORS: Final[dict[str, tuple[str, float]]] = {
     "N.m": (NM, 1.0),
     "Nm": (NM, 1.0),
     ONE: (ONE, 1.0),
+    "-": (ONE, 1.0),  # a count (the gear) as MDF4 tools and DAQs write "no unit"
 }
 
 

@@ -231,29 +231,60 @@ def test_report_on_results_without_recordings_fails(
     assert "FAIL" in text and "nothing analysed" in text
 
 
-@pytest.mark.parametrize(
-    "layout", [*sorted(W.MCAP_WRITERS), "mdf", "parquet", "csv_ms", "csv_semicolon", "csv_asammdf"]
-)
+@pytest.fixture(scope="module")
+def reference_startups(
+    originals: dict[str, Path],
+) -> dict[str, list[tuple[str, int, float, float]]]:
+    return {k: _startups(p, bed_with("")) for k, p in originals.items()}
+
+
+TEMPLATE_LAYOUTS = [
+    *sorted(W.MCAP_WRITERS),
+    "mdf",
+    "mdf_vector",
+    "parquet",
+    "parquet_datetime",
+    *(f"csv_{v}" for v in W.CSV_VARIANTS),
+    "csv_ms_unmapped",
+    "csv_epoch_ns_unmapped",
+]
+
+
+def _write_layout(layout: str, sim: Simulation, p: Path) -> None:
+    if layout in W.MCAP_WRITERS:
+        W.MCAP_WRITERS[layout](sim, p)
+    elif layout.startswith("mdf"):
+        W.write_mdf(sim, p, vector=layout == "mdf_vector")
+    elif layout == "parquet":
+        W.write_parquet(sim, p)
+    elif layout == "parquet_datetime":
+        import polars as pl
+
+        frame = pl.DataFrame(W.csv_frame(sim))
+        stamp = (pl.col("time") * 1e6).round().cast(pl.Int64) + 1_765_800_000_000_000
+        frame.with_columns(stamp.cast(pl.Datetime("us")).alias("timestamp")).drop(
+            "time"
+        ).write_parquet(p)
+    else:
+        W.write_csv_variant(sim, p, layout.removeprefix("csv_"))
+
+
+@pytest.mark.parametrize("layout", TEMPLATE_LAYOUTS)
 def test_info_describes_any_file_and_its_bed_template_maps_it(
     layout: str,
     tmp_path: Path,
     two_gear_sim: Simulation,
-    originals: dict[str, Path],
+    reference_startups: dict[str, list[tuple[str, int, float, float]]],
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """``info`` needs no bed; the template it writes, added to the bed's own tables, reads
-    the file as the hand-written mapping does."""
+    """``info`` needs no bed; the template it writes, added to the bed's own tables, is
+    accepted by ``estimate --bed`` on the same file, which then finds the start-ups of the
+    original (every layout the suite builds: MCAP by each writer, MDF4 with canonical and
+    Vector-style names and units, Parquet, every CSV variant)."""
     import json
 
     p = tmp_path / f"rec_{layout}"
-    if layout in W.MCAP_WRITERS:
-        W.MCAP_WRITERS[layout](two_gear_sim, p)
-    elif layout == "mdf":
-        W.write_mdf(two_gear_sim, p)
-    elif layout == "parquet":
-        W.write_parquet(two_gear_sim, p)
-    else:
-        W.write_csv_variant(two_gear_sim, p, layout.removeprefix("csv_"))
+    _write_layout(layout, two_gear_sim, p)
     code, out = _amtlog(["info", str(p), "--json"], capsys)
     assert code in (0, 6), out  # 6: the canonical names are not all there
     doc = json.loads(out[: out.rindex("}") + 1])["files"][0]
@@ -262,19 +293,56 @@ def test_info_describes_any_file_and_its_bed_template_maps_it(
         topics = {t["topic"]: t for t in c["topics"]}
         assert all(t["messages"] > 0 and t["fields"] for t in topics.values())
         assert any(t["rate_hz"] == pytest.approx(100.0, rel=1e-3) for t in topics.values())
-    elif layout == "mdf":
+    elif layout.startswith("mdf"):
         assert len(c["groups"]) >= 3  # one per rate
     else:
-        assert {col["name"] for col in c["columns"]} >= {"motor_speed", "gear"}
-    template = tmp_path / "bed.toml"
+        assert len(c["columns"]) == 6
+    template = tmp_path / "template.toml"
     code, out = _amtlog(["info", str(p), "--bed-template", str(template)], capsys)
     assert code == 0, out
-    text = template.read_text()
-    bed = bed_with(text)
-    rec = load_recording(p, bed)
-    assert set(rec.streams) >= set(units.REQUIRED)
-    ref = originals["csv"] if layout.startswith(("csv", "parquet")) else originals["mcap"]
-    _same(_startups(p, bed), _startups(ref, bed_with("")))
+    bed = tmp_path / "bed.toml"
+    bed.write_text(BED_TOML + "\n" + template.read_text())
+    code, out, err = amtlog_cli(["estimate", str(p), "--bed", str(bed), "--json"], capsys)
+    assert code == 0, err
+    assert "warning" not in err, err  # the template says the time unit the steps show
+    got = [
+        (s["status"], s["gear"], s["load_torque_nm"], s["inertia_kgm2"])
+        for s in json.loads(out)["recordings"][0]["startups"]
+    ]
+    ref = "csv" if layout.startswith(("csv", "parquet")) else "mcap"
+    _same(got, reference_startups[ref])
+
+
+def test_the_docs_mappings_for_asammdf_and_a_daq_csv(
+    tmp_path: Path,
+    two_gear_sim: Simulation,
+    reference_startups: dict[str, list[tuple[str, int, float, float]]],
+) -> None:
+    """The bed-file lines docs/recordings.md shows for an MDF4 named as Vector tools do and
+    for a DAQ's CSV are the ones these files need."""
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "recordings.md").read_text()
+
+    def block(marker: str) -> list[str]:
+        lines = []
+        for line in doc[doc.index(marker) :].splitlines():
+            if not line.startswith("    "):
+                break
+            lines.append(line[4:])
+        return lines
+
+    mdf = tmp_path / "vector.mf4"
+    W.write_mdf(two_gear_sim, mdf, vector=True)
+    lines = block('    [channels.motor_speed]\n    column = "n_mot"')
+    assert not any(line.startswith("unit") for line in lines)  # the file's units are used
+    _same(_startups(mdf, bed_with("\n".join(lines))), reference_startups["mcap"])
+    daq = tmp_path / "daq.csv"
+    W.write_csv_variant(two_gear_sim, daq, "daq")
+    lines = block('    [channels.time]\n    column = "Zeit"')
+    _same(_startups(daq, bed_with("\n".join(lines))), reference_startups["csv"])
+    assert "Zeit;Motordrehzahl;n_ein;n_aus;Kupplungsweg;Gang\n    ms;1/min;1/min;1/min;mm;-" in doc
+    assert daq.read_text().startswith(
+        "Zeit;Motordrehzahl;n_ein;n_aus;Kupplungsweg;Gang\nms;1/min;1/min;1/min;mm;-\n"
+    )
 
 
 def test_info_on_a_file_without_the_amt_channels(
@@ -507,3 +575,31 @@ def test_parquet_text_columns_are_named_as_not_numeric(
     assert rec.warnings == (
         f"{p}: column 'clutch_torque' (clutch_torque) is not numeric (String); ignored it",
     )
+
+
+def test_units_as_mdf_tools_and_daqs_write_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``-`` for the gear and ``1/min`` (``rev/min``, ``U/min``) for a speed are accepted in
+    a bed; a file unit amtlog does not know is a comment in the template (the bed still
+    parses) and estimate asks for it."""
+    for ch, unit in (("gear", "-"), ("motor_speed", "1/min"), ("input_speed", "U/min"),
+                     ("output_speed", "rev/min")):  # fmt: skip
+        bed = bed_with(f'[channels.{ch}]\nunit = "{unit}"\n')
+        assert units.to_canonical_factor(ch, bed.channels[ch].unit or "") == 1.0
+    rows = ["time,motor_speed [kV],input_speed,output_speed,clutch_position,gear [-]"]
+    rows += [f"{k * 0.01:.2f},1500,0,0,7,0" for k in range(50)]
+    p = tmp_path / "odd.csv"
+    p.write_text("\n".join(rows) + "\n")
+    template = tmp_path / "template.toml"
+    code, out = _amtlog(["info", str(p), "--bed-template", str(template)], capsys)
+    assert code == 0, out
+    text = template.read_text()
+    assert (
+        "# unit = \"rpm\"  # the file says 'kV', not a unit of motor_speed amtlog knows: say"
+        " which of 1/min, U/min, rad/s, rev/min, rpm it is"
+    ) in text
+    assert 'unit = "-"  # as the file says; amtlog reads 1' in text
+    bed = bed_with(text)  # parses: no exit 5
+    with pytest.raises(BadInput, match=r"channel motor_speed: the file gives the unit 'kV'"):
+        load_recording(p, bed)

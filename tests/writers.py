@@ -296,19 +296,34 @@ def _rates(sim: Simulation) -> dict[str, tuple[np.ndarray, dict[str, np.ndarray]
     }
 
 
-def write_mdf(sim: Simulation, path: Path) -> str:
+# a test bed's MDF4 as Vector / ETAS tools name it: speeds in 1/min, the clutch travel in m,
+# the gear with unit "-" (name, unit, factor from the canonical unit)
+VECTOR_NAMES: dict[str, tuple[str, str, float]] = {
+    units.MOTOR_SPEED: ("n_mot", "1/min", 1.0),
+    units.INPUT_SPEED: ("n_in", "1/min", 1.0),
+    units.OUTPUT_SPEED: ("n_out", "1/min", 1.0),
+    units.CLUTCH_POSITION: ("x_clutch", "m", 1e-3),
+    units.GEAR: ("gear", "-", 1.0),
+}
+
+
+def write_mdf(sim: Simulation, path: Path, vector: bool = False) -> str:
     """MDF4 (asammdf), one channel group per topic: speeds at 100 Hz, the clutch out of
-    phase, the gear on change; channel names as the canonical ones."""
+    phase, the gear on change; channel names as the canonical ones (``vector``: as
+    :data:`VECTOR_NAMES`, and the bed mapping they need is returned)."""
     from asammdf import MDF, Signal
+
+    def named(n: str) -> tuple[str, str, float]:
+        return VECTOR_NAMES[n] if vector else (n, units.CHANNEL_BY_NAME[n].unit, 1.0)
 
     mdf = MDF(version="4.10")
     for topic, (t, vs) in _rates(sim).items():
         sigs = [
             Signal(
-                samples=v.astype(np.int32) if n == units.GEAR else v,
+                samples=v.astype(np.int32) if n == units.GEAR else v * named(n)[2],
                 timestamps=t,
-                name=n,
-                unit=units.CHANNEL_BY_NAME[n].unit,
+                name=named(n)[0],
+                unit=named(n)[1],
             )
             for n, v in vs.items()
         ]
@@ -319,7 +334,13 @@ def write_mdf(sim: Simulation, path: Path) -> str:
     mdf.close()
     if target != path:
         target.rename(path)
-    return ""
+    if not vector:
+        return ""
+    return "".join(
+        f'[channels.{n}]\ncolumn = "{name}"\n'
+        for n, (name, _u, _f) in VECTOR_NAMES.items()
+        if name != n
+    )
 
 
 def csv_frame(sim: Simulation) -> dict[str, np.ndarray]:
@@ -387,6 +408,14 @@ def write_csv_variant(sim: Simulation, path: Path, variant: str) -> str:
         mapping = '[channels.time]\ncolumn = "stamp"\nunit = "ns"\n'
     elif variant == "epoch_ns_unmapped":
         time = ns
+    elif variant == "daq":  # docs/recordings.md's DAQ CSV: German names, a units row, ms
+        sep, comma = ";", True
+        time = np.round(time * 1e3).astype(np.int64)
+        header = [DAQ_NAMES[n][0] for n in names]
+        extra = [sep.join(DAQ_NAMES[n][1] for n in names)]
+        mapping = '[channels.time]\ncolumn = "Zeit"\nunit = "ms"\n' + "".join(
+            f'[channels.{n}]\ncolumn = "{DAQ_NAMES[n][0]}"\n' for n in names[1:]
+        )
     else:
         raise ValueError(variant)
     rows = [sep.join(header), *extra]
@@ -396,6 +425,16 @@ def write_csv_variant(sim: Simulation, path: Path, variant: str) -> str:
     path.write_bytes((bom + nl.join(rows) + nl).encode())
     return mapping
 
+
+# the DAQ CSV of docs/recordings.md: column and unit for each of simulate.write_csv's columns
+DAQ_NAMES: dict[str, tuple[str, str]] = {
+    units.TIME: ("Zeit", "ms"),
+    units.MOTOR_SPEED: ("Motordrehzahl", "1/min"),
+    units.INPUT_SPEED: ("n_ein", "1/min"),
+    units.OUTPUT_SPEED: ("n_aus", "1/min"),
+    units.CLUTCH_POSITION: ("Kupplungsweg", "mm"),
+    units.GEAR: ("Gang", "-"),
+}
 
 CSV_VARIANTS = (
     "asammdf",
@@ -408,6 +447,7 @@ CSV_VARIANTS = (
     "us",
     "ns",
     "epoch_ns",
+    "daq",
 )
 
 

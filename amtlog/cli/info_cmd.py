@@ -251,7 +251,12 @@ def info(  # noqa: C901 (one command: each kind of input and output in order)
             try:
                 # in blocks where the format allows: memory bounded however long the file
                 rec = describe_streamed(path, bed) or load_recording(path, bed)
-            except MissingChannel as exc:  # not analysable as it is: say what it holds
+            except AmtlogError as exc:  # not analysable as it is: say what it holds
+                # (with --bed-template, also a file whose units the template cannot say)
+                if isinstance(exc, InputNotFound) or (
+                    not isinstance(exc, MissingChannel) and template_path is None
+                ):
+                    raise
                 try:
                     contents = inventory(path, bed)
                 except AmtlogError:

@@ -21,7 +21,7 @@ from amtlog.errors import BadInput
 
 _FIRST_MESSAGES = 200_000
 _TIME_NAME = re.compile(
-    r"^(?:t|time|timestamps?|stamp)(?:[_ ]\[?(s|ms|us|ns)\]?)?$", re.I
+    r"^(?:t|time|timestamps?|stamp|zeit)(?:[_ ]\[?(s|ms|us|ns)\]?)?$", re.I
 )  # messages read at most to find a sample of each JSON topic
 
 
@@ -49,15 +49,18 @@ def inventory(path: str | Path, bed: Bed | None = None) -> dict[str, Any]:
 
     p = Path(path)
     bed = Bed() if bed is None else bed
-    fmt = format_of(p)
-    if fmt == "mcap":
-        doc = _mcap(p)
-    elif fmt == "mdf":
-        doc = _mdf(p)
-    elif fmt == "parquet":
-        doc = _parquet(p, bed)
-    else:
-        doc = _csv(p, bed)
+    try:
+        fmt = format_of(p)
+        if fmt == "mcap":
+            doc = _mcap(p)
+        elif fmt == "mdf":
+            doc = _mdf(p)
+        elif fmt == "parquet":
+            doc = _parquet(p, bed)
+        else:
+            doc = _csv(p, bed)
+    except OSError as exc:  # no such file, no permission: as the recording reader says it
+        raise BadInput(f"{p}: cannot read: {exc.strerror or exc}") from None
     return {"format": fmt, **doc}
 
 
@@ -295,6 +298,8 @@ def _csv(p: Path, bed: Bed) -> dict[str, Any]:
     from amtlog.io.tabular import csv_layout, time_factor
 
     layout = csv_layout(p, bed)
+    if layout.time_column is None:  # t_ms, stamp, Zeit ...: a time column by its name
+        layout = _named_time(p, bed, layout)
     try:
         rows = (
             pl.scan_csv(
@@ -343,6 +348,25 @@ def _csv(p: Path, bed: Bed) -> dict[str, Any]:
     }
 
 
+def _named_time(p: Path, bed: Bed, layout: Any) -> Any:
+    """The layout of a CSV read with the column whose name says time as its time column, so
+    that its unit is told from the header or its steps (as ``estimate`` will)."""
+    from dataclasses import replace
+
+    from amtlog.config import ChannelMap
+    from amtlog.io.tabular import csv_layout
+
+    for name in layout.header:
+        m = _TIME_NAME.match(name)
+        if m:
+            cm = ChannelMap(units.TIME, column=name, unit=m.group(1) and m.group(1).lower())
+            try:
+                return csv_layout(p, replace(bed, channels={**bed.channels, units.TIME: cm}))
+            except BadInput:
+                return layout
+    return layout
+
+
 def _parquet(p: Path, bed: Bed) -> dict[str, Any]:
     import polars as pl
 
@@ -370,12 +394,43 @@ def _parquet(p: Path, bed: Bed) -> dict[str, Any]:
 
 # --- a bed-file template ------------------------------------------------------------------
 
-_ALIASES: dict[str, tuple[str, ...]] = {
-    units.MOTOR_SPEED: ("motor_speed", "motor_rpm", "engine_speed", "n_motor", "motorspeed"),
-    units.INPUT_SPEED: ("input_speed", "input_shaft_speed", "n_input", "inputspeed"),
-    units.OUTPUT_SPEED: ("output_speed", "output_shaft_speed", "n_output", "outputspeed"),
-    units.CLUTCH_POSITION: ("clutch_position", "clutch_pos", "clutch_travel", "clutch"),
-    units.GEAR: ("gear", "gear_engaged", "current_gear"),
+_ALIASES: dict[str, tuple[str, ...]] = {  # with the names German test beds use
+    units.MOTOR_SPEED: (
+        "motor_speed",
+        "motor_rpm",
+        "engine_speed",
+        "n_motor",
+        "motorspeed",
+        "n_mot",
+        "motordrehzahl",
+    ),
+    units.INPUT_SPEED: (
+        "input_speed",
+        "input_shaft_speed",
+        "n_input",
+        "inputspeed",
+        "n_in",
+        "n_ein",
+        "eingangsdrehzahl",
+    ),
+    units.OUTPUT_SPEED: (
+        "output_speed",
+        "output_shaft_speed",
+        "n_output",
+        "outputspeed",
+        "n_out",
+        "n_aus",
+        "ausgangsdrehzahl",
+    ),
+    units.CLUTCH_POSITION: (
+        "clutch_position",
+        "clutch_pos",
+        "clutch_travel",
+        "clutch",
+        "x_clutch",
+        "kupplungsweg",
+    ),
+    units.GEAR: ("gear", "gear_engaged", "current_gear", "gang"),
     units.CLUTCH_TORQUE: ("clutch_torque",),
     units.OUTPUT_TORQUE: ("output_torque",),
 }
@@ -447,8 +502,15 @@ def bed_template(path: str | Path, doc: dict[str, Any]) -> str:
             out += [f'topic = "{f.topic}"', f'field = "{f.path}"']
         else:
             out.append(f'column = "{f.path}"')
-        if f.unit and f.unit != ch.unit:
+        known = units.UNIT_FACTORS.get(f.unit or "", ("",))[0] == ch.unit
+        if f.unit and f.unit != ch.unit and known:
             out.append(f'unit = "{f.unit}"  # as the file says; amtlog reads {ch.unit}')
+        elif f.unit and f.unit != ch.unit:  # not a unit of the channel amtlog knows: ask
+            these = sorted(u for u, (c, _f) in units.UNIT_FACTORS.items() if c == ch.unit)
+            out.append(
+                f'# unit = "{ch.unit}"  # the file says {f.unit!r}, not a unit of {ch.name}'
+                f" amtlog knows: say which of {', '.join(these)} it is"
+            )
         else:
             out.append(f'# unit = "{ch.unit}"  # the default; say so if the file uses another')
         out.append("")
