@@ -149,9 +149,10 @@ def _interval(v: Any) -> tuple[float, float] | None:
 
 
 def _out(v: Any) -> Any:
-    """A value as the JSON documents write it: a tuple as a list, a non-finite float as null."""
+    """A value as the JSON documents write it: a tuple as a list, a non-finite float as null
+    (inside an interval too: an implausible estimate's interval may have a nan end)."""
     if isinstance(v, tuple):
-        return list(v)
+        return [_out(x) for x in v]
     if isinstance(v, float) and not math.isfinite(v):
         return None
     return v

@@ -6,7 +6,7 @@ wheels after lock-up, physical plausibility, and one clutch-clock lag per record
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -58,37 +58,55 @@ def implausible(
 ) -> str:
     """Why a joint result cannot be physically right ("" when it can): the checks of
     docs/method.md, "Plausibility"."""
-    vals = (j.inertia_kgm2, j.load_torque_nm, *j.inertia_ci95_kgm2, *j.load_torque_ci95_nm)
-    if not all(math.isfinite(v) for v in vals):
+    return implausible_values(
+        Quantities(j.inertia_kgm2, j.load_torque_nm, j.inertia_ci95_kgm2, j.load_torque_ci95_nm),
+        j.rejected_samples, rec, st, bed, ratio, eta,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Quantities:
+    """An estimator's inertia (kg*m^2) and load torque (N*m), with their 95 % intervals where
+    it gives them (the paper's recipe does not)."""
+
+    inertia_kgm2: float
+    load_torque_nm: float
+    inertia_ci95_kgm2: tuple[float, float] | None = None
+    load_torque_ci95_nm: tuple[float, float] | None = None
+
+
+def implausible_values(
+    q: Quantities, rejected: int, rec: Recording, st: Startup, bed: Bed, ratio: float, eta: float
+) -> str:
+    """Why an estimate cannot be physically right ("" when it can), for either estimator;
+    ``rejected`` glitch samples were left out of its fit."""
+    ci_j = q.inertia_ci95_kgm2 or (q.inertia_kgm2, q.inertia_kgm2)
+    ci_l = q.load_torque_ci95_nm or (q.load_torque_nm, q.load_torque_nm)
+    if not all(math.isfinite(v) for v in (q.inertia_kgm2, q.load_torque_nm, *ci_j, *ci_l)):
         return "not finite"
     lo, hi = INERTIA_RANGE_KGM2
-    if not lo <= j.inertia_kgm2 <= hi:
-        return f"inertia {j.inertia_kgm2:.4g} kg*m^2 outside [{lo:g}, {hi:g}]"
-    if bed.input_inertia_kgm2 is not None and j.inertia_ci95_kgm2[1] < (
-        bed.input_inertia_kgm2 * ratio**2
-    ):
+    if not lo <= q.inertia_kgm2 <= hi:
+        return f"inertia {q.inertia_kgm2:.4g} kg*m^2 outside [{lo:g}, {hi:g}]"
+    if bed.input_inertia_kgm2 is not None and ci_j[1] < bed.input_inertia_kgm2 * ratio**2:
         return (
-            f"inertia {j.inertia_kgm2:.4g} kg*m^2 below the transmission's own "
+            f"inertia {q.inertia_kgm2:.4g} kg*m^2 below the transmission's own "
             f"(input_inertia_kgm2 * i^2 = {bed.input_inertia_kgm2 * ratio**2:.4g})"
         )
     assert st.t_lockup_s is not None
     xs = rec.streams[units.CLUTCH_POSITION].between(st.t_start_s, st.t_lockup_s)
     peak = eta * ratio * float(np.max(bed.clutch.torque_nm(xs.v), initial=0.0))
-    if not -0.05 * peak <= j.load_torque_nm <= 1.05 * peak:
+    if not -0.05 * peak <= q.load_torque_nm <= 1.05 * peak:
         return (
-            f"load torque {j.load_torque_nm:.4g} N*m outside what the drive reached "
+            f"load torque {q.load_torque_nm:.4g} N*m outside what the drive reached "
             f"(0 to {peak:.4g} N*m)"
         )
     for name in (units.OUTPUT_SPEED, units.INPUT_SPEED):
         s = rec.streams.get(name)
         if s is not None:
             top = float(np.max(np.abs(s.between(st.t_start_s, st.t_lockup_s).v), initial=0.0))
-            if top > MAX_SHAFT_SPEED_RPM and j.rejected_samples == 0:
+            if top > MAX_SHAFT_SPEED_RPM and rejected == 0:
                 return f"{name} reaches {top:.4g} rpm (above {MAX_SHAFT_SPEED_RPM:g})"
-    if not (
-        j.inertia_ci95_kgm2[0] <= j.inertia_kgm2 <= j.inertia_ci95_kgm2[1]
-        and j.load_torque_ci95_nm[0] <= j.load_torque_nm <= j.load_torque_ci95_nm[1]
-    ):
+    if not (ci_j[0] <= q.inertia_kgm2 <= ci_j[1] and ci_l[0] <= q.load_torque_nm <= ci_l[1]):
         return "the interval does not contain the estimate"
     return ""
 

@@ -148,7 +148,10 @@ def joint_fit(
     if sigma_wide is not None:
         f = chosen.fit
         wide = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s).fit(f.viscous, f.constrained)
-    return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail, wide)
+    try:
+        return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail, wide)
+    except np.linalg.LinAlgError:  # absurd values (fuzzing): a singular Newey-West design
+        return "fit_failed"
 
 
 def _diagnose(
@@ -178,8 +181,9 @@ def _sd(fit: lm.ModelFit, hac: NDArray[np.float64], grad: NDArray[np.float64]) -
     """Standard deviation of a quantity with gradient ``grad``: the larger of the scaled
     least-squares one and the Newey-West one ``hac`` (residuals correlated in time widen it)."""
     s2 = max(1.0, fit.ssr / max(fit.residuals.size - fit.p, 1))
-    var_ls = float(grad @ fit.cov @ grad) * s2
-    return math.sqrt(max(var_ls, float(grad @ hac @ grad)))
+    var = max(float(grad @ fit.cov @ grad) * s2, float(grad @ hac @ grad))
+    # nan where absurd inputs leave no variance (fuzzing): the result is then implausible
+    return math.sqrt(var) if var >= 0.0 else float("nan")
 
 
 def _joint_result(

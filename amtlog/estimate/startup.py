@@ -13,7 +13,13 @@ import polars as pl
 from amtlog import diagnostics, units
 from amtlog.config import LOAD_MODELS, Bed, ClutchCurve
 from amtlog.estimate import kernels
-from amtlog.estimate.checks import implausible, lags_agree, wheels_disagree
+from amtlog.estimate.checks import (
+    Quantities,
+    implausible,
+    implausible_values,
+    lags_agree,
+    wheels_disagree,
+)
 from amtlog.estimate.joint import joint_fit
 from amtlog.estimate.paper import PAPER_N_INIT, PaperInputs, PaperResult, paper_history
 from amtlog.estimate.readings import drop_glitch_readings, max_belt_accel
@@ -108,6 +114,12 @@ def estimate_startup(
     paper_hist = None if paper.history is None else _tagged(paper.history, "method", "paper")
     if method == "paper":
         status = STATUS_OK if paper.inertia_kgm2 is not None else STATUS_TOO_FEW
+        if paper.inertia_kgm2 is not None:
+            q = Quantities(paper.inertia_kgm2, paper.load_torque_nm)
+            why = implausible_values(q, 0, rec, st, bed, ratio, eta)
+            if why:
+                warnings.append(f"start-up {st.index}: implausible estimate: {why}")
+                status = STATUS_IMPLAUSIBLE
         return StartupEstimate(
             status=status,
             load_torque_nm=paper.load_torque_nm,

@@ -59,18 +59,10 @@ KINDS = {
 # Defects the campaign still finds in code this suite does not own, each with where it is
 # and who fixes it: such a case is counted as "known open", apart from the mishandled ones
 # (tests/fuzz/test_fuzz.py checks every entry still reproduces: a fixed one must go).
-KNOWN_OPEN: dict[str, str] = {
-    "LinAlgError: Singular matrix": "estimate/joint.py _joint_result -> diagnostics.newey_west_cov:"
-    " np.linalg.inv of a singular X'X (speed fields of 4294967295 every 97th message)",
-    "ValueError: math domain error": "estimate/joint.py _sd: math.sqrt of a negative variance"
-    " (var_ls and the HAC form both negative or NaN; speed fields of 4294967295)",
-}
+KNOWN_OPEN: dict[str, str] = {}
 # Unflagged implausible estimates (see implausible) of code this suite does not own, by the
 # start of the finding: counted apart; tests/fuzz/test_fuzz.py checks each still reproduces
-KNOWN_IMPLAUSIBLE: dict[str, str] = {
-    "paper start-up": "estimate/startup.py, estimate_startup: the paper method's result is ok"
-    " without the plausibility check (checks.implausible is the joint fit's only)",
-}
+KNOWN_IMPLAUSIBLE: dict[str, str] = {}
 
 
 class CaseTimeout(BaseException):

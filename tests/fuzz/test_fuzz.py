@@ -95,10 +95,7 @@ def test_judge_finds_what_is_mishandled(tmp_path: Path, monkeypatch: pytest.Monk
 
 # (seed, case) that reproduces a KNOWN_OPEN entry (the singular matrix of seed 1, case 4572
 # is borderline: it reproduces with the C fit, not with AMTLOG_PURE_PYTHON's numpy fit)
-KNOWN_CASES: dict[str, tuple[int, int]] = {
-    "LinAlgError: Singular matrix": (1, 2595),
-    "ValueError: math domain error": (1, 9180),  # exit 0 before d6bf1ec (the estimate package)
-}
+KNOWN_CASES: dict[str, tuple[int, int]] = {}
 
 # (seed, case) of campaigns that found a defect, fixed since: each must stay handled
 REGRESSIONS = [
@@ -113,6 +110,8 @@ REGRESSIONS = [
     (1, 7294),  # fit-clutch POINTS.csv: a torque of -1e308 (eigvals of inf)
     (SEED, 152),  # a speed of ~5e-324 rpm: max_belt_accel's grid from a 1e322 s tooth period
     (1, 4572),  # speeds of 1e17 rpm: the C fit's design singular (LinAlgError in _as_model)
+    (1, 2595),  # speed fields of 4294967295: a singular Newey-West design (LinAlgError)
+    (1, 9180),  # speed fields of 4294967295: a negative variance in _sd (math domain error)
 ]
 
 
@@ -150,7 +149,7 @@ def test_hang_and_memory_in_a_subprocess(tmp_path: Path) -> None:
 
 
 # (seed, case, kinds) that reproduces a KNOWN_IMPLAUSIBLE entry
-KNOWN_IMPLAUSIBLE_CASES = {"paper start-up": (11, 662, ["csv-values"])}
+KNOWN_IMPLAUSIBLE_CASES: dict[str, tuple[int, int, list[str]]] = {}
 
 
 @pytest.mark.parametrize("key", sorted(harness.KNOWN_IMPLAUSIBLE))
@@ -162,3 +161,11 @@ def test_known_implausible_estimates_still_reproduce(key: str, tmp_path: Path) -
     o = harness.run_case(case, seed, tmp_path, kinds=kinds)
     assert o.known_implausible and all(w.startswith(key) for w in o.known_implausible)
     assert not o.implausible and not o.mishandled
+
+
+def test_the_paper_methods_implausible_estimate_is_flagged(tmp_path: Path) -> None:
+    """Once a KNOWN_IMPLAUSIBLE entry: clutch positions x1000 in a CSV gave the paper method an
+    inertia of 6e10 kg*m^2 with status ok; the plausibility checks now cover it too."""
+    o = harness.run_case(662, 11, tmp_path, kinds=["csv-values"])
+    assert not o.known_implausible and not o.implausible and not o.mishandled, o.what
+    assert any("implausible estimate" in line for line in o.err), o.err[-3:]
