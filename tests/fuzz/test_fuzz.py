@@ -15,7 +15,7 @@ import pytest
 from inputs import BED, CSV
 
 SEED = 20261215
-CASES = 240  # about 15 s here; make fuzz runs the same cases and 9 760 more
+CASES = 200  # make fuzz runs other cases (seed 1) and 10 000 of them
 
 
 @pytest.mark.parametrize("block", range(8))
