@@ -13,6 +13,12 @@ startups.parquet (the columns of :func:`amtlog.results.startup_table_columns`) a
 index, and a recording estimated again replaces all its rows (wherever they are in the bed's
 partitions) instead of adding to them.  Each partition file is replaced atomically, and the
 whole update holds a lock on the dataset (runs of the same night do not interleave).
+
+``amtlog fit-clutch RECORDING... --bed BED --dataset DIR`` adds its kiss-point measurements
+beside them, in the same partitions and under the same rules (keyed by the recording's content
+hash and the measurement's index in it; a recording fitted again replaces its rows):
+
+    DIR/bed=<bed>/date=<YYYY-MM-DD>/clutch.parquet    the columns of :data:`CLUTCH_COLUMNS`
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import polars as pl
 from amtlog.errors import BadInput, OutputError
 
 if TYPE_CHECKING:
+    from amtlog.clutch.recordings import RecordingsFit
     from amtlog.config import Bed
     from amtlog.estimate import RecordingEstimate
 
@@ -53,6 +60,24 @@ EXTRA_COLUMNS: tuple[tuple[str, str], ...] = (
     ("amtlog_version", "str"),
 )
 PARTITIONS = ("bed", "date")
+CLUTCH_FILE = "clutch.parquet"
+# one row per kiss-point measurement of fit-clutch (amtlog.clutch.recordings.WearPoint)
+CLUTCH_COLUMNS: tuple[tuple[str, pl.DataType], ...] = (
+    ("recording", pl.Utf8()),
+    (HASH_COLUMN, pl.Utf8()),
+    ("index", pl.Int64()),  # the measurement's place in its recording, from 0
+    ("source", pl.Utf8()),  # "kiss-test" or "clutch-torque"
+    ("t_s", pl.Float64()),  # time in the recording
+    ("startups_before", pl.Int64()),  # start-ups before it in the recording
+    ("kiss_point_mm", pl.Float64()),
+    ("kiss_point_ci95_low_mm", pl.Float64()),
+    ("kiss_point_ci95_high_mm", pl.Float64()),
+    ("wear_offset_mm", pl.Float64()),  # found kiss point - the bed's new clutch's
+    ("recording_start_unix_s", pl.Float64()),
+    ("measured_unix_s", pl.Float64()),  # recording_start_unix_s + t_s
+    ("estimated_unix_s", pl.Float64()),
+    ("amtlog_version", pl.Utf8()),
+)
 HASH_CHUNK = 8 << 20
 
 
@@ -146,6 +171,54 @@ def dataset_frame(
     return pl.DataFrame(rows, schema=full, orient="row")
 
 
+def clutch_frame(res: RecordingsFit, bed: Bed, ids: dict[str, tuple[str, float]]) -> pl.DataFrame:
+    """The rows of a fit-clutch run (:data:`CLUTCH_COLUMNS` and ``bed``, ``date``): each
+    recording's kiss-point measurements on the calendar (its start, :func:`identify`, plus the
+    time in it).  A file given twice on the command line counts once."""
+    from amtlog import __version__
+
+    now = time.time()
+    name = bed_name(bed)
+    rows = []
+    seen: set[str] = set()
+    for r in res.recordings:
+        sha, start = ids[r.path]
+        if sha in seen:
+            continue
+        seen.add(sha)
+        date = dt.datetime.fromtimestamp(start, dt.UTC).date().isoformat()
+        mine = [
+            w
+            for w in res.wear
+            if w.path == r.path and r.t_offset_s <= w.t_s <= r.t_offset_s + r.duration_s
+        ]
+        for i, w in enumerate(mine):
+            t = w.t_s - r.t_offset_s
+            ci = w.kiss_point_ci95_mm
+            rows.append(
+                {
+                    "recording": r.path,
+                    HASH_COLUMN: sha,
+                    "index": i,
+                    "source": w.source,
+                    "t_s": t,
+                    "startups_before": w.startups - r.startup_offset,
+                    "kiss_point_mm": w.kiss_point_mm,
+                    "kiss_point_ci95_low_mm": None if ci is None else ci[0],
+                    "kiss_point_ci95_high_mm": None if ci is None else ci[1],
+                    "wear_offset_mm": w.wear_offset_mm,
+                    "recording_start_unix_s": start,
+                    "measured_unix_s": start + t,
+                    "estimated_unix_s": now,
+                    "amtlog_version": __version__,
+                    "bed": name,
+                    "date": date,
+                }
+            )
+    full = {**dict(CLUTCH_COLUMNS), "bed": pl.Utf8(), "date": pl.Utf8()}
+    return pl.DataFrame(rows, schema=full, orient="row")
+
+
 # --- writing ------------------------------------------------------------------------------------
 
 
@@ -182,9 +255,10 @@ def _locked(folder: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def partition_files(folder: Path, bed: str | None = None) -> list[Path]:
-    """The partition files of the dataset in ``folder`` (of one bed, or of all), sorted."""
-    pattern = f"bed={bed}/date=*/{PART_FILE}" if bed else f"bed=*/date=*/{PART_FILE}"
+def partition_files(folder: Path, bed: str | None = None, part_file: str = PART_FILE) -> list[Path]:
+    """The partition files of the dataset in ``folder`` (of one bed, or of all), sorted:
+    the start-ups' (``startups.parquet``) or, with ``part_file``, fit-clutch's."""
+    pattern = f"bed={bed}/date=*/{part_file}" if bed else f"bed=*/date=*/{part_file}"
     return sorted(folder.glob(pattern))
 
 
@@ -195,20 +269,42 @@ def append(
     (:func:`bed_name`) whose summary is ``bed_doc`` (:func:`amtlog.results.bed_summary`):
     the rows there of the recordings ``hashes`` (the run's content hashes, with or without
     start-ups now) are replaced.  Returns the partition files written."""
+    sort = ["startup_unix_s", HASH_COLUMN, "index"]
+    return _replace(folder, frame, bed, bed_doc, hashes, PART_FILE, dataset_schema(), sort)
+
+
+def append_clutch(
+    folder: Path, frame: pl.DataFrame, bed: str, bed_doc: dict[str, Any], hashes: list[str]
+) -> list[Path]:
+    """:func:`append` for fit-clutch's rows (from :func:`clutch_frame`), in ``clutch.parquet``."""
+    sort = ["measured_unix_s", HASH_COLUMN, "index"]
+    schema = dict(CLUTCH_COLUMNS)
+    return _replace(folder, frame, bed, bed_doc, hashes, CLUTCH_FILE, schema, sort)
+
+
+def _replace(
+    folder: Path,
+    frame: pl.DataFrame,
+    bed: str,
+    bed_doc: dict[str, Any],
+    hashes: list[str],
+    part_file: str,
+    schema: dict[str, pl.DataType],
+    sort: list[str],
+) -> list[Path]:
     from amtlog.io.fileio import atomic_write, atomic_write_text, json_text
 
-    schema = dataset_schema()
     kinds = pl.Schema(schema)
     written: list[Path] = []
     with _locked(folder):
         touched: dict[Path, pl.DataFrame] = {}
         for (bed, date), part in frame.partition_by(PARTITIONS, as_dict=True).items():
-            target = folder / f"bed={bed}" / f"date={date}" / PART_FILE
+            target = folder / f"bed={bed}" / f"date={date}" / part_file
             touched[target] = part.select(list(schema))
         (folder / f"bed={bed}").mkdir(exist_ok=True)
         atomic_write_text(folder / f"bed={bed}" / BED_FILE, json_text(bed_doc))
         for name in sorted({*frame["bed"].unique().to_list(), bed}):
-            for f in partition_files(folder, name):
+            for f in partition_files(folder, name, part_file):
                 if (
                     f not in touched
                     and pl.read_parquet(f, columns=[HASH_COLUMN])[HASH_COLUMN].is_in(hashes).any()
@@ -218,7 +314,7 @@ def append(
             old = pl.read_parquet(target) if target.exists() else pl.DataFrame(schema=schema)
             kept = old.filter(~pl.col(HASH_COLUMN).is_in(hashes))
             rows = pl.concat([kept.select(list(schema)).cast(kinds), new.cast(kinds)])
-            rows = rows.sort(["startup_unix_s", HASH_COLUMN, "index"])
+            rows = rows.sort(sort)
             if rows.height == 0:
                 target.unlink()
                 continue
@@ -235,6 +331,19 @@ def scan(folder: Path) -> pl.LazyFrame:
         hive_partitioning=True,
         hive_schema={"bed": pl.Utf8(), "date": pl.Date()},
     )
+
+
+def scan_clutch(folder: Path) -> pl.DataFrame:
+    """fit-clutch's rows of the whole dataset (:data:`CLUTCH_COLUMNS`, ``bed``, ``date``); an
+    empty frame when no fit-clutch run has added to it."""
+    if not partition_files(folder, part_file=CLUTCH_FILE):
+        full = {**dict(CLUTCH_COLUMNS), "bed": pl.Utf8(), "date": pl.Date()}
+        return pl.DataFrame(schema=full)
+    return pl.scan_parquet(
+        str(folder / "bed=*" / "date=*" / CLUTCH_FILE),
+        hive_partitioning=True,
+        hive_schema={"bed": pl.Utf8(), "date": pl.Date()},
+    ).collect()
 
 
 def bed_docs(folder: Path) -> dict[str, dict[str, Any]]:

@@ -22,6 +22,7 @@ Examples:
   amtlog fit-clutch points.csv --json --out clutch.toml
   amtlog fit-clutch --kiss-test kiss.mcap --bed bed.toml --out clutch.toml
   amtlog fit-clutch week1.mcap week2.mcap week3.mcap --bed bed.toml --out clutch.toml
+  amtlog fit-clutch night.mcap --bed bed.toml --dataset fleet/   # wear, for `amtlog report fleet/`
 
 POINTS.csv has columns clutch_position (mm) and clutch_torque (N*m), one row per
 half-engagement point (and no time column). RECORDING... are taken in command-line
@@ -72,6 +73,14 @@ and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
 @click.option(
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the PNG plot here."
 )
+@click.option(
+    "--dataset",
+    "dataset_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="RECORDING...: add each kiss-point measurement to this fleet dataset (a new or empty "
+    "folder starts one; a recording fitted again replaces its rows), whose `amtlog report "
+    "DATASET` trends the wear offset per bed.  Example: --dataset fleet/",
+)
 def fit_clutch(
     inputs: tuple[Path, ...],
     kiss_point_mm: float | None,
@@ -83,6 +92,7 @@ def fit_clutch(
     as_json: bool,
     out: Path | None,
     plot: Path | None,
+    dataset_dir: Path | None,
 ) -> None:
     """Fit the clutch curve (eq. (1)), its kiss point and wear offset."""
     from amtlog import clutch, config
@@ -108,6 +118,10 @@ def fit_clutch(
             raise click.UsageError("recordings need --bed BED.toml (the new clutch and sensors)")
         if kiss_point_mm is not None or friction is not None:
             raise click.UsageError("--kiss-point-mm and --friction apply to POINTS.csv only")
+        if dataset_dir is not None:
+            from amtlog import dataset
+
+            dataset.open_dataset(dataset_dir, create=True)
         _recordings(
             recordings,
             bed_cfg,
@@ -117,8 +131,11 @@ def fit_clutch(
             as_json,
             out,
             plot_path,
+            dataset_dir,
         )
         return
+    if dataset_dir is not None:
+        raise click.UsageError("--dataset takes RECORDING... (a points file has no date)")
     from amtlog.pywarnings import now_reading
 
     now_reading(str(points))  # polars' warnings on a ragged points file name it
@@ -150,6 +167,7 @@ def _recordings(
     as_json: bool,
     out: Path | None,
     plot_path: Path | None,
+    dataset_dir: Path | None = None,
 ) -> None:
     from amtlog import clutch, config
     from amtlog.io.fileio import atomic_write_text
@@ -187,6 +205,15 @@ def _recordings(
         atomic_write_text(out, config.clutch_toml(res.curve))
     if plot_path is not None:
         clutch.plot_wear(res, plot_path)
+    if dataset_dir is not None:
+        from amtlog import dataset
+        from amtlog.results import bed_summary
+
+        names = list(dict.fromkeys(str(p) for p in paths))
+        ids = dataset.identify_all(names, bed)
+        frame = dataset.clutch_frame(res, bed, ids)
+        hashes = [ids[p][0] for p in names]
+        dataset.append_clutch(dataset_dir, frame, dataset.bed_name(bed), bed_summary(bed), hashes)
     doc = clutch_recordings_document(res)
     if as_json:
         echo_json(doc)

@@ -32,7 +32,8 @@ Examples:
 \b
 RESULTS are `amtlog estimate --json` files or `amtlog estimate --out` folders
 (estimate.json + observations.parquet; the HTML figures need the latter), or one
-fleet dataset (`amtlog estimate --out DIR --dataset`): its trends per bed and gear.
+fleet dataset (`amtlog estimate --out DIR --dataset`): its trends per bed and gear,
+and per bed the wear offset that `amtlog fit-clutch ... --dataset DIR` added.
 Limits default to the bed's [limits] the estimate ran with; flags override them.
 A check without a limit is "not checked".  Checks and formats: docs/report.md.
 
@@ -113,7 +114,8 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     cls=Option,
     default=None,
     show_default="30",
-    help="Dataset trends: fail a trend that will cross a bed limit within this many days.",
+    help="Dataset trends: fail a trend that will cross a bed limit (load, inertia, "
+    "max_wear_offset_mm) within this many days.",
 )
 @click.pass_context
 def report(

@@ -8,6 +8,10 @@ start-up on, crosses a limit of the bed within the horizon (``--horizon-days``);
 already outside a limit is reported as crossed now.  The limits are the nominal ± tolerance of
 the bed's [limits] (``inertia_nominal_kgm2``, ``load_nominal_nm``, ``tolerance_pct``), which
 ``amtlog report``'s flags override.
+
+The wear offset (mm) that ``amtlog fit-clutch ... --dataset`` adds is trended the same way, per
+bed (every kiss-point measurement, against the time it was measured), and checked against the
+bed's ``max_wear_offset_mm`` (an upper limit only).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ QUANTITIES = (
     ("load_torque_nm", "load torque (N·m)", "load_nominal_nm"),
     ("inertia_kgm2", "inertia (kg·m²)", "inertia_nominal_kgm2"),
 )
+WEAR_LABEL = "wear offset (mm)"
 
 
 @dataclass(frozen=True)
@@ -36,7 +41,7 @@ class Trend:
     limit."""
 
     bed: str
-    gear: int
+    gear: int | None  # None: a quantity of the bed, not of a gear (the wear offset)
     quantity: str  # the column
     label: str
     n: int
@@ -49,13 +54,16 @@ class Trend:
     limits: tuple[float | None, float | None]  # (low, high)
     days_to_limit: float | None  # from the last start-up, along the line; 0 if already past
     status: str  # "pass", "fail", "not checked" (no limit), "too few" (n < 3 or one instant)
+    n_label: str = "start-ups"
 
     def to_json(self) -> dict[str, Any]:
         return {
             "bed": self.bed,
             "gear": self.gear,
             "quantity": self.quantity,
-            "startups": self.n,
+            "startups": self.n if self.n_label == "start-ups" else None,
+            "points": self.n,
+            "points_are": self.n_label,
             "nights": self.nights,
             "first_date": self.first_date,
             "last_date": self.last_date,
@@ -111,13 +119,58 @@ def _days_to(level: float, slope: float, band: tuple[float | None, float | None]
     return None
 
 
+def _trend(
+    bed: str,
+    gear: int | None,
+    col: str,
+    label: str,
+    rows: pl.DataFrame,
+    time_col: str,
+    band: tuple[float | None, float | None],
+    horizon_days: float,
+    n_label: str,
+) -> Trend:
+    x = [t / DAY_S for t in rows[time_col].to_list()]
+    y = rows[col].to_list()
+    level, slope, ci = line_fit(x, y)
+    days = _days_to(level, slope, band)
+    if ci is None:
+        status = "too few"
+    elif band == (None, None):
+        status = "not checked"
+    else:
+        significant = ci[0] > 0 or ci[1] < 0
+        crossing = days is not None and (days == 0.0 or (significant and days <= horizon_days))
+        status = "fail" if crossing else "pass"
+    dates = rows["date"].cast(pl.Utf8)
+    return Trend(
+        bed,
+        gear,
+        col,
+        label,
+        rows.height,
+        dates.n_unique(),
+        str(dates.min()),
+        str(dates.max()),
+        level,
+        slope,
+        ci,
+        band,
+        days,
+        status,
+        n_label,
+    )
+
+
 def trends(
     frame: pl.DataFrame,
     bed_docs: dict[str, dict[str, Any]],
     flags: Limits,
     horizon_days: float = DEFAULT_HORIZON_DAYS,
+    clutch: pl.DataFrame | None = None,
 ) -> list[Trend]:
-    """Every (bed, gear, quantity) trend of the dataset's rows ``frame``."""
+    """Every (bed, gear, quantity) trend of the dataset's rows ``frame``, then each bed's wear
+    offset trend from fit-clutch's rows ``clutch`` (:func:`amtlog.dataset.scan_clutch`)."""
     out: list[Trend] = []
     ok = frame.filter(pl.col("status") == "ok")
     for (bed, gear), g in sorted(
@@ -128,68 +181,80 @@ def trends(
             rows = g.filter(pl.col(col).is_not_null()).sort("startup_unix_s")
             if rows.height == 0:
                 continue
-            x = [t / DAY_S for t in rows["startup_unix_s"].to_list()]
-            y = rows[col].to_list()
-            level, slope, ci = line_fit(x, y)
             band = _band(lim, nominal_key)
-            days = _days_to(level, slope, band)
-            if ci is None:
-                status = "too few"
-            elif band == (None, None):
-                status = "not checked"
-            else:
-                significant = ci[0] > 0 or ci[1] < 0
-                crossing = days is not None and (
-                    days == 0.0 or (significant and days <= horizon_days)
-                )
-                status = "fail" if crossing else "pass"
-            dates = rows["date"].cast(pl.Utf8)
             out.append(
-                Trend(
-                    str(bed),
-                    int(gear),
-                    col,
-                    label,
-                    rows.height,
-                    dates.n_unique(),
-                    str(dates.min()),
-                    str(dates.max()),
-                    level,
-                    slope,
-                    ci,
-                    band,
-                    days,
-                    status,
+                _trend(
+                    str(bed), int(gear), col, label, rows, "startup_unix_s", band, horizon_days,
+                    "start-ups",
                 )
+            )  # fmt: skip
+    if clutch is None:
+        return out
+    worn = clutch.filter(pl.col("wear_offset_mm").is_not_null())
+    for (bed,), g in sorted(worn.partition_by(["bed"], as_dict=True).items(), key=lambda kv: kv[0]):
+        limit = ((bed_docs.get(str(bed)) or {}).get("limits") or {}).get("max_wear_offset_mm")
+        high = float(limit) if isinstance(limit, int | float) and math.isfinite(limit) else None
+        rows = g.sort("measured_unix_s")
+        out.append(
+            _trend(
+                str(bed), None, "wear_offset_mm", WEAR_LABEL, rows, "measured_unix_s",
+                (None, high), horizon_days, "kiss-point measurements",
             )
+        )  # fmt: skip
     return out
 
 
-def load_dataset(folder: Path) -> tuple[pl.DataFrame, dict[str, dict[str, Any]]]:
-    """The dataset's rows needed for trends (read lazily: only these columns) and its beds."""
-    from amtlog.dataset import bed_docs, scan
+def load_dataset(folder: Path) -> tuple[pl.DataFrame, pl.DataFrame, dict[str, dict[str, Any]]]:
+    """The dataset's start-up rows needed for trends (read lazily: only these columns), its
+    fit-clutch rows and its beds."""
+    from amtlog.dataset import bed_docs, dataset_schema, partition_files, scan, scan_clutch
 
     cols = ["bed", "date", "gear", "status", "startup_unix_s", "content_sha256"]
     cols += [q[0] for q in QUANTITIES]
-    return scan(folder).select(cols).collect(), bed_docs(folder)
+    if partition_files(folder):
+        frame = scan(folder).select(cols).collect()
+    else:  # only fit-clutch has added to it yet
+        kinds = {**dataset_schema(), "bed": pl.Utf8(), "date": pl.Date()}
+        frame = pl.DataFrame(schema={c: kinds[c] for c in cols})
+    return frame, scan_clutch(folder), bed_docs(folder)
 
 
 def _fmt(v: float | None, digits: int = 4) -> str:
     return "–" if v is None else f"{v:.{digits}g}"
 
 
-def markdown(folder: Path, frame: pl.DataFrame, rows: list[Trend], horizon_days: float) -> str:
-    """The trends report as markdown."""
-    n_rec = frame["content_sha256"].n_unique()
+def _limits_text(band: tuple[float | None, float | None]) -> str:
+    lo, hi = band
+    if lo is None:
+        return "–" if hi is None else f"≤ {_fmt(hi)}"
+    return f"≥ {_fmt(lo)}" if hi is None else f"{_fmt(lo)}–{_fmt(hi)}"
+
+
+def _counts(frame: pl.DataFrame, clutch: pl.DataFrame) -> tuple[int, int, int]:
+    """(recordings, nights, beds) of the start-ups and fit-clutch's rows together."""
+    cols = ["content_sha256", "date", "bed"]
+    both = pl.concat([frame.select(cols), clutch.select(cols).cast(frame.select(cols).schema)])
+    return tuple(both[c].n_unique() for c in cols)  # type: ignore[return-value]
+
+
+def markdown(
+    folder: Path,
+    frame: pl.DataFrame,
+    rows: list[Trend],
+    horizon_days: float,
+    clutch: pl.DataFrame,
+) -> str:
+    """The trends report as markdown (``clutch``: fit-clutch's rows, maybe none)."""
+    n_rec, nights, beds = _counts(frame, clutch)
+    kiss = f", {clutch.height} kiss-point measurements" if clutch.height else ""
     lines = [
         f"# amtlog fleet report: {folder}",
         "",
-        f"{frame.height} start-ups of {n_rec} recordings, {frame['date'].n_unique()} nights,"
-        f" {frame['bed'].n_unique()} beds.",
+        f"{frame.height} start-ups{kiss} of {n_rec} recordings, {nights} nights, {beds} beds.",
         "",
         f"## Trends (horizon {horizon_days:g} days)",
         "",
-        "| bed | gear | quantity | start-ups | nights | from | to | level | slope (/day) "
+        "| bed | gear | quantity | points | nights | from | to | level | slope (/day) "
         "| slope 95% (/day) | limits | days to limit | check |",
         "| --- | ---: | --- | ---: | ---: | --- | --- | ---: | ---: | --- | --- | ---: | --- |",
     ]
@@ -199,10 +264,11 @@ def markdown(folder: Path, frame: pl.DataFrame, rows: list[Trend], horizon_days:
             if t.slope_ci95_per_day is None
             else (f"[{_fmt(t.slope_ci95_per_day[0], 3)}, {_fmt(t.slope_ci95_per_day[1], 3)}]")
         )
-        lim = "–" if t.limits == (None, None) else f"{_fmt(t.limits[0])}–{_fmt(t.limits[1])}"
+        lim = _limits_text(t.limits)
         days = "–" if t.days_to_limit is None else f"{t.days_to_limit:.1f}"
+        gear = "–" if t.gear is None else str(t.gear)
         lines.append(
-            f"| {t.bed} | {t.gear} | {t.label} | {t.n} | {t.nights} | {t.first_date} "
+            f"| {t.bed} | {gear} | {t.label} | {t.n} | {t.nights} | {t.first_date} "
             f"| {t.last_date} | {_fmt(t.level)} | {_fmt(t.slope_per_day, 3)} | {ci} | {lim} "
             f"| {days} | {t.status} |"
         )
@@ -216,10 +282,11 @@ def fleet_report(folder: Path, fmt: str, flags: Limits, horizon_days: float) -> 
     from amtlog.errors import BadInput, ExitCode
     from amtlog.io.fileio import json_text
 
-    frame, beds = load_dataset(folder)
-    if frame.height == 0:
-        raise BadInput(f"{folder}: the dataset holds no start-up yet")
-    rows = trends(frame, beds, flags, horizon_days)
+    frame, clutch, beds = load_dataset(folder)
+    if frame.height == 0 and clutch.height == 0:
+        raise BadInput(f"{folder}: the dataset holds no start-up and no kiss-point measurement yet")
+    rows = trends(frame, beds, flags, horizon_days, clutch)
+    n_rec, nights, _ = _counts(frame, clutch)
     failed = any(t.status == "fail" for t in rows)
     code = int(ExitCode.CHECK_FAILED if failed else ExitCode.OK)
     if fmt == "json":
@@ -227,11 +294,12 @@ def fleet_report(folder: Path, fmt: str, flags: Limits, horizon_days: float) -> 
             "format": "amtlog-fleet-report/1",
             "dataset": str(folder),
             "startups": frame.height,
-            "recordings": frame["content_sha256"].n_unique(),
-            "nights": frame["date"].n_unique(),
+            "kiss_point_measurements": clutch.height,
+            "recordings": n_rec,
+            "nights": nights,
             "horizon_days": horizon_days,
             "trends": [t.to_json() for t in rows],
             "passed": not failed,
         }
         return json_text(doc), code
-    return markdown(folder, frame, rows, horizon_days), code
+    return markdown(folder, frame, rows, horizon_days, clutch), code
