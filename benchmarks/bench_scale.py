@@ -20,7 +20,7 @@ It prints ratios against the baselines, checks that every start-up was found and
 within the accuracy targets, and the peak-memory curve over recording length
 (``--memory-curve``, MCAP and CSV).  ``--huge-hours H`` also estimates an H-hour recording in a
 memory cgroup of ``--cap-mib`` (cgroup v1; skipped where none can be made), and runs
-``amtlog info`` (which reads the whole recording into memory) in the same cgroup: a recording
+``amtlog info`` (which reads in blocks too, since issue 13) in the same cgroup: a recording
 several times larger than the memory it is given.
 
 Run:  .venv/bin/python benchmarks/bench_scale.py [--hours 2] [--runs 3] [--memory-curve 0.5,2,8]
@@ -318,7 +318,7 @@ def main() -> int:
         print(f"  amtlog estimate: exit {got[2]}, {got[0]:.1f} s, peak {got[1]:.0f} MiB")
         if whole is not None:
             print(
-                f"  amtlog info (reads the whole recording into memory): exit {whole[2]}"
+                f"  amtlog info (reads in blocks, streaming statistics): exit {whole[2]}"
                 f"{' (killed: it does not fit)' if whole[2] else ''}, peak {whole[1]:.0f} MiB"
             )
         if got[2] == 0:
