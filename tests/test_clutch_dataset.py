@@ -133,3 +133,22 @@ def test_dataset_refusals(nights: tuple[Path, list[str]], tmp_path: Path) -> Non
     assert isinstance(exc, AmtlogError) and exc.exit_code == ExitCode.BAD_INPUT
     assert "not empty and not an amtlog dataset" in exc.message
     assert sorted(p.name for p in other.iterdir()) == ["x.txt"]
+
+
+def test_start_ups_and_kiss_point_measurements_share_a_dataset(
+    nights: tuple[Path, list[str]], tmp_path: Path
+) -> None:
+    root, files = nights
+    ds = tmp_path / "fleet"
+    _fit(root, ds, *files)
+    code, _, err = _run("estimate", *files, "--bed", str(root / "bed.toml"), "-o", str(ds))
+    assert code == 0, err  # an --out that is a dataset: its fit-clutch rows are left alone
+    _fit(root, ds, files[0])  # and fit-clutch leaves the start-ups alone
+    assert len(list(ds.rglob("startups.parquet"))) == len(list(ds.rglob("clutch.parquet"))) == 4
+    code, out, err = _run("report", str(ds), "--format", "json")
+    doc = json.loads(out)
+    assert doc["startups"] == 4 and doc["kiss_point_measurements"] == 8 and doc["recordings"] == 4
+    kinds = sorted(t["quantity"] for t in doc["trends"])
+    assert kinds == ["inertia_kgm2", "load_torque_nm", "wear_offset_mm"]
+    (t,) = [t for t in doc["trends"] if t["quantity"] == "wear_offset_mm"]
+    assert t["points"] == 8 and t["status"] == "fail" and code == 1
