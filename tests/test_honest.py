@@ -208,7 +208,7 @@ def test_undithered_position_noise_widens_the_interval_not_the_estimate(
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
     window = (st.t_half_engagement_s - 1.0, st.t_lockup_s)
     wide = undithered_noise_mm(xs, *window)
-    monkeypatch.setattr(joint, "undithered_noise_mm", lambda *_: None)
+    monkeypatch.setattr(joint, "position_noise_levels", lambda *a: (position_noise_mm(*a), None))
     floor_only = estimate_recording(rec, Bed(), detail=False).startups
     for a, b in zip(est, floor_only, strict=True):
         assert (a.inertia_kgm2, a.load_torque_nm) == (b.inertia_kgm2, b.load_torque_nm)

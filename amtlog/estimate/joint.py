@@ -21,8 +21,7 @@ from amtlog.estimate.readings import (
     GLITCH_SHARE_LIMIT,
     Readings,
     drop_glitch_positions,
-    position_noise_mm,
-    undithered_noise_mm,
+    position_noise_levels,
 )
 from amtlog.numerics import t975, t975_array
 from amtlog.recording import Recording
@@ -106,7 +105,7 @@ def joint_fit(
         return STATUS_TOO_FEW
     xs, bad_x = drop_glitch_positions(rec.streams[units.CLUTCH_POSITION])
     t_ref = st.t_half_engagement_s
-    sigma_x = position_noise_mm(xs, t_ref - 1.0, st.t_lockup_s)
+    sigma_x, sigma_wide = position_noise_levels(xs, t_ref - 1.0, st.t_lockup_s)
     gain = eta * ratio
     t_mid = r.t_mid_s
     drive_obs = gain * clutch.torque_nm(np.interp(t_mid, xs.t, xs.v))
@@ -144,7 +143,6 @@ def joint_fit(
     # undithered position noise: the same fit under the error's long-run variance gives the
     # intervals, the fit above the estimates, weights and tests (docs/method.md, "Intervals")
     wide = None
-    sigma_wide = undithered_noise_mm(xs, t_ref - 1.0, st.t_lockup_s)
     if sigma_wide is not None:
         f = chosen.fit
         wide = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s).fit(f.viscous, f.constrained)

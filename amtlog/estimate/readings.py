@@ -145,12 +145,19 @@ def undithered_noise_mm(xs: Stream, t_lo: float, t_hi: float) -> float | None:
     intervals from this noise level too (the clean Monte Carlo's inertia intervals covered
     70 % of the start-ups with position noise below 0.3 q without it, docs/method.md).
     """
+    return position_noise_levels(xs, t_lo, t_hi)[1]
+
+
+def position_noise_levels(xs: Stream, t_lo: float, t_hi: float) -> tuple[float, float | None]:
+    """(:func:`position_noise_mm`, :func:`undithered_noise_mm`) from one pass over the samples,
+    as the joint fit needs both."""
     v = xs.between(t_lo, t_hi).v
     est2, floor2 = _noise_parts(v)
+    sigma = math.sqrt(max(est2, floor2))
     if not est2 < UNDITHERED * floor2:
-        return None
+        return sigma, None
     lrv = long_run_var(v, LRV_HALF_WIDTH, LRV_LAGS)
-    return math.sqrt(lrv) if lrv > max(est2, floor2) else None
+    return sigma, (math.sqrt(lrv) if lrv > max(est2, floor2) else None)
 
 
 def _noise_parts(v: NDArray[np.float64]) -> tuple[float, float]:
