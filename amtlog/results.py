@@ -407,10 +407,18 @@ def _refuse_other_kinds(p: Path) -> None:
             head = f.read(4096)
     except OSError:
         return  # the read below reports it
-    if head.startswith(MCAP_MAGIC[:5]):  # any MCAP version
-        raise BadInput(
-            f"{p}: an MCAP recording, not an amtlog estimate result", _estimate_first(str(p))
-        )
+    from amtlog.io.detect import MDF_MAGIC, PARQUET_MAGIC
+
+    # the binary recording formats by their first bytes (any MCAP version)
+    for magic, kind in (
+        (MCAP_MAGIC[:5], "an MCAP"),
+        (MDF_MAGIC, "an MDF4"),
+        (PARQUET_MAGIC, "a Parquet"),
+    ):
+        if head.startswith(magic):
+            raise BadInput(
+                f"{p}: {kind} recording, not an amtlog estimate result", _estimate_first(str(p))
+            )
     first = head.decode("utf-8", "replace").lstrip().splitlines()[:1]
     if p.suffix.lower() == ".csv" or (first and first[0].split(",")[0].strip() == "time"):
         raise BadInput(

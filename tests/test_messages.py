@@ -41,6 +41,23 @@ def test_report_given_a_recording_says_to_estimate_it_first(
     assert code == ExitCode.BAD_INPUT and "a CSV recording" in err
 
 
+@pytest.mark.parametrize(
+    ("name", "head", "kind"),
+    [("run.mf4", b"MDF     4.10    ", "an MDF4"), ("run.parquet", b"PAR1\x15\x04", "a Parquet")],
+)
+def test_report_given_a_binary_recording_says_what_it_is(
+    name: str, head: bytes, kind: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # an outside trial: MDF4 and Parquet recordings gave "'utf-8' codec can't decode byte"
+    rec = tmp_path / name
+    rec.write_bytes(head + bytes(64))
+    code, out, err = _run(capsys, "report", str(rec))
+    assert code == ExitCode.BAD_INPUT and out == ""
+    first, hint = _error(err)
+    assert f"{name}: {kind} recording, not an amtlog estimate result" in first
+    assert any(h.startswith("amtlog estimate ") for h in hint)
+
+
 def test_a_bed_file_given_as_a_recording_says_to_pass_it_as_bed(
     samples: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
