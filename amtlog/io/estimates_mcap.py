@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import polars as pl
+from numpy.typing import NDArray
 
 from amtlog import __version__
 from amtlog.io.fileio import atomic_write
@@ -81,38 +83,71 @@ def _clean(v: Any) -> Any:
     return v
 
 
+OBSERVATION_BATCH = 8_192  # observation rows turned into messages at a time
+
+
 def messages(
     results: Sequence[RecordingEstimate],
     observations: pl.DataFrame,
     origins: Mapping[str, int],
-) -> list[tuple[str, int, dict[str, Any]]]:
-    """(topic, log_time_ns, message) of every start-up, event and observation, by time."""
+    batch: int = OBSERVATION_BATCH,
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """(topic, log_time_ns, message) of every start-up, event and observation, by time (the
+    start-ups and events first among equal times, then the observations in row order).
+
+    Made as they are written: a day's 5 M observations held as messages at once were about
+    1 kB each (``estimate --out`` on 480 start-ups peaked at 500 MiB for this).  Only the
+    order is worked out for all of them (two int64 per message); ``batch`` rows at a time
+    become messages.
+    """
     from amtlog.results import StartupRecord
 
-    out: list[tuple[str, int, dict[str, Any]]] = []
+    head: list[tuple[str, int, dict[str, Any]]] = []
     for r in results:
         origin = origins.get(r.path, 0)
         for s in r.startups:
             rec = _clean({"recording": r.path, **StartupRecord.of(s).to_json()})
             t0 = 0.0 if s.t_start_s is None else s.t_start_s  # always there in an estimate
-            out.append((TOPIC_STARTUP, _ns(origin, t0), rec))
+            head.append((TOPIC_STARTUP, _ns(origin, t0), rec))
             for event, attr in EVENTS.items():
                 t = getattr(s, attr, None)
                 if t is not None and math.isfinite(t):
                     msg = {"recording": r.path, "startup": s.index, "event": event, "t_s": t}
-                    out.append((TOPIC_EVENT, _ns(origin, t), msg))
-    if observations.height:
-        cols = ["recording", "startup", "method", *ESTIMATE_FIELDS]
-        obs = observations.select([c for c in cols if c in observations.columns])
-        for row in obs.iter_rows(named=True):
-            origin = origins.get(row["recording"], 0)
+                    head.append((TOPIC_EVENT, _ns(origin, t), msg))
+    cols = ["recording", "startup", "method", *ESTIMATE_FIELDS]
+    obs = observations.select([c for c in cols if c in observations.columns])
+    times = np.fromiter((t for _, t, _ in head), dtype=np.int64, count=len(head))
+    if obs.height:
+        times = np.concatenate([times, _obs_ns(obs, origins)])
+    # a stable sort, as list.sort: equal times keep the order above
+    order = np.argsort(times, kind="stable")
+    n_head = len(head)
+    for lo in range(0, order.size, batch):
+        part = order[lo : lo + batch]
+        rows = part[part >= n_head] - n_head
+        # rows in ascending order, then each message found by its row (a sorted gather)
+        want = np.unique(rows)
+        batch_rows = obs[want].iter_rows(named=True) if want.size else iter(())
+        made = dict(zip(want.tolist(), batch_rows, strict=True))
+        for i, t in zip(part.tolist(), times[part].tolist(), strict=True):
+            if i < n_head:
+                yield head[i]
+                continue
+            row = made.pop(i - n_head)
             msg = {"recording": row["recording"], "startup": row["startup"]}
             msg["method"] = row.get("method")
             for col, name in ESTIMATE_FIELDS.items():
                 msg[name] = _clean(row.get(col))
-            out.append((TOPIC_ESTIMATE, _ns(origin, row["t_s"]), msg))
-    out.sort(key=lambda m: m[1])
-    return out
+            yield TOPIC_ESTIMATE, t, msg
+
+
+def _obs_ns(obs: pl.DataFrame, origins: Mapping[str, int]) -> NDArray[np.int64]:
+    """Each observation's log_time (ns), as :func:`_ns` gives it (round half to even)."""
+    origin = (
+        obs["recording"].replace_strict(dict(origins), default=0, return_dtype=pl.Int64).to_numpy()
+    )
+    rel = np.rint(obs["t_s"].to_numpy().astype(np.float64) * 1e9).astype(np.int64)
+    return np.asarray(np.maximum(origin + rel, 0), dtype=np.int64)
 
 
 def write_estimates_mcap(
