@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import functools
 import glob
+import math
 from collections.abc import Callable, Iterator
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import polars as pl
 
@@ -89,11 +91,65 @@ def estimate_file(
 
     One file's start-ups are not spread over processes: measured on 2 cores, the spawned
     workers' imports and the pickling cost more than they save (polars already reads on
-    every core); see docs/performance.md.
+    every core); see docs/performance.md.  (A Dask cluster splits a long recording:
+    :func:`estimate_span`.)
+    """
+    part = estimate_span(path, bed, method, detail, None, block_s, on_startup, keep, local)
+    return part.recording(path, method)
+
+
+@dataclass(frozen=True)
+class SpanEstimate:
+    """The start-ups of one span of a recording (those whose gear-in lies in it), before the
+    recording's own checks; :meth:`merged` makes the recording's result of all its spans."""
+
+    startups: tuple[Startup, ...]
+    estimates: tuple[StartupEstimate, ...]
+    # of every block read: the whole recording's when the span reaches its end
+    warnings: tuple[str, ...]
+
+    def recording(self, path: str, method: str) -> RecordingEstimate:
+        """The recording's result, this being its only span."""
+        return recording_estimate(
+            path, method, list(self.startups), list(self.estimates), list(self.warnings)
+        )
+
+    @staticmethod
+    def merged(path: str, method: str, spans: list[SpanEstimate]) -> RecordingEstimate:
+        """The recording's result from all its spans, in time order (the last reaches the
+        recording's end: its warnings are the recording's)."""
+        return recording_estimate(
+            path,
+            method,
+            [s for p in spans for s in p.startups],
+            [e for p in spans for e in p.estimates],
+            list(spans[-1].warnings),
+        )
+
+
+def estimate_span(
+    path: str,
+    bed: Bed,
+    method: str,
+    detail: bool,
+    span: tuple[float, float] | None,
+    block_s: float = BLOCK_S,
+    on_startup: Callable[[int, float], None] | None = None,
+    keep: Keep | None = None,
+    local: str | None = None,
+) -> SpanEstimate:
+    """The start-ups whose gear-in lies in ``span`` (``[from, to)`` s of the recording; None:
+    all of them), as :func:`estimate_file` estimates them.
+
+    The blocks are read from the recording's start (a start-up's window and number depend on
+    what came before it: the carry of :func:`amtlog.windows.startup_windows`) up to the first
+    start-up past the span, but only the span's own start-ups are estimated: spans that cover
+    the time axis give every start-up once, numbered and estimated as in one pass.
     """
     from amtlog.io.ingest import iter_blocks
     from amtlog.windows import startup_windows
 
+    t_lo, t_hi = (-math.inf, math.inf) if span is None else span
     warnings: list[str] = []
     starts: list[Startup] = []
     ests: list[StartupEstimate] = []
@@ -113,6 +169,10 @@ def estimate_file(
     windows = startup_windows(blocks(), bed, path, warnings)
     try:
         for w in windows:
+            if w.startup.t_start_s >= t_hi:
+                break  # the windows come in time order: the rest are later spans'
+            if w.startup.t_start_s < t_lo:
+                continue
             starts.append(w.startup)
             est = estimate_window(w, bed, method, detail)
             ests.append(est if keep is None else keep(path, est))
@@ -120,7 +180,7 @@ def estimate_file(
                 on_startup(len(ests), w.startup.t_end_s)
     finally:
         _close(windows)
-    return recording_estimate(path, method, starts, ests, warnings)
+    return SpanEstimate(tuple(starts), tuple(ests), tuple(warnings))
 
 
 def _close(it: Iterator[Any]) -> None:
@@ -128,6 +188,30 @@ def _close(it: Iterator[Any]) -> None:
     close = getattr(it, "close", None)
     if close is not None:
         close()
+
+
+R = TypeVar("R")
+
+
+def _guarded(path: str, work: Callable[[str | None], R]) -> R | AmtlogError:
+    """``work(local)`` on ``path`` (``local``: a local copy of a URL, else None), its library
+    warnings named by the file; an AmtlogError is returned, not raised (a bad file fails
+    alone)."""
+    from amtlog.pywarnings import reading
+
+    try:
+        with reading(path):
+            if not is_url(path):
+                return work(None)
+            from amtlog.io.remote import local_copy, renamed
+
+            with local_copy(path) as local:
+                try:
+                    return work(local)
+                except AmtlogError as exc:
+                    raise renamed(exc, local, path) from None
+    except AmtlogError as exc:
+        return exc
 
 
 def _estimate_one(
@@ -138,23 +222,12 @@ def _estimate_one(
     on_startup: Callable[[int, float], None] | None = None,
     keep: Keep | None = None,
 ) -> RecordingEstimate | AmtlogError:
-    from amtlog.pywarnings import reading
-
-    try:
-        with reading(path):
-            if not is_url(path):
-                return estimate_file(path, bed, method, detail, on_startup=on_startup, keep=keep)
-            from amtlog.io.remote import local_copy, renamed
-
-            with local_copy(path) as local:
-                try:
-                    return estimate_file(
-                        path, bed, method, detail, on_startup=on_startup, keep=keep, local=local
-                    )
-                except AmtlogError as exc:
-                    raise renamed(exc, local, path) from None
-    except AmtlogError as exc:
-        return exc
+    return _guarded(
+        path,
+        lambda local: estimate_file(
+            path, bed, method, detail, on_startup=on_startup, keep=keep, local=local
+        ),
+    )
 
 
 def _estimate_in_worker(
@@ -167,6 +240,30 @@ def _estimate_in_worker(
 
     spill = DetailSpill.joining(folder)
     return _estimate_one(path, bed, method, True, keep=spill.keep), spill.parts()
+
+
+def estimate_span_in_worker(
+    path: str,
+    bed: Bed,
+    method: str,
+    detail: bool,
+    folder: Path | None,
+    span: tuple[float, float],
+) -> tuple[SpanEstimate | AmtlogError, Parts]:
+    """In a worker: one span of a file (:func:`estimate_span`), as :func:`_estimate_in_worker`
+    does a whole file."""
+    keep = None
+    spill = None
+    if folder is not None:
+        from amtlog.details import DetailSpill
+
+        spill = DetailSpill.joining(folder)
+        keep, detail = spill.keep, True
+    out = _guarded(
+        path,
+        lambda local: estimate_span(path, bed, method, detail, span, keep=keep, local=local),
+    )
+    return out, ({} if spill is None else spill.parts())
 
 
 def estimate_files(

@@ -5,8 +5,11 @@ recordings (two start-ups each: gears 1 and 3, loads 600-1800 N*m) as JSON MCAP,
 bed.  Then times whole processes (interpreter start, imports and, for Dask, the LocalCluster's
 start included), every case once a round for ``--runs`` rounds (a stretch of load on the
 shared machine falls on all cases alike), and prints the median wall time of each, the Dask
-overhead against ``--jobs 2`` (target: within 15 %), and whether the three runs wrote the same
-estimate.json and startups.csv.
+overhead against ``--jobs 2`` (target: within 15 %) as the ratio of the medians and as the
+median of each round's ratio, and whether every run wrote the same estimate.json and
+startups.csv.  The cases: ``--dask local:2`` (workers forked from a preloaded fork server, the
+default), the same with the workers spawned (``AMTLOG_DASK_START=spawn``: distributed's own
+default, as before), ``--jobs 2`` and ``--jobs 1``.
 
 Run:  .venv/bin/python benchmarks/bench_dask.py [--recordings 200] [--runs 3]
 """
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import statistics
 import subprocess
 import sys
@@ -25,7 +29,13 @@ from pathlib import Path
 
 BIN = Path(sys.executable).parent
 AMTLOG = str(BIN / "amtlog")
-CASES = {"--dask local:2": ["--dask", "local:2"], "--jobs 2": ["-j", "2"], "--jobs 1": ["-j", "1"]}
+DASK = "--dask local:2"
+CASES: dict[str, tuple[list[str], dict[str, str]]] = {
+    DASK: (["--dask", "local:2"], {}),
+    "--dask local:2, spawned": (["--dask", "local:2"], {"AMTLOG_DASK_START": "spawn"}),
+    "--jobs 2": (["-j", "2"], {}),
+    "--jobs 1": (["-j", "1"], {}),
+}
 TARGET_OVERHEAD = 0.15
 
 
@@ -49,6 +59,14 @@ def build(folder: Path, n: int) -> Path:
     return bed
 
 
+def _out(root: Path, case: str) -> Path:
+    return root / ("out-" + "".join(ch for ch in case if ch.isalnum()))
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recordings", type=int, default=200)
@@ -59,34 +77,43 @@ def main() -> int:
     t0 = time.perf_counter()
     bed = build(data, args.recordings)
     print(f"{args.recordings} recordings in {data} ({time.perf_counter() - t0:.1f} s to build)")
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()},"
+          f" {os.cpu_count()} cores, Python {platform.python_version()},"
+          f" load average {_load()}")  # fmt: skip
     times: dict[str, list[float]] = {c: [] for c in CASES}
     for r in range(args.runs):
-        for case, flags in CASES.items():
-            out = root / f"out-{case.replace(' ', '').replace(':', '').strip('-')}"
+        for case, (flags, env) in CASES.items():
+            cmd = [AMTLOG, "estimate", str(data), "--bed", str(bed), *flags]
             t = time.perf_counter()
             subprocess.run(
-                [AMTLOG, "estimate", str(data), "--bed", str(bed), *flags, "-o", str(out)],
+                [*cmd, "-o", str(_out(root, case))],
                 check=True,
                 stdout=subprocess.DEVNULL,
-                env={**os.environ, "PYTHONWARNINGS": "ignore"},
+                env={**os.environ, "PYTHONWARNINGS": "ignore", **env},
             )
             times[case].append(time.perf_counter() - t)
-            print(f"  round {r + 1}: {case:15s} {times[case][-1]:7.1f} s", flush=True)
+            print(f"  round {r + 1}: {case:24s} {times[case][-1]:7.1f} s", flush=True)
+    print(f"load average at the end: {_load()}")
     med = {c: statistics.median(v) for c, v in times.items()}
     print()
-    print(f"| case ({args.recordings} recordings) | wall (s) | recordings/s | vs --jobs 1 |")
+    print(f"| case ({args.recordings} recordings, median of {args.runs} rounds) | wall (s) "
+          "| recordings/s | vs `--jobs 2` |")  # fmt: skip
     print("| --- | ---: | ---: | ---: |")
     for c, v in med.items():
-        print(f"| `{c}` | {v:.1f} | {args.recordings / v:.2f} | {med['--jobs 1'] / v:.2f}x |")
-    overhead = med["--dask local:2"] / med["--jobs 2"] - 1
+        print(f"| `{c}` | {v:.1f} | {args.recordings / v:.2f} | {v / med['--jobs 2']:.2f} |")
+    overhead = med[DASK] / med["--jobs 2"] - 1
+    paired = statistics.median(d / j for d, j in zip(times[DASK], times["--jobs 2"], strict=True))
     verdict = "within" if overhead <= TARGET_OVERHEAD else "OVER"
-    print(f"\nDask overhead against --jobs 2: {overhead * 100:+.1f} % ({verdict} the 15 % target)")
-    outs = [root / f"out-{c.replace(' ', '').replace(':', '').strip('-')}" for c in CASES]
+    print(f"\nDask overhead against --jobs 2: {overhead * 100:+.1f} % ({verdict} the 15 % target);"
+          f" median of the rounds' ratios {(paired - 1) * 100:+.1f} %")  # fmt: skip
+    for c, v in times.items():
+        print(f"  {c}: " + " / ".join(f"{x:.1f}" for x in v) + " s")
+    outs = [_out(root, c) for c in CASES]
     docs = [json.loads((o / "estimate.json").read_text()) for o in outs]
     csvs = [(o / "startups.csv").read_text() for o in outs]
     same = all(d == docs[0] for d in docs) and all(c == csvs[0] for c in csvs)
     n_startups = sum(len(r["startups"]) for r in docs[0]["recordings"])
-    print(f"same estimate.json and startups.csv in all three: {same} ({n_startups} start-ups)")
+    print(f"same estimate.json and startups.csv in all runs: {same} ({n_startups} start-ups)")
     return 0 if same else 1
 
 

@@ -1,8 +1,10 @@
-"""`estimate --dask`: a LocalCluster of 2 worker processes gives the results of --jobs 1, and a
-worker killed mid-run loses and duplicates nothing (issue 14)."""
+"""`estimate --dask`: a LocalCluster of 2 worker processes gives the results of --jobs 1, also
+with a long recording split into spans over several tasks, and a worker killed mid-run loses and
+duplicates nothing (issue 14)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -20,6 +22,10 @@ from amtlog.cli import main
 from amtlog.simulate import SimConfig, StartupSpec, bed_toml, simulate, write_mcap
 
 LOADS = (700.0, 1100.0, 1500.0, 900.0)
+# six start-ups over 72 s: split past 30 s, three spans of 24 s, of 2, 3 and 1 start-ups (the
+# night's 29 s recordings are one task each)
+LONG = ((1, 700.0), (3, 900.0), (2, 1200.0), (1, 1500.0), (4, 800.0), (2, 1000.0))
+SPLIT_S = "30"
 
 
 @pytest.fixture(scope="module")
@@ -194,5 +200,91 @@ def test_a_scheduler_address_runs_on_that_cluster(
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
         code2, out2, err2 = _estimate([*good, "--bed", str(bed), "--dask", address, "--json"])
+    assert code1 == code2 == 0, err2
+    assert json.loads(out1) == json.loads(out2)
+
+
+@pytest.fixture(scope="module")
+def long_night(
+    night: tuple[Path, list[str]], tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, list[str]]:
+    """The night's files and a longer recording (six start-ups over 72 s) first."""
+    bed, files = night
+    cfg = SimConfig(startups=tuple(StartupSpec(g, load, 1.0) for g, load in LONG), seed=5)
+    p = tmp_path_factory.mktemp("long") / "long.mcap"
+    write_mcap(simulate(cfg), p)
+    return bed, [str(p), *files]
+
+
+def test_the_spans_of_a_recording_give_its_startups_once(
+    long_night: tuple[Path, list[str]],
+) -> None:
+    """In process, with blocks of 5 s: the spans' start-ups, merged, are the one pass's."""
+    from amtlog.config import load_bed
+    from amtlog.engines.dask import spans_of
+    from amtlog.pipeline import SpanEstimate, estimate_file, estimate_span
+    from amtlog.results import recording_json
+
+    bed_path, files = long_night
+    bed = load_bed(bed_path)
+    path = files[0]
+    spans = spans_of(path, float(SPLIT_S))
+    assert spans is not None and len(spans) == 3
+    assert spans[0][0] == -float("inf") and spans[-1][1] == float("inf")
+    assert all(a[1] == b[0] for a, b in itertools.pairwise(spans))
+    assert spans_of(files[1], float(SPLIT_S)) is None  # 29 s: one task
+    whole = estimate_file(path, bed, "joint", block_s=5.0)
+    parts = [estimate_span(path, bed, "joint", True, sp, block_s=5.0) for sp in spans]
+    assert [len(p.estimates) for p in parts] == [2, 3, 1]
+    merged = SpanEstimate.merged(path, "joint", parts)
+    assert recording_json(merged) == recording_json(whole)
+    assert [e.index for e in merged.startups] == list(range(len(LONG)))
+    for a, b in zip(merged.startups, whole.startups, strict=True):
+        assert a.history is not None and b.history is not None
+        assert a.history.equals(b.history)
+
+
+def test_a_long_recording_split_over_tasks_gives_the_results_of_one_job(
+    long_night: tuple[Path, list[str]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    bed, files = long_night
+    monkeypatch.setenv("AMTLOG_DASK_SPLIT_S", SPLIT_S)  # the long recording: three tasks
+    code1, out1, _ = _estimate([*files, "--bed", str(bed), "-j", "1", "-o", str(tmp_path / "a")])
+    code2, out2, err2 = _estimate(
+        [*files, "--bed", str(bed), "--dask", "local:2", "-o", str(tmp_path / "b")]
+    )
+    assert code1 == code2 == 8, err2  # the bad file fails alone
+    assert out1 == out2
+    doc = json.loads((tmp_path / "b" / "estimate.json").read_text())
+    assert doc["recordings"][0]["path"] == files[0]
+    assert [s["index"] for s in doc["recordings"][0]["startups"]] == list(range(len(LONG)))
+    _same_outputs(tmp_path / "a", tmp_path / "b")
+
+
+def test_bad_engine_settings_are_usage_errors(
+    night: tuple[Path, list[str]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from amtlog.engines.dask import DaskSpecError, split_s
+
+    for bad in ("-3", "0", "inf", "soon"):
+        monkeypatch.setenv("AMTLOG_DASK_SPLIT_S", bad)
+        with pytest.raises(DaskSpecError, match=f"AMTLOG_DASK_SPLIT_S={bad}: expected a positive"):
+            split_s()
+    monkeypatch.delenv("AMTLOG_DASK_SPLIT_S")
+    monkeypatch.setenv("AMTLOG_DASK_START", "fork")
+    bed, files = night
+    code, out, err = _estimate([files[0], "--bed", str(bed), "--dask", "local:2"])
+    assert code == 2 and out == ""
+    assert "AMTLOG_DASK_START=fork: expected forkserver or spawn" in err
+
+
+def test_spawned_workers_give_the_same_results(
+    night: tuple[Path, list[str]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    bed, files = night
+    good = [f for f in files if "broken" not in f][:2]
+    code1, out1, _ = _estimate([*good, "--bed", str(bed), "-j", "1", "--json"])
+    monkeypatch.setenv("AMTLOG_DASK_START", "spawn")  # distributed's default, not forked
+    code2, out2, err2 = _estimate([*good, "--bed", str(bed), "--dask", "local:2", "--json"])
     assert code1 == code2 == 0, err2
     assert json.loads(out1) == json.loads(out2)

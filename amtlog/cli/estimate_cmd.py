@@ -118,6 +118,17 @@ def estimate(  # noqa: C901 (one command: options, outputs and exit codes in ord
     as_dataset: bool,
 ) -> int:
     """Estimate load torque and equivalent inertia for every start-up in RECORDINGS."""
+    dask_spec_ = None
+    if dask_spec is not None:
+        from amtlog.engines import dask as dask_engine
+
+        if jobs is not None:
+            raise click.UsageError("--dask and --jobs cannot be used together")
+        dask_spec_ = dask_engine.parse_spec(dask_spec, os.cpu_count() or 1)
+        if dask_spec_.workers is not None:
+            # first: the workers' imports, in the fork server, overlap the ones below
+            dask_engine.start_fork_server()
+        dask_engine.require()
     from amtlog import config
     from amtlog.errors import AmtlogError, ExitCode
     from amtlog.pipeline import estimate_files, write_outputs
@@ -129,14 +140,6 @@ def estimate(  # noqa: C901 (one command: options, outputs and exit codes in ord
     if load_model is not None:
         bed = replace(bed, load_model=load_model)
     inputs = list(recordings)
-    dask_spec_ = None
-    if dask_spec is not None:
-        from amtlog.engines import dask as dask_engine
-
-        if jobs is not None:
-            raise click.UsageError("--dask and --jobs cannot be used together")
-        dask_spec_ = dask_engine.parse_spec(dask_spec, os.cpu_count() or 1)
-        dask_engine.require()
     dataset_dir = None
     if out_dir is not None:
         from amtlog import dataset

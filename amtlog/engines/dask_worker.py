@@ -1,0 +1,15 @@
+"""Imported once by the fork server a ``LocalCluster``'s workers are forked from
+(:func:`amtlog.engines.dask.start_fork_server`): what a worker and its tasks import, so that
+no worker imports it again.  Importing starts no thread (polars starts its pool on first use),
+so the forked workers are safe."""
+
+from __future__ import annotations
+
+import distributed  # noqa: F401
+import polars  # noqa: F401
+
+import amtlog.details
+import amtlog.io.ingest
+import amtlog.pipeline
+import amtlog.pywarnings
+import amtlog.windows  # noqa: F401 (each binds "amtlog": the last is the one unused)
