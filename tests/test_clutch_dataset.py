@@ -152,3 +152,24 @@ def test_start_ups_and_kiss_point_measurements_share_a_dataset(
     assert kinds == ["inertia_kgm2", "load_torque_nm", "wear_offset_mm"]
     (t,) = [t for t in doc["trends"] if t["quantity"] == "wear_offset_mm"]
     assert t["points"] == 8 and t["status"] == "fail" and code == 1
+
+
+def test_a_load_rising_with_the_wear_is_warned_about(
+    nights: tuple[Path, list[str]], tmp_path: Path
+) -> None:
+    """The nights' clutch wears while the bed's curve is the new clutch's: the load estimated
+    with that curve rises with the wear offset, and the report says why and what to run."""
+    root, files = nights
+    ds = tmp_path / "fleet"
+    _fit(root, ds, *files)
+    code, _, err = _run("estimate", *files, "--bed", str(root / "bed.toml"), "-o", str(ds))
+    assert code == 0, err
+    code, out, _ = _run("report", str(ds), "--format", "json")
+    doc = json.loads(out)
+    (load,) = [t for t in doc["trends"] if t["quantity"] == "load_torque_nm"]
+    assert load["slope_ci95_per_day"][0] > 0
+    (warning,) = doc["warnings"]
+    assert warning.startswith("bed bed: the load torque (gear 1) rises with the wear offset")
+    assert "--clutch CLUTCH.toml" in warning
+    code, out, _ = _run("report", str(ds))
+    assert f"Warning: {warning}" in out

@@ -11,7 +11,8 @@ the bed's [limits] (``inertia_nominal_kgm2``, ``load_nominal_nm``, ``tolerance_p
 
 The wear offset (mm) that ``amtlog fit-clutch ... --dataset`` adds is trended the same way, per
 bed (every kiss-point measurement, against the time it was measured), and checked against the
-bed's ``max_wear_offset_mm`` (an upper limit only).
+bed's ``max_wear_offset_mm`` (an upper limit only).  A bed whose load torque and wear offset
+rise together is warned about (:func:`rising_together`).
 """
 
 from __future__ import annotations
@@ -204,6 +205,40 @@ def trends(
     return out
 
 
+def _rising(t: Trend) -> bool:
+    """The slope's 95 % interval lies above zero."""
+    return t.slope_ci95_per_day is not None and t.slope_ci95_per_day[0] > 0
+
+
+def rising_together(rows: list[Trend]) -> list[str]:
+    """A warning for each bed whose wear offset and load torque (in any gear) both rise (each
+    slope's 95 % interval above zero): the estimator takes the clutch torque from the bed's
+    clutch curve, so a clutch that wore past it makes the load look larger as it wears; the
+    load is then probably biased, not growing.  The fix is to estimate with the clutch that
+    fit-clutch fitted (``estimate --clutch``)."""
+    out = []
+    for w in rows:
+        if w.quantity != "wear_offset_mm" or not _rising(w):
+            continue
+        gears = sorted(
+            t.gear
+            for t in rows
+            if t.bed == w.bed and t.quantity == "load_torque_nm" and t.gear is not None
+            and _rising(t)
+        )  # fmt: skip
+        if not gears:
+            continue
+        which = "gear" if len(gears) == 1 else "gears"
+        out.append(
+            f"bed {w.bed}: the load torque ({which} {', '.join(map(str, gears))}) rises with the"
+            f" wear offset ({_fmt(w.slope_per_day, 3)} mm/day): the load is probably biased by a"
+            " worn clutch estimated with the new clutch's curve; estimate again with the fitted"
+            " clutch (amtlog fit-clutch RECORDING --bed BED.toml --out CLUTCH.toml, then amtlog"
+            " estimate ... --clutch CLUTCH.toml)"
+        )
+    return out
+
+
 def load_dataset(folder: Path) -> tuple[pl.DataFrame, pl.DataFrame, dict[str, dict[str, Any]]]:
     """The dataset's start-up rows needed for trends (read lazily: only these columns), its
     fit-clutch rows and its beds."""
@@ -274,6 +309,8 @@ def markdown(
         )
     failed = [t for t in rows if t.status == "fail"]
     lines += ["", f"**{len(failed)} of {len(rows)} trends cross a limit within the horizon.**", ""]
+    for w in rising_together(rows):
+        lines += [f"Warning: {w}", ""]
     return "\n".join(lines)
 
 
@@ -299,6 +336,7 @@ def fleet_report(folder: Path, fmt: str, flags: Limits, horizon_days: float) -> 
             "nights": nights,
             "horizon_days": horizon_days,
             "trends": [t.to_json() for t in rows],
+            "warnings": rising_together(rows),
             "passed": not failed,
         }
         return json_text(doc), code
