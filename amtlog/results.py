@@ -205,6 +205,9 @@ class StartupRecord:
     load_model: str | None = None
     viscous_nms_rad: float | None = None
     viscous_ci95_nms_rad: tuple[float, float] | None = None
+    stribeck_excess_nm: float | None = None
+    stribeck_excess_ci95_nm: tuple[float, float] | None = None
+    stribeck_speed_rad_s: float | None = None
     clutch_lag_s: float | None = None
     clutch_lag_ci95_s: tuple[float, float] | None = None
     model_mismatch: bool | None = None

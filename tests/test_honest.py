@@ -107,6 +107,51 @@ def test_stribeck_friction_is_flagged_not_trusted() -> None:
             )
 
 
+def _covers(ci: tuple[float, float] | None, truth: float) -> bool:
+    return ci is not None and ci[0] <= truth <= ci[1]
+
+
+def test_a_small_stribeck_excess_is_never_wrong_without_saying_so() -> None:
+    # static friction 5 % above running, fading by 2 rad/s: the constant fit's residuals can
+    # stay white while its J and T_L are 3-8 % off (benchmarks/mismatch.py).  Each start-up is
+    # then within 3 %, or flagged, or its intervals hold the truth; where the Stribeck load is
+    # chosen, it gives the excess and its speed back
+    chosen = 0
+    for seed in (8, 10):
+        sim = simulate(
+            SimConfig(startups=STARTS, seed=seed, departures=Departures(stribeck_frac=0.05))
+        )
+        for e, tr in _estimates(sim):
+            j, t = _err(e, tr)
+            held = _covers(e.inertia_ci95_kgm2, tr["inertia_kgm2"]) and _covers(
+                e.load_torque_ci95_nm, tr["load_torque_nm"]
+            )
+            assert max(j, t) < 0.03 or e.model_mismatch or held, (seed, j, t, e.warnings)
+            if e.load_model == "stribeck":
+                chosen += 1
+                assert max(j, t) < 0.035
+                excess = tr["static_load_nm"] - tr["load_torque_nm"]
+                assert _covers(e.stribeck_excess_ci95_nm, excess), e.stribeck_excess_ci95_nm
+                assert e.stribeck_speed_rad_s is not None
+                assert 1.0 < e.stribeck_speed_rad_s < 4.0
+    assert chosen >= 2
+
+
+def test_the_constant_load_forced_on_a_small_stribeck_excess_is_off_without_the_search() -> None:
+    # the control: what the score test saves the user from (the bias is real, not a test's)
+    forced = _estimates(_sim(stribeck_frac=0.05), Bed(load_model="constant"))
+    assert max(max(_err(e, tr)) for e, tr in forced) > 0.03
+
+
+def test_clean_start_ups_do_not_choose_a_stribeck_load() -> None:
+    for seed in (5, 6, 7):
+        sim = simulate(SimConfig(startups=STARTS, seed=seed))
+        for e, tr in _estimates(sim):
+            assert e.load_model == "constant" and e.stribeck_excess_nm is None
+            j, t = _err(e, tr)
+            assert j < 0.01 and t < 0.01
+
+
 def test_compliance_is_flagged_with_its_frequency() -> None:
     for e, _tr in _estimates(_sim(compliance_hz=4.0)):
         assert e.model_mismatch is True

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from amtlog import diagnostics, units
 from amtlog.config import ClutchCurve
-from amtlog.estimate import kernels
+from amtlog.estimate import kernels, stribeck
 from amtlog.estimate import loadmodel as lm
 from amtlog.estimate.core import CoreFit
 from amtlog.estimate.readings import (
@@ -74,6 +74,9 @@ class JointResult:
     load_model: str = "constant"
     viscous_nms_rad: float | None = None
     viscous_ci95_nms_rad: tuple[float, float] | None = None
+    stribeck_excess_nm: float | None = None
+    stribeck_excess_ci95_nm: tuple[float, float] | None = None
+    stribeck_speed_rad_s: float | None = None
     clutch_lag_s: float | None = None
     clutch_lag_ci95_s: tuple[float, float] | None = None
     residuals: diagnostics.ResidualDiagnostics | None = None
@@ -117,6 +120,7 @@ def joint_fit(
 
     chosen: lm.Candidate | None = None
     others: list[lm.Candidate] = []
+    rival: lm.Candidate | None = None  # a Stribeck load the data cannot tell from the chosen
     diag: diagnostics.ResidualDiagnostics | None = None  # the chosen fit's, once computed
     if load_model == "viscous":
         pb = make(0.0)
@@ -133,8 +137,16 @@ def joint_fit(
         departs = chosen is None or not chosen.fit.constrained or _not_white(diag)
         if load_model == "auto" and departs:
             cands = lm.candidates(make)
+            found = stribeck.candidate(make(0.0))
+            if found is not None:
+                cands.append(found)
             if cands:
                 chosen, others = lm.choose(cands)
+                diag = None
+        elif load_model == "auto" and chosen is not None:
+            # white residuals: only a score test can start the search for a small excess
+            chosen, others, rival = _stribeck_search(make(0.0), chosen)
+            if others:
                 diag = None
     if chosen is None or not chosen.fit.theta[0] > 0:
         return "fit_failed"
@@ -145,11 +157,34 @@ def joint_fit(
     wide = None
     if sigma_wide is not None:
         f = chosen.fit
-        wide = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s).fit(f.viscous, f.constrained)
+        pbw = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s)
+        if f.stribeck_speed_rad_s:
+            wide = stribeck.fit_at(pbw, stribeck.Columns(pbw), f.stribeck_speed_rad_s)
+        else:
+            wide = pbw.fit(f.viscous, f.constrained)
     try:
-        return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail, wide)
+        return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail, wide, rival)
     except np.linalg.LinAlgError:  # absurd values (fuzzing): a singular Newey-West design
         return "fit_failed"
+
+
+def _stribeck_search(
+    pb: lm.Problem, const: lm.Candidate
+) -> tuple[lm.Candidate, list[lm.Candidate], lm.Candidate | None]:
+    """(chosen, others, rival) after the Stribeck score test on a constant fit whose residuals
+    passed the tests (docs/method.md, "Stribeck"): the Stribeck load where its likelihood ratio
+    clears :data:`stribeck.CHOOSE_LR`, a rival for the intervals to take in where it only
+    clears :data:`stribeck.AMBIGUOUS_LR`, the constant load alone otherwise."""
+    if not const.fit.constrained or stribeck.score(pb, const.fit) <= stribeck.SCORE_LIMIT:
+        return const, [], None
+    found = stribeck.candidate(pb)
+    if found is None:
+        return const, [], None
+    c = const.fit
+    lr = (c.ssr - found.fit.ssr) / max(1.0, c.ssr / max(c.residuals.size - c.p, 1))
+    if lr > stribeck.CHOOSE_LR:
+        return found, [const], None
+    return const, [], found if lr > stribeck.AMBIGUOUS_LR else None
 
 
 def _diagnose(
@@ -193,10 +228,12 @@ def _joint_result(
     rejected: int,
     detail: bool,
     wide: lm.ModelFit | None = None,
+    rival: lm.Candidate | None = None,
 ) -> JointResult:
     """Estimates, intervals and the model-mismatch verdict of the chosen load model; ``wide``
     is the same model fitted under a larger position noise, whose inertia variance the interval
-    takes where it is larger."""
+    takes where it is larger; ``rival`` a Stribeck load the data cannot tell from the chosen
+    one, whose intervals the reported ones take in."""
     fit = chosen.fit
     n = fit.residuals.size
     dof = max(diag.effective_observations - fit.p - chosen.extra, 1.0)
@@ -218,7 +255,21 @@ def _joint_result(
         sd_l = math.hypot(sd_l, _lag_effect(chosen, others, "load"))
     ci_j = (j - tq * sd_j, j + tq * sd_j)
     ci_l = (load - tq * sd_l, load + tq * sd_l)
+    if chosen.bounds is not None:  # a profiled parameter's own uncertainty (a Stribeck w_s)
+        ci_j, ci_l = _union(ci_j, chosen.bounds["inertia"]), _union(ci_l, chosen.bounds["load"])
     warnings: list[str] = []
+    if rival is not None and rival.bounds is not None:
+        rj, rl = rival.fit.inertia_kgm2, rival.fit.load_torque_nm
+        wider = _union(ci_j, rival.bounds["inertia"]), _union(ci_l, rival.bounds["load"])
+        if wider != (ci_j, ci_l):
+            ci_j, ci_l = wider
+            warnings.append(
+                f"start-up {st.index}: a Stribeck load (static "
+                f"{stribeck.excess_nm(rival.fit):+.3g} N*m above running, fading by "
+                f"{rival.fit.stribeck_speed_rad_s:.2g} rad/s) fits almost as well and gives "
+                f"J {rj:.4g} kg*m^2, T_L {rl:.4g} N*m; the intervals are widened to hold "
+                "its intervals"
+            )
     causes = _causes(chosen, diag)
     if rejected:
         warnings.append(
@@ -233,13 +284,15 @@ def _joint_result(
         if o.nested(chosen) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
             continue
         oj, ol = o.fit.inertia_kgm2, o.fit.load_torque_nm
-        if not (ci_j[0] <= oj <= ci_j[1] and ci_l[0] <= ol <= ci_l[1]):
+        # its numbers, or its intervals where a profiled parameter gives it some
+        bj, bl = (o.bounds["inertia"], o.bounds["load"]) if o.bounds else ((oj, oj), (ol, ol))
+        wider = _union(ci_j, bj), _union(ci_l, bl)
+        if wider != (ci_j, ci_l):
             causes.append(
                 f"a {o.name} load fits about as well and gives J {oj:.4g} kg*m^2, "
                 f"T_L {ol:.4g} N*m (the interval takes it in)"
             )
-            ci_j = (min(ci_j[0], oj), max(ci_j[1], oj))
-            ci_l = (min(ci_l[0], ol), max(ci_l[1], ol))
+            ci_j, ci_l = wider
     if causes:
         warnings.append(f"model mismatch: start-up {st.index}: " + "; ".join(causes))
     if lag_ci is not None:
@@ -253,6 +306,13 @@ def _joint_result(
         visc = fit.viscous_nms_rad
         sd_v = _sd(fit, hac, grads["viscous"])
         visc_ci = (visc - tq * sd_v, visc + tq * sd_v)
+    excess = excess_ci = speed = None
+    if fit.stribeck_speed_rad_s:
+        excess, speed = stribeck.excess_nm(fit), fit.stribeck_speed_rad_s
+        sd_e = _sd(fit, hac, grads["excess"])
+        excess_ci = (excess - tq * sd_e, excess + tq * sd_e)
+        if chosen.bounds is not None:
+            excess_ci = _union(excess_ci, chosen.bounds["excess"])
     hist = None
     if detail:
         hist = _joint_history(fit.design, fit.residuals + fit.design @ _fitted(fit), r)
@@ -267,9 +327,12 @@ def _joint_result(
         clutch_position_breakaway_mm=fit.clutch_position_breakaway_mm,
         observations=n,
         history=hist,
-        load_model="viscous" if fit.viscous else "constant",
+        load_model=_load_model(fit),
         viscous_nms_rad=visc,
         viscous_ci95_nms_rad=visc_ci,
+        stribeck_excess_nm=excess,
+        stribeck_excess_ci95_nm=excess_ci,
+        stribeck_speed_rad_s=speed,
         clutch_lag_s=fit.lag_s if lag_ci is not None else None,
         clutch_lag_ci95_s=lag_ci,
         residuals=diag,
@@ -278,9 +341,22 @@ def _joint_result(
     )
 
 
+def _union(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    return (min(a[0], b[0]), max(a[1], b[1]))
+
+
+def _load_model(fit: lm.ModelFit) -> str:
+    """The ``load_model`` field of docs/json.md."""
+    if fit.stribeck_speed_rad_s:
+        return "stribeck"
+    return "viscous" if fit.viscous else "constant"
+
+
 def _fitted(fit: lm.ModelFit) -> NDArray[np.float64]:
     """The fitted parameters in the order of the fit's design columns."""
     th = fit.theta
+    if fit.stribeck_speed_rad_s:
+        return np.array([th[0], th[1], th[3]])
     if fit.constrained:
         return np.array([th[0], th[1], th[3]]) if fit.viscous else th[:2].copy()
     return th.copy() if fit.viscous else th[:3].copy()

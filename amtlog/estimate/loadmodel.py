@@ -61,6 +61,9 @@ class ModelFit:
     design: FloatArray  # whitened regressors of the fitted parameters (n, p)
     t_breakaway_s: float
     clutch_position_breakaway_mm: float
+    # a Stribeck load's w_s (rad/s; amtlog.estimate.stribeck), theta[3] then its e = dT/J and
+    # the fit constrained; 0 for the other loads
+    stribeck_speed_rad_s: float = 0.0
 
     @property
     def p(self) -> int:
@@ -90,6 +93,11 @@ class ModelFit:
         gl = np.zeros(p)
         gl[0], gl[1] = -b / a**2, 1.0 / a
         out = {"inertia": gj, "load": gl}
+        if self.stribeck_speed_rad_s:
+            e = float(self.theta[3])
+            ge = np.zeros(p)
+            ge[0], ge[p - 1] = -e / a**2, 1.0 / a
+            out["excess"] = ge
         if self.viscous:
             d = float(self.theta[3])
             gv = np.zeros(p)
@@ -146,7 +154,7 @@ class Problem:
         f_mean = (np.interp(t_edge, tf, big_g) - np.interp(w0, tf, big_g)) / window
         t_mid = t_edge - 0.5 * window
         self.tf, self.xf, self.drive, self.big_f = tf, xf, drive, big_f
-        self._t_edge, self._w0, self._t_mid, self._window = t_edge, w0, t_mid, window
+        self.t_edge, self.w0, self.window, self.t_mid = t_edge, w0, window, t_mid
         self._x3 = np.column_stack([f_mean, -(t_mid - t_ref), np.ones(n)])
         self._x4: FloatArray | None = None
         self.y = speed
@@ -165,13 +173,16 @@ class Problem:
             return self._x3
         if self._x4 is None:
             # the output's angle from the measured speed (rad); 0 before the first reading
-            wf = np.interp(self.tf, self._t_mid, self.y, left=0.0)
-            big_th2 = cumtrapz(cumtrapz(wf))
-            th_mean = (
-                np.interp(self._t_edge, self.tf, big_th2) - np.interp(self._w0, self.tf, big_th2)
-            ) / self._window
-            self._x4 = np.column_stack([self._x3, -th_mean])
+            wf = np.interp(self.tf, self.t_mid, self.y, left=0.0)
+            self._x4 = np.column_stack([self._x3, -self.window_mean(cumtrapz(cumtrapz(wf)))])
         return self._x4
+
+    def window_mean(self, cum: FloatArray) -> FloatArray:
+        """The mean over each reading's tooth period of the quantity whose running integral on
+        the fine grid is ``cum``."""
+        return (np.interp(self.t_edge, self.tf, cum) - np.interp(self.w0, self.tf, cum)) / (
+            self.window
+        )
 
     def whiten(
         self, theta: FloatArray, walk0: float, viscous: bool
@@ -224,7 +235,7 @@ class Problem:
                 tz = crossing(self.tf, self.drive, lam, self.moving)
                 if not math.isfinite(tz):
                     return got
-                m = self._constraint_map(tz, viscous)
+                m = self.constraint_map(tz, viscous)
                 try:
                     cov = np.asarray(np.linalg.inv(m.T @ gram @ m), dtype=np.float64)
                 except np.linalg.LinAlgError:
@@ -244,7 +255,7 @@ class Problem:
             got = ModelFit(viscous, True, self.lag_s, th, cov, float(e @ e), e, xwc, tb, xb)
         return got
 
-    def _constraint_map(self, tz: float, viscous: bool) -> FloatArray:
+    def constraint_map(self, tz: float, viscous: bool) -> FloatArray:
         """M with free = M constrained: c = -F(t0) a + (t0 - t_ref) b (the angle is 0 at t0)."""
         fz = float(np.interp(tz, self.tf, self.big_f))
         rows = [[1.0, 0.0], [0.0, 1.0], [-fz, tz - self.t_ref]]
@@ -341,6 +352,8 @@ PARAMETERS: dict[str, frozenset[str]] = {
     "viscous, static friction": frozenset({"c", "d"}),
     "clutch lag": frozenset({"tau"}),
     "viscous, clutch lag": frozenset({"d", "tau"}),
+    # e the excess at rest, w_s the speed it fades over (amtlog.estimate.stribeck)
+    "stribeck": frozenset({"e", "w_s"}),
 }
 
 
@@ -350,8 +363,11 @@ class Candidate:
 
     name: str  # a key of PARAMETERS
     fit: ModelFit
-    extra: int = 0  # parameters profiled outside the linear fit (the lag)
+    extra: int = 0  # parameters profiled outside the linear fit (the lag, w_s)
     lag_ci95_s: tuple[float, float] | None = None
+    # 95 % intervals ("inertia", "load", ...) that a parameter profiled, other than the lag,
+    # leaves possible: the reported intervals take them in (a Stribeck load's w_s)
+    bounds: dict[str, tuple[float, float]] | None = None
 
     def nested(self, other: Candidate) -> bool:
         """Is one of the two models a special case of the other?"""

@@ -1,0 +1,272 @@
+"""A Stribeck load: friction that falls gradually from its breakaway value (docs/method.md).
+
+The load is T_L(w) = T0 + dT exp(-(w/w_s)^2): the static value T0 + dT holds the output at rest
+and sets the breakaway; the excess fades as the output gathers speed, w_s the output speed at
+which it has fallen to 1/e.  The momentum balance J dw/dt = D - T_L(w) integrates to
+
+    w = a F - b (t - t_ref) - e G + c,        a = 1/J, b = T0/J, e = dT/J,
+
+with G the integral of g(t) = exp(-(w(t)/w_s)^2), w the measured speed (0 before the first
+reading, so g = 1 at rest).  The breakaway constraint becomes D(t0) = T0 + dT = (b + e)/a and
+c = b (t0 - t_ref) - a F(t0) + e G(t0).  For a given w_s the fit is linear, as the viscous one
+is; w_s is profiled over a grid, as the clutch lag is.
+
+The model holds the constant load (dT = 0, or w_s large) and tends to the free "static
+friction" fit as w_s falls to 0.  A small excess (5 % of the load) leaves the constant fit's
+residuals white while it moves J and T_L by 3-7 % (benchmarks/mismatch.py), so no residual
+test starts the search for it.  A score test (:func:`score`, cheap: one whitening) does, on
+every start-up whose constant fit passes the residual tests; where it is large, the profile
+(:func:`profile`) is fitted and the likelihood ratio decides (docs/method.md, "Stribeck").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from amtlog.estimate import loadmodel as lm
+from amtlog.rls import whiten_random_walk, wls
+
+FloatArray = NDArray[np.float64]
+
+# the speeds w_s profiled (rad/s at the output), a factor sqrt(2) apart; the score test takes
+# every other one (a factor 2 apart)
+SPEEDS_RAD_S = tuple(0.25 * 2 ** (k / 2) for k in range(11))  # 0.25 .. 8
+SCORE_SPEEDS_RAD_S = SPEEDS_RAD_S[::2]
+
+# the score statistic above which the profile is fitted: chi-square(1) at p 0.014 for one w_s;
+# over the grid, clean start-ups exceed it in about 1 in 8 (benchmarks/mismatch.py, seed 11)
+SCORE_LIMIT = 6.0
+# the likelihood ratio (in units of the constant fit's residual variance) above which the
+# Stribeck load is chosen: its two parameters (dT, w_s) cost 2 ln n = 11-14 in BIC at n 250-1000
+# readings; 16 keeps clean start-ups from choosing it (none of 320 at seed 11)
+CHOOSE_LR = 16.0
+# above this (and below CHOOSE_LR) the data cannot tell the two apart: the intervals take in
+# the Stribeck fit's numbers, and the start-up says so
+AMBIGUOUS_LR = 4.0
+
+
+@dataclass(frozen=True)
+class Profile:
+    """The breakaway-constrained Stribeck fits over :data:`SPEEDS_RAD_S` (None where a w_s has
+    no fit), and the best of them."""
+
+    fits: tuple[lm.ModelFit | None, ...]
+    best: lm.ModelFit
+
+    def bounds(self) -> dict[str, tuple[float, float]]:
+        """The 95 % intervals ("inertia", "load", "excess") over w_s: the union of the
+        intervals of the fits whose w_s is inside its 95 % profile interval (SSR within
+        chi2(1, 0.95) times the best fit's residual variance), each from its fit's scaled
+        covariance.  The profile likelihood's interval, approximately, where w_s and J trade
+        off: the best fit's interval alone covered 81-87 % on clean start-ups."""
+        s2 = _s2(self.best)
+        inside = [f for f in self.fits if f is not None and f.ssr <= self.best.ssr + 3.841 * s2]
+        out = {}
+        for what in ("inertia", "load", "excess"):
+            lo, hi = math.inf, -math.inf
+            for f in inside:
+                v = {"inertia": f.inertia_kgm2, "load": f.load_torque_nm, "excess": excess_nm(f)}
+                g = f.gradients()[what]
+                half = 1.96 * math.sqrt(max(float(g @ f.cov @ g), 0.0) * _s2(f))
+                lo, hi = min(lo, v[what] - half), max(hi, v[what] + half)
+            out[what] = (lo, hi)
+        return out
+
+
+def _s2(f: lm.ModelFit) -> float:
+    """The residual variance of a Stribeck fit (its w_s counted), at least 1."""
+    return max(1.0, f.ssr / max(f.residuals.size - f.p - 1, 1))
+
+
+class Columns:
+    """The Stribeck regressor of one :class:`loadmodel.Problem` at any w_s (the measured speed
+    is put on the fine grid once)."""
+
+    def __init__(self, pb: lm.Problem) -> None:
+        self.pb = pb
+        self.wf = np.interp(pb.tf, pb.t_mid, pb.y, left=0.0)
+
+    def columns(self, speeds: tuple[float, ...], tz: float) -> tuple[FloatArray, FloatArray]:
+        """:meth:`column` for several w_s at once, (n, k), and each G at ``tz`` (k,): one
+        exponential, two running sums and two gathers for all of them (the score test's)."""
+        pb = self.pb
+        g = np.exp(-((self.wf[:, None] / np.asarray(speeds)[None, :]) ** 2))
+        big_g = _cumtrapz2(g)
+        gg = _cumtrapz2(big_g)
+        mean = (_at(pb.tf, gg, pb.t_edge) - _at(pb.tf, gg, pb.w0)) / pb.window[:, None]
+        return -mean, _at(pb.tf, big_g, np.array([tz]))[0]
+
+    def column(self, speed_rad_s: float) -> tuple[FloatArray, FloatArray]:
+        """(-G averaged over each reading's window, G on the fine grid)."""
+        pb = self.pb
+        big_g = lm.cumtrapz(np.exp(-((self.wf / speed_rad_s) ** 2)))
+        return -pb.window_mean(lm.cumtrapz(big_g)), big_g
+
+
+def _cumtrapz2(y: FloatArray) -> FloatArray:
+    """:func:`loadmodel.cumtrapz` of each column."""
+    out = np.empty_like(y)
+    out[0] = 0.0
+    np.cumsum(0.5 * (y[1:] + y[:-1]) * lm.FINE_DT_S, axis=0, out=out[1:])
+    return out
+
+
+def _at(tf: FloatArray, y: FloatArray, t: FloatArray) -> FloatArray:
+    """The rows of ``y``, sampled on the uniform grid ``tf``, interpolated linearly at ``t``
+    (held at the ends, as np.interp does)."""
+    u = np.clip((t - tf[0]) / (tf[1] - tf[0]), 0.0, tf.size - 1.0)
+    i = np.minimum(u.astype(np.int64), tf.size - 2)
+    w = (u - i)[:, None]
+    out: FloatArray = y[i] * (1.0 - w) + y[i + 1] * w
+    return out
+
+
+def _whiten(
+    pb: lm.Problem, x: FloatArray, th: FloatArray, speed_rad_s: float, walk0: float
+) -> tuple[FloatArray, FloatArray]:
+    """``x`` and the readings whitened for the noise at ``th`` = (a, b, c, e), as
+    :meth:`loadmodel.Problem.whiten` does for the other loads."""
+    g_obs = np.exp(-((pb.speed_obs / speed_rad_s) ** 2))
+    acc = th[0] * pb.drive_obs - th[1] - th[3] * g_obs
+    q = (acc * pb.latency) ** 2 / 12.0 + lm.READING_FLOOR_RAD_S**2
+    wk = th[0] ** 2 * np.maximum(pb.s_obs - walk0, 0.0)
+    z = whiten_random_walk(np.column_stack([x, pb.y]), q, wk)
+    return z[:, :-1], z[:, -1]
+
+
+def fit_at(pb: lm.Problem, cols: Columns, speed_rad_s: float) -> lm.ModelFit | None:
+    """The breakaway-constrained Stribeck fit at one w_s (None where there is none): the free
+    fit's weights refined twice, then as :meth:`loadmodel.Problem.constrained_from` with the
+    breakaway at the static load (b + e)/a."""
+    col, big_g = cols.column(speed_rad_s)
+    x = np.column_stack([pb.design(False), col])
+    n = pb.y.size
+    try:
+        th, _, _ = wls(x, pb.y, np.full(n, 1e-6))
+        for _ in range(2):
+            xw, yw = _whiten(pb, x, th, speed_rad_s, 0.0)
+            th, _, _ = wls(xw, yw, np.ones(n))
+    except np.linalg.LinAlgError:
+        return None
+    if not th[0] > 0:
+        return None
+    lam = float((th[1] + th[3]) / th[0])
+    got = None
+    for _ in range(3):
+        tz = lm.crossing(pb.tf, pb.drive, lam, pb.moving)
+        if not math.isfinite(tz):
+            return got
+        xw, yw = _whiten(pb, x, th, speed_rad_s, float(np.interp(tz, pb.tf, pb.walk)))
+        gram, cross = xw.T @ xw, xw.T @ yw
+        for _ in range(30):
+            tz = lm.crossing(pb.tf, pb.drive, lam, pb.moving)
+            if not math.isfinite(tz):
+                return got
+            fz = float(np.interp(tz, pb.tf, pb.big_f))
+            gz = float(np.interp(tz, pb.tf, big_g))
+            # free (a, b, c, e) = M (a, b, e); the column holds -G, so c gains +e G(t0)
+            m = np.array([[1, 0, 0], [0, 1, 0], [-fz, tz - pb.t_ref, gz], [0, 0, 1]], float)
+            try:
+                cov = np.asarray(np.linalg.inv(m.T @ gram @ m), dtype=np.float64)
+            except np.linalg.LinAlgError:
+                return got
+            thc = cov @ (m.T @ cross)
+            if not thc[0] > 0:
+                return got
+            new_lam = float((thc[1] + thc[2]) / thc[0])
+            done = abs(new_lam - lam) < 1e-7 * abs(lam)
+            lam = new_lam
+            if done:
+                break
+        xwc = xw @ m
+        e = yw - xwc @ thc
+        th = m @ thc
+        tb = lm.crossing(pb.tf, pb.drive, lam, pb.moving)
+        if not math.isfinite(tb):
+            tb = float(pb.tf[0])
+        xb = float(np.interp(tb, pb.tf, pb.xf))
+        got = lm.ModelFit(
+            False, True, pb.lag_s, th, cov, float(e @ e), e, xwc, tb, xb,
+            stribeck_speed_rad_s=speed_rad_s,
+        )  # fmt: skip
+    return got
+
+
+def profile(pb: lm.Problem) -> Profile | None:
+    """The Stribeck fits over :data:`SPEEDS_RAD_S` with an excess dT > 0, the best refined by a
+    parabola in log w_s through its neighbours; None where no w_s has such a fit."""
+    cols = Columns(pb)
+    # an excess dT <= 0 (a load that rises from rest) is no friction: such a w_s has no fit
+    fits = [_friction(fit_at(pb, cols, w)) for w in SPEEDS_RAD_S]
+    ssr = np.array([math.inf if f is None else f.ssr for f in fits])
+    if not np.isfinite(ssr).any():
+        return None
+    k = int(np.argmin(ssr))
+    best = fits[k]
+    assert best is not None
+    if 0 < k < len(fits) - 1 and np.isfinite(ssr[k - 1]) and np.isfinite(ssr[k + 1]):
+        den = ssr[k - 1] - 2 * ssr[k] + ssr[k + 1]
+        if den > 0:
+            step = math.log(SPEEDS_RAD_S[1] / SPEEDS_RAD_S[0])
+            u = 0.5 * (ssr[k - 1] - ssr[k + 1]) / den
+            refined = _friction(fit_at(pb, cols, SPEEDS_RAD_S[k] * math.exp(u * step)))
+            if refined is not None and refined.ssr < best.ssr:
+                best = refined
+                fits.append(refined)
+    return Profile(tuple(fits), best)
+
+
+def _friction(fit: lm.ModelFit | None) -> lm.ModelFit | None:
+    return fit if fit is not None and excess_nm(fit) > 0 else None
+
+
+def excess_nm(fit: lm.ModelFit) -> float:
+    """dT = e/a, the static load's excess over the running load (N*m), of a Stribeck fit."""
+    return float(fit.theta[3] / fit.theta[0])
+
+
+def score(pb: lm.Problem, const: lm.ModelFit) -> float:
+    """The largest one-sided score (Rao) statistic for an excess dT > 0 over
+    :data:`SCORE_SPEEDS_RAD_S`, at the breakaway-constrained constant fit ``const``.
+
+    At dT = 0 the breakaway instant does not move with e to first order (the drive torque
+    equals the load there), so the constrained model's derivative in e is the column
+    -(G - G(t0)); each w_s's statistic is chi-square(1) where the constant load holds.  One
+    whitening for every w_s's column at once.
+    """
+    th, tz = const.theta, const.t_breakaway_s
+    zs, gzs = Columns(pb).columns(SCORE_SPEEDS_RAD_S, tz)
+    x3 = pb.design(False)
+    walk0 = float(np.interp(tz, pb.tf, pb.walk))
+    zw, yw = _whiten(pb, np.column_stack([x3, zs]), _with_e(th, 0.0), 1.0, walk0)
+    m = pb.constraint_map(tz, False)
+    q, _ = np.linalg.qr(zw[:, :3] @ m)
+    r = yw - q @ (q.T @ yw)
+    s2 = max(1.0, float(r @ r) / max(yw.size - 2, 1))
+    best = 0.0
+    for k, gz in enumerate(gzs):
+        z = zw[:, 3 + k] + gz * zw[:, 2]
+        z = z - q @ (q.T @ z)
+        zz, zr = float(z @ z), float(z @ r)
+        if zz > 0 and zr > 0:  # the direction of an excess dT > 0
+            best = max(best, zr * zr / zz / s2)
+    return best
+
+
+def _with_e(th: FloatArray, e: float) -> FloatArray:
+    out = np.array(th, dtype=np.float64)
+    out[3] = e
+    return out
+
+
+def candidate(pb: lm.Problem) -> lm.Candidate | None:
+    """The Stribeck load as a :class:`loadmodel.Candidate` (w_s its profiled parameter), None
+    where no w_s gives an excess dT > 0."""
+    prof = profile(pb)
+    if prof is None:
+        return None
+    return lm.Candidate("stribeck", prof.best, 1, bounds=prof.bounds())
