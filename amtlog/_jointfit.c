@@ -132,10 +132,23 @@ static double crossing(const double *t, const double *y, const double *peak, idx
     return t[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t[i] - t[i - 1]);
 }
 
-/* inverse of a p x p matrix (p <= 3) by Gauss-Jordan with partial pivoting; 0 if singular */
+static int get_buffer(PyObject *obj, Py_buffer *view, const char *name, idx *len)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return 0;
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
+        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 array", name);
+        PyBuffer_Release(view);
+        return 0;
+    }
+    *len = view->len / 8;
+    return 1;
+}
+
+/* inverse of a p x p matrix (p <= 4) by Gauss-Jordan with partial pivoting; 0 if singular */
 static int invert(const double *a, double *inv, int p)
 {
-    double m[3][6];
+    double m[4][8];
     for (int i = 0; i < p; i++)
         for (int j = 0; j < 2 * p; j++)
             m[i][j] = j < p ? a[i * p + j] : (j - p == i ? 1.0 : 0.0);
@@ -169,66 +182,331 @@ static int invert(const double *a, double *inv, int p)
     return 1;
 }
 
-/* normal equations of z = [X | y] (n x 4, row-major): gram = X^T X, cross = X^T y */
-static void normal_equations(const double *z, idx n, double gram[9], double cross[3])
+/* normal equations of z = [X | y] (n x (p+1), row-major, p <= 4): gram = X^T X (p x p),
+ * cross = X^T y.  The sums are in locals (through the output pointers each would be stored and
+ * reloaded every row); the constant load's p = 3 is spelled out, as it runs most. */
+static void normal_equations(const double *z, idx n, int p, double *gram, double *cross)
 {
-    /* in locals: sums through the output pointers would be stored and reloaded every row */
-    double g00 = 0, g01 = 0, g02 = 0, g11 = 0, g12 = 0, g22 = 0, c0 = 0, c1 = 0, c2 = 0;
-    for (idx k = 0; k < n; k++) {
-        const double *r = z + 4 * k;
-        g00 += r[0] * r[0];
-        g01 += r[0] * r[1];
-        g02 += r[0] * r[2];
-        g11 += r[1] * r[1];
-        g12 += r[1] * r[2];
-        g22 += r[2] * r[2];
-        c0 += r[0] * r[3];
-        c1 += r[1] * r[3];
-        c2 += r[2] * r[3];
+    double g[4][4] = {{0.0}}, c[4] = {0.0};
+    if (p == 3) {
+        double g00 = 0, g01 = 0, g02 = 0, g11 = 0, g12 = 0, g22 = 0, c0 = 0, c1 = 0, c2 = 0;
+        for (idx k = 0; k < n; k++) {
+            const double *r = z + 4 * k;
+            g00 += r[0] * r[0];
+            g01 += r[0] * r[1];
+            g02 += r[0] * r[2];
+            g11 += r[1] * r[1];
+            g12 += r[1] * r[2];
+            g22 += r[2] * r[2];
+            c0 += r[0] * r[3];
+            c1 += r[1] * r[3];
+            c2 += r[2] * r[3];
+        }
+        g[0][0] = g00, g[0][1] = g01, g[0][2] = g02, g[1][1] = g11, g[1][2] = g12, g[2][2] = g22;
+        c[0] = c0, c[1] = c1, c[2] = c2;
+    } else {
+        int s = p + 1;
+        for (idx k = 0; k < n; k++) {
+            const double *r = z + s * k;
+            for (int i = 0; i < p; i++) {
+                for (int j = i; j < p; j++)
+                    g[i][j] += r[i] * r[j];
+                c[i] += r[i] * r[p];
+            }
+        }
     }
-    gram[0] = g00, gram[1] = g01, gram[2] = g02;
-    gram[3] = g01, gram[4] = g11, gram[5] = g12;
-    gram[6] = g02, gram[7] = g12, gram[8] = g22;
-    cross[0] = c0, cross[1] = c1, cross[2] = c2;
+    for (int i = 0; i < p; i++) {
+        for (int j = 0; j < p; j++)
+            gram[i * p + j] = i <= j ? g[i][j] : g[j][i];
+        cross[i] = c[i];
+    }
+}
+
+/* out = m x for a p x p matrix m (row-major) */
+static void mat_vec(const double *m, const double *x, int p, double *out)
+{
+    for (int i = 0; i < p; i++) {
+        double t = m[p * i] * x[0];
+        for (int j = 1; j < p; j++)
+            t += m[p * i + j] * x[j];
+        out[i] = t;
+    }
 }
 
 /* least squares of z = [X | y]: theta, cov = (X^T X)^-1 and the sum of squared residuals */
-static int least_squares(const double *z, idx n, double theta[3], double cov[9], double *ssr)
+static int least_squares(const double *z, idx n, int p, double *theta, double *cov, double *ssr)
 {
-    double gram[9], cross[3];
-    normal_equations(z, n, gram, cross);
-    if (!invert(gram, cov, 3))
+    double gram[16], cross[4];
+    normal_equations(z, n, p, gram, cross);
+    if (!invert(gram, cov, p))
         return 0;
-    for (int i = 0; i < 3; i++)
-        theta[i] = cov[3 * i] * cross[0] + cov[3 * i + 1] * cross[1] + cov[3 * i + 2] * cross[2];
-    double s = 0.0;
+    mat_vec(cov, cross, p, theta);
+    int s = p + 1;
+    double sum = 0.0;
     for (idx k = 0; k < n; k++) {
-        const double *r = z + 4 * k;
-        double e = r[3] - (r[0] * theta[0] + r[1] * theta[1] + r[2] * theta[2]);
-        s += e * e;
+        const double *r = z + s * k;
+        double dot = r[0] * theta[0];
+        for (int j = 1; j < p; j++)
+            dot += r[j] * theta[j];
+        double e = r[p] - dot;
+        sum += e * e;
     }
-    *ssr = s;
+    *ssr = sum;
     return 1;
 }
 
+/* One start-up's data on the fine grid for one clutch lag: loadmodel.Problem */
 typedef struct {
     idx n, nf, i_moving;
-    const double *lat, *t_obs;
+    int p;              /* the free form's parameters: 3, or 4 with the viscous term */
+    const double *lat, *speed;
     double t_half;
-    double *z;        /* n x 4: [f_mean, -(t_obs - t_half), 1, speed] */
+    double *z;          /* n x (p+1): [f_mean, -(t_obs - t_half), 1, (-theta_mean), speed] */
     double *drive_obs, *s_obs;
     double *tf, *xf, *drive, *big_f, *walk, *peak;
     double delta; /* the grid's step as numpy.arange takes it */
 } Problem;
 
-/* rls.whiten_random_walk of z with the weights core.constant_fit_numpy's whiten gives for theta */
-static void whiten(const Problem *pb, const double theta[3], double walk0, double *out)
+/* What a fit of one start-up takes (loadmodel.Slip, and the clutch lag) */
+typedef struct {
+    Py_buffer b[6];
+    int got;
+    const double *te, *win, *y, *lat, *xt, *xv;
+    idx n, nx;
+    double x_period, c1, c2, c3, engage, gain, t_half, t_start, sigma_x, fdt, lag;
+} Inputs;
+
+/* the six arrays of a fit; 0 with an exception set when one is not a float64 array or the
+ * lengths do not match.  release_inputs() after, either way. */
+static int take_inputs(Inputs *in, PyObject *const objs[6], const char *who)
+{
+    static const char *names[6] = {"t_edge", "window", "speed", "latency", "x_t", "x_v"};
+    idx lens[6];
+    for (in->got = 0; in->got < 6; in->got++)
+        if (!get_buffer(objs[in->got], &in->b[in->got], names[in->got], &lens[in->got]))
+            return 0;
+    idx n = lens[0], nx = lens[4];
+    if (lens[1] != n || lens[2] != n || lens[3] != n || lens[5] != nx || n < 4 || nx < 1) {
+        PyErr_Format(PyExc_ValueError,
+                     "%s: fewer than 4 readings, or arrays whose lengths do not match", who);
+        return 0;
+    }
+    in->n = n;
+    in->nx = nx;
+    in->te = in->b[0].buf;
+    in->win = in->b[1].buf;
+    in->y = in->b[2].buf;
+    in->lat = in->b[3].buf;
+    in->xt = in->b[4].buf;
+    in->xv = in->b[5].buf;
+    return 1;
+}
+
+static void release_inputs(Inputs *in)
+{
+    for (int i = 0; i < in->got; i++)
+        PyBuffer_Release(&in->b[i]);
+    in->got = 0;
+}
+
+/* numpy.interp(x, xp - shift, fp, left=left) for a sorted x (a walking index; x = the grid) */
+static void interp_sorted(const double *x, idx nx, const double *xp, const double *fp, idx np_,
+                          double shift, double left, double *out)
+{
+    idx j = 0, j_slope = -1;
+    double slope = 0.0; /* of segment j_slope (a division per segment, not per point) */
+    double first = xp[0] - shift, last = xp[np_ - 1] - shift;
+    for (idx i = 0; i < nx; i++) {
+        double xi = x[i], v;
+        if (xi < first)
+            v = left;
+        else if (xi >= last)
+            v = fp[np_ - 1];
+        else {
+            while (j + 1 < np_ && xp[j + 1] - shift <= xi)
+                j++;
+            double x0 = xp[j] - shift;
+            if (x0 == xi)
+                v = fp[j];
+            else {
+                double x1 = xp[j + 1] - shift;
+                if (j != j_slope) {
+                    slope = (fp[j + 1] - fp[j]) / (x1 - x0);
+                    j_slope = j;
+                }
+                v = slope * (xi - x0) + fp[j];
+                if (isnan(v)) { /* numpy.interp's retry from the other end (inf samples) */
+                    v = slope * (xi - x1) + fp[j + 1];
+                    if (isnan(v) && fp[j] == fp[j + 1])
+                        v = fp[j];
+                }
+            }
+        }
+        out[i] = v;
+    }
+}
+
+/* the mean over each reading's tooth period of a quantity whose double integral on the grid is
+ * g2: (G(t_edge) - G(t_edge - window)) / window */
+static double period_mean(const Problem *pb, const double *g2, double te, double win)
+{
+    double ge = interp_grid(te, pb->tf, g2, pb->nf, pb->delta);
+    double gs = interp_grid(te - win, pb->tf, g2, pb->nf, pb->delta);
+    return (ge - gs) / win;
+}
+
+/* Problem's constructor: the fine grid, the drive torque, its integrals and the position
+ * noise's random walk on it, and the observations' regressors; viscous adds the output's angle
+ * column.  ``extra`` doubles of scratch are kept after the problem's arrays, at *extra_at.
+ * 0 with an exception set when the readings span no usable grid or memory is short. */
+static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra, double **extra_at)
+{
+    idx n = in->n;
+    const double *te = in->te, *win = in->win;
+    double fdt = in->fdt;
+    /* the fine grid: t0 .. t1 as numpy.arange(t0, t1 + dt, dt) lays it */
+    double t0 = in->t_half, tmax = te[0];
+    for (idx k = 0; k < n; k++) {
+        double w0 = te[k] - win[k];
+        if (w0 < t0 || isnan(w0))
+            t0 = isnan(t0) ? t0 : w0; /* a nan, as numpy's min and max keep it */
+        if (te[k] > tmax || isnan(te[k]))
+            tmax = isnan(tmax) ? tmax : te[k];
+    }
+    t0 -= 0.5;
+    double t1 = tmax + fdt, stop = t1 + fdt;
+    double span = ceil((stop - t0) / fdt);
+    if (!(span >= 2 && span <= MAX_FINE_POINTS)) { /* nan too */
+        PyErr_SetString(PyExc_ValueError, "fit: the readings span no usable fine grid");
+        return 0;
+    }
+    idx nf = (idx)span;
+    int p = viscous ? 4 : 3;
+    /* tf xf drive big_f big_g walk peak | drive_obs s_obs | z (n x (p+1)) | extra */
+    size_t grids = viscous ? 8 : 7;
+    double *work = scratch_of(sizeof(double) * (grids * (size_t)nf + (size_t)((2 + p + 1) * n)) +
+                              sizeof(double) * extra);
+    if (work == NULL) {
+        PyErr_NoMemory();
+        return 0;
+    }
+    pb->n = n;
+    pb->nf = nf;
+    pb->p = p;
+    pb->lat = in->lat;
+    pb->speed = in->y;
+    pb->t_half = in->t_half;
+    pb->tf = work;
+    pb->xf = pb->tf + nf;
+    pb->drive = pb->xf + nf;
+    pb->big_f = pb->drive + nf;
+    double *big_g = pb->big_f + nf;
+    pb->walk = big_g + nf;
+    pb->peak = pb->walk + nf;
+    double *big_th2 = viscous ? pb->peak + nf : NULL;
+    pb->drive_obs = pb->peak + (grids - 6) * (size_t)nf;
+    pb->s_obs = pb->drive_obs + n;
+    pb->z = pb->s_obs + n;
+    *extra_at = pb->z + (p + 1) * n;
+
+    double *tf = pb->tf, *xf = pb->xf, *drive = pb->drive, *big_f = pb->big_f, *walk = pb->walk;
+    double delta = (t0 + fdt) - t0;
+    pb->delta = delta;
+    tf[0] = t0;
+    tf[1] = t0 + fdt;
+    for (idx i = 2; i < nf; i++)
+        tf[i] = t0 + (double)i * delta;
+    pb->i_moving = nf;
+    for (idx i = 0; i < nf; i++)
+        if (tf[i] >= in->t_start) {
+            pb->i_moving = i;
+            break;
+        }
+    /* the clutch position on the grid (its clock ``lag`` behind), the drive torque */
+    interp_sorted(tf, nf, in->xt, in->xv, in->nx, in->lag, in->xv[0], xf);
+    double er = in->gain, c1 = in->c1, c2 = in->c2, c3 = in->c3, engage = in->engage;
+    for (idx i = 0; i < nf; i++) {
+        double d = xf[i] - engage;
+        if (d < 0.0)
+            d = 0.0;
+        drive[i] = er * (d * (c1 + d * (c2 + d * c3)));
+    }
+    /* integrals of the drive torque (F, G) and of the position noise's random walk; the
+     * running values in locals (through the arrays, each step would wait on a reload) */
+    double rate_prev = 0.0, f_run = 0.0, g_run = 0.0, w_run = 0.0, drive_prev = 0.0;
+    for (idx i = 0; i < nf; i++) {
+        double d = xf[i] - engage;
+        if (d < 0.0)
+            d = 0.0;
+        double slope = er * (c1 + d * (2 * c2 + d * 3 * c3)) * (drive[i] > 0 ? 1.0 : 0.0);
+        double ss = slope * in->sigma_x;
+        double rate = ss * ss * in->x_period;
+        if (i > 0) {
+            double f_new = f_run + 0.5 * (drive[i] + drive_prev) * fdt;
+            g_run = g_run + 0.5 * (f_new + f_run) * fdt;
+            f_run = f_new;
+            w_run = w_run + 0.5 * (rate + rate_prev) * fdt;
+        }
+        big_f[i] = f_run;
+        big_g[i] = g_run;
+        walk[i] = w_run;
+        rate_prev = rate;
+        drive_prev = drive[i];
+    }
+    double peak_run = -INFINITY; /* a nan never reaches a level */
+    for (idx i = pb->i_moving; i < nf; i++) {
+        if (drive[i] > peak_run)
+            peak_run = drive[i];
+        pb->peak[i] = peak_run;
+    }
+    if (viscous) {
+        /* the output's angle (rad) from the measured speed, 0 before the first reading;
+         * the speed on the grid goes through big_g, free once the F means are taken below */
+        double *t_obs = pb->drive_obs; /* for now: the readings' mid instants */
+        for (idx k = 0; k < n; k++)
+            t_obs[k] = te[k] - 0.5 * win[k];
+        interp_sorted(tf, nf, t_obs, in->y, n, 0.0, 0.0, big_th2);
+        double th_run = 0.0, th2_run = 0.0, wf_prev = 0.0;
+        for (idx i = 0; i < nf; i++) {
+            double wf = big_th2[i];
+            if (i > 0) {
+                double th_new = th_run + 0.5 * (wf + wf_prev) * fdt;
+                th2_run = th2_run + 0.5 * (th_new + th_run) * fdt;
+                th_run = th_new;
+            }
+            big_th2[i] = th2_run;
+            wf_prev = wf;
+        }
+    }
+    /* the observations: speed = a*F_mean - b*(t - t_half) + c [- d*Theta_mean] */
+    int s = p + 1;
+    for (idx k = 0; k < n; k++) {
+        double t_obs = te[k] - 0.5 * win[k];
+        double *zk = pb->z + s * k;
+        zk[0] = period_mean(pb, big_g, te[k], win[k]);
+        zk[1] = -(t_obs - in->t_half);
+        zk[2] = 1.0;
+        if (viscous)
+            zk[3] = -period_mean(pb, big_th2, te[k], win[k]);
+        zk[p] = in->y[k];
+        pb->drive_obs[k] = interp_grid(t_obs, tf, drive, nf, delta);
+        pb->s_obs[k] = interp_grid(t_obs, tf, walk, nf, delta);
+    }
+    return 1;
+}
+
+/* rls.whiten_random_walk of z with the weights loadmodel.Problem.whiten gives for theta =
+ * (a, b, c[, d]) of the free form (d only where the design has the viscous column) */
+static void whiten(const Problem *pb, const double *theta, double walk0, double *out)
 {
     idx n = pb->n;
+    int s = pb->p + 1, viscous = pb->p == 4;
     double p_post = 0.0, wk_prev = 0.0;
-    double mean[4] = {0.0, 0.0, 0.0, 0.0};
+    double mean[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
     for (idx k = 0; k < n; k++) {
         double acc = theta[0] * pb->drive_obs[k] - theta[1];
+        if (viscous)
+            acc = acc - theta[3] * pb->speed[k];
         double al = acc * pb->lat[k];
         double q = al * al / 12.0 + READING_FLOOR_RAD_S * READING_FLOOR_RAD_S;
         double ds = pb->s_obs[k] - walk0;
@@ -239,86 +517,130 @@ static void whiten(const Problem *pb, const double theta[3], double walk0, doubl
         double v = p + q;
         double gain = p / v;
         double sv = sqrt(v);
-        const double *zk = pb->z + 4 * k;
-        double *ok = out + 4 * k;
-        for (int c = 0; c < 4; c++) {
+        const double *zk = pb->z + s * k;
+        double *ok = out + s * k;
+        for (int c = 0; c < s; c++) {
             ok[c] = (zk[c] - mean[c]) / sv;
             mean[c] = (1.0 - gain) * mean[c] + gain * zk[c];
         }
     }
 }
 
+/* the breakaway-constrained fit: free = M constrained, M the identity on a, b (and d) with the
+ * intercept's row c = f0 a + dt0 b, f0 = -F(t0), dt0 = t0 - t_half (loadmodel._constraint_map) */
 typedef struct {
-    double theta[2], cov[4], ssr, m_last;  /* m_last: F(t0) of the constraint, row 3 of M */
-    double m_t;                            /* t0 - t_half, row 3 of M */
+    int pc;                     /* 2, or 3 with the viscous term (a, b, d) */
+    double theta[3], cov[9], ssr;
+    double f0, dt0;             /* row 3 of M */
 } Constrained;
 
-/* the breakaway-constrained fit on whitened z (core.constant_fit_numpy's constrained) */
-static int constrained(const Problem *pb, const double *zw, double lam, Constrained *out)
+/* the free parameter each constrained one is (a, b, d) */
+static const int FREE_OF[3] = {0, 1, 3};
+
+/* column j of X M for the row r of a whitened [X | y] */
+static double constrained_column(const double *r, int j, double f0, double dt0)
 {
-    double gram[9], cross[3];
-    normal_equations(zw, pb->n, gram, cross);
-    double th[2] = {NAN, NAN}, cov[4] = {NAN, NAN, NAN, NAN}, f0 = NAN, dt0 = NAN;
+    double row2 = j == 0 ? f0 : (j == 1 ? dt0 : 0.0);
+    return r[FREE_OF[j]] + r[2] * row2;
+}
+
+/* the breakaway-constrained fit on whitened z, the breakaway instant iterated to its fixed
+ * point from the load lam (loadmodel.Problem.constrained_from, one round); *lam is left at the
+ * last load.  0 where there is none (no crossing, singular, a <= 0). */
+static int constrained(const Problem *pb, const double *zw, double *lam, Constrained *out)
+{
+    int p = pb->p, pc = p - 1;
+    double gram[16], cross[4];
+    normal_equations(zw, pb->n, p, gram, cross);
+    double th[3] = {NAN, NAN, NAN}, cov[9], f0 = NAN, dt0 = NAN;
+    for (int i = 0; i < 9; i++)
+        cov[i] = NAN;
     for (int it = 0; it < CONSTRAINT_ITERATIONS; it++) {
-        double tz = crossing(pb->tf, pb->drive, pb->peak, pb->nf, lam, pb->i_moving);
+        double tz = crossing(pb->tf, pb->drive, pb->peak, pb->nf, *lam, pb->i_moving);
         if (!isfinite(tz))
             return 0;
         f0 = -interp_grid(tz, pb->tf, pb->big_f, pb->nf, pb->delta);
         dt0 = tz - pb->t_half;
-        /* M = [[1, 0], [0, 1], [f0, dt0]]: A = M^T gram M, c = M^T cross */
-        double g[3][3];
-        for (int i = 0; i < 3; i++)
-            for (int j = 0; j < 3; j++)
-                g[i][j] = gram[3 * i + j];
-        double gm[3][2];
-        for (int i = 0; i < 3; i++) {
-            gm[i][0] = g[i][0] + g[i][2] * f0;
-            gm[i][1] = g[i][1] + g[i][2] * dt0;
+        double row2[3] = {f0, dt0, 0.0};
+        /* A = M^T gram M, c = M^T cross */
+        double gm[4][3], a[9], c[3];
+        for (int i = 0; i < p; i++)
+            for (int j = 0; j < pc; j++)
+                gm[i][j] = gram[p * i + FREE_OF[j]] + gram[p * i + 2] * row2[j];
+        for (int i = 0; i < pc; i++) {
+            for (int j = 0; j < pc; j++)
+                a[pc * i + j] = gm[FREE_OF[i]][j] + row2[i] * gm[2][j];
+            c[i] = cross[FREE_OF[i]] + row2[i] * cross[2];
         }
-        double a[4];
-        for (int j = 0; j < 2; j++) {
-            a[0 * 2 + j] = gm[0][j] + f0 * gm[2][j];
-            a[1 * 2 + j] = gm[1][j] + dt0 * gm[2][j];
-        }
-        double c0 = cross[0] + f0 * cross[2], c1 = cross[1] + dt0 * cross[2];
-        if (!invert(a, cov, 2))
+        if (!invert(a, cov, pc))
             return 0;
-        th[0] = cov[0] * c0 + cov[1] * c1;
-        th[1] = cov[2] * c0 + cov[3] * c1;
+        mat_vec(cov, c, pc, th);
         if (!(th[0] > 0))
             return 0;
         double new_lam = th[1] / th[0];
-        int done = fabs(new_lam - lam) < 1e-7 * fabs(lam);
-        lam = new_lam;
+        int done = fabs(new_lam - *lam) < 1e-7 * fabs(*lam);
+        *lam = new_lam;
         if (done)
             break;
     }
-    double s = 0.0;
+    int s = p + 1;
+    double sum = 0.0;
     for (idx k = 0; k < pb->n; k++) {
-        const double *r = zw + 4 * k;
-        double x0 = r[0] + r[2] * f0, x1 = r[1] + r[2] * dt0;
-        double e = r[3] - (x0 * th[0] + x1 * th[1]);
-        s += e * e;
+        const double *r = zw + s * k;
+        double dot = constrained_column(r, 0, f0, dt0) * th[0];
+        for (int j = 1; j < pc; j++)
+            dot += constrained_column(r, j, f0, dt0) * th[j];
+        double e = r[p] - dot;
+        sum += e * e;
     }
+    out->pc = pc;
     memcpy(out->theta, th, sizeof th);
     memcpy(out->cov, cov, sizeof cov);
-    out->ssr = s;
-    out->m_last = f0;
-    out->m_t = dt0;
+    out->ssr = sum;
+    out->f0 = f0;
+    out->dt0 = dt0;
     return 1;
 }
 
-static int get_buffer(PyObject *obj, Py_buffer *view, const char *name, idx *len)
+/* the free form's (a, b, c[, d]) of a constrained fit (_full(M @ theta)) */
+static void constrained_free(const Constrained *fc, double full[4])
 {
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
-        return 0;
-    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
-        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 array", name);
-        PyBuffer_Release(view);
-        return 0;
+    full[0] = fc->theta[0];
+    full[1] = fc->theta[1];
+    full[2] = fc->f0 * fc->theta[0] + fc->dt0 * fc->theta[1];
+    full[3] = fc->pc == 3 ? fc->theta[2] : 0.0;
+}
+
+/* a constrained fit's whitened regressors (n x pc) and residuals from the whitened [X | y] */
+static void constrained_detail(const Problem *pb, const double *zw, const Constrained *fc,
+                               double *xw, double *e)
+{
+    int s = pb->p + 1, pc = fc->pc;
+    for (idx k = 0; k < pb->n; k++) {
+        const double *r = zw + s * k;
+        double dot = 0.0;
+        for (int j = 0; j < pc; j++) {
+            double x = constrained_column(r, j, fc->f0, fc->dt0);
+            xw[pc * k + j] = x;
+            dot = j == 0 ? x * fc->theta[0] : dot + x * fc->theta[j];
+        }
+        e[k] = r[pb->p] - dot;
     }
-    *len = view->len / 8;
-    return 1;
+}
+
+/* the breakaway instant and clutch position of a fit whose load is b/a (loadmodel._breakaway) */
+static void breakaway(const Problem *pb, double a, double b, double *t_break, double *x_break)
+{
+    double t = crossing(pb->tf, pb->drive, pb->peak, pb->nf, b / a, pb->i_moving);
+    if (!isfinite(t))
+        t = pb->tf[0];
+    *t_break = t;
+    *x_break = interp_grid(t, pb->tf, pb->xf, pb->nf, pb->delta);
+}
+
+static PyObject *bytes_of(const double *a, idx count)
+{
+    return PyBytes_FromStringAndSize((const char *)a, (Py_ssize_t)(sizeof(double) * (size_t)count));
 }
 
 PyDoc_STRVAR(fit_doc,
@@ -333,170 +655,33 @@ PyDoc_STRVAR(fit_doc,
 static PyObject *fit(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *o_te, *o_win, *o_y, *o_lat, *o_xt, *o_xv;
-    double x_period, c1, c2, c3, engage, er, t_half, t_start, sigma_x, fdt, lr_limit;
+    PyObject *objs[6];
+    Inputs in;
+    double lr_limit;
     int detail;
-    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddp", &o_te, &o_win, &o_y, &o_lat, &o_xt, &o_xv,
-                          &x_period, &c1, &c2, &c3, &engage, &er, &t_half, &t_start, &sigma_x,
-                          &fdt, &lr_limit, &detail))
+    in.got = 0;
+    in.lag = 0.0;
+    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddp", &objs[0], &objs[1], &objs[2], &objs[3],
+                          &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3, &in.engage,
+                          &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt, &lr_limit,
+                          &detail))
         return NULL;
-    Py_buffer b[6];
-    PyObject *objs[6] = {o_te, o_win, o_y, o_lat, o_xt, o_xv};
-    const char *names[6] = {"t_edge", "window", "speed", "latency", "x_t", "x_v"};
-    idx lens[6];
-    int got = 0;
-    for (; got < 6; got++)
-        if (!get_buffer(objs[got], &b[got], names[got], &lens[got]))
-            break;
     PyObject *result = NULL;
-    double *work = NULL;
-    if (got < 6)
-        goto done;
-    idx n = lens[0], nx = lens[4];
-    if (lens[1] != n || lens[2] != n || lens[3] != n || lens[5] != nx || n < 4 || nx < 1) {
-        PyErr_SetString(PyExc_ValueError,
-                        "fit: fewer than 4 readings, or arrays whose lengths do not match");
-        goto done;
-    }
-    const double *te = b[0].buf, *win = b[1].buf, *y = b[2].buf, *lat = b[3].buf;
-    const double *xt = b[4].buf, *xv = b[5].buf;
-
-    /* the fine grid: t0 .. t1 as numpy.arange(t0, t1 + dt, dt) lays it */
-    double t0 = t_half, tmax = te[0];
-    for (idx k = 0; k < n; k++) {
-        double w0 = te[k] - win[k];
-        if (w0 < t0 || isnan(w0))
-            t0 = isnan(t0) ? t0 : w0; /* a nan, as numpy's min and max keep it */
-        if (te[k] > tmax || isnan(te[k]))
-            tmax = isnan(tmax) ? tmax : te[k];
-    }
-    t0 -= 0.5;
-    double t1 = tmax + fdt, stop = t1 + fdt;
-    double span = ceil((stop - t0) / fdt);
-    if (!(span >= 2 && span <= MAX_FINE_POINTS)) { /* nan too */
-        PyErr_SetString(PyExc_ValueError, "fit: the readings span no usable fine grid");
-        goto done;
-    }
-    idx nf = (idx)span;
-    /* tf xf drive big_f big_g walk peak | t_obs drive_obs s_obs | z zw zbest zc (n x 4) */
-    work = scratch_of(sizeof(double) * (size_t)(7 * nf + 3 * n + 16 * n));
-    if (work == NULL) {
-        PyErr_NoMemory();
-        goto done;
-    }
     Problem pb;
-    pb.n = n;
-    pb.nf = nf;
-    pb.lat = lat;
-    pb.t_half = t_half;
-    pb.tf = work;
-    pb.xf = pb.tf + nf;
-    pb.drive = pb.xf + nf;
-    pb.big_f = pb.drive + nf;
-    double *big_g = pb.big_f + nf;
-    pb.walk = big_g + nf;
-    pb.peak = pb.walk + nf;
-    double *t_obs = pb.peak + nf;
-    pb.drive_obs = t_obs + n;
-    pb.s_obs = pb.drive_obs + n;
-    pb.z = pb.s_obs + n;
-    /* zw: the constrained fit's whitened data; zbest: the free fit's; zc: the accepted zw */
-    double *zw = pb.z + 4 * n, *zbest = zw + 4 * n, *zc = zbest + 4 * n;
-    pb.t_obs = t_obs;
-
-    double *tf = pb.tf, *xf = pb.xf, *drive = pb.drive, *big_f = pb.big_f, *walk = pb.walk;
-    double delta = (t0 + fdt) - t0;
-    pb.delta = delta;
-    tf[0] = t0;
-    tf[1] = t0 + fdt;
-    for (idx i = 2; i < nf; i++)
-        tf[i] = t0 + (double)i * delta;
-    /* clutch position on the grid (tf is sorted: a walking index), drive torque and slope */
-    idx j = 0, j_slope = -1;
-    double x_slope = 0.0; /* of the clutch stream's segment j_slope (a division per segment) */
-    pb.i_moving = nf;
-    for (idx i = 0; i < nf; i++) {
-        double x = tf[i];
-        if (pb.i_moving == nf && x >= t_start)
-            pb.i_moving = i;
-        double v;
-        if (x < xt[0])
-            v = xv[0];
-        else if (x >= xt[nx - 1])
-            v = xv[nx - 1];
-        else {
-            while (j + 1 < nx && xt[j + 1] <= x)
-                j++;
-            if (xt[j] == x)
-                v = xv[j];
-            else {
-                if (j != j_slope) {
-                    x_slope = (xv[j + 1] - xv[j]) / (xt[j + 1] - xt[j]);
-                    j_slope = j;
-                }
-                v = x_slope * (x - xt[j]) + xv[j];
-                if (isnan(v)) { /* numpy.interp's retry from the other end (inf samples) */
-                    v = x_slope * (x - xt[j + 1]) + xv[j + 1];
-                    if (isnan(v) && xv[j] == xv[j + 1])
-                        v = xv[j];
-                }
-            }
-        }
-        xf[i] = v;
-        double d = v - engage;
-        if (d < 0.0)
-            d = 0.0;
-        drive[i] = er * (d * (c1 + d * (c2 + d * c3)));
-    }
-    /* integrals of the drive torque (F, G) and of the position noise's random walk; the
-     * running values in locals (through the arrays, each step would wait on a reload) */
-    double rate_prev = 0.0, f_run = 0.0, g_run = 0.0, w_run = 0.0, drive_prev = 0.0;
-    for (idx i = 0; i < nf; i++) {
-        double d = xf[i] - engage;
-        if (d < 0.0)
-            d = 0.0;
-        double slope = er * (c1 + d * (2 * c2 + d * 3 * c3)) * (drive[i] > 0 ? 1.0 : 0.0);
-        double ss = slope * sigma_x;
-        double rate = ss * ss * x_period;
-        if (i > 0) {
-            double f_new = f_run + 0.5 * (drive[i] + drive_prev) * fdt;
-            g_run = g_run + 0.5 * (f_new + f_run) * fdt;
-            f_run = f_new;
-            w_run = w_run + 0.5 * (rate + rate_prev) * fdt;
-        }
-        big_f[i] = f_run;
-        big_g[i] = g_run;
-        walk[i] = w_run;
-        rate_prev = rate;
-        drive_prev = drive[i];
-    }
-    double peak_run = -INFINITY; /* a nan never reaches a level */
-    for (idx i = pb.i_moving; i < nf; i++) {
-        if (drive[i] > peak_run)
-            peak_run = drive[i];
-        pb.peak[i] = peak_run;
-    }
-    /* the observations: speed = a*F_mean - b*(t - t_half) + c */
-    for (idx k = 0; k < n; k++) {
-        double w0 = te[k] - win[k];
-        double ge = interp_grid(te[k], tf, big_g, nf, delta);
-        double gs = interp_grid(w0, tf, big_g, nf, delta);
-        t_obs[k] = te[k] - 0.5 * win[k];
-        double *zk = pb.z + 4 * k;
-        zk[0] = (ge - gs) / win[k];
-        zk[1] = -(t_obs[k] - t_half);
-        zk[2] = 1.0;
-        zk[3] = y[k];
-        pb.drive_obs[k] = interp_grid(t_obs[k], tf, drive, nf, delta);
-        pb.s_obs[k] = interp_grid(t_obs[k], tf, walk, nf, delta);
-    }
+    double *zw;
+    if (!take_inputs(&in, objs, "fit") || !lay_problem(&pb, &in, 0, (size_t)(16 * in.n), &zw))
+        goto done;
+    idx n = in.n;
+    /* zw: the constrained fit's whitened data; zbest: the free fit's; zc: the accepted zw;
+     * after them the detail's regressors and readings */
+    double *zbest = zw + 4 * n, *zc = zbest + 4 * n;
 
     /* the free fit: plain least squares (every reading alike), then one refinement of weights */
-    double th0[3], cov_u[9], ssr_u, th_u[3];
-    int singular = !least_squares(pb.z, n, th0, cov_u, &ssr_u);
+    double th0[4] = {0.0, 0.0, 0.0, 0.0}, cov_u[9], ssr_u, th_u[3];
+    int singular = !least_squares(pb.z, n, 3, th0, cov_u, &ssr_u);
     if (!singular) {
         whiten(&pb, th0, 0.0, zbest);
-        singular = !least_squares(zbest, n, th_u, cov_u, &ssr_u);
+        singular = !least_squares(zbest, n, 3, th_u, cov_u, &ssr_u);
     }
     if (singular) { /* no fit (a clutch that never moved): ok is False, as numpy says it */
         result = Py_BuildValue("(OddddddidddOO)", Py_False, NAN, NAN, NAN, NAN, NAN, NAN, 3, NAN,
@@ -509,13 +694,13 @@ static PyObject *fit(PyObject *self, PyObject *args)
     int have_c = 0;
     if (th_u[0] > 0) {
         double lam = th_u[1] / th_u[0];
-        double guess[3] = {th_u[0], th_u[1], th_u[2]};
+        double guess[4] = {th_u[0], th_u[1], th_u[2], 0.0};
         for (int r = 0; r < WEIGHT_REFINEMENTS; r++) {
-            double tz = crossing(tf, drive, pb.peak, nf, lam, pb.i_moving);
+            double tz = crossing(pb.tf, pb.drive, pb.peak, pb.nf, lam, pb.i_moving);
             if (!isfinite(tz))
                 break;
-            whiten(&pb, guess, interp_grid(tz, tf, walk, nf, delta), zw);
-            if (!constrained(&pb, zw, lam, &trial))
+            whiten(&pb, guess, interp_grid(tz, pb.tf, pb.walk, pb.nf, pb.delta), zw);
+            if (!constrained(&pb, zw, &lam, &trial))
                 break;
             fc = trial;
             have_c = 1;
@@ -523,7 +708,6 @@ static PyObject *fit(PyObject *self, PyObject *args)
                 memcpy(zc, zw, sizeof(double) * 4 * (size_t)n);
             guess[0] = fc.theta[0];
             guess[1] = fc.theta[1];
-            lam = guess[1] / guess[0];
         }
     }
     double s2_u = ssr_u / (double)(n - 3);
@@ -557,44 +741,24 @@ static PyObject *fit(PyObject *self, PyObject *args)
     }
     int ok = a > 0;
     double t_break = NAN, x_break = NAN;
-    if (ok) {
-        t_break = crossing(tf, drive, pb.peak, nf, bb / a, pb.i_moving);
-        if (!isfinite(t_break))
-            t_break = tf[0];
-        x_break = interp_grid(t_break, tf, xf, nf, delta);
-    }
+    if (ok)
+        breakaway(&pb, a, bb, &t_break, &x_break);
     PyObject *xw_b = Py_None, *yw_b = Py_None;
     Py_INCREF(Py_None);
     Py_INCREF(Py_None);
     if (detail) {
-        const double *src = use_c ? zc : zbest;
-        double *xw = malloc(sizeof(double) * (size_t)(n * p)), *yw = malloc(sizeof(double) * (size_t)n);
-        if (xw == NULL || yw == NULL) {
-            free(xw);
-            free(yw);
-            Py_DECREF(xw_b);
-            Py_DECREF(yw_b);
-            PyErr_NoMemory();
-            goto done;
-        }
+        /* in the scratch after zc: the regressors (n x p) and the readings */
+        double *xw = zc + 4 * n, *yw = xw + 3 * n;
         for (idx k = 0; k < n; k++) {
-            const double *r = src + 4 * k;
-            if (use_c) {
-                xw[2 * k] = r[0] + r[2] * fc.m_last;
-                xw[2 * k + 1] = r[1] + r[2] * fc.m_t;
-            } else {
-                xw[3 * k] = r[0];
-                xw[3 * k + 1] = r[1];
-                xw[3 * k + 2] = r[2];
-            }
+            const double *r = (use_c ? zc : zbest) + 4 * k;
+            for (int j = 0; j < p; j++)
+                xw[p * k + j] = use_c ? constrained_column(r, j, fc.f0, fc.dt0) : r[j];
             yw[k] = r[3];
         }
         Py_DECREF(xw_b);
         Py_DECREF(yw_b);
-        xw_b = PyBytes_FromStringAndSize((const char *)xw, (Py_ssize_t)(sizeof(double) * (size_t)(n * p)));
-        yw_b = PyBytes_FromStringAndSize((const char *)yw, (Py_ssize_t)(sizeof(double) * (size_t)n));
-        free(xw);
-        free(yw);
+        xw_b = bytes_of(xw, n * p);
+        yw_b = bytes_of(yw, n);
         if (xw_b == NULL || yw_b == NULL) {
             Py_XDECREF(xw_b);
             Py_XDECREF(yw_b);
@@ -606,8 +770,114 @@ static PyObject *fit(PyObject *self, PyObject *args)
 
 done:
     scratch_trim();
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(&b[i]);
+    release_inputs(&in);
+    return result;
+}
+
+PyDoc_STRVAR(model_fit_doc,
+"model_fit(t_edge, window, speed, latency, x_t, x_v, x_period_s, c1, c2, c3, engage_mm,\n"
+"          gain, t_ref_s, t_start_s, sigma_x_mm, fine_dt_s, lag_s, viscous, constrained,\n"
+"          refine, rounds)\n"
+"--\n\n"
+"One load model's fit of one start-up at one clutch lag: loadmodel.Problem(slip, lag_s)\n"
+".fit_numpy(viscous, constrained, refine), with ``rounds`` rounds of the constrained fit.\n"
+"Returns None where there is no fit, else (a, b, c, d, cov, ssr, residuals, design,\n"
+"t_break_s, x_break_mm): (a, b, c, d) of the free form (d = 0 for the constant load), and\n"
+"the bytes of float64 arrays cov (p x p), residuals (n) and design (n x p), whitened, p the\n"
+"parameters fitted: 3 (free) or 2 (constrained), one more with the viscous term.");
+
+static PyObject *model_fit(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6];
+    Inputs in;
+    int viscous, want_constrained, refine, rounds;
+    in.got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddppii", &objs[0], &objs[1], &objs[2],
+                          &objs[3], &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3,
+                          &in.engage, &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt,
+                          &in.lag, &viscous, &want_constrained, &refine, &rounds))
+        return NULL;
+    if (refine < 1) {
+        PyErr_SetString(PyExc_ValueError, "model_fit: refine must be at least 1");
+        return NULL;
+    }
+    PyObject *result = NULL;
+    Problem pb;
+    double *zw;
+    idx n = 0;
+    /* zw | cov (16) | residuals (n) | design (n x 4) */
+    if (!take_inputs(&in, objs, "model_fit"))
+        goto done;
+    n = in.n;
+    if (!lay_problem(&pb, &in, viscous, (size_t)(10 * n + 16), &zw))
+        goto done;
+    int p = pb.p, s = p + 1;
+    double *cov = zw + s * n, *e = cov + 16, *xw = e + n;
+
+    /* the free fit: unweighted least squares, then the weights refined ``refine`` times */
+    double th[4] = {0.0, 0.0, 0.0, 0.0}, ssr;
+    int ok = least_squares(pb.z, n, p, th, cov, &ssr);
+    for (int r = 0; ok && r < refine; r++) {
+        whiten(&pb, th, 0.0, zw);
+        ok = least_squares(zw, n, p, th, cov, &ssr);
+    }
+    if (!ok || !(th[0] > 0)) {
+        Py_INCREF(Py_None);
+        result = Py_None;
+        goto done;
+    }
+    double full[4] = {th[0], th[1], th[2], viscous ? th[3] : 0.0};
+    int pf = p; /* the parameters of the fit returned */
+    if (!want_constrained) {
+        for (idx k = 0; k < n; k++) {
+            const double *rw = zw + s * k;
+            double dot = rw[0] * th[0];
+            for (int j = 1; j < p; j++)
+                dot += rw[j] * th[j];
+            e[k] = rw[p] - dot;
+            memcpy(xw + p * k, rw, sizeof(double) * (size_t)p);
+        }
+    } else {
+        /* Problem.constrained_from: the last round that succeeded, None when none did */
+        double lam = full[1] / full[0];
+        int have = 0;
+        Constrained fc;
+        for (int r = 0; r < rounds; r++) {
+            double tz = crossing(pb.tf, pb.drive, pb.peak, pb.nf, lam, pb.i_moving);
+            if (!isfinite(tz))
+                break;
+            whiten(&pb, full, interp_grid(tz, pb.tf, pb.walk, pb.nf, pb.delta), zw);
+            if (!constrained(&pb, zw, &lam, &fc))
+                break;
+            have = 1;
+            constrained_free(&fc, full);
+            constrained_detail(&pb, zw, &fc, xw, e);
+            pf = fc.pc;
+            memcpy(cov, fc.cov, sizeof(double) * (size_t)(pf * pf));
+            ssr = 0.0;
+            for (idx k = 0; k < n; k++)
+                ssr += e[k] * e[k];
+        }
+        if (!have) {
+            Py_INCREF(Py_None);
+            result = Py_None;
+            goto done;
+        }
+    }
+    double t_break, x_break;
+    breakaway(&pb, full[0], full[1], &t_break, &x_break);
+    PyObject *cov_b = bytes_of(cov, pf * pf), *e_b = bytes_of(e, n), *xw_b = bytes_of(xw, n * pf);
+    if (cov_b != NULL && e_b != NULL && xw_b != NULL)
+        result = Py_BuildValue("(ddddOdOOdd)", full[0], full[1], full[2], full[3], cov_b, ssr, e_b,
+                               xw_b, t_break, x_break);
+    Py_XDECREF(cov_b);
+    Py_XDECREF(e_b);
+    Py_XDECREF(xw_b);
+
+done:
+    scratch_trim();
+    release_inputs(&in);
     return result;
 }
 
@@ -807,6 +1077,7 @@ done:
 
 static PyMethodDef methods[] = {
     {"fit", fit, METH_VARARGS, fit_doc},
+    {"model_fit", model_fit, METH_VARARGS, model_fit_doc},
     {"readings", readings, METH_VARARGS, readings_doc},
     {"paper", paper, METH_VARARGS, paper_doc},
     {NULL, NULL, 0, NULL},

@@ -41,6 +41,42 @@ def fit(
     (n x p) and yw are the bytes of float64 arrays with ``detail``, else None.
     """
 
+def model_fit(
+    t_edge: _F64,
+    window: _F64,
+    speed: _F64,
+    latency: _F64,
+    x_t: _F64,
+    x_v: _F64,
+    x_period_s: float,
+    c1: float,
+    c2: float,
+    c3: float,
+    engage_mm: float,
+    gain: float,
+    t_ref_s: float,
+    t_start_s: float,
+    sigma_x_mm: float,
+    fine_dt_s: float,
+    lag_s: float,
+    viscous: bool,
+    constrained: bool,
+    refine: int,
+    rounds: int,
+    /,
+) -> tuple[float, float, float, float, bytes, float, bytes, bytes, float, float] | None:
+    """One load model's fit of one start-up at one clutch lag
+    (``amtlog.estimate.loadmodel.Problem.fit_numpy``, with ``rounds`` rounds of weights for
+    the constrained fit): the constant or the viscous load (``viscous``), free or with the
+    breakaway constraint (``constrained``), the clutch position's clock ``lag_s`` behind.
+
+    None where there is no fit (singular, no breakaway crossing, a slope a <= 0).  Else
+    (a, b, c, d, cov, ssr, residuals, design, t_break_s, x_break_mm): the free form's
+    parameters (d = 0 without the viscous term; c from the constraint when constrained),
+    and the bytes of float64 arrays: cov (p x p, unscaled), the whitened residuals (n) and
+    regressors (n x p), p = 3 free or 2 constrained, plus 1 with the viscous term.
+    """
+
 def readings(
     out_t: _F64,
     out_v: _F64,

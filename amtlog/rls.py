@@ -105,35 +105,73 @@ def whiten_random_walk(
     ``walk[k]`` at observation k.  The Kalman filter's normalised innovations are exactly the
     Cholesky whitening of Sigma, in O(n) instead of O(n^3).  ``z`` is (n,) or (n, m).
 
-    The variance recursion (Riccati) is a scalar loop over plain floats; the filtered mean,
-    m_{k+1} = (1 - g_k) m_k + g_k z_k, is a first-order linear recurrence, solved for all
-    columns at once by a prefix scan of its affine maps: log2(n) vector steps, no Python loop.
+    :func:`whiten_random_walk_many` does the same for L problems at once.
     """
     n = q.size
-    zz = np.asarray(z, dtype=np.float64).reshape(n, -1)
-    incr = np.diff(walk, prepend=0.0).tolist()
-    ql = q.tolist()
-    prior = [0.0] * n
-    p_post = 0.0
-    # plain floats: a Python loop over numpy scalars would be ten times slower
+    zz = np.asarray(z, dtype=np.float64).reshape(1, n, -1)
+    out = whiten_random_walk_many(zz, q.reshape(1, n), walk.reshape(1, n))
+    return out.reshape(np.shape(z))
+
+
+# below this many problems the variance recursion runs on plain floats, one problem after the
+# other; above, one array step per observation for all of them (the same arithmetic either way)
+_RICCATI_ROWS_AS_FLOATS = 4
+
+
+def _prior_variances(q: NDArray[np.float64], walk: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The Kalman filter's prior variances (L, n) of the random walk plus white noise: the
+    variance recursion (Riccati), a scalar loop over the observations."""
+    incr = np.diff(walk, axis=1, prepend=0.0)
+    rows, n = q.shape
+    if rows <= _RICCATI_ROWS_AS_FLOATS:
+        out = []
+        for ql, il in zip(q.tolist(), incr.tolist(), strict=True):
+            prior = [0.0] * n
+            p_post = 0.0
+            # plain floats: a Python loop over numpy scalars would be ten times slower
+            for k in range(n):
+                p = p_post + il[k]
+                prior[k] = p
+                qk = ql[k]
+                p_post = p * qk / (p + qk)
+            out.append(prior)
+        return np.array(out).reshape(rows, n)
+    qt, it = np.ascontiguousarray(q.T), np.ascontiguousarray(incr.T)
+    prior_t = np.empty((n, rows))
+    p_post_v = np.zeros(rows)
     for k in range(n):
-        p = p_post + incr[k]
-        prior[k] = p
-        qk = ql[k]
-        p_post = p * qk / (p + qk)
-    p_prior = np.asarray(prior)
+        p_v = p_post_v + it[k]
+        prior_t[k] = p_v
+        p_post_v = p_v * qt[k] / (p_v + qt[k])
+    return prior_t.T
+
+
+def whiten_random_walk_many(
+    z: NDArray[np.float64], q: NDArray[np.float64], walk: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """:func:`whiten_random_walk` of L problems of n observations at once: ``z`` (L, n, m),
+    ``q`` and ``walk`` (L, n).  Each problem's numbers are the ones it gets alone.
+
+    The variance recursion is a scalar loop (:func:`_prior_variances`); the filtered mean,
+    m_{k+1} = (1 - g_k) m_k + g_k z_k, is a first-order linear recurrence, solved for all
+    columns and problems at once by a prefix scan of its affine maps: log2(n) array steps.
+    """
+    n = q.shape[1]
+    p_prior = _prior_variances(q, walk)
     v = p_prior + q
-    gain = p_prior / v
+    # observations on the first axis (n, L, m): each step of the scan is then two contiguous
+    # blocks of memory
+    gain = np.ascontiguousarray((p_prior / v).T)
+    zt = np.array(np.transpose(z, (1, 0, 2)), dtype=np.float64, order="C")  # a copy: z is kept
     # composing x -> a1 x + b1 after x -> a0 x + b0 gives (a1 a0, a1 b0 + b1); |a| <= 1, so
     # the products only shrink (Hillis-Steele scan)
     a = 1.0 - gain
-    b = gain[:, None] * zz
+    b = gain[:, :, None] * zt
     step = 1
     while step < n:
-        b[step:] += a[step:, None] * b[:-step]
+        b[step:] += a[step:, :, None] * b[:-step]
         a[step:] *= a[:-step]
         step *= 2
-    out = zz.copy()
-    out[1:] -= b[:-1]  # b[k] is now the mean predicted for observation k + 1
-    out /= np.sqrt(v)[:, None]
-    return out.reshape(np.shape(z))
+    zt[1:] -= b[:-1]  # b[k] is now the mean predicted for observation k + 1
+    zt /= np.sqrt(v.T)[:, :, None]
+    return zt.transpose(1, 0, 2)

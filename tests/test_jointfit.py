@@ -27,7 +27,15 @@ from amtlog.estimate import (
 )
 from amtlog.recording import Recording, Stream
 from amtlog.segment import find_startups
-from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
+from amtlog.simulate import (
+    Departures,
+    SimConfig,
+    Simulation,
+    StartupSpec,
+    simulate,
+    to_recording,
+    with_sensor_departures,
+)
 
 if os.environ.get("AMTLOG_PURE_PYTHON"):
     # `make test` runs the whole suite a second time on the numpy backend; the C one is off
@@ -253,3 +261,134 @@ def test_c_paper_recipe_keeps_a_nan_as_numpy_does(
     ]
     assert got[0].observations == got[1].observations >= 4
     assert all(g.inertia_kgm2 is not None and math.isnan(g.inertia_kgm2) for g in got)
+
+
+# --- the load models' fit at one clutch lag (loadmodel.Problem.fit: candidates, lag profile) --
+
+
+MODEL_FIELDS = ("theta", "cov", "ssr", "residuals", "design")
+
+
+def _model_slips(sim: Simulation, bed: Bed) -> list[loadmodel.Slip]:
+    rec = to_recording(sim)
+    out = []
+    for s in find_startups(rec, bed):
+        assert s.t_half_engagement_s is not None and s.t_lockup_s is not None
+        ratio, eta = bed.ratios[s.gear], bed.efficiency[s.gear]
+        r = readings.output_speed_readings_numpy(rec, bed, ratio, s.t_start_s, s.t_end_s)
+        r = r.upto(s.t_lockup_s - joint.LOCK_MARGIN_S)
+        xs = rec.streams[units.CLUTCH_POSITION]
+        sigma = estimate.position_noise_mm(xs, s.t_half_engagement_s - 1.0, s.t_lockup_s)
+        t_half = s.t_half_engagement_s
+        out.append(loadmodel.Slip(r, xs, bed.clutch, eta * ratio, t_half, s.t_start_s, sigma))
+    return out
+
+
+def _same_model(a: loadmodel.ModelFit | None, b: loadmodel.ModelFit | None) -> None:
+    assert a is not None and b is not None
+    assert (a.viscous, a.constrained, a.lag_s, a.p) == (b.viscous, b.constrained, b.lag_s, b.p)
+    for f in MODEL_FIELDS:
+        x, y = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
+        assert x.shape == y.shape, f
+        # relative to the largest entry of each column (a whitened residual near 0 is no scale)
+        scale = np.max(np.abs(x), axis=0) if x.ndim else abs(x)
+        worst = float(np.max(np.abs(y - x) / scale))
+        assert worst <= 1e-9, f"{f}: {worst:.2e}"
+    assert b.t_breakaway_s == pytest.approx(a.t_breakaway_s, rel=1e-12)
+    assert b.clutch_position_breakaway_mm == pytest.approx(a.clutch_position_breakaway_mm, rel=1e-9)
+
+
+@pytest.mark.parametrize("viscous", [False, True])
+@pytest.mark.parametrize("constrained", [False, True])
+def test_c_model_fit_is_the_numpy_fit(
+    two_gear_sim: Simulation, default_bed: Bed, viscous: bool, constrained: bool
+) -> None:
+    # every load model of the candidates, at lags of the profile on either side of 0
+    for slip in _model_slips(two_gear_sim, default_bed):
+        for lag in (-0.05, 0.0, 0.02, 0.07):
+            py = loadmodel.Problem(slip, lag).fit_numpy(viscous, constrained)
+            c = C.model_fits([loadmodel.Problem(slip, lag)], viscous, constrained, 2)[0]
+            _same_model(py, c)
+
+
+def test_c_model_fit_with_one_refinement_and_a_viscous_load(default_bed: Bed) -> None:
+    sim = simulate(SimConfig(startups=(StartupSpec(2, 1100.0),), seed=4))
+    sim_v = simulate(
+        SimConfig(
+            startups=(StartupSpec(2, 1100.0),), seed=4, departures=Departures(viscous_frac=0.3)
+        )
+    )
+    for slip in _model_slips(sim, default_bed) + _model_slips(sim_v, default_bed):
+        for viscous in (False, True):
+            py = loadmodel.Problem(slip).fit_numpy(viscous, True, refine=1)
+            _same_model(py, C.model_fits([loadmodel.Problem(slip)], viscous, True, 1)[0])
+
+
+@pytest.mark.parametrize("case", ["no position noise estimate", "clutch that never moves"])
+def test_c_model_fit_and_numpy_fit_fail_alike(
+    two_gear_sim: Simulation, default_bed: Bed, case: str
+) -> None:
+    (slip, *_) = _model_slips(two_gear_sim, default_bed)
+    if case == "no position noise estimate":
+        slip = replace(slip, sigma_x=float("nan"))
+    else:
+        xs = slip.xs
+        slip = replace(slip, xs=Stream(xs.t, np.full(xs.t.size, 5.0), xs.period_s))
+    for viscous in (False, True):
+        for constrained in (False, True):
+            assert loadmodel.Problem(slip).fit_numpy(viscous, constrained) is None
+            assert C.model_fits([loadmodel.Problem(slip)], viscous, constrained, 2)[0] is None
+
+
+def test_c_model_fit_refuses_bad_arguments(two_gear_sim: Simulation, default_bed: Bed) -> None:
+    assert kernels.C_MODULE is not None
+    ok = np.ones(8)
+    args: list[object] = [ok, ok, ok, ok, ok, ok, *([1.0] * 11), False, True, 2, 3]
+    bad = list(args)
+    bad[4] = np.ones(8, dtype=np.float32)
+    with pytest.raises(TypeError, match="x_t"):
+        kernels.C_MODULE.model_fit(*bad)
+    short = list(args)
+    short[3] = np.ones(7)
+    with pytest.raises(ValueError, match="lengths"):
+        kernels.C_MODULE.model_fit(*short)
+    none = list(args)
+    none[19] = 0
+    with pytest.raises(ValueError, match="refine"):
+        kernels.C_MODULE.model_fit(*none)
+
+
+@pytest.mark.parametrize(
+    "departure",
+    [{"viscous_frac": 0.2}, {"stribeck_frac": 0.3}, {"compliance_hz": 4.0}, {"clock": 0.03}],
+)
+def test_c_candidates_give_the_numpy_estimates(
+    departure: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # start-ups that fail the whiteness test: every load model and both lag profiles run,
+    # in C and in numpy, and choose the same model with the same estimates
+    starts = (StartupSpec(1, 1285.2), StartupSpec(3, 1000.0, ramp_mm_s=0.8))
+    if "clock" in departure:
+        sim = with_sensor_departures(
+            simulate(SimConfig(startups=starts, seed=5)), clock_offset_s=departure["clock"]
+        )
+    else:
+        sim = simulate(SimConfig(startups=starts, seed=5, departures=Departures(**departure)))
+    ran = []
+    candidates = loadmodel.candidates
+
+    def counted(make: Any) -> list[loadmodel.Candidate]:
+        ran.append(1)
+        return candidates(make)
+
+    monkeypatch.setattr(loadmodel, "candidates", counted)
+    pairs = _both(sim, Bed(), monkeypatch, detail=False)
+    assert ran  # the candidates ran
+    for a, b in pairs:
+        assert (a.load_model, a.model_mismatch) == (b.load_model, b.model_mismatch)
+        _same(a, b)
+        for f in ("viscous_nms_rad", "clutch_lag_s"):
+            x, y = getattr(a, f), getattr(b, f)
+            assert (x is None) == (y is None), f
+            if x is not None:
+                assert y == pytest.approx(x, rel=1e-9, abs=1e-12), f

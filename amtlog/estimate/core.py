@@ -40,7 +40,7 @@ def constant_fit_numpy(slip: lm.Slip) -> CoreFit:
     refinement of its weights, the breakaway-constrained one in two rounds, and the
     likelihood-ratio test between them."""
     pb = lm.Problem(slip)
-    free = pb.fit(False, False, refine=1)
+    free = pb.fit_numpy(False, False, refine=1)
     if free is None:  # singular (a clutch that never moved) or no positive slope: no fit
         nan = float("nan")
         return CoreFit(False, nan, nan, np.full((2, 2), nan), nan, 3, nan, nan, nan, None, None)

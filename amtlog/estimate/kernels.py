@@ -7,6 +7,8 @@ or without ``--out``:
 
 * ``readings``: both tone wheels' readings of a start-up as output-shaft speeds;
 * ``constant_fit``: the constant-load joint fit (:class:`amtlog.estimate.core.CoreFit`);
+* ``model_fits``: load models' fits at clutch lags (:meth:`loadmodel.Problem.fit`: the
+  load-model candidates and the clutch-lag profile);
 * ``paper``: the paper's recipe, eqs. (2)-(9), without its history.
 
 ``AMTLOG_PURE_PYTHON=1`` in the environment chooses numpy even where C was built (the test
@@ -49,6 +51,14 @@ class Kernel(Protocol):
         """The constant-load joint fit (docs/method.md), its whitened design kept."""
         ...
 
+    def model_fits(
+        self, problems: list[lm.Problem], viscous: bool, constrained: bool, refine: int
+    ) -> list[lm.ModelFit | None]:
+        """:meth:`loadmodel.Problem.fit` of each problem: the free or the breakaway-constrained
+        fit of the constant or the viscous load at the problem's clutch lag; None where there
+        is none."""
+        ...
+
     def paper(self, d: PaperInputs) -> PaperResult:
         """The paper's recipe on the aligned grid, without its history."""
         ...
@@ -69,6 +79,12 @@ class NumpyKernel:
         """:func:`amtlog.estimate.core.constant_fit_numpy`."""
         return constant_fit_numpy(slip)
 
+    def model_fits(
+        self, problems: list[lm.Problem], viscous: bool, constrained: bool, refine: int
+    ) -> list[lm.ModelFit | None]:
+        """:func:`amtlog.estimate.loadmodel.fit_numpy_many`: all problems at once."""
+        return lm.fit_numpy_many(problems, viscous, constrained, refine)
+
     def paper(self, d: PaperInputs) -> PaperResult:
         """:func:`amtlog.estimate.paper.paper_numpy`."""
         return paper_numpy(d)
@@ -77,6 +93,26 @@ class NumpyKernel:
 def _f64(a: NDArray[Any]) -> FloatArray:
     """A contiguous float64 array, as the C functions take them (no copy when it is one)."""
     return np.ascontiguousarray(a, dtype=np.float64)
+
+
+# the first arguments of the C fits: six arrays and ten numbers (amtlog/_jointfit.pyi)
+_SlipArgs = tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+    float, float, float, float, float, float, float, float, float, float,
+]  # fmt: skip
+
+
+def _slip_args(slip: lm.Slip) -> _SlipArgs:
+    """The first 16 arguments of the C fits (``fit``, ``model_fit``): one start-up's readings,
+    clutch stream and curve, gain, instants, position noise and the fine grid's step."""
+    r, xs, clutch = slip.readings, slip.xs, slip.clutch
+    c1, c2, c3 = clutch.coefficients
+    return (
+        _f64(r.t_edge_s), _f64(r.window_s), _f64(r.speed_rad_s), _f64(r.latency_s),
+        _f64(xs.t), _f64(xs.v), float(xs.period_s),
+        float(c1), float(c2), float(c3), float(clutch.engage_mm), float(slip.gain),
+        float(slip.t_ref), float(slip.t_start), float(slip.sigma_x), lm.FINE_DT_S,
+    )  # fmt: skip
 
 
 class CKernel:
@@ -105,21 +141,40 @@ class CKernel:
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """The C version of :func:`amtlog.estimate.core.constant_fit_numpy`."""
-        r, xs, clutch = slip.readings, slip.xs, slip.clutch
-        c1, c2, c3 = clutch.coefficients
-        got = self.module.fit(
-            _f64(r.t_edge_s), _f64(r.window_s), _f64(r.speed_rad_s), _f64(r.latency_s),
-            _f64(xs.t), _f64(xs.v), float(xs.period_s),
-            float(c1), float(c2), float(c3), float(clutch.engage_mm), float(slip.gain),
-            float(slip.t_ref), float(slip.t_start), float(slip.sigma_x),
-            lm.FINE_DT_S, lm.BREAKAWAY_LR_LIMIT, True,
-        )  # fmt: skip
+        got = self.module.fit(*_slip_args(slip), lm.BREAKAWAY_LR_LIMIT, True)
         ok, a, b, c00, c01, c11, ssr, p, lr, t_break, x_break, xw_b, yw_b = got
-        n = r.speed_rad_s.size
+        n = slip.readings.speed_rad_s.size
         xw = None if xw_b is None else np.frombuffer(xw_b, dtype=np.float64).reshape(n, p)
         yw = None if yw_b is None else np.frombuffer(yw_b, dtype=np.float64)
         cov = np.array([[c00, c01], [c01, c11]])
         return CoreFit(ok, a, b, cov, ssr, p, lr, t_break, x_break, xw, yw)
+
+    def model_fits(
+        self, problems: list[lm.Problem], viscous: bool, constrained: bool, refine: int
+    ) -> list[lm.ModelFit | None]:
+        """The C version of :func:`amtlog.estimate.loadmodel.fit_numpy_many`, one problem
+        after the other."""
+        return [self.model_fit(pb, viscous, constrained, refine) for pb in problems]
+
+    def model_fit(
+        self, pb: lm.Problem, viscous: bool, constrained: bool, refine: int
+    ) -> lm.ModelFit | None:
+        """The C version of :meth:`amtlog.estimate.loadmodel.Problem.fit_numpy`."""
+        got = self.module.model_fit(
+            *_slip_args(pb.slip), float(pb.lag_s), viscous, constrained, refine,
+            lm.CONSTRAINED_ROUNDS,
+        )  # fmt: skip
+        if got is None:
+            return None
+        a, b, c, d, cov_b, ssr, e_b, xw_b, t_break, x_break = got
+        p = 2 + (not constrained) + viscous
+        theta = np.array([a, b, c, d])
+        cov = np.frombuffer(cov_b, dtype=np.float64).reshape(p, p)
+        e = np.frombuffer(e_b, dtype=np.float64)
+        xw = np.frombuffer(xw_b, dtype=np.float64).reshape(e.size, p)
+        return lm.ModelFit(
+            viscous, constrained, pb.lag_s, theta, cov, ssr, e, xw, t_break, x_break
+        )  # fmt: skip
 
     def paper(self, d: PaperInputs) -> PaperResult:
         """The C version of :func:`amtlog.estimate.paper.paper_numpy`."""

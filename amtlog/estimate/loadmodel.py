@@ -5,7 +5,8 @@ tone-wheel reading as the mean over its tooth period of
 
     w(t) = a F(t) - b (t - t_ref) + c,        a = 1/J,  b = T_L/J,
 
-F the integral of the drive torque eta*i*T_c(x(t)).  This module fits, in numpy, the same
+F the integral of the drive torque eta*i*T_c(x(t)).  This module fits (in C where it was built,
+through :mod:`amtlog.estimate.kernels`; its numpy reference is here) the same
 momentum balance with
 
 * a **viscous** load, T_L(w) = T0 + c_v w: J dw/dt = D - T0 - c_v w integrates to
@@ -32,7 +33,7 @@ from numpy.typing import NDArray
 from amtlog.config import ClutchCurve
 from amtlog.estimate.readings import Readings
 from amtlog.recording import Stream
-from amtlog.rls import whiten_random_walk, wls
+from amtlog.rls import whiten_random_walk_many
 
 FloatArray = NDArray[np.float64]
 
@@ -40,6 +41,7 @@ FINE_DT_S = 0.001
 READING_FLOOR_RAD_S = 1e-3
 LAG_LIMIT_S = 0.12  # the clutch lags profiled: +-120 ms
 LAG_STEP_S = 0.01
+CONSTRAINED_ROUNDS = 3  # rounds of weights of a constrained fit (Problem.constrained_from)
 
 
 @dataclass(frozen=True)
@@ -133,56 +135,183 @@ class Slip:
     sigma_x: float
 
 
+class _ReadingsSide:
+    """What a :class:`Problem` holds that does not depend on the clutch lag: the fine grid, the
+    readings' instants and the lag-free regressors, and the output's angle (the viscous
+    column)."""
+
+    def __init__(self, slip: Slip) -> None:
+        r = slip.readings
+        self.readings, self.t_ref, self.t_start = r, slip.t_ref, slip.t_start
+        t_edge, window = r.t_edge_s, r.window_s
+        w0 = t_edge - window
+        t0 = float(min(w0.min(), slip.t_ref)) - 0.5
+        t1 = float(t_edge.max()) + FINE_DT_S
+        self.tf: FloatArray = np.arange(t0, t1 + FINE_DT_S, FINE_DT_S)
+        self.t_edge, self.w0, self.window = t_edge, w0, window
+        self.t_mid: FloatArray = t_edge - 0.5 * window
+        self.t_col: FloatArray = -(self.t_mid - slip.t_ref)
+        self.moving: NDArray[np.bool_] = self.tf >= slip.t_start
+        self.i_moving = int(np.searchsorted(self.tf, slip.t_start, side="left"))
+        self.speed = r.speed_rad_s
+        self._angle: FloatArray | None = None
+
+    def serves(self, slip: Slip) -> bool:
+        return (
+            slip.readings is self.readings
+            and slip.t_ref == self.t_ref
+            and slip.t_start == self.t_start
+        )
+
+    def window_mean(self, big_g: FloatArray) -> FloatArray:
+        """The mean over each reading's tooth period of the derivative of ``big_g`` (the
+        grid's running double integral of a quantity)."""
+        return (np.interp(self.t_edge, self.tf, big_g) - np.interp(self.w0, self.tf, big_g)) / (
+            self.window
+        )
+
+    @property
+    def angle(self) -> FloatArray:
+        """-Theta, the output's angle from the measured speed (rad; 0 before the first
+        reading), each reading's tooth-period mean: the viscous term's regressor."""
+        if self._angle is None:
+            wf = np.interp(self.tf, self.t_mid, self.speed, left=0.0)
+            self._angle = -self.window_mean(cumtrapz(cumtrapz(wf)))
+        return self._angle
+
+
+# the last start-up's readings side: every lag of a profile, and every candidate, shares it
+# (joint.py builds the Problems of one start-up from one Slip).  One entry, replaced whole, so
+# that threads that estimate at once at worst miss it.
+_SIDE: list[_ReadingsSide] = []
+
+
+def _readings_side(slip: Slip) -> _ReadingsSide:
+    side = _SIDE[0] if _SIDE else None
+    if side is None or not side.serves(slip):
+        side = _ReadingsSide(slip)
+        _SIDE[:] = [side]
+    return side
+
+
+class _Lagged:
+    """The clutch-position side of a :class:`Problem`: what depends on the lag."""
+
+    def __init__(self, slip: Slip, side: _ReadingsSide, lag_s: float) -> None:
+        xs, clutch, gain, tf = slip.xs, slip.clutch, slip.gain, side.tf
+        self.xf: FloatArray = np.interp(tf, xs.t - lag_s, xs.v)
+        self.drive: FloatArray = gain * clutch.torque_nm(self.xf)
+        self.big_f = cumtrapz(self.drive)
+        f_mean = side.window_mean(cumtrapz(self.big_f))
+        self.x3: FloatArray = np.column_stack([f_mean, side.t_col, np.ones(f_mean.size)])
+        self.drive_obs: FloatArray = np.interp(side.t_mid, tf, self.drive)
+        slope = gain * clutch.slope_nm_per_mm(self.xf) * (self.drive > 0)
+        walk_rate = (slope * slip.sigma_x) ** 2 * xs.period_s
+        self.walk = cumtrapz(walk_rate)
+        self.s_obs: FloatArray = np.interp(side.t_mid, tf, self.walk)
+        self.x4: FloatArray | None = None
+        # the running peak of the drive from gear-in on (-inf before): Problem._crossing
+        self.peak = np.fmax.accumulate(np.where(side.moving, self.drive, -np.inf))
+
+
 class Problem:
-    """One start-up's data on the fine grid, for one clutch lag."""
+    """One start-up's data on the fine grid, for one clutch lag.
+
+    Its fits (:meth:`fit`) go through the kernel (:data:`amtlog.estimate.kernels.KERNEL`): in
+    C, where it was built, the grid is laid there and none of the arrays below is computed.
+    The numpy fit (:meth:`fit_numpy`, the reference) lays them on first use; their readings'
+    side, which the lag does not change, is shared by the Problems of one start-up.
+    """
 
     def __init__(self, slip: Slip, lag_s: float = 0.0) -> None:
-        r, xs, clutch, gain = slip.readings, slip.xs, slip.clutch, slip.gain
-        t_edge, window, speed, latency = r.t_edge_s, r.window_s, r.speed_rad_s, r.latency_s
-        t_ref, t_start, sigma_x = slip.t_ref, slip.t_start, slip.sigma_x
+        self.slip = slip
         self.lag_s = lag_s
-        self.t_ref = t_ref
-        n = speed.size
-        w0 = t_edge - window
-        t0 = float(min(w0.min(), t_ref)) - 0.5
-        t1 = float(t_edge.max()) + FINE_DT_S
-        tf = np.arange(t0, t1 + FINE_DT_S, FINE_DT_S)
-        xf = np.interp(tf, xs.t - lag_s, xs.v)
-        drive = gain * clutch.torque_nm(xf)
-        big_f = cumtrapz(drive)
-        big_g = cumtrapz(big_f)
-        f_mean = (np.interp(t_edge, tf, big_g) - np.interp(w0, tf, big_g)) / window
-        t_mid = t_edge - 0.5 * window
-        self.tf, self.xf, self.drive, self.big_f = tf, xf, drive, big_f
-        self.t_edge, self.w0, self.window, self.t_mid = t_edge, w0, window, t_mid
-        self._x3 = np.column_stack([f_mean, -(t_mid - t_ref), np.ones(n)])
-        self._x4: FloatArray | None = None
-        self.y = speed
-        self.latency = latency
-        self.drive_obs = np.interp(t_mid, tf, drive)
-        self.speed_obs = speed
-        slope = gain * clutch.slope_nm_per_mm(xf) * (drive > 0)
-        walk_rate = (slope * sigma_x) ** 2 * xs.period_s
-        self.walk = cumtrapz(walk_rate)
-        self.s_obs = np.interp(t_mid, tf, self.walk)
-        self.moving = tf >= t_start
+        self.t_ref = slip.t_ref
+        self.y = self.speed_obs = slip.readings.speed_rad_s
+        self.latency = slip.readings.latency_s
+        self._side: _ReadingsSide | None = None
+        self._lagged: _Lagged | None = None
 
-    def design(self, viscous: bool) -> FloatArray:
-        """The free form's regressors (F, -(t - t_ref), 1[, -Theta]), one row per reading."""
-        if not viscous:
-            return self._x3
-        if self._x4 is None:
-            # the output's angle from the measured speed (rad); 0 before the first reading
-            wf = np.interp(self.tf, self.t_mid, self.y, left=0.0)
-            self._x4 = np.column_stack([self._x3, -self.window_mean(cumtrapz(cumtrapz(wf)))])
-        return self._x4
+    @property
+    def side(self) -> _ReadingsSide:
+        if self._side is None:
+            self._side = _readings_side(self.slip)
+        return self._side
+
+    @property
+    def lagged(self) -> _Lagged:
+        if self._lagged is None:
+            self._lagged = _Lagged(self.slip, self.side, self.lag_s)
+        return self._lagged
+
+    # the grid's arrays, laid on first use
+    @property
+    def tf(self) -> FloatArray:
+        return self.side.tf
+
+    @property
+    def moving(self) -> NDArray[np.bool_]:
+        return self.side.moving
+
+    @property
+    def xf(self) -> FloatArray:
+        return self.lagged.xf
+
+    @property
+    def drive(self) -> FloatArray:
+        return self.lagged.drive
+
+    @property
+    def big_f(self) -> FloatArray:
+        return self.lagged.big_f
+
+    @property
+    def walk(self) -> FloatArray:
+        return self.lagged.walk
+
+    @property
+    def drive_obs(self) -> FloatArray:
+        return self.lagged.drive_obs
+
+    @property
+    def s_obs(self) -> FloatArray:
+        return self.lagged.s_obs
+
+    # the readings' instants: tooth edge, window start, window, middle
+    @property
+    def t_edge(self) -> FloatArray:
+        return self.side.t_edge
+
+    @property
+    def w0(self) -> FloatArray:
+        return self.side.w0
+
+    @property
+    def window(self) -> FloatArray:
+        return self.side.window
+
+    @property
+    def t_mid(self) -> FloatArray:
+        return self.side.t_mid
 
     def window_mean(self, cum: FloatArray) -> FloatArray:
         """The mean over each reading's tooth period of the quantity whose running integral on
         the fine grid is ``cum``."""
-        return (np.interp(self.t_edge, self.tf, cum) - np.interp(self.w0, self.tf, cum)) / (
-            self.window
-        )
+        return self.side.window_mean(cum)
+
+    def constraint_map(self, tz: float, viscous: bool) -> FloatArray:
+        """M with free = M constrained: c = -F(t0) a + (t0 - t_ref) b (the angle is 0 at t0)."""
+        fz = float(np.interp(tz, self.tf, self.big_f))
+        return _constraint_matrix(-fz, tz - self.t_ref, viscous)
+
+    def design(self, viscous: bool) -> FloatArray:
+        """The free form's regressors (F, -(t - t_ref), 1[, -Theta]), one row per reading."""
+        lagged = self.lagged
+        if not viscous:
+            return lagged.x3
+        if lagged.x4 is None:
+            lagged.x4 = np.column_stack([lagged.x3, self.side.angle])
+        return lagged.x4
 
     def whiten(
         self, theta: FloatArray, walk0: float, viscous: bool
@@ -190,86 +319,299 @@ class Problem:
         """The regressors and readings whitened for the noise at ``theta``: the readings'
         latency times the acceleration, and the random walk of the integrated position noise
         from ``walk0`` on."""
-        acc = theta[0] * self.drive_obs - theta[1]
-        if viscous:
-            acc = acc - theta[3] * self.speed_obs
-        q = (acc * self.latency) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
-        wk = theta[0] ** 2 * np.maximum(self.s_obs - walk0, 0.0)
-        z = whiten_random_walk(np.column_stack([self.design(viscous), self.y]), q, wk)
+        z = _Stack([self], viscous).whiten([0], np.array([theta]), np.array([walk0]))[0]
         return z[:, :-1], z[:, -1]
 
     def fit(self, viscous: bool, constrained: bool, refine: int = 2) -> ModelFit | None:
         """The free or the breakaway-constrained fit; None where there is none.  The free
-        fit's weights are refined ``refine`` times from unweighted least squares."""
-        n = self.y.size
-        try:
-            th0, _, _ = wls(self.design(viscous), self.y, np.full(n, 1e-6))
-            th = _full(th0)
-            for _ in range(refine):
-                xw, yw = self.whiten(th, 0.0, viscous)
-                thf, covf, ssrf = wls(xw, yw, np.ones(n))
-                th = _full(thf)
-        except np.linalg.LinAlgError:
-            return None
-        if not th[0] > 0:
-            return None
-        if not constrained:
-            e = yw - xw @ thf
-            tb, xb = self._breakaway(th)
-            return ModelFit(viscous, False, self.lag_s, th, covf, ssrf, e, xw, tb, xb)
-        return self.constrained_from(th, viscous)
+        fit's weights are refined ``refine`` times from unweighted least squares.  In C where
+        it was built (:meth:`amtlog.estimate.kernels.Kernel.model_fits`), else
+        :meth:`fit_numpy`."""
+        return fit_many([self], viscous, constrained, refine)[0]
 
-    def constrained_from(self, th: FloatArray, viscous: bool, rounds: int = 3) -> ModelFit | None:
+    def fit_numpy(self, viscous: bool, constrained: bool, refine: int = 2) -> ModelFit | None:
+        """:meth:`fit` in numpy: the reference of the C fit (:func:`fit_numpy_many`)."""
+        return fit_numpy_many([self], viscous, constrained, refine)[0]
+
+    def constrained_from(
+        self, th: FloatArray, viscous: bool, rounds: int = CONSTRAINED_ROUNDS
+    ) -> ModelFit | None:
         """The breakaway-constrained fit started from the free one's ``theta``: ``rounds``
         times the weights at the estimate, then the breakaway instant iterated to its fixed
-        point.  The last round that succeeded is returned (None when none did)."""
-        lam = float(th[1] / th[0])
-        got = None
-        for _ in range(rounds):
-            tz = crossing(self.tf, self.drive, lam, self.moving)
-            if not math.isfinite(tz):
-                return got
-            xw_b, yw_b = self.whiten(th, float(np.interp(tz, self.tf, self.walk)), viscous)
-            gram, cross = xw_b.T @ xw_b, xw_b.T @ yw_b
-            for _ in range(30):
-                tz = crossing(self.tf, self.drive, lam, self.moving)
-                if not math.isfinite(tz):
-                    return got
-                m = self.constraint_map(tz, viscous)
-                try:
-                    cov = np.asarray(np.linalg.inv(m.T @ gram @ m), dtype=np.float64)
-                except np.linalg.LinAlgError:
-                    return got
-                thc = cov @ (m.T @ cross)
-                if not thc[0] > 0:
-                    return got
-                new_lam = float(thc[1] / thc[0])
-                done = abs(new_lam - lam) < 1e-7 * abs(lam)
-                lam = new_lam
-                if done:
-                    break
-            xwc = xw_b @ m
-            e = yw_b - xwc @ thc
-            th = _full(m @ thc)
-            tb, xb = self._breakaway(th)
-            got = ModelFit(viscous, True, self.lag_s, th, cov, float(e @ e), e, xwc, tb, xb)
-        return got
+        point.  The last round that succeeded is returned (None when none did).  In numpy."""
+        return _constrained_many(_Stack([self], viscous), [0], np.array([th]), rounds)[0]
 
-    def constraint_map(self, tz: float, viscous: bool) -> FloatArray:
-        """M with free = M constrained: c = -F(t0) a + (t0 - t_ref) b (the angle is 0 at t0)."""
-        fz = float(np.interp(tz, self.tf, self.big_f))
-        rows = [[1.0, 0.0], [0.0, 1.0], [-fz, tz - self.t_ref]]
-        m = np.array(rows)
-        if viscous:
-            m = np.column_stack([m, np.zeros(3)])
-            m = np.vstack([m, [0.0, 0.0, 1.0]])
-        return m
+    def _crossing(self, level: float) -> float:
+        """``crossing(self.tf, self.drive, level, self.moving)``: the first grid time, from
+        gear-in on, where the drive torque reaches ``level``; found by bisection of the drive's
+        running peak, which reaches it at the same index."""
+        tf, drive, i_from = self.side.tf, self.drive, self.side.i_moving
+        i = max(int(np.searchsorted(self.lagged.peak, level, side="left")), i_from)
+        if i >= tf.size:
+            return float("nan")
+        if i == 0 or i == i_from or drive[i] == drive[i - 1]:
+            return float(tf[i])
+        return float(
+            tf[i - 1] + (level - drive[i - 1]) / (drive[i] - drive[i - 1]) * (tf[i] - tf[i - 1])
+        )
+
+    def _breakaway_fixed_point(
+        self, gram: list[list[float]], cross: list[float], lam: float, viscous: bool
+    ) -> tuple[list[float], list[list[float]], float, float, float] | None:
+        """One round of :meth:`constrained_from` on its whitened normal equations: the
+        breakaway instant t0 iterated from the load ``lam`` to its fixed point, each step the
+        constrained least squares under free = M constrained (:func:`_constraint_matrix`).
+        (theta, cov, f0, dt0, lam) of the last step, or None where one fails (no crossing,
+        singular, a <= 0).  Plain floats: numpy's calls cost more than the arithmetic."""
+        pc = 3 if viscous else 2
+        p = len(gram)
+        thc: list[float] = []
+        cov: list[list[float]] = []
+        f0 = dt0 = float("nan")
+        for _ in range(CONSTRAINT_ITERATIONS):
+            tz = self._crossing(lam)
+            if not math.isfinite(tz):
+                return None
+            f0 = -float(np.interp(tz, self.tf, self.big_f))
+            dt0 = tz - self.t_ref
+            row2 = (f0, dt0, 0.0)
+            # A = M^T gram M and c = M^T cross, M the identity on (a, b[, d]) and the
+            # intercept's row (f0, dt0[, 0])
+            gm = [
+                [gram[i][_FREE_OF[j]] + gram[i][2] * row2[j] for j in range(pc)] for i in range(p)
+            ]
+            a = [[gm[_FREE_OF[i]][j] + row2[i] * gm[2][j] for j in range(pc)] for i in range(pc)]
+            c = [cross[_FREE_OF[i]] + row2[i] * cross[2] for i in range(pc)]
+            inv = _invert(a)
+            if inv is None:
+                return None
+            cov = inv
+            thc = []
+            for row in cov:
+                t = row[0] * c[0]
+                for j in range(1, pc):
+                    t += row[j] * c[j]
+                thc.append(t)
+            if not thc[0] > 0:
+                return None
+            new_lam = thc[1] / thc[0]
+            done = abs(new_lam - lam) < 1e-7 * abs(lam)
+            lam = new_lam
+            if done:
+                break
+        return thc, cov, f0, dt0, lam
 
     def _breakaway(self, th: FloatArray) -> tuple[float, float]:
-        t_b = crossing(self.tf, self.drive, float(th[1] / th[0]), self.moving)
+        t_b = self._crossing(float(th[1] / th[0]))
         if not math.isfinite(t_b):
             t_b = float(self.tf[0])
         return t_b, float(np.interp(t_b, self.tf, self.xf))
+
+
+CONSTRAINT_ITERATIONS = 30  # the breakaway instant's fixed-point iterations, at most
+_FREE_OF = (0, 1, 3)  # the free form's parameter that each constrained one is: a, b, d
+
+
+def _constraint_matrix(f0: float, dt0: float, viscous: bool) -> FloatArray:
+    """M with free = M constrained: c = f0 a + dt0 b, f0 = -F(t0), dt0 = t0 - t_ref (the angle
+    is 0 at t0)."""
+    m = np.array([[1.0, 0.0], [0.0, 1.0], [f0, dt0]])
+    if viscous:
+        m = np.column_stack([m, np.zeros(3)])
+        m = np.vstack([m, [0.0, 0.0, 1.0]])
+    return m
+
+
+def _invert(a: list[list[float]]) -> list[list[float]] | None:
+    """The inverse of a 2 x 2 or a symmetric 3 x 3 matrix (the constrained normal equations)
+    by its adjugate; None where its determinant is 0 (singular)."""
+    if len(a) == 2:
+        (a00, a01), (a10, a11) = a
+        det = a00 * a11 - a01 * a10
+        if det == 0.0:
+            return None
+        return [[a11 / det, -a01 / det], [-a10 / det, a00 / det]]
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det == 0.0:
+        return None
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    return [
+        [c00 / det, c01 / det, c02 / det],
+        [c01 / det, c11 / det, c12 / det],
+        [c02 / det, c12 / det, c22 / det],
+    ]
+
+
+def fit_many(
+    problems: list[Problem], viscous: bool, constrained: bool, refine: int = 2
+) -> list[ModelFit | None]:
+    """:meth:`Problem.fit` of each problem (the lags of a profile), through the kernel: in C
+    one problem at a time, in numpy all at once (:func:`fit_numpy_many`)."""
+    from amtlog.estimate import kernels  # here: kernels imports this module
+
+    return kernels.KERNEL.model_fits(problems, viscous, constrained, refine)
+
+
+class _Stack:
+    """Problems of one start-up's readings fitted together in numpy, each step one array
+    operation over all of them (the 25 lags of a profile): each problem's numbers are the
+    ones it gets alone."""
+
+    def __init__(self, problems: list[Problem], viscous: bool) -> None:
+        self.problems, self.viscous = problems, viscous
+        self.z = np.stack([np.column_stack([pb.design(viscous), pb.y]) for pb in problems])
+        self.drive_obs = np.stack([pb.drive_obs for pb in problems])
+        self.s_obs = np.stack([pb.s_obs for pb in problems])
+        self.speed = np.stack([pb.speed_obs for pb in problems])
+        self.latency = np.stack([pb.latency for pb in problems])
+
+    def whiten(self, rows: list[int], theta: FloatArray, walk0: FloatArray) -> FloatArray:
+        """The problems ``rows``' [X | y] (k, n, p + 1) whitened for the noise at their
+        ``theta`` (k, 4): the readings' latency times the acceleration, and the random walk of
+        the integrated position noise from ``walk0`` (k,) on."""
+        a, b = theta[:, 0:1], theta[:, 1:2]
+        acc = a * self.drive_obs[rows] - b
+        if self.viscous:
+            acc = acc - theta[:, 3:4] * self.speed[rows]
+        q = (acc * self.latency[rows]) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
+        wk = a**2 * np.maximum(self.s_obs[rows] - walk0[:, None], 0.0)
+        return whiten_random_walk_many(self.z[rows], q, wk)
+
+
+def _wls_many(
+    z: FloatArray, w: float
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """:func:`amtlog.rls.wls` of each problem's [X | y] (k, n, p + 1) with all weights ``w``:
+    theta (k, p), cov (k, p, p), the weighted SSR (k,), and which were not singular."""
+    x, y = z[:, :, :-1], z[:, :, -1]
+    xw = x * w
+    gram = xw.transpose(0, 2, 1) @ x
+    ok = np.ones(z.shape[0], dtype=bool)
+    try:
+        cov = np.linalg.inv(gram)
+    except np.linalg.LinAlgError:
+        cov = np.full_like(gram, np.nan)
+        for i in range(gram.shape[0]):
+            try:
+                cov[i] = np.linalg.inv(gram[i])
+            except np.linalg.LinAlgError:
+                ok[i] = False
+    theta: FloatArray = (cov @ (xw.transpose(0, 2, 1) @ y[:, :, None]))[:, :, 0]
+    r = y - (x @ theta[:, :, None])[:, :, 0]
+    ssr: FloatArray = np.sum(w * r * r, axis=1)
+    return theta, np.asarray(cov, dtype=np.float64), ssr, ok
+
+
+def fit_numpy_many(
+    problems: list[Problem], viscous: bool, constrained: bool, refine: int = 2
+) -> list[ModelFit | None]:
+    """:meth:`Problem.fit_numpy` of each problem: those with as many readings as the first
+    in one :class:`_Stack` (every step of their fits at once), the others alone."""
+    n = problems[0].y.size if problems else 0
+    if any(pb.y.size != n for pb in problems):
+        return [fit_numpy_many([pb], viscous, constrained, refine)[0] for pb in problems]
+    out: list[ModelFit | None] = [None] * len(problems)
+    if not problems:
+        return out
+    st = _Stack(problems, viscous)
+    live = list(range(len(problems)))
+    zw = st.z
+    th, cov, ssr, ok = _wls_many(st.z, 1.0 / 1e-6)
+    full = _full_many(th)
+    for _ in range(refine):
+        # a singular fit ends that problem's (numpy's LinAlgError: no fit)
+        live, full = [i for i, good in zip(live, ok, strict=True) if good], full[ok]
+        if not live:
+            return out
+        zw = st.whiten(live, full, np.zeros(len(live)))
+        th, cov, ssr, ok = _wls_many(zw, 1.0)
+        full = _full_many(th)
+    keep = ok & (full[:, 0] > 0)
+    idx = [k for k, good in enumerate(keep) if good]
+    if not constrained:
+        for k in idx:
+            pb, xw, yw = problems[live[k]], zw[k, :, :-1], zw[k, :, -1]
+            e = yw - xw @ th[k]
+            tb, xb = pb._breakaway(full[k])
+            out[live[k]] = ModelFit(
+                viscous, False, pb.lag_s, full[k], cov[k], float(ssr[k]), e, xw, tb, xb
+            )  # fmt: skip
+        return out
+    got = _constrained_many(st, [live[k] for k in idx], full[idx], CONSTRAINED_ROUNDS)
+    for k, fit in zip(idx, got, strict=True):
+        out[live[k]] = fit
+    return out
+
+
+def _constrained_many(
+    st: _Stack, rows: list[int], th: FloatArray, rounds: int
+) -> list[ModelFit | None]:
+    """:meth:`Problem.constrained_from` of the stack's problems ``rows``, started from the
+    free fits' ``th`` (k, 4): the rounds' whitenings at once, each problem's fixed point on
+    its own (:meth:`Problem._breakaway_fixed_point`)."""
+    pbs = [st.problems[i] for i in rows]
+    th = np.array(th, dtype=np.float64)
+    lam = [float(t[1] / t[0]) for t in th]
+    # the last round that succeeded: its whitened [X | y], theta, cov, f0 and dt0
+    last: list[tuple[FloatArray, list[float], list[list[float]], float, float] | None]
+    last = [None] * len(rows)
+    live = list(range(len(rows)))
+    for _ in range(rounds):
+        tz = [pbs[j]._crossing(lam[j]) for j in live]
+        live = [j for j, t in zip(live, tz, strict=True) if math.isfinite(t)]
+        if not live:
+            break
+        walk0 = np.array(
+            [
+                float(np.interp(t, pbs[j].tf, pbs[j].walk))
+                for j, t in zip(live, tz, strict=False)
+                if math.isfinite(t)
+            ]
+        )
+        zw = st.whiten([rows[j] for j in live], th[live], walk0)
+        xw = zw[:, :, :-1]
+        gram = xw.transpose(0, 2, 1) @ xw
+        cross = (xw.transpose(0, 2, 1) @ zw[:, :, -1:])[:, :, 0]
+        went_on = []
+        for k, j in enumerate(live):
+            got = pbs[j]._breakaway_fixed_point(
+                gram[k].tolist(), cross[k].tolist(), lam[j], st.viscous
+            )
+            if got is None:
+                continue  # numpy's constrained_from returns the round before
+            thc, cv, f0, dt0, lam[j] = got
+            last[j] = (zw[k], thc, cv, f0, dt0)
+            th[j] = _full(_constraint_matrix(f0, dt0, st.viscous) @ np.array(thc))
+            went_on.append(j)
+        live = went_on
+    out: list[ModelFit | None] = []
+    for j, pb in enumerate(pbs):
+        r = last[j]
+        if r is None:
+            out.append(None)
+            continue
+        z, thc, cv, f0, dt0 = r
+        m = _constraint_matrix(f0, dt0, st.viscous)
+        xwc = z[:, :-1] @ m
+        e = z[:, -1] - xwc @ np.array(thc)
+        tb, xb = pb._breakaway(th[j])
+        out.append(
+            ModelFit(st.viscous, True, pb.lag_s, th[j], np.array(cv), float(e @ e), e, xwc, tb, xb)
+        )
+    return out
+
+
+def _full_many(th: FloatArray) -> FloatArray:
+    """Each row of ``th`` as (a, b, c[, d]), a length-4 row (d = 0 for the constant load)."""
+    out = np.zeros((th.shape[0], 4))
+    out[:, : th.shape[1]] = th
+    return out
 
 
 def _full(th: FloatArray) -> FloatArray:
@@ -298,7 +640,7 @@ def profile_lag(make: Callable[[float], Problem], viscous: bool, s2: float) -> L
     """Profile the clutch lag: the constrained fit on a grid of lags, refined by a parabola
     through the best three; the interval where SSR rises by chi2(1, 0.95) * s2."""
     lags = np.arange(-LAG_LIMIT_S, LAG_LIMIT_S + 1e-9, LAG_STEP_S)
-    fits: list[ModelFit | None] = [make(float(lag)).fit(viscous, True) for lag in lags]
+    fits = fit_many([make(float(lag)) for lag in lags], viscous, True)
     ssr = np.array([np.inf if f is None else f.ssr for f in fits])
     if not np.isfinite(ssr).any():
         return None
