@@ -8,6 +8,7 @@ exactly the batch weighted least squares of all observations seen so far (tests 
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,51 +114,131 @@ def whiten_random_walk(
     return out.reshape(np.shape(z))
 
 
-# below this many problems the variance recursion runs on plain floats, one problem after the
-# other; above, one array step per observation for all of them (the same arithmetic either way)
-_RICCATI_ROWS_AS_FLOATS = 4
+# up to this many problems each is whitened alone, on plain floats (the variance recursion) and
+# by a prefix scan (the mean); beyond, all at once in blocks (_blocked_*): the same numbers to
+# rounding, at a fraction of the array operations
+_ALONE_ROWS = 4
 
 
-def _prior_variances(q: NDArray[np.float64], walk: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The Kalman filter's prior variances (L, n) of the random walk plus white noise: the
-    variance recursion (Riccati), a scalar loop over the observations."""
-    incr = np.diff(walk, axis=1, prepend=0.0)
+def _prior_variances(q: NDArray[np.float64], incr: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The Kalman filter's prior variances (L, n) of the random walk (its increments ``incr``)
+    plus white noise (``q``): the variance recursion (Riccati), a scalar loop on plain floats."""
     rows, n = q.shape
-    if rows <= _RICCATI_ROWS_AS_FLOATS:
-        out = []
-        for ql, il in zip(q.tolist(), incr.tolist(), strict=True):
-            prior = [0.0] * n
-            p_post = 0.0
-            # plain floats: a Python loop over numpy scalars would be ten times slower
-            for k in range(n):
-                p = p_post + il[k]
-                prior[k] = p
-                qk = ql[k]
-                p_post = p * qk / (p + qk)
-            out.append(prior)
-        return np.array(out).reshape(rows, n)
-    qt, it = np.ascontiguousarray(q.T), np.ascontiguousarray(incr.T)
-    prior_t = np.empty((n, rows))
-    p_post_v = np.zeros(rows)
-    for k in range(n):
-        p_v = p_post_v + it[k]
-        prior_t[k] = p_v
-        p_post_v = p_v * qt[k] / (p_v + qt[k])
-    return prior_t.T
+    out = []
+    for ql, il in zip(q.tolist(), incr.tolist(), strict=True):
+        prior = [0.0] * n
+        p_post = 0.0
+        # plain floats: a Python loop over numpy scalars would be ten times slower
+        for k in range(n):
+            p = p_post + il[k]
+            prior[k] = p
+            qk = ql[k]
+            p_post = p * qk / (p + qk)
+        out.append(prior)
+    return np.array(out).reshape(rows, n)
+
+
+def _blocks(x: NDArray[np.float64], size: int, fill: float) -> NDArray[np.float64]:
+    """(L, n, ...) as (size, L, blocks, ...): observation t of every block of ``size``
+    consecutive ones at [t], one contiguous array; the last block padded with ``fill``."""
+    rows, n = x.shape[:2]
+    pad = [(0, 0)] * x.ndim
+    pad[1] = (0, -(-n // size) * size - n)
+    padded = np.pad(x, pad, constant_values=fill).reshape(rows, -1, size, *x.shape[2:])
+    return np.ascontiguousarray(np.moveaxis(padded, 2, 0))
+
+
+def _unblocks(x: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """The inverse of :func:`_blocks`: (L, n, ...)."""
+    rows = x.shape[1]
+    return np.moveaxis(x, 0, 2).reshape(rows, -1, *x.shape[3:])[:, :n]
+
+
+def _block_size(n: int) -> int:
+    # the sequential pass over blocks and the two passes within them balance near sqrt(n/2)
+    return max(2, math.isqrt(n // 2))
+
+
+def _blocked_prior_variances(
+    q: NDArray[np.float64], incr: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """:func:`_prior_variances` of many rows, in array steps.  One step of the recursion maps
+    the posterior variance P to (P + i) q / (P + i + q): a Moebius map, the matrix
+    [[q, i q], [1, i + q]].  The maps of each block of observations are composed (array steps
+    over all blocks and rows, the matrices normalised), then the blocks' starting variances
+    follow one from the other, then each block is run from its start."""
+    n = q.shape[1]
+    size = _block_size(n)
+    qb, ib = _blocks(q, size, 1.0), _blocks(incr, size, 0.0)
+    # M = [[a, b], [c, 1]]: the block's maps composed so far
+    c = 1.0 / (ib[0] + qb[0])
+    a, b = qb[0] * c, ib[0] * qb[0] * c
+    for t in range(1, size):
+        qt, it = qb[t], ib[t]
+        ud, ub = it + qt, it * qt
+        nd = b + ud
+        a, b, c = (qt * a + ub * c) / nd, (qt * b + ub) / nd, (a + ud * c) / nd
+    starts = np.empty(a.shape[::-1])  # (blocks, L)
+    s = np.zeros(a.shape[0])
+    at, bt, ct = a.T.copy(), b.T.copy(), c.T.copy()
+    for j in range(at.shape[0]):
+        starts[j] = s
+        s = (at[j] * s + bt[j]) / (ct[j] * s + 1.0)
+    prior = np.empty(qb.shape)
+    p_post = starts.T
+    for t in range(size):
+        p = p_post + ib[t]
+        prior[t] = p
+        p_post = p * qb[t] / (p + qb[t])
+    return _unblocks(prior, n)
+
+
+def _blocked_means(gain: NDArray[np.float64], z: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The filtered means m_k (L, n, m), m_0 = 0, m_{k+1} = (1 - g_k) m_k + g_k z_k, in array
+    steps: each block's affine maps composed, the blocks' starts one from the other, then each
+    block run from its start (the recursion itself, as amtlog/_jointfit.c runs it)."""
+    n = z.shape[1]
+    size = _block_size(n)
+    gb, zb = _blocks(gain, size, 0.0)[..., None], _blocks(z, size, 0.0)
+    ab = 1.0 - gb
+    # x -> A x + B: the block's maps composed so far
+    big_a, big_b = ab[0], gb[0] * zb[0]
+    for t in range(1, size):
+        big_a, big_b = ab[t] * big_a, ab[t] * big_b + gb[t] * zb[t]
+    starts = np.empty(big_b.shape)
+    m = np.zeros((z.shape[0], z.shape[2]))
+    for j in range(big_b.shape[1]):
+        starts[:, j] = m
+        m = big_a[:, j] * m + big_b[:, j]
+    means = np.empty(zb.shape)
+    m_b = starts
+    for t in range(size):
+        means[t] = m_b
+        m_b = ab[t] * m_b + gb[t] * zb[t]
+    return _unblocks(means, n)
 
 
 def whiten_random_walk_many(
     z: NDArray[np.float64], q: NDArray[np.float64], walk: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """:func:`whiten_random_walk` of L problems of n observations at once: ``z`` (L, n, m),
-    ``q`` and ``walk`` (L, n).  Each problem's numbers are the ones it gets alone.
+    ``q`` and ``walk`` (L, n).  Up to a few problems each one's numbers are those it gets
+    alone; beyond, the same to rounding (the recursions run in blocks).
 
-    The variance recursion is a scalar loop (:func:`_prior_variances`); the filtered mean,
-    m_{k+1} = (1 - g_k) m_k + g_k z_k, is a first-order linear recurrence, solved for all
-    columns and problems at once by a prefix scan of its affine maps: log2(n) array steps.
+    The variance recursion is a scalar loop; the filtered mean, m_{k+1} = (1 - g_k) m_k +
+    g_k z_k, is a first-order linear recurrence, solved for all columns at once by a prefix
+    scan of its affine maps: log2(n) vector steps, no Python loop.
     """
-    n = q.shape[1]
-    p_prior = _prior_variances(q, walk)
+    rows, n = q.shape
+    incr = np.diff(walk, axis=1, prepend=0.0)
+    if rows > _ALONE_ROWS:
+        p_prior = _blocked_prior_variances(q, incr)
+        v = p_prior + q
+        out = np.array(z, dtype=np.float64)
+        out -= _blocked_means(p_prior / v, out)
+        out /= np.sqrt(v)[:, :, None]
+        return out
+    p_prior = _prior_variances(q, incr)
     v = p_prior + q
     # observations on the first axis (n, L, m): each step of the scan is then two contiguous
     # blocks of memory

@@ -195,23 +195,97 @@ def _readings_side(slip: Slip) -> _ReadingsSide:
 
 
 class _Lagged:
-    """The clutch-position side of a :class:`Problem`: what depends on the lag."""
+    """The clutch-position side of a :class:`Problem`: what depends on the lag
+    (:func:`_lagged_sides`)."""
 
-    def __init__(self, slip: Slip, side: _ReadingsSide, lag_s: float) -> None:
-        xs, clutch, gain, tf = slip.xs, slip.clutch, slip.gain, side.tf
-        self.xf: FloatArray = np.interp(tf, xs.t - lag_s, xs.v)
-        self.drive: FloatArray = gain * clutch.torque_nm(self.xf)
-        self.big_f = cumtrapz(self.drive)
-        f_mean = side.window_mean(cumtrapz(self.big_f))
-        self.x3: FloatArray = np.column_stack([f_mean, side.t_col, np.ones(f_mean.size)])
-        self.drive_obs: FloatArray = np.interp(side.t_mid, tf, self.drive)
-        slope = gain * clutch.slope_nm_per_mm(self.xf) * (self.drive > 0)
-        walk_rate = (slope * slip.sigma_x) ** 2 * xs.period_s
-        self.walk = cumtrapz(walk_rate)
-        self.s_obs: FloatArray = np.interp(side.t_mid, tf, self.walk)
-        self.x4: FloatArray | None = None
+    def __init__(
+        self, xf: FloatArray, drive: FloatArray, big_f: FloatArray, walk: FloatArray,
+        x3: FloatArray, drive_obs: FloatArray, s_obs: FloatArray, peak: FloatArray,
+    ) -> None:  # fmt: skip
+        self.xf, self.drive, self.big_f, self.walk = xf, drive, big_f, walk
+        self.x3, self.drive_obs, self.s_obs = x3, drive_obs, s_obs
         # the running peak of the drive from gear-in on (-inf before): Problem._crossing
-        self.peak = np.fmax.accumulate(np.where(side.moving, self.drive, -np.inf))
+        self.peak = peak
+        self.x4: FloatArray | None = None
+
+
+def _lagged_sides(slip: Slip, side: _ReadingsSide, lags: list[float]) -> list[_Lagged]:
+    """The clutch-position sides of ``slip`` at ``lags``, each step one array operation over
+    all lags (the numbers of each the ones it gets alone)."""
+    xs, clutch, gain, tf = slip.xs, slip.clutch, slip.gain, side.tf
+    xf = np.stack([np.interp(tf, xs.t - lag, xs.v) for lag in lags])
+    drive = gain * clutch.torque_nm(xf)
+    big_f = cumtrapz(drive)
+    interp = _Interp(side, tf) if len(lags) > 1 else None
+    f_mean = _interp_rows(interp, side.t_edge, tf, cumtrapz(big_f), side.w0, side.window)
+    x3 = np.empty((len(lags), side.t_edge.size, 3))
+    x3[:, :, 0], x3[:, :, 1], x3[:, :, 2] = f_mean, side.t_col, 1.0
+    drive_obs = _interp_rows(interp, side.t_mid, tf, drive)
+    slope = gain * clutch.slope_nm_per_mm(xf) * (drive > 0)
+    walk = cumtrapz((slope * slip.sigma_x) ** 2 * xs.period_s)
+    s_obs = _interp_rows(interp, side.t_mid, tf, walk)
+    peak = np.fmax.accumulate(np.where(side.moving, drive, -np.inf), axis=1)
+    return [
+        _Lagged(xf[i], drive[i], big_f[i], walk[i], x3[i], drive_obs[i], s_obs[i], peak[i])
+        for i in range(len(lags))
+    ]
+
+
+class _Interp:
+    """numpy.interp at the readings' instants (edges, window starts, middles) on the fine
+    grid, its brackets found once for every lag's values."""
+
+    def __init__(self, side: _ReadingsSide, tf: FloatArray) -> None:
+        self.at = {id(x): _Brackets(x, tf) for x in (side.t_edge, side.w0, side.t_mid)}
+
+
+class _Brackets:
+    """What numpy.interp(x, xp, fp) does for a given x and xp, whatever fp: each x's interval
+    xp[j] <= x < xp[j + 1], and where it takes an end value or an exact hit."""
+
+    def __init__(self, x: FloatArray, xp: FloatArray) -> None:
+        j = np.searchsorted(xp, x, side="right") - 1
+        self.x, self.left, self.right = x, j < 0, j >= xp.size - 1
+        self.j = np.clip(j, 0, xp.size - 2)
+        self.x0, self.x1 = xp[self.j], xp[self.j + 1]
+        self.exact = x == self.x0
+
+    def __call__(self, fp: FloatArray) -> FloatArray:
+        """numpy.interp(x, xp, row) of each row of ``fp`` (L, xp.size), bit for bit."""
+        f0, f1 = fp[:, self.j], fp[:, self.j + 1]
+        slope = (f1 - f0) / (self.x1 - self.x0)
+        out = slope * (self.x - self.x0) + f0
+        bad = np.isnan(out)
+        if bad.any():  # numpy's second try, from the interval's other end
+            again = slope * (self.x - self.x1) + f1
+            again = np.where(np.isnan(again) & (f0 == f1), f0, again)
+            out = np.where(bad, again, out)
+        out = np.where(self.exact, f0, out)
+        out[:, self.left] = fp[:, :1]
+        out[:, self.right] = fp[:, -1:]
+        return out
+
+
+def _interp_rows(
+    interp: _Interp | None,
+    x: FloatArray,
+    tf: FloatArray,
+    fp: FloatArray,
+    x_start: FloatArray | None = None,
+    window: FloatArray | None = None,
+) -> FloatArray:
+    """numpy.interp(x, tf, row) of each row of ``fp``; with ``x_start`` and ``window``, the
+    mean over each reading's window of the derivative of ``fp``'s rows,
+    (fp(x) - fp(x_start)) / window."""
+
+    def at(xx: FloatArray) -> FloatArray:
+        if interp is None:
+            return np.stack([np.interp(xx, tf, row) for row in fp])
+        return interp.at[id(xx)](fp)
+
+    if x_start is None or window is None:
+        return at(x)
+    return (at(x) - at(x_start)) / window
 
 
 class Problem:
@@ -241,7 +315,7 @@ class Problem:
     @property
     def lagged(self) -> _Lagged:
         if self._lagged is None:
-            self._lagged = _Lagged(self.slip, self.side, self.lag_s)
+            (self._lagged,) = _lagged_sides(self.slip, self.side, [self.lag_s])
         return self._lagged
 
     # the grid's arrays, laid on first use
@@ -465,6 +539,12 @@ class _Stack:
 
     def __init__(self, problems: list[Problem], viscous: bool) -> None:
         self.problems, self.viscous = problems, viscous
+        # the lags of one start-up: their clutch sides laid at once
+        todo = [pb for pb in problems if pb._lagged is None]
+        if len(todo) > 1 and all(pb.slip is todo[0].slip for pb in todo):
+            sides = _lagged_sides(todo[0].slip, todo[0].side, [pb.lag_s for pb in todo])
+            for pb, lagged in zip(todo, sides, strict=True):
+                pb._lagged = lagged
         self.z = np.stack([np.column_stack([pb.design(viscous), pb.y]) for pb in problems])
         self.drive_obs = np.stack([pb.drive_obs for pb in problems])
         self.s_obs = np.stack([pb.s_obs for pb in problems])
@@ -563,17 +643,13 @@ def _constrained_many(
     last = [None] * len(rows)
     live = list(range(len(rows)))
     for _ in range(rounds):
-        tz = [pbs[j]._crossing(lam[j]) for j in live]
-        live = [j for j, t in zip(live, tz, strict=True) if math.isfinite(t)]
+        # a round starts where the breakaway is crossed at the load so far
+        starts = [(j, pbs[j]._crossing(lam[j])) for j in live]
+        starts = [(j, t) for j, t in starts if math.isfinite(t)]
+        live = [j for j, _ in starts]
         if not live:
             break
-        walk0 = np.array(
-            [
-                float(np.interp(t, pbs[j].tf, pbs[j].walk))
-                for j, t in zip(live, tz, strict=False)
-                if math.isfinite(t)
-            ]
-        )
+        walk0 = np.array([float(np.interp(t, pbs[j].tf, pbs[j].walk)) for j, t in starts])
         zw = st.whiten([rows[j] for j in live], th[live], walk0)
         xw = zw[:, :, :-1]
         gram = xw.transpose(0, 2, 1) @ xw
@@ -622,8 +698,11 @@ def _full(th: FloatArray) -> FloatArray:
 
 
 def cumtrapz(y: FloatArray) -> FloatArray:
-    """Running trapezoid integral of ``y`` sampled on the fine grid (0 at the first sample)."""
-    return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * FINE_DT_S)])
+    """Running trapezoid integral of ``y`` sampled on the fine grid, along its last axis (0 at
+    the first sample)."""
+    out = np.zeros(np.shape(y))
+    np.cumsum(0.5 * (y[..., 1:] + y[..., :-1]) * FINE_DT_S, axis=-1, out=out[..., 1:])
+    return out
 
 
 @dataclass(frozen=True)
