@@ -8,7 +8,7 @@ median of ``--runs`` runs of reading every numeric field amtlog maps:
 
 - ``official``  mcap's ``make_reader(..., decoder_factories=[...]).iter_decoded_messages()``,
   the fields taken from each decoded message into lists (JSON: ``json.loads`` per message);
-- ``amtlog``    ``amtlog.io.mcap_decode.read_fields`` (the reader ``load_recording`` uses).
+- ``amtlog``    ``amtlog.io.mcap.decoded.read_fields`` (the reader ``load_recording`` uses).
 
 and checks that both read the same numbers.
 
@@ -34,8 +34,8 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 
 import writers as W  # noqa: E402
 
-from amtlog.io.mcap_decode import read_fields  # noqa: E402
-from amtlog.io.mcap_read import FieldRequest  # noqa: E402
+from amtlog.io.mcap.decoded import read_fields  # noqa: E402
+from amtlog.io.mcap.reader import FieldRequest  # noqa: E402
 from amtlog.simulate import SimConfig, StartupSpec, simulate, tile, write_mcap  # noqa: E402
 
 LAYOUTS: dict[str, tuple[str, Callable[[Any, Path], str] | None, dict[str, str]]] = {

@@ -187,9 +187,9 @@ def csv_rows(n: int) -> list[str]:
 
 
 def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import amtlog.io.ingest as ingest
+    import amtlog.io.csv as csv_reader
 
-    monkeypatch.setattr(ingest, "_CSV_BATCH_BYTES", 997)  # line numbers across many batches
+    monkeypatch.setattr(csv_reader, "_CSV_BATCH_BYTES", 997)  # line numbers across many batches
     rows = csv_rows(2000)
     rows[450] = "4.50,abc,4,2,0.4,0"
     rows[1203] = "12.03,NaN,9,4.5,0.9,1"
@@ -205,9 +205,9 @@ def test_csv_bad_rows_and_backwards_time(tmp_path: Path, monkeypatch: pytest.Mon
 
 
 def test_csv_quoted_field_late_in_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import amtlog.io.ingest as ingest
+    import amtlog.io.csv as csv_reader
 
-    monkeypatch.setattr(ingest, "_CSV_BATCH_BYTES", 2000)
+    monkeypatch.setattr(csv_reader, "_CSV_BATCH_BYTES", 2000)
     rows = csv_rows(1500)
     rows[1200] = '12.00,"1200",1200,600,120.0,4'  # a quote only after many batches
     p = tmp_path / "q.csv"
@@ -310,10 +310,10 @@ def layouts(tmp_path: Path) -> dict[str, Path]:
 
 
 def test_index_scan_agrees_with_scan(tmp_path: Path) -> None:
-    from amtlog.io.ingest import _mcap_requests
-    from amtlog.io.mcap_read import index_scan, scan
+    from amtlog.io.mcap.plan import index_scan, scan
+    from amtlog.io.mcap.recording import field_requests
 
-    requests = list(_mcap_requests(Bed()).values())
+    requests = list(field_requests(Bed()).values())
     for name, p in layouts(tmp_path).items():
         fast, full = index_scan(p, requests), scan(p, requests)
         assert fast is not None, name
@@ -332,13 +332,13 @@ def test_index_scan_agrees_with_scan(tmp_path: Path) -> None:
 def test_blocks_from_the_summary_need_no_first_pass(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import amtlog.io.mcap_read as mcap_read  # ingest imports from it where it reads an MCAP file
+    import amtlog.io.mcap.recording as recording  # the block reader plans with these
 
     def refuse(*_a: Any) -> Any:
         raise AssertionError("a pass over the whole file")
 
-    monkeypatch.setattr(mcap_read, "scan", refuse)
-    monkeypatch.setattr(mcap_read, "count_samples", refuse)  # no field is on two topics
+    monkeypatch.setattr(recording, "scan", refuse)
+    monkeypatch.setattr(recording, "count_samples", refuse)  # no field is on two topics
     for name, p in layouts(tmp_path).items():
         if "two_topics" not in name:
             check_exact(p, None, 2.0)
@@ -359,8 +359,8 @@ def test_field_proved_in_a_chunk_the_parser_would_skip(tmp_path: Path) -> None:
 
 
 def test_damage_the_plan_did_not_open_is_found_by_the_read(tmp_path: Path) -> None:
-    from amtlog.io.ingest import _mcap_requests
-    from amtlog.io.mcap_read import index_scan
+    from amtlog.io.mcap.plan import index_scan
+    from amtlog.io.mcap.recording import field_requests
 
     msgs = multirate(3000)
     p = write_mcap_with(
@@ -370,7 +370,7 @@ def test_damage_the_plan_did_not_open_is_found_by_the_read(tmp_path: Path) -> No
     at = blob.index(b'"clutch_position": 40.0')  # a payload in a middle chunk
     blob[at + 20] = ord("7")  # still a number: only the CRC tells
     p.write_bytes(bytes(blob))
-    assert index_scan(p, list(_mcap_requests(Bed()).values())) is not None
+    assert index_scan(p, list(field_requests(Bed()).values())) is not None
     blocks = check_exact(p, None, 2.0)
     assert any("CRC" in w for w in blocks[-1].warnings)
 
@@ -383,11 +383,11 @@ def test_damage_the_plan_did_not_open_is_found_by_the_read(tmp_path: Path) -> No
     ],
 )
 def test_summary_without_what_the_plan_needs(tmp_path: Path, kw: dict[str, Any]) -> None:
-    from amtlog.io.ingest import _mcap_requests
-    from amtlog.io.mcap_read import index_scan
+    from amtlog.io.mcap.plan import index_scan
+    from amtlog.io.mcap.recording import field_requests
 
     p = write_mcap_with(tmp_path / "x.mcap", multirate(1500), chunk_size=8000, **kw)
-    assert index_scan(p, list(_mcap_requests(Bed()).values())) is None
+    assert index_scan(p, list(field_requests(Bed()).values())) is None
     check_exact(p, None, 2.0)
 
 
@@ -396,7 +396,7 @@ def test_order_of_many_pieces_at_once_as_one_by_one(seed: int) -> None:
     """_Order.add_many (all pieces read since the last block, grouped at once) counts the
     out-of-order samples as adding each piece alone does, pieces arriving in any order, some
     empty, some out of order inside."""
-    from amtlog.io.ingest import _Order
+    from amtlog.io.mcap.recording import _Order
 
     rng = np.random.default_rng(seed)
     pieces = []

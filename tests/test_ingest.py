@@ -307,7 +307,8 @@ def test_format_is_told_by_the_mcap_magic_without_the_mcap_reader() -> None:
     assert MCAP_MAGIC == MCAP0_MAGIC  # the official writer's
     # a CSV run does not import the MCAP reader (its import is a fixed cost of every run)
     code = (
-        "import sys, amtlog.io.ingest, amtlog.pipeline; print('amtlog.io.mcap_read' in sys.modules)"
+        "import sys, amtlog.io.ingest, amtlog.pipeline;"
+        " print([m for m in sys.modules if m.startswith('amtlog.io.mcap')])"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"

@@ -11,7 +11,8 @@ import pytest
 from mcap.writer import CompressionType, IndexType, Writer
 
 from amtlog.errors import BadInput
-from amtlog.io.mcap_read import FieldRequest, McapData, read_fields, read_summary
+from amtlog.io.mcap.reader import FieldRequest, McapData, read_fields
+from amtlog.io.mcap.summary import read_summary
 
 T0 = 1_700_000_000_000_000_000
 
@@ -204,9 +205,11 @@ def test_damaged_before_first_chunk(tmp_path: Path) -> None:
 
 
 def test_many_small_batches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import amtlog.io.mcap_read as mr
+    import amtlog.io.mcap.chunks as chunks  # loose messages are batched at its size
+    import amtlog.io.mcap.reader as reader  # the parser's batch is flushed at its size
 
-    monkeypatch.setattr(mr, "_BATCH_BYTES", 500)
+    monkeypatch.setattr(chunks, "BATCH_BYTES", 500)
+    monkeypatch.setattr(reader, "BATCH_BYTES", 500)
     p = write_mcap(
         tmp_path / "a.mcap", {"/s": speeds(2000), "/t": speeds(700, start=T0 + 3)}, chunk_size=3000
     )

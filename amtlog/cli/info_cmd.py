@@ -48,7 +48,7 @@ def describe(rec: Recording | StreamedRecording, bed: Bed) -> dict[str, Any]:
     """The JSON document of one recording (the schema is in docs/recordings.md), from the
     whole recording or from one read in blocks."""
     from amtlog import units
-    from amtlog.io.mcap_read import read_summary
+    from amtlog.io.mcap.summary import read_summary
     from amtlog.io.streaminfo import StreamedRecording
 
     rows = rec.rows if isinstance(rec, StreamedRecording) else rec.frame.height

@@ -1,13 +1,15 @@
 """Reading recordings and writing outputs.
 
-- :mod:`amtlog.io.ingest`: a recording (MCAP, MDF4, Parquet, CSV) -> one canonical
-  :class:`~amtlog.recording.Recording` (whole, or in blocks);
-- :mod:`amtlog.io.mcap_read`: the fast, damage-tolerant reader of JSON-encoded MCAP files;
-- :mod:`amtlog.io.fileio`: atomic writes and JSON text;
-- :mod:`amtlog.io.mcap_decode`: protobuf and ROS 2 CDR channels of an MCAP file, read beside
-  the JSON ones (:mod:`amtlog.io.protobuf`, :mod:`amtlog.io.cdr`);
+- :mod:`amtlog.io.ingest`: the dispatcher: a recording (MCAP, MDF4, Parquet, CSV) -> one
+  canonical :class:`~amtlog.recording.Recording` (whole, or in blocks: ``iter_blocks``);
 - :mod:`amtlog.io.detect`: the format of a file from its first bytes;
-- :mod:`amtlog.io.tabular`: CSV as other tools write it, Parquet and MDF4 as tables.
+- :mod:`amtlog.io.mcap`: MCAP files (summary, chunks, decode, reader, plan, pieces, and the
+  recording reader the dispatcher calls); protobuf and ROS 2 CDR payloads in
+  :mod:`amtlog.io.protobuf` and :mod:`amtlog.io.cdr`;
+- :mod:`amtlog.io.csv`, :mod:`amtlog.io.parquet`, :mod:`amtlog.io.mdf`: the other formats'
+  readers (CSV as other tools write it, Parquet and MDF4 as tables: :mod:`amtlog.io.tabular`);
+- :mod:`amtlog.io.raw`: a channel as read, and the checks every reader applies;
+- :mod:`amtlog.io.fileio`: atomic writes and JSON text.
 
 docs/architecture.md places the package in the pipeline.
 """

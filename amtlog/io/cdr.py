@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from amtlog.io.mcap.decode import ColumnDecoder, Columns, Offsets
+
 # ros2msg / IDL primitive -> numpy dtype (little-endian; big endian is swapped after)
 _PRIMITIVES: dict[str, str] = {
     "bool": "u1",
@@ -283,7 +285,7 @@ def _at(raw: bytes, pos: NDArray[np.int64], dtype: str) -> NDArray[Any]:
     return view[np.clip(pos, 0, n - 1)]
 
 
-class CdrDecoder:
+class CdrDecoder(ColumnDecoder):
     """Reads the numeric fields ``paths`` of one schema from many CDR payloads at once."""
 
     def __init__(self, schema_name: str, encoding: str, data: bytes) -> None:
@@ -293,33 +295,17 @@ class CdrDecoder:
             raise SchemaError(f"schema {schema_name!r} does not define {schema_name}")
         self.fields = dict(numeric_fields(self.structs, self.root))
 
-    def has(self, path: str) -> bool:
-        return path in self.fields
-
-    def decode(
-        self,
-        raw: bytes,
-        starts: NDArray[np.int64],
-        ends: NDArray[np.int64],
-        paths: list[str],
-    ) -> tuple[dict[str, NDArray[np.float64]], int]:
-        """Values of ``paths`` in the payloads ``raw[starts:ends]`` (NaN where a payload is
+    def columns(self, raw: bytes, starts: Offsets, ends: Offsets, want: list[str]) -> Columns:
+        """Values of ``want`` in the payloads ``raw[starts:ends]`` (NaN where a payload is
         too short or not plain CDR), and the number of such unreadable payloads."""
-        want = {p for p in paths if p in self.fields}
         enc = _at(raw, starts + 1, "u1")
         plain = ((_at(raw, starts, "u1") == 0) & (enc <= 1)) & (ends - starts >= 4)
         big = enc == 0
         base = starts + 4
-        state = _Walk(raw, base, big, want)
+        state = _Walk(raw, base, big, set(want))
         self._walk(state, self.root, "", base.copy())
         ok = plain & state.ok & (state.end <= ends)
-        out: dict[str, NDArray[np.float64]] = {}
-        for p in paths:
-            if p in state.values:
-                v = state.values[p]
-                out[p] = np.where(ok & state.valid[p], v, np.nan)
-            else:
-                out[p] = np.full(starts.size, np.nan)
+        out = {p: np.where(ok & state.valid[p], v, np.nan) for p, v in state.values.items()}
         return out, int(np.count_nonzero(~ok))
 
     def _walk(self, st: _Walk, type_name: str, prefix: str, off: NDArray[np.int64]) -> None:

@@ -138,7 +138,8 @@ def _mcap(p: Path) -> dict[str, Any]:  # noqa: C901 (one pass over summary and r
     from mcap.exceptions import McapError
     from mcap.reader import NonSeekingReader, make_reader
 
-    from amtlog.io.mcap_decode import READ_ENCODINGS, SchemaRecord, make_decoder
+    from amtlog.io.mcap.decode import READ_ENCODINGS, make_decoder
+    from amtlog.io.mcap.summary import SchemaRecord
 
     try:
         with p.open("rb") as raw:

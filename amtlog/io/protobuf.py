@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from amtlog.io.mcap.decode import ColumnDecoder, Columns, Offsets
+
 _NUMERIC = {1, 2, 3, 4, 5, 6, 7, 8, 13, 14, 15, 16, 17, 18}  # FieldDescriptor.TYPE_*
 _MESSAGE = 11
 
@@ -51,7 +53,7 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
-class ProtobufDecoder:
+class ProtobufDecoder(ColumnDecoder):
     """Reads numeric fields of one protobuf message type from many payloads."""
 
     def __init__(self, schema_id: int, schema_name: str, data: bytes) -> None:
@@ -95,21 +97,11 @@ class ProtobufDecoder:
         except Exception:  # a pool that refuses: parse one payload at a time
             self.batch = None
 
-    def has(self, path: str) -> bool:
-        return path in self.fields
-
-    def decode(
-        self,
-        raw: bytes,
-        starts: NDArray[np.int64],
-        ends: NDArray[np.int64],
-        paths: list[str],
-    ) -> tuple[dict[str, NDArray[np.float64]], int]:
-        """Values of ``paths`` in ``raw[starts:ends]``; NaN where a payload does not parse
+    def columns(self, raw: bytes, starts: Offsets, ends: Offsets, want: list[str]) -> Columns:
+        """Values of ``want`` in ``raw[starts:ends]``; NaN where a payload does not parse
         (counted) or a message on the path is absent."""
-        want = [p for p in paths if p in self.fields]
         n = starts.size
-        out = {p: np.full(n, np.nan) for p in paths}
+        out: dict[str, NDArray[np.float64]] = {}
         bad = 0
         mv = memoryview(raw)
         items: list[Any] | None = None
@@ -132,7 +124,7 @@ class ProtobufDecoder:
                     bad += 1
         for p in want:
             parts = p.split(".")
-            col = out[p]
+            col = out[p] = np.full(n, np.nan)
             if len(parts) == 1:
                 name = parts[0]
                 col[:] = [np.nan if m is None else getattr(m, name) for m in items]

@@ -30,7 +30,7 @@ def recorded_span_s(path: str | Path) -> float | None:
 
 def _mcap_span_s(p: Path) -> float | None:
     from amtlog.errors import AmtlogError
-    from amtlog.io.mcap_read import read_summary
+    from amtlog.io.mcap.summary import read_summary
 
     try:
         s = read_summary(p)

@@ -1,123 +1,58 @@
 """MCAP channels in encodings other than JSON (protobuf, ROS 2 CDR), read beside the JSON ones.
 
-:class:`DecodingReader` is the JSON reader of :mod:`amtlog.mcap_read` (one walk of the
+:class:`DecodingReader` is the JSON reader of :mod:`amtlog.io.mcap.reader` (one walk of the
 file, chunks decompressed once), with the messages of protobuf and CDR channels taken out
-of each chunk and decoded column-wise (:mod:`amtlog.io.cdr`, :mod:`amtlog.io.protobuf`);
-a file mixing encodings is read in one pass.  :func:`read_fields` returns what
-``mcap_read.read_fields`` returns.
+of each chunk and decoded column-wise (:mod:`amtlog.io.mcap.decode`); a file mixing
+encodings is read in one pass.  :func:`read_fields` returns what
+:func:`amtlog.io.mcap.reader.read_fields` returns.
 """
 
 from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
-from amtlog.io import mcap_read as mr
-
-# message encoding -> schema encodings it is read with
-DECODED_ENCODINGS: dict[str, tuple[str, ...]] = {
-    "protobuf": ("protobuf",),
-    "cdr": ("ros2msg", "ros2idl"),
-}
-READ_ENCODINGS = ("json", *DECODED_ENCODINGS)
-
-
-@dataclass(frozen=True)
-class SchemaRecord:
-    """An MCAP Schema record: id, name, encoding and its data."""
-
-    id: int
-    name: str
-    encoding: str
-    data: bytes
+from amtlog.io.mcap.chunks import MSG_HEADER, Located
+from amtlog.io.mcap.decode import DECODED_ENCODINGS, ColumnDecoder, make_decoder
+from amtlog.io.mcap.reader import (
+    JSON_ENCODING,
+    FieldRequest,
+    McapData,
+    Reader,
+    refuse_unread,
+    walking,
+)
+from amtlog.io.mcap.summary import (
+    OP_SCHEMA,
+    McapChannel,
+    SchemaRecord,
+    parse_schema_record,
+    summary_schemas,
+)
 
 
-class Decoder(Protocol):
-    """What decodes one channel's messages (protobuf or ROS 2 CDR) into numeric fields."""
-
-    fields: dict[str, str]
-
-    def has(self, path: str) -> bool: ...
-
-    def decode(
-        self,
-        raw: bytes,
-        starts: NDArray[np.int64],
-        ends: NDArray[np.int64],
-        paths: list[str],
-    ) -> tuple[dict[str, NDArray[np.float64]], int]: ...
-
-
-def parse_schema_record(body: bytes) -> SchemaRecord:
-    """The fields of a Schema record's body."""
-    (sid,) = struct.unpack_from("<H", body, 0)
-    name, off = mr._string(body, 2)
-    enc, off = mr._string(body, off)
-    (n,) = struct.unpack_from("<I", body, off)
-    data = bytes(body[off + 4 : off + 4 + n])
-    if len(data) != n:
-        raise struct.error("schema data shorter than its length")
-    return SchemaRecord(sid, name, enc, data)
-
-
-def summary_schemas(path: Path) -> dict[int, SchemaRecord]:
-    """The schema records of the summary section (none when the file has no summary)."""
-    out: dict[int, SchemaRecord] = {}
-    with path.open("rb") as f:
-        size = mr._check_magic(f, path)
-        try:
-            for op, body in mr._summary_records(f, size):
-                if op == mr.OP_SCHEMA:
-                    s = parse_schema_record(body)
-                    out[s.id] = s
-        except (struct.error, UnicodeDecodeError):
-            return out
-    return out
-
-
-def make_decoder(message_encoding: str, schema: SchemaRecord | None) -> Decoder:
-    """The decoder of one channel; ValueError (with the reason) when it cannot be read."""
-    if schema is None:
-        raise ValueError("its schema is not in the file")
-    if schema.encoding not in DECODED_ENCODINGS.get(message_encoding, ()):
-        raise ValueError(
-            f"schema encoding {schema.encoding!r} does not go with message encoding"
-            f" {message_encoding!r}"
-        )
-    if message_encoding == "protobuf":
-        from amtlog.io.protobuf import ProtobufDecoder
-
-        return ProtobufDecoder(schema.id, schema.name, schema.data)
-    from amtlog.io.cdr import CdrDecoder
-
-    return CdrDecoder(schema.name, schema.encoding, schema.data)
-
-
-class DecodingReader(mr._Reader):
+class DecodingReader(Reader):
     """The JSON reader plus protobuf and CDR channels."""
 
     def __init__(
-        self, path: Path, requests: Sequence[mr.FieldRequest], schemas: dict[int, SchemaRecord]
+        self, path: Path, requests: Sequence[FieldRequest], schemas: dict[int, SchemaRecord]
     ) -> None:
         super().__init__(path, requests)
         self.schemas = dict(schemas)
-        self.decoders: dict[int, Decoder | None] = {}
+        self.decoders: dict[int, ColumnDecoder | None] = {}
         self.not_decoded: dict[str, str] = {}  # topic -> why its messages cannot be read
         self.bad_payloads: dict[str, int] = {}  # topic -> payloads that did not decode
         self._decoded_now: list[int] = []
         self.unavailable: str | None = None  # a decoder's package that cannot be imported
 
-    def decoder(self, cid: int) -> Decoder | None:
+    def decoder(self, cid: int) -> ColumnDecoder | None:
         if cid in self.decoders:
             return self.decoders[cid]
         ch = self.channels.get(cid)
-        dec: Decoder | None = None
+        dec: ColumnDecoder | None = None
         if ch is not None and ch.message_encoding in DECODED_ENCODINGS:
             try:
                 dec = make_decoder(ch.message_encoding, self.schemas.get(ch.schema_id))
@@ -133,7 +68,7 @@ class DecodingReader(mr._Reader):
 
     def wanted(self, cid: int) -> list[str]:
         ch = self.channels.get(cid)
-        if ch is None or ch.message_encoding == mr.JSON_ENCODING:
+        if ch is None or ch.message_encoding == JSON_ENCODING:
             return super().wanted(cid)
         if cid in self._wanted_cache:
             return self._wanted_cache[cid]
@@ -153,14 +88,14 @@ class DecodingReader(mr._Reader):
         self._wanted_cache[cid] = out
         return out
 
-    def add_channel(self, ch: mr.McapChannel) -> None:
+    def add_channel(self, ch: McapChannel) -> None:
         if self.channels.get(ch.id) != ch:
             self.decoders.pop(ch.id, None)
         super().add_channel(ch)
 
     def add_records(self, others: list[tuple[int, bytes]]) -> None:
         for op, body in others:
-            if op == mr.OP_SCHEMA:
+            if op == OP_SCHEMA:
                 try:
                     s = parse_schema_record(body)
                 except (struct.error, UnicodeDecodeError):
@@ -173,12 +108,12 @@ class DecodingReader(mr._Reader):
                             self._wanted_cache.pop(cid, None)
         super().add_records(others)
 
-    def count(self, loc: mr._Located) -> list[int]:
+    def count(self, loc: Located) -> list[int]:
         keep = super().count(loc)
         self._decoded_now = [c for c in keep if self.decoder(c) is not None]
         return [c for c in keep if c not in self._decoded_now]
 
-    def add_messages(self, raw: bytes, loc: mr._Located) -> None:
+    def add_messages(self, raw: bytes, loc: Located) -> None:
         self._decoded_now = []
         super().add_messages(raw, loc)
         for cid in self._decoded_now:
@@ -186,7 +121,7 @@ class DecodingReader(mr._Reader):
             assert dec is not None
             sel = loc.channel_ids == cid
             offs = loc.offsets[sel]
-            starts = offs + mr._MSG_HEADER
+            starts = offs + MSG_HEADER
             ends = offs + 9 + loc.lengths[sel]
             paths = self.wanted(cid)
             values, bad = dec.decode(raw, starts, ends, paths)
@@ -220,20 +155,20 @@ class DecodingReader(mr._Reader):
         return sorted(self.skipped_encodings.items())
 
 
-def read_fields(path: str | Path, requests: Sequence[mr.FieldRequest]) -> mr.McapData:
-    """:func:`amtlog.mcap_read.read_fields` for JSON, protobuf and CDR channels alike."""
+def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
+    """:func:`amtlog.io.mcap.reader.read_fields` for JSON, protobuf and CDR channels alike."""
     data, _reader = read_fields_with(path, requests)
     return data
 
 
 def read_fields_with(
-    path: str | Path, requests: Sequence[mr.FieldRequest]
-) -> tuple[mr.McapData, DecodingReader]:
+    path: str | Path, requests: Sequence[FieldRequest]
+) -> tuple[McapData, DecodingReader]:
     """Read ``requests`` from an MCAP file whose channels may be protobuf or ROS 2 CDR as well
     as JSON; the data and the reader (which knows what it decoded)."""
     p = Path(path)
     reader = DecodingReader(p, requests, summary_schemas(p))
-    with mr._walking(p, reader) as summary:
+    with walking(p, reader) as summary:
         data = reader.result(summary if not reader.damaged else None)
-    mr._refuse_unread(p, reader)
+    refuse_unread(p, reader)
     return data, reader
