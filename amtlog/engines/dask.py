@@ -55,6 +55,16 @@ START_ENV = "AMTLOG_DASK_START"  # spawn: a LocalCluster's workers spawned, not 
 
 # what a task imports, imported once by the fork server the local workers are forked from
 FORK_PRELOAD = ("amtlog.engines.dask_worker",)
+# a LocalCluster's servers poll less: no statistical profile of the tasks (a sample every
+# 10 ms), the event loops' tick and the system monitor (psutil) seldom; only for a
+# dashboard (none here) and diagnostics.  Measured on 200 recordings: 0.7 s of the Dask
+# run's 3.9 s of CPU beyond --jobs 2 (docs/performance.md).  The nannies hand the workers
+# their configuration.
+QUIET = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
 # distributed.yaml's distributed.nanny.pre-spawn-environ
 PRE_SPAWN_ENVIRON = {
     "MALLOC_TRIM_THRESHOLD_": 65536,
@@ -187,7 +197,7 @@ def client_for(spec: DaskSpec) -> Iterator[Any]:
             # distributed's own fork-server preload (its packages, pandas among them, imported
             # here first) is replaced by ours, set above
             distributed.utils._forkserver_preload_set = True
-        with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        with dask.config.set({"distributed.worker.multiprocessing-method": method, **QUIET}):
             cluster = LocalCluster(
                 n_workers=spec.workers,
                 threads_per_worker=1,
