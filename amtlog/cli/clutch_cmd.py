@@ -12,7 +12,7 @@ from amtlog.cli._common import Option, echo_json, print_tables, warn
 from amtlog.errors import BadInput, ConfigError, FitError
 
 if TYPE_CHECKING:
-    from amtlog.recording import Recording
+    from amtlog.clutch.blocks import ClutchEvidence
 
 
 @click.command(
@@ -170,21 +170,20 @@ def _recordings(
     dataset_dir: Path | None = None,
 ) -> None:
     from amtlog import clutch, config
+    from amtlog.clutch.blocks import read_evidence
     from amtlog.io.fileio import atomic_write_text
-    from amtlog.io.ingest import load_recording
     from amtlog.results import clutch_recordings_document
 
-    def recordings() -> Iterator[Recording]:
-        # one at a time: a night of day-long files is never in memory at once
+    def recordings() -> Iterator[ClutchEvidence]:
+        # each file read in blocks, keeping what the fit uses: memory bounded for any length
         from amtlog.pywarnings import now_reading
 
         for p in paths:
             now_reading(str(p))  # a library's warning names the file being read and fitted
-            rec = load_recording(p, bed)
-            for w in rec.warnings:
+            ev = read_evidence(p, bed, torque_points, use_torque)
+            for w in ev.warnings:
                 warn(w, str(p))
-            yield rec
-            del rec  # not held while the next file is read
+            yield ev
 
     try:
         res = clutch.fit_recordings(

@@ -16,6 +16,7 @@ docs/clutch.md.
 The modules: :mod:`~amtlog.clutch.curve` (eq. (1) from points or clutch_torque samples),
 :mod:`~amtlog.clutch.kiss` (kiss-point tests), :mod:`~amtlog.clutch.wear` (the trend),
 :mod:`~amtlog.clutch.recordings` (several recordings: the clutch now, its wear),
+:mod:`~amtlog.clutch.blocks` (what the fit uses of a recording, read in blocks),
 :mod:`~amtlog.clutch.io` (calibration-point files), :mod:`~amtlog.clutch.plots` (figures).
 Their public names are re-exported here.
 """

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from amtlog import units
 from amtlog.config import ClutchCurve
@@ -325,6 +325,86 @@ SLIP_MIN_TORQUE_NM = 5.0
 SLIP_LOCK_MARGIN_S = 0.05
 
 
+@dataclass(frozen=True)
+class TorqueSamples:
+    """One start-up's clutch_torque samples that may lie on the curve T_c(x) (mode
+    ``"slipping"``: those at which the clutch slipped; ``"half-engagement"``: its one point
+    at half engagement), before the torque and position thresholds of
+    :func:`select_torque_points`.  ``index`` is the start-up's."""
+
+    index: int
+    position_mm: FloatArray
+    torque_nm: FloatArray
+
+
+def slip_end_s(st: Startup) -> float:
+    """Where a start-up's slipping samples end: ``SLIP_LOCK_MARGIN_S`` before lock-up, or
+    its end."""
+    return st.t_end_s if st.t_lockup_s is None else st.t_lockup_s - SLIP_LOCK_MARGIN_S
+
+
+def slipping(
+    t: FloatArray,
+    torque_nm: FloatArray,
+    position: Stream,
+    input_speed: Stream,
+    motor_speed: Stream,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """At clutch_torque samples at ``t``: the clutch position (mm) and whether the clutch
+    slips there (the input shaft slower than the motor by more than the lock-up tolerance
+    of :mod:`amtlog.segment`), with position and torque finite.
+
+    The streams may be stretches of the whole ones that hold the sample at or before
+    ``t[0]`` and, for the interpolated position and motor speed, one after ``t[-1]``.
+    """
+    x = np.interp(t, position.t, position.v)
+    w_in = _held(input_speed, t)
+    w_m = np.interp(t, motor_speed.t, motor_speed.v)
+    tol = np.maximum(LOCK_TOL_RPM, LOCK_TOL_REL * np.abs(w_m))
+    return x, (w_m - w_in > tol) & np.isfinite(x) & np.isfinite(torque_nm)
+
+
+def torque_samples(
+    rec: Recording, startups: Sequence[Startup], mode: str = "slipping"
+) -> list[TorqueSamples]:
+    """Each start-up's :class:`TorqueSamples` (those with none are left out)."""
+    if mode not in TORQUE_POINTS:
+        raise ValueError(f"mode must be one of {TORQUE_POINTS}, got {mode!r}")
+    if not rec.has(units.CLUTCH_TORQUE):
+        raise MissingChannel(f"{rec.path}: no {units.CLUTCH_TORQUE} channel")
+    tq = rec.streams[units.CLUTCH_TORQUE]
+    pos = rec.streams[units.CLUTCH_POSITION]
+    out: list[TorqueSamples] = []
+    for st in startups:
+        if st.t_half_engagement_s is None:
+            continue
+        if mode == "half-engagement":
+            out.append(half_engagement_sample(st.index, st.t_half_engagement_s, tq, pos))
+            continue
+        m = (tq.t >= st.t_start_s) & (tq.t <= slip_end_s(st))
+        t = tq.t[m]
+        if t.size == 0:
+            continue
+        y = tq.v[m]
+        x, keep = slipping(
+            t, y, pos, rec.streams[units.INPUT_SPEED], rec.streams[units.MOTOR_SPEED]
+        )
+        if np.any(keep):
+            out.append(TorqueSamples(st.index, x[keep], y[keep]))
+    return out
+
+
+def half_engagement_sample(
+    index: int, t_half_s: float, torque: Stream, position: Stream
+) -> TorqueSamples:
+    """Start-up ``index``'s point at its half-engagement event ``t_half_s`` (the streams
+    hold the samples around it)."""
+    t = [t_half_s]
+    return TorqueSamples(
+        index, np.interp(t, position.t, position.v), np.interp(t, torque.t, torque.v)
+    )
+
+
 def clutch_torque_points(
     rec: Recording,
     startups: Sequence[Startup],
@@ -349,34 +429,33 @@ def clutch_torque_points(
 
     Returns the positions, the torques and the indices of the start-ups that gave points.
     """
+    return select_torque_points(
+        torque_samples(rec, startups, mode), mode, above_mm=above_mm, min_torque_nm=min_torque_nm
+    )
+
+
+def select_torque_points(
+    samples: Sequence[TorqueSamples],
+    mode: str,
+    *,
+    above_mm: float | None = None,
+    min_torque_nm: float | None = SLIP_MIN_TORQUE_NM,
+) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """:func:`clutch_torque_points` from the start-ups' :class:`TorqueSamples` (of the whole
+    recording, or of the recording read in blocks: :mod:`amtlog.clutch.blocks`)."""
     if mode not in TORQUE_POINTS:
         raise ValueError(f"mode must be one of {TORQUE_POINTS}, got {mode!r}")
-    if not rec.has(units.CLUTCH_TORQUE):
-        raise MissingChannel(f"{rec.path}: no {units.CLUTCH_TORQUE} channel")
-    tq = rec.streams[units.CLUTCH_TORQUE]
-    pos = rec.streams[units.CLUTCH_POSITION]
     xs: list[FloatArray] = []
     ys: list[FloatArray] = []
     used: list[int] = []
-    for st in startups:
-        if st.t_half_engagement_s is None:
-            continue
+    for s in samples:
+        x, y = s.position_mm, s.torque_nm
         if mode == "half-engagement":
-            xs.append(np.interp([st.t_half_engagement_s], pos.t, pos.v))
-            ys.append(np.interp([st.t_half_engagement_s], tq.t, tq.v))
-            used.append(st.index)
+            xs.append(x)
+            ys.append(y)
+            used.append(s.index)
             continue
-        t_end = st.t_end_s if st.t_lockup_s is None else st.t_lockup_s - SLIP_LOCK_MARGIN_S
-        m = (tq.t >= st.t_start_s) & (tq.t <= t_end)
-        t = tq.t[m]
-        if t.size == 0:
-            continue
-        x = np.interp(t, pos.t, pos.v)
-        y = tq.v[m]
-        w_in = _held(rec.streams[units.INPUT_SPEED], t)
-        w_m = np.interp(t, rec.streams[units.MOTOR_SPEED].t, rec.streams[units.MOTOR_SPEED].v)
-        tol = np.maximum(LOCK_TOL_RPM, LOCK_TOL_REL * np.abs(w_m))
-        keep = (w_m - w_in > tol) & np.isfinite(x) & np.isfinite(y)
+        keep = np.ones(x.size, dtype=bool)
         if min_torque_nm is not None:
             keep &= y > min_torque_nm
         if above_mm is not None:
@@ -384,7 +463,7 @@ def clutch_torque_points(
         if np.any(keep):
             xs.append(x[keep])
             ys.append(y[keep])
-            used.append(st.index)
+            used.append(s.index)
     if not xs:
         return np.empty(0), np.empty(0), ()
     return np.concatenate(xs), np.concatenate(ys), tuple(used)
@@ -397,7 +476,18 @@ def fit_clutch_torque(
     new: ClutchCurve,
     kiss_point_mm: float | None,
 ) -> tuple[ClutchFit, FloatArray, FloatArray, tuple[int, ...]]:
-    """The curve through a recording's clutch_torque points; the kiss point fixed when given.
+    """The curve through a recording's clutch_torque points; the kiss point fixed when given
+    (:func:`fit_torque_samples`)."""
+    return fit_torque_samples(torque_samples(rec, starts, mode), mode, new, kiss_point_mm)
+
+
+def fit_torque_samples(
+    samples: Sequence[TorqueSamples],
+    mode: str,
+    new: ClutchCurve,
+    kiss_point_mm: float | None,
+) -> tuple[ClutchFit, FloatArray, FloatArray, tuple[int, ...]]:
+    """The curve through the start-ups' clutch_torque points; the kiss point fixed when given.
 
     Slipping samples are chosen by position, not by measured torque: a torque threshold keeps
     the samples whose noise happens to be high near it, which pulls the fitted kiss point
@@ -406,7 +496,7 @@ def fit_clutch_torque(
     """
 
     def points(**kw: Any) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
-        x, y, used = clutch_torque_points(rec, starts, mode=mode, **kw)
+        x, y, used = select_torque_points(samples, mode, **kw)
         if x.size == 0:
             raise FitError(f"no {mode} clutch_torque points in any start-up")
         return x, y, used

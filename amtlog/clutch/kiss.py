@@ -6,10 +6,11 @@ every test in a recording (:func:`find_kiss_tests`).
 from __future__ import annotations
 
 import math
+from collections.abc import Container, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from amtlog import units
 from amtlog.clutch.curve import _lstsq
@@ -315,6 +316,36 @@ MAX_RAMP_MM_S = 2.0
 MIN_RAMP_S = 1.5
 
 
+HALF_SPAN_S = 0.5  # the clutch's rate at a grid time: over this long either side
+SPEED_AFTER_S = 0.5  # a test's input_speed readings reach this long past its end
+
+
+def ramp_ok(
+    grid: FloatArray,
+    position: tuple[FloatArray, FloatArray],
+    gear: tuple[FloatArray, FloatArray],
+) -> NDArray[np.bool_]:
+    """At each ``grid`` time: the gear is in neutral and the clutch closes slowly (its rate
+    over ``HALF_SPAN_S`` either side within [MIN_RAMP_MM_S, MAX_RAMP_MM_S]).
+
+    ``position`` and ``gear`` are (times, values) of the native streams: the whole streams,
+    or a stretch of them holding the sample at or before each ``grid - HALF_SPAN_S`` and
+    ``grid`` and the one after each ``grid + HALF_SPAN_S`` (read in blocks).
+    """
+    tp, xp = position
+    tg, gv = gear
+    half = HALF_SPAN_S
+    rate = (np.interp(grid + half, tp, xp) - np.interp(grid - half, tp, xp)) / (2 * half)
+    gi = np.searchsorted(tg, grid, side="right") - 1
+    g = np.where(gi >= 0, gv[np.clip(gi, 0, None)], np.nan) if tg.size else np.full(grid.size, 0.0)
+    return np.asarray((g == 0) & (rate >= MIN_RAMP_MM_S) & (rate <= MAX_RAMP_MM_S))
+
+
+def is_kiss_test(t_first_s: float, t_last_s: float) -> bool:
+    """A run of :func:`ramp_ok` grid times from ``t_first_s`` to ``t_last_s`` is long enough."""
+    return t_last_s - t_first_s >= MIN_RAMP_S
+
+
 def kiss_test_windows(
     position: tuple[FloatArray, FloatArray],
     gear: tuple[FloatArray, FloatArray],
@@ -324,16 +355,11 @@ def kiss_test_windows(
 
     ``position`` and ``gear`` are (times, values) of the native streams.
     """
-    tp, xp = position
-    tg, gv = gear
+    tp, _xp = position
     if tp.size < 2:
         return []
     grid = np.arange(float(tp[0]), float(tp[-1]), step_s)
-    half = 0.5
-    rate = (np.interp(grid + half, tp, xp) - np.interp(grid - half, tp, xp)) / (2 * half)
-    gi = np.searchsorted(tg, grid, side="right") - 1
-    g = np.where(gi >= 0, gv[np.clip(gi, 0, None)], np.nan) if tg.size else np.full(grid.size, 0.0)
-    ok = (g == 0) & (rate >= MIN_RAMP_MM_S) & (rate <= MAX_RAMP_MM_S)
+    ok = ramp_ok(grid, position, gear)
     out: list[tuple[float, float]] = []
     i = 0
     while i < grid.size:
@@ -343,10 +369,48 @@ def kiss_test_windows(
         j = i
         while j + 1 < grid.size and ok[j + 1]:
             j += 1
-        if grid[j] - grid[i] >= MIN_RAMP_S:
+        if is_kiss_test(float(grid[i]), float(grid[j])):
             out.append((float(grid[i]), float(grid[j])))
         i = j + 1
     return out
+
+
+@dataclass(frozen=True)
+class KissWindow:
+    """One kiss-point test's stretch, as :func:`kiss_test_windows` found it (s), and the
+    native samples :func:`find_kiss_point` is given: clutch_position over the stretch,
+    input_speed up to ``SPEED_AFTER_S`` past it."""
+
+    t_from_s: float
+    t_to_s: float
+    position_t: FloatArray
+    position_v: FloatArray
+    speed_t: FloatArray
+    speed_v: FloatArray
+
+
+def kiss_window(
+    position: tuple[FloatArray, FloatArray],
+    speed: tuple[FloatArray, FloatArray],
+    t_from_s: float,
+    t_to_s: float,
+) -> KissWindow:
+    """The test's samples out of the streams (whole, or a stretch holding the window)."""
+    tp, xp = position
+    ts, vs = speed
+    mp = (tp >= t_from_s) & (tp <= t_to_s)
+    ms = (ts >= t_from_s) & (ts <= t_to_s + SPEED_AFTER_S)
+    return KissWindow(t_from_s, t_to_s, tp[mp], xp[mp], ts[ms], vs[ms])
+
+
+KISS_CHANNELS = (units.CLUTCH_POSITION, units.INPUT_SPEED, units.GEAR)
+
+
+def require_kiss_channels(path: str, channels: Container[str]) -> None:
+    """MissingChannel unless the recording has the channels a kiss-point test needs."""
+    for name in KISS_CHANNELS:
+        if name not in channels:
+            raise MissingChannel(f"{path}: no {name} channel, needed for a kiss-point test")
 
 
 def find_kiss_tests(
@@ -363,45 +427,64 @@ def find_kiss_tests(
     ``curve`` is the new clutch (the bed's [clutch]); ``startup_times_s`` the start times of the
     recording's start-ups, for the wear trend against start-up count.
     """
-    for name in (units.CLUTCH_POSITION, units.INPUT_SPEED, units.GEAR):
-        if not rec.has(name):
-            raise MissingChannel(f"{rec.path}: no {name} channel, needed for a kiss-point test")
-    pos = rec.streams[units.CLUTCH_POSITION]
-    spd = rec.streams[units.INPUT_SPEED]
+    require_kiss_channels(rec.path, rec.streams)
+    pos = (rec.streams[units.CLUTCH_POSITION].t, rec.streams[units.CLUTCH_POSITION].v)
+    spd = (rec.streams[units.INPUT_SPEED].t, rec.streams[units.INPUT_SPEED].v)
     gear = rec.streams[units.GEAR]
-    windows = kiss_test_windows((pos.t, pos.v), (gear.t, gear.v))
+    windows = [kiss_window(pos, spd, ta, tb) for ta, tb in kiss_test_windows(pos, (gear.t, gear.v))]
+    return kiss_tests_in(
+        rec.path,
+        windows,
+        curve,
+        input_teeth,
+        inertia_kgm2=inertia_kgm2,
+        max_wear_offset_mm=max_wear_offset_mm,
+        startup_times_s=startup_times_s,
+    )
+
+
+def kiss_tests_in(
+    path: str,
+    windows: Sequence[KissWindow],
+    curve: ClutchCurve,
+    input_teeth: int,
+    *,
+    inertia_kgm2: float | None = None,
+    max_wear_offset_mm: float | None = None,
+    startup_times_s: ArrayLike | None = None,
+) -> KissTests:
+    """:func:`find_kiss_tests` on the tests' windows of the recording ``path`` (found in the
+    whole recording, or as it was read in blocks: :mod:`amtlog.clutch.blocks`)."""
     if not windows:
         raise FitError(
-            f"{rec.path}: no kiss-point test (gear 0 with the clutch closing at "
+            f"{path}: no kiss-point test (gear 0 with the clutch closing at "
             f"{MIN_RAMP_MM_S}-{MAX_RAMP_MM_S} mm/s for {MIN_RAMP_S} s or more)"
         )
     warnings: list[str] = []
     tests: list[KissPoint] = []
-    for ta, tb in windows:
-        mp = (pos.t >= ta) & (pos.t <= tb)
-        ms = (spd.t >= ta) & (spd.t <= tb + 0.5)
+    for w in windows:
         try:
             kp = find_kiss_point(
-                pos.t[mp],
-                pos.v[mp],
-                spd.t[ms],
-                spd.v[ms],
+                w.position_t,
+                w.position_v,
+                w.speed_t,
+                w.speed_v,
                 input_teeth,
                 curve=curve,
                 inertia_kgm2=inertia_kgm2,
             )
         except FitError as exc:
-            warnings.append(f"{rec.path}: {exc.message}")
+            warnings.append(f"{path}: {exc.message}")
             continue
         except np.linalg.LinAlgError as exc:  # absurd samples (a 1e308 position) in the test
             warnings.append(
-                f"{rec.path}: the kiss-point fit of the test at {ta:.2f} s failed ({exc})"
+                f"{path}: the kiss-point fit of the test at {w.t_from_s:.2f} s failed ({exc})"
             )
             continue
         tests.append(kp)
         warnings.extend(kp.warnings)
     if not tests:
-        raise FitError(f"{rec.path}: no usable kiss-point test ({'; '.join(warnings)})")
+        raise FitError(f"{path}: no usable kiss-point test ({'; '.join(warnings)})")
     starts = np.sort(np.asarray([] if startup_times_s is None else startup_times_s, dtype=float))
     before = tuple(int(np.searchsorted(starts, k.t_kiss_s)) for k in tests)
     trend = None
@@ -412,4 +495,4 @@ def find_kiss_tests(
             before if startup_times_s is not None else None,
             max_wear_offset_mm,
         )
-    return KissTests(rec.path, tuple(tests), before, trend, tuple(warnings))
+    return KissTests(path, tuple(tests), before, trend, tuple(warnings))

@@ -10,14 +10,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from amtlog import units
-from amtlog.clutch.curve import TORQUE_POINTS, ClutchFit, fit_clutch_torque
-from amtlog.clutch.kiss import KissTests, find_kiss_tests
+from amtlog.clutch.blocks import ClutchEvidence, evidence_of
+from amtlog.clutch.curve import TORQUE_POINTS, ClutchFit, fit_torque_samples
+from amtlog.clutch.kiss import KissTests, kiss_tests_in, require_kiss_channels
 from amtlog.clutch.wear import WearTrend, fit_wear_trend
 from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import FitError
 from amtlog.numerics import FloatArray
 from amtlog.recording import Recording
-from amtlog.segment import find_startups
 
 
 @dataclass(frozen=True)
@@ -88,8 +88,18 @@ class RecordingsFit:
         return self.wear[-1].source
 
 
+def _evidence(
+    item: Recording | ClutchEvidence, bed: Bed, torque_points: str, use_torque: bool
+) -> ClutchEvidence:
+    if not isinstance(item, ClutchEvidence):
+        return evidence_of(item, bed, torque_points, use_torque)
+    if use_torque and item.torque is not None and item.torque_points != torque_points:
+        raise ValueError(f"{item.path}: clutch_torque samples taken for {item.torque_points}")
+    return item
+
+
 def fit_recordings(
-    recordings: Iterable[Recording],
+    recordings: Iterable[Recording | ClutchEvidence],
     bed: Bed,
     *,
     inertia_kgm2: float | None = None,
@@ -108,7 +118,9 @@ def fit_recordings(
     :class:`~amtlog.errors.FitError`.
 
     ``recordings`` are taken one at a time and not kept: an iterator that reads each file
-    as it is asked for holds one recording in memory, however many there are.
+    as it is asked for holds one recording in memory, however many there are.  A
+    :class:`~amtlog.clutch.blocks.ClutchEvidence` (:func:`~amtlog.clutch.blocks.read_evidence`:
+    a file read in blocks) is what is used of a recording, and gives the same result.
     """
     if torque_points not in TORQUE_POINTS:
         raise ValueError(f"torque_points must be one of {TORQUE_POINTS}, got {torque_points!r}")
@@ -120,13 +132,17 @@ def fit_recordings(
     wear: list[WearPoint] = []
     t_off = 0.0
     n_off = 0
-    for rec in recordings:
+    for item in recordings:
+        rec = _evidence(item, bed, torque_points, use_torque)
+        del item  # not held while the next one is read
         rw: list[str] = []
-        starts = find_startups(rec, bed)
+        starts = rec.startups
         kt: KissTests | None = None
+        require_kiss_channels(rec.path, rec.channels)
         try:
-            kt = find_kiss_tests(
-                rec,
+            kt = kiss_tests_in(
+                rec.path,
+                rec.kiss_windows,
                 new,
                 bed.input_teeth,
                 inertia_kgm2=j_in,
@@ -143,12 +159,12 @@ def fit_recordings(
         torque_reason = ""
         if not use_torque:
             pass
-        elif not rec.has(units.CLUTCH_TORQUE):
+        elif rec.torque is None:
             torque_reason = f"{rec.path}: no {units.CLUTCH_TORQUE} channel"
         else:
             kiss = kt.kiss_point_mm if kt is not None else None
             try:
-                fit, x, y, used = fit_clutch_torque(rec, starts, torque_points, new, kiss)
+                fit, x, y, used = fit_torque_samples(rec.torque, torque_points, new, kiss)
                 rw.extend(f"{rec.path}: {w}" for w in fit.warnings)
             except FitError as exc:
                 torque_reason = f"{rec.path}: clutch_torque fit: {exc.message}"
@@ -203,7 +219,6 @@ def fit_recordings(
         )
         t_off += rec.duration_s
         n_off += len(starts)
-        del rec  # not held while the next one is read
     if not wear:
         what = "kiss-point test" if not use_torque else "kiss-point test nor clutch_torque channel"
         raise FitError(f"no recording holds a usable {what} ({'; '.join(reasons)})")
