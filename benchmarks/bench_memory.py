@@ -9,14 +9,19 @@ benchmarks/memcap.py, which falls back to RLIMIT_AS where no cgroup can be made)
 
 - ``amtlog estimate REC --json`` (reads in blocks);
 - ``amtlog info REC --json`` (reads in blocks: rates and gaps from streaming statistics);
-- ``amtlog fit-clutch REC --bed BED`` (reads the recording whole: not yet bounded);
-- ``amtlog report`` on the estimate's result of the recording (``--format html``).
+- ``amtlog fit-clutch REC --bed BED`` (reads in blocks: amtlog/clutch/blocks.py), on REC
+  (no kiss-point test nor clutch_torque: exit 5 once read) and on a recording of the same
+  length with a kiss-point test and the clutch_torque channel in every tile of 20 start-ups
+  (``fit-clutch`` then fits 20 start-ups' slipping samples a tile; cached beside REC);
+- ``amtlog report`` on the estimate's result of the recording (``--format html``);
+- ``amtlog estimate --out`` on bench_report's recording of ``--startups`` start-ups (default
+  480, 1.72 h; its observation histories are streamed into the result files).
 
 For each: exit code (137: killed at the cap), wall time, the process's peak RSS and the
 cgroup's peak (children and page cache included).  The report's own benchmark on 480
 start-ups is bench_report.py.
 
-Run:  .venv/bin/python benchmarks/bench_memory.py [--hours 24] [--cap-mib 384]
+Run:  .venv/bin/python benchmarks/bench_memory.py [--hours 24] [--cap-mib 384] [--only fit,info]
 """
 
 from __future__ import annotations
@@ -35,10 +40,41 @@ BIN = Path(sys.executable).parent
 AMTLOG = str(BIN / "amtlog")
 PY = sys.executable
 
+from bench_report import build as build_startups  # noqa: E402
 from bench_scale import build  # noqa: E402
 from memcap import run_capped  # noqa: E402
 
 GROUP = "amtlog-bench-memory"
+
+
+def build_clutch(folder: Path, hours: float) -> tuple[Path, Path]:
+    """(recording, bed) of bench_scale's start-ups with a kiss-point test and clutch_torque
+    in every tile, worn 0.3 mm, tiled to ``hours``."""
+    from amtlog.config import ClutchCurve
+    from amtlog.simulate import SimConfig, bed_toml, simulate, startup_plan, tile, write_mcap
+
+    rec, bed = folder / f"clutch_{hours:g}h.mcap", folder / "clutch_bed.toml"
+    if rec.exists() and bed.exists():
+        return rec, bed
+    cfg = SimConfig(
+        startups=startup_plan(
+            20, [1, 2, 3, 4, 1], [500.0, 900.0, 1285.2, 1600.0, 2000.0, 1100.0], [0.5, 1.0, 1.5]
+        ),
+        clutch=ClutchCurve(wear_offset_mm=0.3),
+        kiss_tests=1,
+        clutch_torque=True,
+        seed=7,
+    )
+    base = simulate(cfg)
+    copies = max(1, math.ceil(hours * 3600.0 / (base.t[-1] + cfg.sample_dt_s)))
+    sim = tile(base, copies)
+    print(f"building clutch {hours:g} h: {len(sim.truth['startups'])} start-ups", file=sys.stderr)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = rec.with_suffix(".tmp")
+    write_mcap(sim, tmp, chunk_size=1 << 20)
+    tmp.rename(rec)
+    bed.write_text(bed_toml(cfg, extra="max_wear_offset_mm = 1.0\n"))
+    return rec, bed
 
 
 def main() -> int:
@@ -48,6 +84,9 @@ def main() -> int:
     default_h = float(os.environ.get("AMTLOG_BENCH_MEMORY_HOURS", "24"))
     ap.add_argument("--hours", type=float, default=default_h)
     ap.add_argument("--cap-mib", type=int, default=384)
+    ap.add_argument("--startups", type=int, default=480, help="for estimate --out")
+    ap.add_argument("--only", default="", help="run the commands whose names hold one of these "
+                    "comma-separated words (report needs estimate --json's result)")  # fmt: skip
     a = ap.parse_args()
     subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
@@ -55,12 +94,19 @@ def main() -> int:
     rec, bed = str(p["mcap"]), str(p["bed"])
     res = folder / f"estimate_{a.hours:g}h.json"
     page = folder / f"report_{a.hours:g}h.html"
+    many, many_bed = build_startups(folder.parent / "report", a.startups)
+    worn, worn_bed = build_clutch(folder, a.hours)
+    many_out = folder.parent / "report" / "memory-results"
     cases = [
         ("estimate --json", [AMTLOG, "estimate", rec, "--bed", bed, "--json"], res),
         ("info --json", [AMTLOG, "info", rec, "--json"], None),
         ("fit-clutch", [AMTLOG, "fit-clutch", rec, "--bed", bed, "--json"], None),
+        ("fit-clutch (clutch)", [AMTLOG, "fit-clutch", str(worn), "--bed", str(worn_bed),
+                                 "--json"], None),
         ("report --format html", [AMTLOG, "report", str(res), "--format", "html", "--out",
                                   str(page)], None),
+        (f"estimate --out ({a.startups})", [AMTLOG, "estimate", str(many), "--bed",
+                                            str(many_bed), "--out", str(many_out)], None),
     ]  # fmt: skip
     print(
         f"\nmachine: {platform.machine()}, {os.cpu_count()} cores, Python "
@@ -69,8 +115,11 @@ def main() -> int:
         f"each command under {a.cap_mib} MiB"
     )
     print(f"{'command':22} {'exit':>5} {'wall s':>8} {'peak MiB':>9} {'cgroup MiB':>11}  verdict")
+    words = [w for w in a.only.split(",") if w]
     worst = 0
     for name, cmd, out in cases:
+        if words and not any(w in name for w in words):
+            continue
         r = run_capped(cmd, a.cap_mib, GROUP, out)
         cg = math.nan if r.group_peak_mib is None else r.group_peak_mib
         killed = r.exit_code in (137, -9)
