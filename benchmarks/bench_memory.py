@@ -10,7 +10,7 @@ benchmarks/memcap.py, which falls back to RLIMIT_AS where no cgroup can be made)
 - ``amtlog estimate REC --json`` (reads in blocks);
 - ``amtlog info REC --json`` (reads in blocks: rates and gaps from streaming statistics);
 - ``amtlog fit-clutch REC --bed BED`` (reads in blocks: amtlog/clutch/blocks.py), on REC
-  (no kiss-point test nor clutch_torque: exit 5 once read) and on a recording of the same
+  (no kiss-point test nor clutch_torque: exit 7 once read) and on a recording of the same
   length with a kiss-point test and the clutch_torque channel in every tile of 20 start-ups
   (``fit-clutch`` then fits 20 start-ups' slipping samples a tile; cached beside REC);
 - ``amtlog report`` on the estimate's result of the recording (``--format html``);
@@ -131,7 +131,7 @@ def main() -> int:
             f"{'met' if ok else 'NOT met (killed at the cap)' if killed else 'NOT met'}{note}"
         )
     print(
-        "exit codes other than 0 and 137: the command's own answer (fit-clutch: 5 when the "
+        "exit codes other than 0 and 137: the command's own answer (fit-clutch: 7 when the "
         "recording holds no kiss-point test nor clutch_torque, as the simulated one)"
     )
     return 0
