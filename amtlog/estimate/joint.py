@@ -6,6 +6,7 @@ intervals (docs/method.md, "The joint estimator", "Model mismatch", "Intervals")
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -145,7 +146,7 @@ def joint_fit(
                 diag = None
         elif load_model == "auto" and chosen is not None:
             # white residuals: only a score test can start the search for a small excess
-            chosen, others, rival = _stribeck_search(make(0.0), chosen)
+            chosen, others, rival = _stribeck_search(make, chosen)
             if others:
                 diag = None
     if chosen is None or not chosen.fit.theta[0] > 0:
@@ -169,21 +170,30 @@ def joint_fit(
 
 
 def _stribeck_search(
-    pb: lm.Problem, const: lm.Candidate
+    make: Callable[[float], lm.Problem], const: lm.Candidate
 ) -> tuple[lm.Candidate, list[lm.Candidate], lm.Candidate | None]:
     """(chosen, others, rival) after the Stribeck score test on a constant fit whose residuals
-    passed the tests (docs/method.md, "Stribeck"): the Stribeck load where its likelihood ratio
-    clears :data:`stribeck.CHOOSE_LR`, a rival for the intervals to take in where it only
-    clears :data:`stribeck.AMBIGUOUS_LR`, the constant load alone otherwise."""
+    passed the tests (docs/method.md, "Stribeck").  Where the likelihood ratio clears
+    :data:`stribeck.CHOOSE_LR`, the clutch lag is fitted too (a late clutch clock places the
+    breakaway as a static excess does) and BIC chooses among the three; where it only clears
+    :data:`stribeck.AMBIGUOUS_LR`, the Stribeck load is a rival for the intervals to take in;
+    the constant load stands alone otherwise."""
+    pb = make(0.0)
     if not const.fit.constrained or stribeck.score(pb, const.fit) <= stribeck.SCORE_LIMIT:
         return const, [], None
     found = stribeck.candidate(pb)
     if found is None:
         return const, [], None
     c = const.fit
-    lr = (c.ssr - found.fit.ssr) / max(1.0, c.ssr / max(c.residuals.size - c.p, 1))
+    s2 = max(1.0, c.ssr / max(c.residuals.size - c.p, 1))
+    lr = (c.ssr - found.fit.ssr) / s2
     if lr > stribeck.CHOOSE_LR:
-        return found, [const], None
+        cands = [const, found]
+        prof = lm.profile_lag(make, False, s2)
+        if prof is not None:
+            cands.append(lm.Candidate("clutch lag", prof.best, 1, prof.lag_ci95_s))
+        chosen, others = lm.choose(cands)
+        return chosen, others, None
     return const, [], found if lr > stribeck.AMBIGUOUS_LR else None
 
 

@@ -27,7 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from amtlog import diagnostics
 from amtlog.estimate import loadmodel as lm
+from amtlog.numerics import t975
 from amtlog.rls import whiten_random_walk, wls
 
 FloatArray = NDArray[np.float64]
@@ -56,24 +58,34 @@ class Profile:
 
     fits: tuple[lm.ModelFit | None, ...]
     best: lm.ModelFit
+    edges: tuple[lm.ModelFit, ...] = ()  # the fits at the ends of w_s's 95 % interval
 
-    def bounds(self) -> dict[str, tuple[float, float]]:
+    def bounds(self, tq: float = 1.96) -> dict[str, tuple[float, float]]:
         """The 95 % intervals ("inertia", "load", "excess") over w_s: the union of the
         intervals of the fits whose w_s is inside its 95 % profile interval (SSR within
-        chi2(1, 0.95) times the best fit's residual variance), each from its fit's scaled
-        covariance.  The profile likelihood's interval, approximately, where w_s and J trade
-        off: the best fit's interval alone covered 81-87 % on clean start-ups."""
+        chi2(1, 0.95) times the best fit's residual variance) and of the fits at its ends,
+        each ``tq`` times its fit's standard deviation (the larger of the scaled and the
+        Newey-West one, as :mod:`amtlog.estimate.joint` takes for the chosen fit).  The
+        profile likelihood's interval, approximately, where w_s and J trade off: the best
+        fit's interval alone covered 81-87 % on clean start-ups."""
         s2 = _s2(self.best)
         inside = [f for f in self.fits if f is not None and f.ssr <= self.best.ssr + 3.841 * s2]
-        out = {}
-        for what in ("inertia", "load", "excess"):
-            lo, hi = math.inf, -math.inf
-            for f in inside:
-                v = {"inertia": f.inertia_kgm2, "load": f.load_torque_nm, "excess": excess_nm(f)}
-                g = f.gradients()[what]
-                half = 1.96 * math.sqrt(max(float(g @ f.cov @ g), 0.0) * _s2(f))
-                lo, hi = min(lo, v[what] - half), max(hi, v[what] + half)
-            out[what] = (lo, hi)
+        inside.extend(self.edges)
+        out = {w: (math.inf, -math.inf) for w in ("inertia", "load", "excess")}
+        for f in inside:
+            # as the chosen fit's own: the larger of the scaled and the Newey-West variance
+            try:
+                hac = diagnostics.newey_west_cov(f.design, f.residuals).cov_hac
+            except (ValueError, np.linalg.LinAlgError):
+                hac = np.zeros_like(f.cov)
+            v = {"inertia": f.inertia_kgm2, "load": f.load_torque_nm, "excess": excess_nm(f)}
+            for what, g in f.gradients().items():
+                if what not in out:
+                    continue
+                var = max(float(g @ f.cov @ g) * _s2(f), float(g @ hac @ g), 0.0)
+                half = tq * math.sqrt(var)
+                lo, hi = out[what]
+                out[what] = (min(lo, v[what] - half), max(hi, v[what] + half))
         return out
 
 
@@ -208,16 +220,28 @@ def profile(pb: lm.Problem) -> Profile | None:
     k = int(np.argmin(ssr))
     best = fits[k]
     assert best is not None
+    edges: list[lm.ModelFit] = []
     if 0 < k < len(fits) - 1 and np.isfinite(ssr[k - 1]) and np.isfinite(ssr[k + 1]):
         den = ssr[k - 1] - 2 * ssr[k] + ssr[k + 1]
         if den > 0:
+            # SSR(u) = S* + den/2 (u - u*)^2 in grid steps u of log w_s: the minimum, and the
+            # ends of w_s's 95 % interval, where it has risen by chi2(1, 0.95) s2 (the grid
+            # alone, a factor 1.4 apart, would miss a sharp profile's width)
             step = math.log(SPEEDS_RAD_S[1] / SPEEDS_RAD_S[0])
             u = 0.5 * (ssr[k - 1] - ssr[k + 1]) / den
             refined = _friction(fit_at(pb, cols, SPEEDS_RAD_S[k] * math.exp(u * step)))
             if refined is not None and refined.ssr < best.ssr:
                 best = refined
                 fits.append(refined)
-    return Profile(tuple(fits), best)
+            half = math.sqrt(2.0 * 3.841 * _s2(best) / den)
+            for end in (u - half, u + half):
+                w = min(
+                    max(SPEEDS_RAD_S[k] * math.exp(end * step), SPEEDS_RAD_S[0]), SPEEDS_RAD_S[-1]
+                )
+                f = _friction(fit_at(pb, cols, w))
+                if f is not None:
+                    edges.append(f)
+    return Profile(tuple(fits), best, tuple(edges))
 
 
 def _friction(fit: lm.ModelFit | None) -> lm.ModelFit | None:
@@ -269,4 +293,6 @@ def candidate(pb: lm.Problem) -> lm.Candidate | None:
     prof = profile(pb)
     if prof is None:
         return None
-    return lm.Candidate("stribeck", prof.best, 1, bounds=prof.bounds())
+    b = prof.best
+    tq = t975(max(b.residuals.size - b.p - 1, 1))
+    return lm.Candidate("stribeck", b, 1, bounds=prof.bounds(tq))
