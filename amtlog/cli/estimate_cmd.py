@@ -60,9 +60,9 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     default=None,
     cls=Option,
     show_default="the bed's [estimate] load_model, else auto",
-    help="joint: the load model; auto tries a viscous load, a clutch clock lag and static "
-    "friction when the constant model's residuals depart, and keeps the best by BIC "
-    "(docs/method.md).",
+    help="joint: the load model; auto tries a viscous load, a clutch clock lag, static and "
+    "Stribeck friction when the constant model's residuals depart, and keeps the best by "
+    "BIC; where they pass, a score test looks for a Stribeck excess (docs/method.md).",
 )
 @click.option(
     "-j",
