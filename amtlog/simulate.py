@@ -81,6 +81,8 @@ class Departures:
       kiss point shifted; the bed file (:func:`bed_toml`) keeps the nominal curve.
     - ``efficiency_slope``: eta = eta0 - k T_c / T_max (T_c the clutch torque, T_max
       ``SimConfig.max_clutch_torque_nm``); the bed file keeps eta0.
+    - ``speed_quantum_rpm``: the recorder logs the three speed channels rounded to this
+      quantum (rpm; 0 = not rounded), as a CAN signal of that resolution would carry them.
     - ``glitches``: that many bad samples per start-up on ``glitch_channel``, during the slip
       (breakaway to lock-up): ``65535`` (a bus error value, rpm), ``zero`` (a dropout) or
       ``spike`` (the reading plus ``glitch_spike_rpm``).
@@ -96,6 +98,7 @@ class Departures:
     clutch_scale: float = 1.0
     kiss_offset_mm: float = 0.0
     efficiency_slope: float = 0.0
+    speed_quantum_rpm: float = 0.0
     glitches: int = 0
     glitch_kind: str = "65535"
     glitch_channel: str = units.OUTPUT_SPEED
@@ -118,6 +121,8 @@ class Departures:
             raise ValueError("clutch_scale must be > 0")
         if self.glitches < 0:
             raise ValueError("glitches must be >= 0")
+        if not self.speed_quantum_rpm >= 0:
+            raise ValueError("speed_quantum_rpm must be >= 0")
         if self.glitch_kind not in GLITCH_KINDS:
             raise ValueError(f"glitch kind must be one of {', '.join(GLITCH_KINDS)}")
         if self.glitch_channel not in GLITCH_CHANNELS:
@@ -708,6 +713,7 @@ def simulate(cfg: SimConfig) -> Simulation:
     dep = cfg.departures
     if dep.glitches:
         _add_glitches(cfg, ts, samples, events["startups"])
+    _round_speeds(cfg, samples)
     c = true_clutch(cfg)
     truth: dict[str, Any] = {
         "amtlog_version": __version__,
@@ -732,6 +738,7 @@ def simulate(cfg: SimConfig) -> Simulation:
 
 SENSOR_DEPARTURES = (
     "clock_offset_s",
+    "speed_quantum_rpm",
     "glitches",
     "glitch_kind",
     "glitch_channel",
@@ -748,14 +755,17 @@ def with_sensor_departures(sim: Simulation, **changes: Any) -> Simulation:
     bad = sorted(set(changes) - set(SENSOR_DEPARTURES))
     if bad:
         raise ValueError(f"not a sensor departure: {', '.join(bad)}")
-    if sim.config.departures.glitches:
-        raise ValueError("the simulation already has glitches; start from one without")
+    if sim.config.departures.glitches or sim.config.departures.speed_quantum_rpm:
+        raise ValueError(
+            "the simulation already has glitches or rounded speeds; start from one without"
+        )
     cfg = replace(sim.config, departures=replace(sim.config.departures, **changes))
     samples = {k: v.copy() for k, v in sim.samples.items()}
     truth = copy.deepcopy(sim.truth)
     truth.pop("departures", None)
     if cfg.departures.glitches:
         _add_glitches(cfg, sim.t, samples, truth["startups"])
+    _round_speeds(cfg, samples)
     if cfg.departures.active:
         truth["departures"] = _departures_doc(cfg)
     return Simulation(cfg, sim.t, samples, truth)
@@ -775,6 +785,14 @@ def _departures_doc(cfg: SimConfig) -> dict[str, Any]:
     }
     doc["efficiency_torque_max_nm"] = cfg.max_clutch_torque_nm
     return doc
+
+
+def _round_speeds(cfg: SimConfig, samples: dict[str, NDArray[np.float64]]) -> None:
+    """The speed channels as logged with ``speed_quantum_rpm`` resolution (in place)."""
+    q = cfg.departures.speed_quantum_rpm
+    if q > 0:
+        for ch in GLITCH_CHANNELS:
+            samples[ch] = np.round(samples[ch] / q) * q
 
 
 def _add_glitches(

@@ -82,6 +82,8 @@ CASES = [
     Case("kiss_offset", "+0.30 mm", {"kiss_offset_mm": 0.30}),
     Case("efficiency", "k 0.05", {"efficiency_slope": 0.05}),
     Case("efficiency", "k 0.15", {"efficiency_slope": 0.15}),
+    Case("rounding", "speeds 0.125 rpm", {"speed_quantum_rpm": 0.125}, sensor=True),
+    Case("rounding", "speeds 1 rpm", {"speed_quantum_rpm": 1.0}, sensor=True),
     Case(
         "glitch",
         "65535 output",
@@ -103,7 +105,7 @@ CASES = [
 ]
 # the departures that show in a start-up's own data: the silent-wrong target applies to these
 # (the clutch-curve and efficiency ones are the cross-gear check's to catch, issue 11)
-OWN_DATA = {"clean", "compliance", "viscous", "stribeck", "clock_offset", "glitch"}
+OWN_DATA = {"clean", "compliance", "viscous", "stribeck", "clock_offset", "rounding", "glitch"}
 
 
 def truth_of(case: str, st: dict[str, Any]) -> tuple[float, float]:

@@ -291,6 +291,7 @@ def test_sensor_departures_without_running_the_physics_again() -> None:
     for changes in (
         {"clock_offset_s": 0.04},
         {"glitches": 1, "glitch_kind": "spike", "glitch_channel": units.INPUT_SPEED},
+        {"speed_quantum_rpm": 1.0},
     ):
         direct = simulate(replace(base, departures=Departures(**changes)))
         reused = with_sensor_departures(clean, **changes)
@@ -301,6 +302,22 @@ def test_sensor_departures_without_running_the_physics_again() -> None:
     assert "glitches" not in clean.truth["startups"][0]  # the clean one is left as it was
     with pytest.raises(ValueError, match="not a sensor departure"):
         with_sensor_departures(clean, viscous_frac=0.1)
+
+
+def test_speeds_logged_with_a_quantum_lie_on_its_lattice_and_nothing_else_moves() -> None:
+    base = SimConfig(startups=(StartupSpec(1, LOAD),), seed=8)
+    clean = simulate(base)
+    rounded = with_sensor_departures(clean, speed_quantum_rpm=0.5)
+    for k in clean.samples:
+        if k in (units.MOTOR_SPEED, units.INPUT_SPEED, units.OUTPUT_SPEED):
+            v = rounded.samples[k]
+            assert np.array_equal(v, np.round(v / 0.5) * 0.5)
+            assert np.abs(v - clean.samples[k]).max() <= 0.25
+            assert not np.array_equal(v, clean.samples[k])
+        else:
+            assert np.array_equal(rounded.samples[k], clean.samples[k])
+    with pytest.raises(ValueError, match="rounded speeds"):
+        with_sensor_departures(rounded, clock_offset_s=0.01)
 
 
 def test_tile_shifts_glitches() -> None:

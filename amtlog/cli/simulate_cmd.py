@@ -157,6 +157,13 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
     help="Clutch-position topic stamped this late (>0) or early (<0) against the speeds (ms).",
 )
 @click.option(
+    "--speed-quantum-rpm",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Log the speed channels rounded to this resolution (rpm; 0: not rounded).",
+)
+@click.option(
     "--clutch-scale",
     type=click.FloatRange(min=0, min_open=True),
     default=1.0,
@@ -241,6 +248,7 @@ def simulate(
     stribeck_frac: float,
     stribeck_speed_rad_s: float,
     clock_offset_ms: float,
+    speed_quantum_rpm: float,
     clutch_scale: float,
     kiss_offset_mm: float,
     efficiency_slope: float,
@@ -275,6 +283,7 @@ def simulate(
             stribeck_frac=stribeck_frac,
             stribeck_speed_rad_s=stribeck_speed_rad_s,
             clock_offset_s=clock_offset_ms * 1e-3,
+            speed_quantum_rpm=speed_quantum_rpm,
             clutch_scale=clutch_scale,
             kiss_offset_mm=kiss_offset_mm,
             efficiency_slope=efficiency_slope,
