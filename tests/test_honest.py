@@ -6,24 +6,28 @@ from __future__ import annotations
 
 from dataclasses import replace
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from amtlog import units
-from amtlog.config import Bed, parse_bed
+from amtlog.config import Bed, load_bed, parse_bed
 from amtlog.errors import ConfigError
 from amtlog.estimate import StartupEstimate, estimate_recording
 from amtlog.outliers import glitches
+from amtlog.pipeline import estimate_file
 from amtlog.simulate import (
     Departures,
     SimConfig,
     Simulation,
     StartupSpec,
+    bed_toml,
     simulate,
     to_recording,
     with_sensor_departures,
+    write_mcap,
 )
 
 STARTS = (StartupSpec(1, 1285.2), StartupSpec(3, 1000.0, ramp_mm_s=0.8))
@@ -137,6 +141,34 @@ def test_a_small_stribeck_excess_is_never_wrong_without_saying_so() -> None:
     assert chosen >= 2
 
 
+def test_a_coarse_clutch_position_quantum_is_not_taken_for_a_stribeck_excess(
+    tmp_path: Path,
+) -> None:
+    # an outside trial's clean recording (its seed 3703): a 0.05 mm position quantum that
+    # 0.003 mm of noise does not dither chose a Stribeck load for start-up 3, J 7 % off; the
+    # search now runs under the position error's long-run variance, as the intervals do
+    starts = (
+        StartupSpec(3, 1638.8542993924175, ramp_mm_s=0.8083369257895335),
+        StartupSpec(2, 1179.1408819678986, ramp_mm_s=0.6600053331922965),
+        StartupSpec(3, 1604.4840794384909, ramp_mm_s=0.5719384512036927),
+        StartupSpec(1, 1301.4388081019324, ramp_mm_s=0.7859646085096367),
+    )
+    cfg = SimConfig(
+        startups=starts, output_teeth=58, input_teeth=30, position_noise_mm=0.0030238955332751835,
+        motor_speed_noise_rpm=0.7891595264734808, seed=3703, position_quantum_mm=0.05,
+    )  # fmt: skip
+    sim = simulate(cfg)
+    write_mcap(sim, tmp_path / "run.mcap", compression="none")
+    (tmp_path / "bed.toml").write_text(bed_toml(cfg))
+    got = estimate_file(str(tmp_path / "run.mcap"), load_bed(tmp_path / "bed.toml"), "joint")
+    assert len(got.startups) == 4
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        assert e.load_model != "stribeck", e.index
+        j, t = _err(e, tr)
+        held = _covers(e.inertia_ci95_kgm2, tr["inertia_kgm2"])
+        assert max(j, t) < 0.03 or e.model_mismatch or held
+
+
 def test_the_constant_load_forced_on_a_small_stribeck_excess_is_off_without_the_search() -> None:
     # the control: what the score test saves the user from (the bias is real, not a test's)
     forced = _estimates(_sim(stribeck_frac=0.05), Bed(load_model="constant"))
@@ -248,13 +280,16 @@ def test_undithered_position_noise_widens_the_interval_not_the_estimate(
     sim = simulate(SimConfig(startups=STARTS, seed=5, position_noise_mm=noise_mm))
     rec = to_recording(sim)
     xs = rec.streams[units.CLUTCH_POSITION]
-    est = estimate_recording(rec, Bed(), detail=False).startups
+    # the constant load: with auto, the Stribeck search runs under the wider noise too, and a
+    # rival found under the narrow one would widen the other interval for its own reason
+    bed = Bed(load_model="constant")
+    est = estimate_recording(rec, bed, detail=False).startups
     st = est[0]
     assert st.t_half_engagement_s is not None and st.t_lockup_s is not None
     window = (st.t_half_engagement_s - 1.0, st.t_lockup_s)
     wide = undithered_noise_mm(xs, *window)
     monkeypatch.setattr(joint, "position_noise_levels", lambda *a: (position_noise_mm(*a), None))
-    floor_only = estimate_recording(rec, Bed(), detail=False).startups
+    floor_only = estimate_recording(rec, bed, detail=False).startups
     for a, b in zip(est, floor_only, strict=True):
         assert (a.inertia_kgm2, a.load_torque_nm) == (b.inertia_kgm2, b.load_torque_nm)
         assert a.inertia_ci95_kgm2 is not None and b.inertia_ci95_kgm2 is not None

@@ -392,3 +392,24 @@ def test_c_candidates_give_the_numpy_estimates(
             assert (x is None) == (y is None), f
             if x is not None:
                 assert y == pytest.approx(x, rel=1e-9, abs=1e-12), f
+
+
+def test_a_c_module_built_from_older_sources_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    # an editable install whose _jointfit.c moved on without a rebuild: the module lacks a
+    # function the kernel calls; numpy runs instead and --version says why (an outside trial
+    # got exit 70, "module 'amtlog._jointfit' has no attribute 'model_fit'")
+    import sys
+    import types
+
+    import amtlog
+    from amtlog.estimate import kernels
+
+    old = types.ModuleType("amtlog._jointfit")
+    for name in ("fit", "readings", "paper"):
+        setattr(old, name, lambda *a: None)
+    monkeypatch.delenv("AMTLOG_PURE_PYTHON", raising=False)
+    monkeypatch.setitem(sys.modules, "amtlog._jointfit", old)
+    monkeypatch.setattr(amtlog, "_jointfit", old, raising=False)
+    monkeypatch.setattr(kernels, "C_STALE", "")
+    assert kernels._load_c() is None
+    assert "model_fit" in kernels.C_STALE and "reinstall" in kernels.C_STALE

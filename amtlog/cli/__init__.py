@@ -90,8 +90,9 @@ def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> 
     if not value or ctx.resilient_parsing:
         return
     from amtlog.estimate.kernels import BACKEND as fit  # the kernel chosen at import
+    from amtlog.estimate.kernels import C_STALE
 
-    click.echo(f"amtlog {__version__} (joint fit in {fit})")
+    click.echo(f"amtlog {__version__} (joint fit in {fit}{'; ' + C_STALE if C_STALE else ''})")
     ctx.exit()
 
 

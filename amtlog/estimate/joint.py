@@ -146,7 +146,13 @@ def joint_fit(
                 diag = None
         elif load_model == "auto" and chosen is not None:
             # white residuals: only a score test can start the search for a small excess
-            chosen, others, rival = _stribeck_search(make, chosen)
+            # undithered position noise: the search runs under the error's long-run variance,
+            # as the intervals do (a quantised position passed for an excess otherwise: an
+            # outside trial's 0.05 mm quantum chose a Stribeck load on 8 % of clean start-ups)
+            search = slip if sigma_wide is None else replace(slip, sigma_x=sigma_wide)
+            chosen, others, rival = _stribeck_search(
+                lambda lag: lm.Problem(search, lag), chosen, sigma_wide is not None
+            )
             if others:
                 diag = None
     if chosen is None or not chosen.fit.theta[0] > 0:
@@ -170,29 +176,39 @@ def joint_fit(
 
 
 def _stribeck_search(
-    make: Callable[[float], lm.Problem], const: lm.Candidate
+    make: Callable[[float], lm.Problem], const: lm.Candidate, refit: bool = False
 ) -> tuple[lm.Candidate, list[lm.Candidate], lm.Candidate | None]:
     """(chosen, others, rival) after the Stribeck score test on a constant fit whose residuals
     passed the tests (docs/method.md, "Stribeck").  Where the likelihood ratio clears
     :data:`stribeck.CHOOSE_LR`, the clutch lag is fitted too (a late clutch clock places the
     breakaway as a static excess does) and BIC chooses among the three; where it only clears
     :data:`stribeck.AMBIGUOUS_LR`, the Stribeck load is a rival for the intervals to take in;
-    the constant load stands alone otherwise."""
+    ``const`` stands alone otherwise.  ``make`` builds the problems of the search; with
+    ``refit`` (another noise model than ``const``'s) the constant load is fitted anew in it
+    for the tests, and ``const`` stands where it wins."""
     pb = make(0.0)
-    if not const.fit.constrained or stribeck.score(pb, const.fit) <= stribeck.SCORE_LIMIT:
+    base = const
+    if refit:
+        f = pb.fit(False, True)
+        if f is None:
+            return const, [], None
+        base = lm.Candidate("constant", f)
+    if not base.fit.constrained or stribeck.score(pb, base.fit) <= stribeck.SCORE_LIMIT:
         return const, [], None
     found = stribeck.candidate(pb)
     if found is None:
         return const, [], None
-    c = const.fit
+    c = base.fit
     s2 = max(1.0, c.ssr / max(c.residuals.size - c.p, 1))
     lr = (c.ssr - found.fit.ssr) / s2
     if lr > stribeck.CHOOSE_LR:
-        cands = [const, found]
+        cands = [base, found]
         prof = lm.profile_lag(make, False, s2)
         if prof is not None:
             cands.append(lm.Candidate("clutch lag", prof.best, 1, prof.lag_ci95_s))
         chosen, others = lm.choose(cands)
+        if chosen is base:
+            return const, [], None
         return chosen, others, None
     return const, [], found if lr > stribeck.AMBIGUOUS_LR else None
 

@@ -186,14 +186,28 @@ class CKernel:
         return PaperResult(load, None if m < PAPER_N_INIT else j, m, None)
 
 
+# what CKernel calls: a module built from an older _jointfit.c (an editable install whose
+# sources moved on without a rebuild) lacks some, and is not used
+C_FUNCTIONS = ("fit", "model_fit", "readings", "paper")
+C_STALE = ""  # why a built C module is not used ("" when it is, or none was built)
+
+
 def _load_c() -> ModuleType | None:
-    """amtlog/_jointfit.c, built by setup.py; None where it was not built, or with
-    AMTLOG_PURE_PYTHON=1."""
+    """amtlog/_jointfit.c, built by setup.py; None where it was not built, where it was built
+    from older sources (:data:`C_STALE` says so), or with AMTLOG_PURE_PYTHON=1."""
+    global C_STALE
     if os.environ.get("AMTLOG_PURE_PYTHON"):
         return None
     try:
         from amtlog import _jointfit
     except ImportError:
+        return None
+    missing = [f for f in C_FUNCTIONS if not hasattr(_jointfit, f)]
+    if missing:
+        C_STALE = (
+            f"the built C module lacks {', '.join(missing)}: it is older than this amtlog; "
+            "reinstall (pip install .) to rebuild it"
+        )
         return None
     return _jointfit
 
