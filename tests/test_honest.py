@@ -269,6 +269,38 @@ def test_a_clutch_lag_only_one_start_up_needs_is_flagged() -> None:
         )  # fmt: skip
 
 
+def test_a_friction_law_standing_in_for_the_recordings_clock_offset_is_flagged(
+    tmp_path: Path,
+) -> None:
+    # benchmarks/mismatch.py, seed 21, its 11th recording with the clutch topic 50 ms late:
+    # three start-ups fit the lag; start-up 1 fitted a Stribeck excess fading by 0.35 rad/s
+    # instead, J 74 % off with an interval missing the truth, unflagged
+    plan = [
+        (3, 1515.9292820944174, 1.4300307419705158),
+        (3, 513.2740613403569, 1.1998449639364521),
+        (1, 1061.500181885606, 0.7368347516796376),
+        (4, 1354.640523339271, 0.5300322063228348),
+    ]
+    cfg = SimConfig(
+        startups=tuple(StartupSpec(g, load, ramp_mm_s=r) for g, load, r in plan),
+        output_teeth=85, input_teeth=103, position_noise_mm=0.0059048564020248925,
+        motor_speed_noise_rpm=0.7308747528501256, seed=210010,
+    )  # fmt: skip
+    sim = with_sensor_departures(simulate(cfg), clock_offset_s=0.05)
+    write_mcap(sim, tmp_path / "run.mcap", compression="none")
+    (tmp_path / "bed.toml").write_text(bed_toml(cfg))
+    got = estimate_file(str(tmp_path / "run.mcap"), load_bed(tmp_path / "bed.toml"), "joint")
+    assert sum(e.clutch_lag_s is not None for e in got.startups) >= 2
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        j, t = _err(e, tr)
+        held = _covers(e.inertia_ci95_kgm2, tr["inertia_kgm2"]) and _covers(
+            e.load_torque_ci95_nm, tr["load_torque_nm"]
+        )
+        assert max(j, t) < 0.03 or e.model_mismatch or held, (e.index, j, t, e.warnings)
+        if e.load_model == "stribeck":
+            assert any("may stand in for it" in w for w in e.warnings)
+
+
 @pytest.mark.parametrize("noise_mm", [0.002, 0.008])
 def test_undithered_position_noise_widens_the_interval_not_the_estimate(
     noise_mm: float, monkeypatch: pytest.MonkeyPatch

@@ -114,11 +114,17 @@ def implausible_values(
 LAG_AGREEMENT_Z = 3.0  # start-ups' clutch lags further apart than this (in sigmas) disagree
 
 
+def _friction_name(e: StartupEstimate) -> str:
+    return "Stribeck load" if e.load_model == "stribeck" else "static friction"
+
+
 def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     """A clock offset between topics is the recording's, not a start-up's: every start-up of the
     recording must show it alike.  A start-up whose clutch lag stands alone (the others fit
     without one) or disagrees with the others' is flagged: the lag model then stood in for
-    something else (static or Stribeck friction, a poorly excited start-up)."""
+    something else (static or Stribeck friction, a poorly excited start-up).  Where most
+    start-ups show a lag, one that fits a friction law instead is flagged too: the friction
+    may stand in for the lag."""
     ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
     lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
     if len(ok) < 2 or not lagged:
@@ -132,10 +138,22 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     w = {k: 1.0 / v**2 for k, v in sd.items()}
     lag_idx = set(sd)
     mean = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged) / sum(w.values())
+    # the recording shows a clock offset: a start-up that fits a friction law instead (a
+    # Stribeck excess fading within 0.5 rad/s, or the free static-friction fit) may be placing
+    # its breakaway as the lag would (an offset of +20-50 ms chose a Stribeck load with J
+    # 30-74 % off, unflagged, in benchmarks/mismatch.py at seed 21)
+    offset = len(lagged) >= 2 and len(lagged) > len(plain)
+    ok_idx = {e.index for e in ok}
     out = []
     for e in ests:
         why = ""
-        if e.index in lag_idx and len(plain) >= len(lagged):
+        friction = e.load_model == "stribeck" or e.breakaway_constrained is False
+        if offset and e.index in ok_idx and e.clutch_lag_s is None and friction:
+            why = (
+                f"{len(lagged)} of {len(ok)} start-ups show a clutch clock lag of "
+                f"{1e3 * mean:.0f} ms; the {_friction_name(e)} fitted here may stand in for it"
+            )
+        elif e.index in lag_idx and len(plain) >= len(lagged):
             why = (
                 f"only {len(lagged)} of {len(ok)} start-ups need a clutch lag; a clock offset "
                 "between the topics would show in all of them"
