@@ -155,7 +155,10 @@ def test_t_cdf_round_trips_the_quantile(p: float, dof: float) -> None:
 @given(p1=probs, p2=probs, dof=dofs)
 def test_t_quantile_is_monotone_in_p(p1: float, p2: float, dof: float) -> None:
     lo, hi = sorted((p1, p2))
-    assert t_quantile(lo, dof) <= t_quantile(hi, dof)
+    # up to the rounding of the last bits: hypothesis found t_quantile(1e-9, 2.5) one ulp above
+    # t_quantile(1e-9 + 2e-25, 2.5) (the inverse is solved to machine precision, not beyond)
+    a, b = t_quantile(lo, dof), t_quantile(hi, dof)
+    assert a <= b + 1e-12 * max(abs(a), abs(b))
 
 
 @settings(max_examples=200, deadline=None)
