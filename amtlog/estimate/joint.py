@@ -315,7 +315,8 @@ def _joint_result(
         wider = _union(ci_j, bj), _union(ci_l, bl)
         if wider != (ci_j, ci_l):
             causes.append(
-                f"a {o.name} load fits about as well and gives J {oj:.4g} kg*m^2, "
+                f"a {o.name.replace('stribeck', 'Stribeck')} load fits about as well and "
+                f"gives J {oj:.4g} kg*m^2, "
                 f"T_L {ol:.4g} N*m (the interval takes it in)"
             )
             ci_j, ci_l = wider
