@@ -55,6 +55,16 @@ def test_spans_read_without_reading_the_data(samples: Path) -> None:
     assert recorded_span_s(samples / "bed.toml") is None
 
 
+def test_a_fifo_has_no_span_and_does_not_block(tmp_path: Path) -> None:
+    # --dask measures every input's span before its task runs: a FIFO named *.csv hung the
+    # whole run (an outside trial); the reader refuses it in its task, exit 8, as with --jobs
+    import os
+
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    assert recorded_span_s(fifo) is None
+
+
 def test_one_file_moves_the_bar_as_it_is_read(samples: Path) -> None:
     path = str(samples / "new_clutch.mcap")
     bed = load_bed(samples / "bed.toml")

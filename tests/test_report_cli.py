@@ -200,3 +200,16 @@ def test_html_draws_a_start_up_figure_only_when_flagged_by_default(
     assert images("--max-belt-accel", "0.01") == (ExitCode.CHECK_FAILED, 2)  # both fail
     assert images("--max-belt-accel", "0.01", "--figures", "none") == (ExitCode.CHECK_FAILED, 0)
     assert images("--figures", "all") == (0, 2)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+@pytest.mark.parametrize("option", ["--horizon-days", "--tolerance", "--max-belt-accel"])
+def test_a_limit_that_is_no_finite_number_is_a_usage_error(
+    samples: Path, option: str, value: str
+) -> None:
+    # an outside trial: --horizon-days nan passed a trend that crosses its limit in 4.8 days,
+    # and with --format json nan/inf limits stopped with an internal error (exit 70)
+    golden = samples / "golden" / "new_clutch.estimate.json"
+    r = CliRunner().invoke(cli, ["report", str(golden), option, value, "--format", "json"])
+    assert r.exit_code == 2
+    assert option in r.output  # "not a finite number", or out of range for -inf

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -21,6 +22,19 @@ class Option(click.Option):
         if isinstance(self.show_default, str) and "default" in extra:
             extra["default"] = self.show_default
         return extra
+
+
+class FiniteFloatRange(click.FloatRange):
+    """A :class:`click.FloatRange` that refuses nan and inf (which FloatRange lets through: an
+    outside trial's ``--horizon-days nan`` passed a failing trend, and ``--format json`` then
+    stopped with exit 70)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        """The number, or a usage error (exit 2) naming the option."""
+        got = super().convert(value, param, ctx)
+        if not math.isfinite(got):
+            self.fail(f"{got} is not a finite number", param, ctx)
+        return got
 
 
 def echo_json(doc: Any) -> None:

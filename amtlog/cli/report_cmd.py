@@ -8,11 +8,11 @@ from pathlib import Path
 import click
 
 from amtlog import report as rpt
-from amtlog.cli._common import Option, progress_bar, warn
+from amtlog.cli._common import FiniteFloatRange, Option, progress_bar, warn
 from amtlog.report.plots import FIGURE_CHOICES, FIGURES_FLAGGED
 from amtlog.results import DEFAULT_MAX_CI_WIDTH_PCT, DEFAULT_MIN_OBSERVATIONS, Limits
 
-_POSITIVE = click.FloatRange(min=0.0, min_open=True)
+_POSITIVE = FiniteFloatRange(min=0.0, min_open=True)
 
 
 @click.command(

@@ -16,6 +16,8 @@ def recorded_span_s(path: str | Path) -> float | None:
     """Seconds from the first to the last message (MCAP) or row (CSV); None when that cannot
     be told without reading the file (no summary, no ``time`` column, another format)."""
     p = Path(path)
+    if not p.is_file():  # a FIFO would block the open; the reader refuses it with its reason
+        return None
     try:
         with p.open("rb") as f:
             head = f.read(8)
