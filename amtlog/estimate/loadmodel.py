@@ -154,6 +154,7 @@ class _ReadingsSide:
         self.moving: NDArray[np.bool_] = self.tf >= slip.t_start
         self.i_moving = int(np.searchsorted(self.tf, slip.t_start, side="left"))
         self.speed = r.speed_rad_s
+        self._speed_fine: FloatArray | None = None
         self._angle: FloatArray | None = None
 
     def serves(self, slip: Slip) -> bool:
@@ -171,12 +172,19 @@ class _ReadingsSide:
         )
 
     @property
+    def speed_fine(self) -> FloatArray:
+        """The measured output speed on the fine grid (rad/s; 0 before the first reading): the
+        viscous and the Stribeck regressors integrate it."""
+        if self._speed_fine is None:
+            self._speed_fine = np.interp(self.tf, self.t_mid, self.speed, left=0.0)
+        return self._speed_fine
+
+    @property
     def angle(self) -> FloatArray:
         """-Theta, the output's angle from the measured speed (rad; 0 before the first
         reading), each reading's tooth-period mean: the viscous term's regressor."""
         if self._angle is None:
-            wf = np.interp(self.tf, self.t_mid, self.speed, left=0.0)
-            self._angle = -self.window_mean(cumtrapz(cumtrapz(wf)))
+            self._angle = -self.window_mean(cumtrapz(cumtrapz(self.speed_fine)))
         return self._angle
 
 
@@ -367,6 +375,11 @@ class Problem:
     @property
     def t_mid(self) -> FloatArray:
         return self.side.t_mid
+
+    @property
+    def speed_fine(self) -> FloatArray:
+        """The measured output speed on the fine grid (shared by the start-up's Problems)."""
+        return self.side.speed_fine
 
     def window_mean(self, cum: FloatArray) -> FloatArray:
         """The mean over each reading's tooth period of the quantity whose running integral on

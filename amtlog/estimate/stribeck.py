@@ -95,46 +95,25 @@ def _s2(f: lm.ModelFit) -> float:
 
 
 class Columns:
-    """The Stribeck regressor of one :class:`loadmodel.Problem` at any w_s (the measured speed
-    is put on the fine grid once)."""
+    """The Stribeck regressor of one :class:`loadmodel.Problem` at any w_s (from the measured
+    speed on the fine grid, :attr:`loadmodel.Problem.speed_fine`)."""
 
     def __init__(self, pb: lm.Problem) -> None:
         self.pb = pb
-        self.wf = np.interp(pb.tf, pb.t_mid, pb.y, left=0.0)
 
-    def columns(self, speeds: tuple[float, ...], tz: float) -> tuple[FloatArray, FloatArray]:
-        """:meth:`column` for several w_s at once, (n, k), and each G at ``tz`` (k,): one
-        exponential, two running sums and two gathers for all of them (the score test's)."""
+    def columns(self, speeds: tuple[float, ...]) -> tuple[FloatArray, FloatArray]:
+        """For each w_s: -G averaged over each reading's window (k, n), and G on the fine grid
+        (k, grid): one exponential and two running sums for all of them."""
         pb = self.pb
-        g = np.exp(-((self.wf[:, None] / np.asarray(speeds)[None, :]) ** 2))
-        big_g = _cumtrapz2(g)
-        gg = _cumtrapz2(big_g)
-        mean = (_at(pb.tf, gg, pb.t_edge) - _at(pb.tf, gg, pb.w0)) / pb.window[:, None]
-        return -mean, _at(pb.tf, big_g, np.array([tz]))[0]
+        g = np.exp(-((pb.speed_fine[None, :] / np.asarray(speeds)[:, None]) ** 2))
+        big_g = lm.cumtrapz(g)
+        gg = lm.cumtrapz(big_g)
+        return -np.stack([pb.window_mean(row) for row in gg]), big_g
 
     def column(self, speed_rad_s: float) -> tuple[FloatArray, FloatArray]:
-        """(-G averaged over each reading's window, G on the fine grid)."""
-        pb = self.pb
-        big_g = lm.cumtrapz(np.exp(-((self.wf / speed_rad_s) ** 2)))
-        return -pb.window_mean(lm.cumtrapz(big_g)), big_g
-
-
-def _cumtrapz2(y: FloatArray) -> FloatArray:
-    """:func:`loadmodel.cumtrapz` of each column."""
-    out = np.empty_like(y)
-    out[0] = 0.0
-    np.cumsum(0.5 * (y[1:] + y[:-1]) * lm.FINE_DT_S, axis=0, out=out[1:])
-    return out
-
-
-def _at(tf: FloatArray, y: FloatArray, t: FloatArray) -> FloatArray:
-    """The rows of ``y``, sampled on the uniform grid ``tf``, interpolated linearly at ``t``
-    (held at the ends, as np.interp does)."""
-    u = np.clip((t - tf[0]) / (tf[1] - tf[0]), 0.0, tf.size - 1.0)
-    i = np.minimum(u.astype(np.int64), tf.size - 2)
-    w = (u - i)[:, None]
-    out: FloatArray = y[i] * (1.0 - w) + y[i + 1] * w
-    return out
+        """(-G averaged over each reading's window, G on the fine grid) at one w_s."""
+        mean, big_g = self.columns((speed_rad_s,))
+        return mean[0], big_g[0]
 
 
 def _whiten(
@@ -263,10 +242,11 @@ def score(pb: lm.Problem, const: lm.ModelFit) -> float:
     whitening for every w_s's column at once.
     """
     th, tz = const.theta, const.t_breakaway_s
-    zs, gzs = Columns(pb).columns(SCORE_SPEEDS_RAD_S, tz)
+    zs, big_gs = Columns(pb).columns(SCORE_SPEEDS_RAD_S)
+    gzs = [float(np.interp(tz, pb.tf, row)) for row in big_gs]
     x3 = pb.design(False)
     walk0 = float(np.interp(tz, pb.tf, pb.walk))
-    zw, yw = _whiten(pb, np.column_stack([x3, zs]), _with_e(th, 0.0), 1.0, walk0)
+    zw, yw = _whiten(pb, np.column_stack([x3, zs.T]), _with_e(th, 0.0), 1.0, walk0)
     m = pb.constraint_map(tz, False)
     q, _ = np.linalg.qr(zw[:, :3] @ m)
     r = yw - q @ (q.T @ yw)
