@@ -199,7 +199,7 @@ def _stribeck_search(
     if found is None:
         return const, [], None
     c = base.fit
-    s2 = max(1.0, c.ssr / max(c.residuals.size - c.p, 1))
+    s2 = c.s2()
     lr = (c.ssr - found.fit.ssr) / s2
     if lr > stribeck.CHOOSE_LR:
         cands = [base, found]
@@ -239,7 +239,7 @@ def _not_white(d: diagnostics.ResidualDiagnostics | None) -> bool:
 def _sd(fit: lm.ModelFit, hac: NDArray[np.float64], grad: NDArray[np.float64]) -> float:
     """Standard deviation of a quantity with gradient ``grad``: the larger of the scaled
     least-squares one and the Newey-West one ``hac`` (residuals correlated in time widen it)."""
-    s2 = max(1.0, fit.ssr / max(fit.residuals.size - fit.p, 1))
+    s2 = fit.s2()
     var = max(float(grad @ fit.cov @ grad) * s2, float(grad @ hac @ grad))
     # nan where absurd inputs leave no variance (fuzzing): the result is then implausible
     return math.sqrt(var) if var >= 0.0 else float("nan")
@@ -273,7 +273,7 @@ def _joint_result(
         # the inertia's only: the load torque's intervals held without it (92 % of the clean
         # undithered start-ups, 100 % with it; the inertia's 70 % and 97 %, docs/method.md)
         gw = wide.gradients()["inertia"]
-        s2w = max(1.0, wide.ssr / max(wide.residuals.size - wide.p, 1))
+        s2w = wide.s2()
         sd_j = max(sd_j, math.sqrt(float(gw @ wide.cov @ gw) * s2w))
     lag_ci = chosen.lag_ci95_s
     if lag_ci is not None:  # the lag's own uncertainty, carried to J and T_L by its effect

@@ -72,6 +72,11 @@ class ModelFit:
         """Parameters fitted (the lag, when profiled, counts separately)."""
         return int(self.design.shape[1])
 
+    def s2(self, extra: int = 0) -> float:
+        """The residual variance per degree of freedom (``extra`` parameters profiled outside
+        the linear fit counted too), at least 1: the noise model's own scale is the floor."""
+        return max(1.0, self.ssr / max(self.residuals.size - self.p - extra, 1))
+
     @property
     def inertia_kgm2(self) -> float:
         return 1.0 / float(self.theta[0])
@@ -773,7 +778,7 @@ def by_constraint_test(free: ModelFit | None, cons: ModelFit | None) -> ModelFit
     """The constrained fit unless the likelihood-ratio test rejects its breakaway constraint."""
     if cons is None or free is None:
         return cons or free
-    s2 = max(1.0, free.ssr / max(free.residuals.size - free.p, 1))
+    s2 = free.s2()
     return free if (cons.ssr - free.ssr) / s2 > BREAKAWAY_LR_LIMIT else cons
 
 
@@ -833,12 +838,12 @@ def candidates(make: Callable[[float], Problem]) -> list[Candidate]:
 
 def choose(cands: list[Candidate]) -> tuple[Candidate, list[Candidate]]:
     """The candidate of least BIC, and the others ordered by BIC."""
-    s2 = max(1.0, min(c.fit.ssr / max(c.fit.residuals.size - c.fit.p - c.extra, 1) for c in cands))
+    s2 = min(c.fit.s2(c.extra) for c in cands)
     ranked = sorted(cands, key=lambda c: bic(c.fit, s2, c.extra))
     return ranked[0], ranked[1:]
 
 
 def bic_gap(best: Candidate, other: Candidate) -> float:
     """BIC of ``other`` minus that of ``best``, with ``best``'s residual variance for both."""
-    s2 = max(1.0, best.fit.ssr / max(best.fit.residuals.size - best.fit.p - best.extra, 1))
+    s2 = best.fit.s2(best.extra)
     return bic(other.fit, s2, other.extra) - bic(best.fit, s2, best.extra)

@@ -68,7 +68,7 @@ class Profile:
         Newey-West one, as :mod:`amtlog.estimate.joint` takes for the chosen fit).  The
         profile likelihood's interval, approximately, where w_s and J trade off: the best
         fit's interval alone covered 81-87 % on clean start-ups."""
-        s2 = _s2(self.best)
+        s2 = self.best.s2(1)
         inside = [f for f in self.fits if f is not None and f.ssr <= self.best.ssr + 3.841 * s2]
         inside.extend(self.edges)
         out = {w: (math.inf, -math.inf) for w in ("inertia", "load", "excess")}
@@ -82,16 +82,11 @@ class Profile:
             for what, g in f.gradients().items():
                 if what not in out:
                     continue
-                var = max(float(g @ f.cov @ g) * _s2(f), float(g @ hac @ g), 0.0)
+                var = max(float(g @ f.cov @ g) * f.s2(1), float(g @ hac @ g), 0.0)
                 half = tq * math.sqrt(var)
                 lo, hi = out[what]
                 out[what] = (min(lo, v[what] - half), max(hi, v[what] + half))
         return out
-
-
-def _s2(f: lm.ModelFit) -> float:
-    """The residual variance of a Stribeck fit (its w_s counted), at least 1."""
-    return max(1.0, f.ssr / max(f.residuals.size - f.p - 1, 1))
 
 
 class Columns:
@@ -212,7 +207,7 @@ def profile(pb: lm.Problem) -> Profile | None:
             if refined is not None and refined.ssr < best.ssr:
                 best = refined
                 fits.append(refined)
-            half = math.sqrt(2.0 * 3.841 * _s2(best) / den)
+            half = math.sqrt(2.0 * 3.841 * best.s2(1) / den)
             for end in (u - half, u + half):
                 w = min(
                     max(SPEEDS_RAD_S[k] * math.exp(end * step), SPEEDS_RAD_S[0]), SPEEDS_RAD_S[-1]
