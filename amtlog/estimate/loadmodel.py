@@ -577,9 +577,23 @@ class _Stack:
         acc = a * self.drive_obs[rows] - b
         if self.viscous:
             acc = acc - theta[:, 3:4] * self.speed[rows]
-        q = (acc * self.latency[rows]) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
-        wk = a**2 * np.maximum(self.s_obs[rows] - walk0[:, None], 0.0)
+        q, wk = noise_variances(acc, self.latency[rows], a, self.s_obs[rows], walk0[:, None])
         return whiten_random_walk_many(self.z[rows], q, wk)
+
+
+def noise_variances(
+    acc: FloatArray,
+    latency: FloatArray,
+    a: FloatArray | float,
+    s_obs: FloatArray,
+    walk0: FloatArray | float,
+) -> tuple[FloatArray, FloatArray]:
+    """The noise model of every numpy fit (docs/method.md, (J3)-(J4)): each reading's own
+    variance, its latency times the model's acceleration ``acc`` (uniform) plus the floor, and
+    the random walk the integrated position noise has reached since ``walk0`` (``a`` = 1/J)."""
+    q = (acc * latency) ** 2 / 12.0 + READING_FLOOR_RAD_S**2
+    wk = a**2 * np.maximum(s_obs - walk0, 0.0)
+    return q, wk
 
 
 def _wls_many(

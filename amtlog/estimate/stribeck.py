@@ -118,8 +118,7 @@ def _whiten(
     :meth:`loadmodel.Problem.whiten` does for the other loads."""
     g_obs = np.exp(-((pb.speed_obs / speed_rad_s) ** 2))
     acc = th[0] * pb.drive_obs - th[1] - th[3] * g_obs
-    q = (acc * pb.latency) ** 2 / 12.0 + lm.READING_FLOOR_RAD_S**2
-    wk = th[0] ** 2 * np.maximum(pb.s_obs - walk0, 0.0)
+    q, wk = lm.noise_variances(acc, pb.latency, th[0], pb.s_obs, walk0)
     z = whiten_random_walk(np.column_stack([x, pb.y]), q, wk)
     return z[:, :-1], z[:, -1]
 
