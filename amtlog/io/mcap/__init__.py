@@ -7,8 +7,9 @@
 - :mod:`~amtlog.io.mcap.decode`: payloads to numeric columns (JSON in bulk by polars;
   protobuf and ROS 2 CDR by schema);
 - :mod:`~amtlog.io.mcap.reader`: :func:`~amtlog.io.mcap.reader.read_fields`, the JSON reader
-  (chunks -> batches -> samples per topic and field), and
-  :mod:`~amtlog.io.mcap.decoded`: the same with protobuf and CDR channels;
+  (chunks -> batches -> samples per topic and field), and the parts every reader here is
+  composed of (channels, fields, notes, the batch parser, the store of values, the walk);
+- :mod:`~amtlog.io.mcap.decoded`: the same with protobuf and CDR channels;
 - :mod:`~amtlog.io.mcap.plan`: which pieces to read and which topic holds each field, before
   any value (from the summary where it can, else one pass);
 - :mod:`~amtlog.io.mcap.pieces`: a plan's pieces read in any order;

@@ -34,8 +34,7 @@ from amtlog.io.mcap.summary import (
 )
 
 if TYPE_CHECKING:
-    from amtlog.io.mcap.reader import Reader
-
+    from amtlog.io.mcap.reader import Walk
 
 MSG_HEADER = 31  # opcode(1) length(8) channel_id(2) sequence(4) log_time(8) publish_time(8)
 BATCH_BYTES = 8 * 1024 * 1024  # NDJSON handed to polars at once: bounds memory per read
@@ -231,7 +230,7 @@ def add_index(index: list[NDArray[np.int64]], body: bytes) -> list[NDArray[np.in
         return []
 
 
-def read_data(f: BinaryIO, size: int, reader: Reader) -> None:  # noqa: C901 (the record walk: a branch per opcode and kind of damage)
+def read_data(f: BinaryIO, size: int, reader: Walk) -> None:  # noqa: C901 (the record walk: a branch per opcode and kind of damage)
     """Walk the data section's records: each chunk (with its message indexes) and each run
     of messages outside chunks to ``reader``, channel records to it too, damage reported."""
     f.seek(len(MAGIC))

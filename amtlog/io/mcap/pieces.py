@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from amtlog.io.mcap.chunks import AHEAD_BYTES, Located, add_index, inflate
 from amtlog.io.mcap.plan import McapScan, Piece
-from amtlog.io.mcap.reader import FieldRequest, Part, Reader
+from amtlog.io.mcap.reader import FieldReader, FieldRequest, Part, Parts, open_chunk
 from amtlog.io.mcap.summary import OP_MESSAGE, REC
 
 _Fetched = tuple[list[NDArray[np.int64]], tuple[bytes | None, str]]
@@ -40,13 +40,14 @@ class PieceReader:
         keep: set[tuple[str, str]] | None = None,
     ):
         self.path = Path(path)
-        self._reader = Reader(self.path, requests)
-        self._reader.keep = keep  # (topic, path) whose values are wanted; None: all
+        self._parts = Parts()
+        # keep: (topic, path) whose values are wanted; None: all
+        self._reader = FieldReader(self.path, requests, store=self._parts, keep=keep)
         for ch in found.channels.values():
-            self._reader.add_channel(ch)
+            self._reader.channels.add(ch)
         # the channels were chosen by their topics in the scan: a record read again (or a
         # summary that disagrees with it) must not rename one under the chosen keys
-        self._reader.fixed_channels = True
+        self._reader.channels.fixed = True
         self._f: BinaryIO = self.path.open("rb")
         self._g: BinaryIO = self.path.open("rb")  # the decompressing thread's own handle
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-inflate")
@@ -115,7 +116,7 @@ class PieceReader:
                 self._left[fut] = len(run)
                 for pc in run:
                     self._ahead[pc.number] = fut
-            opened = r.open_chunk(body, index, piece.pos, inflated)
+            opened = open_chunk(r.notes, body, index, piece.pos, inflated)
             if opened is not None and opened[1].offsets.size:
                 self._opened.append((piece.number, *opened))
                 self._opened_bytes += len(opened[0])
@@ -134,7 +135,7 @@ class PieceReader:
             else:
                 f.seek(ln, 1)
             pos += 9 + ln
-        r.loose(b"".join(recs), piece.pos, piece.end)
+        r.walk.loose(b"".join(recs), piece.pos, piece.end)
 
     def _hand_on(self) -> None:
         """The chunks opened since the last call, to the parser's batch as one piece of
@@ -162,22 +163,19 @@ class PieceReader:
             self._reader.add_joined(b"".join(raws), joined, numbers)
 
     def sync(self) -> dict[tuple[int, str], list[Part]]:
-        r = self._reader
         self._hand_on()
-        r.flush()
-        r.collect()
-        parts, r.parts = r.parts, {}
-        return parts
+        self._reader.parser.drain()
+        return self._parts.take()
 
     @property
     def unreadable_warnings(self) -> list[str]:
-        return self._reader.unreadable_warnings()
+        return self._reader.parser.warnings(self.path)
 
     @property
     def damage_warnings(self) -> list[str]:
         """Pieces found damaged while reading (after :func:`index_scan`, which opens only
         the chunks it must; never after :func:`scan`, which leaves damaged pieces out)."""
-        return [f"{self.path}: {note}" for note in self._reader.damage_notes]
+        return [f"{self.path}: {note}" for note in self._reader.notes.damage_notes]
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -185,4 +183,4 @@ class PieceReader:
         self._left.clear()
         self._f.close()
         self._g.close()
-        self._reader.pool.shutdown(wait=True, cancel_futures=True)
+        self._reader.parser.close()

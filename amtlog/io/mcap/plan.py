@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -22,7 +23,18 @@ from numpy.typing import NDArray
 from amtlog.io import MCAP_MAGIC
 from amtlog.io.mcap.chunks import AHEAD_BYTES, MSG_HEADER, Located, gather, inflate, ndjson
 from amtlog.io.mcap.decode import parse_batch
-from amtlog.io.mcap.reader import FieldRequest, Reader, refuse_unread, walking
+from amtlog.io.mcap.reader import (
+    Channels,
+    FieldReader,
+    FieldRequest,
+    Fields,
+    Notes,
+    Part,
+    Walk,
+    open_chunk,
+    refuse_unread,
+    walking,
+)
 from amtlog.io.mcap.summary import (
     OP_MESSAGE,
     IndexedChunk,
@@ -68,31 +80,37 @@ class McapScan:
 _FEW = 64  # a channel with fewer messages in a chunk has its payloads joined in Python
 
 
-class _Scanner(Reader):
+class _Scanner:
     """Walks the file as read_fields does, but parses no JSON unless needed to prove that a
     field holds a number: a field whose name is nowhere in a channel's payloads holds none."""
 
     def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
-        super().__init__(path, requests)
+        self.notes = Notes(path)
+        self.channels = Channels()
+        self.fields = Fields(requests, self.channels, self.notes)
+        self.walk = Walk(self.notes, self.channels, self.add_messages)
         self.confirmed: set[tuple[int, str]] = set()
         self.found: list[Piece] = []
-        self._needles = {p: json.dumps(p.split(".")[-1]).encode() for p in self.paths}
+        self._needles = {p: json.dumps(p.split(".")[-1]).encode() for p in self.fields.paths}
 
     def add_messages(self, raw: bytes, loc: Located) -> None:
         if loc.offsets.size == 0:
             return
-        number = self.pieces_seen
-        self.pieces_seen += 1
+        number = len(self.found)
+        self.channels.add_records(loc.others)
         first: dict[int, int] = {}
         todo: dict[int, list[str]] = {}
-        for cid in self.count(loc):
+        for cid in self.channels.count(loc):
+            wanted = self.fields.wanted(cid)
+            if not wanted:
+                continue
             first[cid] = int(loc.log_times[loc.channel_ids == cid].min())
-            paths = [p for p in self.wanted(cid) if (cid, p) not in self.confirmed]
+            paths = [p for p in wanted if (cid, p) not in self.confirmed]
             if paths:
                 todo[cid] = paths
         if todo:
             self._prove(raw, loc, todo)
-        pos, end, is_chunk, spans = self.at
+        pos, end, is_chunk, spans = self.walk.at
         self.found.append(Piece(number, pos, end, is_chunk, spans, first))
 
     def _prove(self, raw: bytes, loc: Located, todo: dict[int, list[str]]) -> None:
@@ -123,7 +141,7 @@ class _Scanner(Reader):
             maybe = [p for p in paths if esc or self._needles[p] in text]
             if not maybe:
                 continue
-            values, _bad = parse_batch(text, n, self.schema, self.paths)
+            values, _bad = parse_batch(text, n, self.fields.schema, self.fields.paths)
             for p in maybe:
                 if not np.isnan(values[p]).all():
                     self.confirmed.add((cid, p))
@@ -143,50 +161,47 @@ def scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan:
     """
     p = Path(path)
     scanner = _Scanner(p, requests)
-    with walking(p, scanner) as summary:
+    with walking(p, scanner.walk) as summary:
         pass  # the scanner has seen every record: nothing to collect
-    refuse_unread(p, scanner)
-    present = frozenset((scanner.channels[c].topic, path) for c, path in scanner.confirmed)
+    refuse_unread(p, scanner.walk)
+    channels = scanner.channels
+    present = frozenset((channels.by_id[c].topic, path) for c, path in scanner.confirmed)
     return McapScan(
-        channels=dict(scanner.channels),
+        channels=dict(channels.by_id),
         pieces=tuple(scanner.found),
         present=present,
-        message_counts=scanner.topic_counts(),
-        warnings=(*scanner.warnings, *scanner.skip_warnings()),
-        summary=summary if not scanner.damaged else None,
+        message_counts=channels.topic_counts(),
+        warnings=(*scanner.notes.warnings, *scanner.fields.skip_warnings(p)),
+        summary=summary if not scanner.notes.damaged else None,
     )
 
 
-class _Counter(Reader):
-    """Counts the numeric values per (channel, path) and keeps none of them."""
+class _Tally:
+    """A reader's store that counts the numbers per (channel, path) and keeps none."""
 
-    def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
-        super().__init__(path, requests)
+    def __init__(self) -> None:
         self.n: dict[tuple[int, str], int] = {}
 
-    def collect(self) -> None:
-        super().collect()
-        for key, parts in self.parts.items():
-            self.n[key] = self.n.get(key, 0) + sum(a.size for a, _, _ in parts)
-        self.parts.clear()
+    def add(self, key: tuple[int, str], part: Part) -> None:
+        self.n[key] = self.n.get(key, 0) + part[0].size
 
 
 def count_samples(path: str | Path, requests: Sequence[FieldRequest]) -> dict[tuple[str, str], int]:
     """Numeric values per (topic, path) of ``requests`` in the whole file, in bounded memory
     (a full read of the requested topics: for choosing between topics that share a field)."""
     p = Path(path)
-    counter = _Counter(p, requests)
-    with walking(p, counter):
-        counter.flush()
-        counter.collect()
+    tally = _Tally()
+    counter = FieldReader(p, requests, store=tally)
+    with walking(p, counter.walk, counter.parser.close):
+        counter.parser.drain()
     out: dict[tuple[str, str], int] = {}
-    for (cid, path_), n in counter.n.items():
-        key = (counter.channels[cid].topic, path_)
+    for (cid, path_), n in tally.n.items():
+        key = (counter.channels.by_id[cid].topic, path_)
         out[key] = out.get(key, 0) + n
     return out
 
 
-class _Prover(Reader):
+class _Prover:
     """Proves which (channel, path) hold a number, reading only what it must.
 
     A chunk is decompressed only while some (channel, path) in it is unproved.  A field
@@ -199,8 +214,14 @@ class _Prover(Reader):
     """
 
     def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
-        super().__init__(path, requests)
-        names = {p: json.dumps(p.split(".")[-1], ensure_ascii=False) for p in self.paths}
+        self.path = path
+        self.notes = Notes(path)
+        self.channels = Channels()
+        self.fields = Fields(requests, self.channels, self.notes)
+        self.wanted = self.fields.wanted
+        # the worker that fetches and decompresses chunks ahead of the search
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-inflate")
+        names = {p: json.dumps(p.split(".")[-1], ensure_ascii=False) for p in self.fields.paths}
         # searched as "name without its closing quote: frequent in JSON, a poor byte to skip on
         self._open = {p: n[:-1].encode() for p, n in names.items()}
         self._countable = {p: '"' not in n[1:-1] and "\\" not in n for p, n in names.items()}
@@ -262,7 +283,7 @@ class _Prover(Reader):
                     if found:
                         # a number counts only from a chunk the read will keep
                         index = [self._offsets(f, span) for span in ch.spans.values()]
-                        if self.open_chunk(body, index, ch.pos) is None:
+                        if open_chunk(self.notes, body, index, ch.pos) is None:
                             return None
                         todo -= found
                         present |= found
@@ -314,7 +335,8 @@ class _Prover(Reader):
             maybe = sorted(p for p in paths if esc or self._open[p] in t)
             if maybe:
                 lines = ndjson(raw, starts, ends)
-                values, _bad = parse_batch(lines, int(starts.size), self.schema, self.paths)
+                f_ = self.fields
+                values, _bad = parse_batch(lines, int(starts.size), f_.schema, f_.paths)
                 found |= {(cid, p) for p in maybe if not np.isnan(values[p]).all()}
         return found
 
@@ -417,11 +439,11 @@ def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan |
             if chunks and not records_reach(f, len(MCAP_MAGIC), chunks[0].pos):
                 return None  # a damaged header (or schema, channel) record: scan says so
             for channel in summary.channels.values():
-                prover.add_channel(channel)
+                prover.channels.add(channel)
             present = prover.prove(f, chunks)
             if present is None:
                 return None
-            if any(prover.channels.get(c) != ch for c, ch in summary.channels.items()):
+            if any(prover.channels.by_id.get(c) != ch for c, ch in summary.channels.items()):
                 return None  # a chunk's channel record disagrees with the summary's
     finally:
         prover.pool.shutdown(wait=True, cancel_futures=True)
@@ -436,14 +458,15 @@ def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan |
         )
         for i, ch in enumerate(chunks)
     )
+    channels = prover.channels
     for ch in chunks:
         for c, (_pos, _ln, n) in ch.spans.items():
-            prover.counts[c] = prover.counts.get(c, 0) + n
+            channels.counts[c] = channels.counts.get(c, 0) + n
     return McapScan(
-        channels=dict(prover.channels),
+        channels=dict(channels.by_id),
         pieces=pieces,
-        present=frozenset((prover.channels[c].topic, path_) for c, path_ in present),
-        message_counts=prover.topic_counts(),
-        warnings=(*prover.warnings, *prover.skip_warnings()),
+        present=frozenset((channels.by_id[c].topic, path_) for c, path_ in present),
+        message_counts=channels.topic_counts(),
+        warnings=(*prover.notes.warnings, *prover.fields.skip_warnings(p)),
         summary=summary,
     )

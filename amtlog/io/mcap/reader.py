@@ -1,27 +1,40 @@
 """The fast, damage-tolerant reader of JSON-encoded MCAP files (:func:`read_fields`).
 
 The mcap package decodes one record object per message in Python; a recording of a few
-million messages then spends most of its time in that loop.  Here :class:`Reader` takes the
-chunks of the record walk (:mod:`amtlog.io.mcap.chunks`), counts their messages per channel
-and hands the payloads of the requested channels, a batch of chunks at a time, to the bulk
-parser (:mod:`amtlog.io.mcap.decode`) in a worker thread.
+million messages then spends most of its time in that loop.  Here the chunks of the record
+walk (:mod:`amtlog.io.mcap.chunks`) have their messages counted per channel and the payloads
+of the requested channels handed, a batch of chunks at a time, to the bulk parser
+(:mod:`amtlog.io.mcap.decode`) in a worker thread.
 
-The subclasses change what is done with a chunk: :class:`amtlog.io.mcap.decoded.DecodingReader`
-decodes protobuf and CDR channels too, the scanner and the counter of
-:mod:`amtlog.io.mcap.plan` keep no values, and :class:`amtlog.io.mcap.pieces.PieceReader`
-feeds it the pieces of a plan in any order.
+A read is made of small parts, each with one job, which the readers compose (none inherits
+another's state):
+
+- :class:`Notes`: the warnings and the damage found;
+- :class:`Channels`: the channel records and the messages counted per channel;
+- :class:`Fields`: which requested paths each channel is read for (JSON, or through the
+  decoders of :mod:`amtlog.io.mcap.decoded`);
+- :class:`BatchParser`: JSON payloads batched and parsed on its worker thread, what is not
+  a number counted;
+- :class:`Parts` (a :class:`Store`): the numbers read, per (channel, path);
+- :class:`Walk`: what the record walk drives, each piece opened (:func:`open_chunk`) and
+  handed on;
+- :class:`FieldReader`: all of them, for a read of values (:func:`read_fields`,
+  :func:`amtlog.io.mcap.decoded.read_fields`, :class:`amtlog.io.mcap.pieces.PieceReader`).
+
+The scanner and the prover of :mod:`amtlog.io.mcap.plan` keep no values: they take
+:class:`Notes`, :class:`Channels`, :class:`Fields` (and a :class:`Walk`) only.
 """
 
 from __future__ import annotations
 
 import json
 import struct
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +49,7 @@ from amtlog.io.mcap.chunks import (
     ndjson,
     read_data,
 )
-from amtlog.io.mcap.decode import Lines, Parsed, json_schema, parse_batch
+from amtlog.io.mcap.decode import ColumnDecoder, Lines, Parsed, json_schema, parse_batch
 from amtlog.io.mcap.summary import (
     OP_CHANNEL,
     McapChannel,
@@ -82,117 +95,226 @@ class McapData:
     damaged: bool
 
 
-class Reader:
-    """Reads the requested JSON fields of the chunks handed to it, a batch at a time in a
-    worker thread; counts messages per channel and collects what it warns about."""
+class Notes:
+    """What a read says about its file: the warnings, in order, and the damage found."""
 
-    def __init__(self, path: Path, requests: Sequence[FieldRequest]) -> None:
+    def __init__(self, path: Path) -> None:
         self.path = path
-        self.requests = list(requests)
-        self.channels: dict[int, McapChannel] = {}
         self.warnings: list[str] = []
-        self.counts: dict[int, int] = {}
         self.damaged = False
-        self.damage_notes: list[str] = []
+        self.damage_notes: list[str] = []  # the damage, without the file's name
+
+    def warn(self, what: str) -> None:
+        self.warnings.append(f"{self.path}: {what}")
+
+    def damage(self, what: str) -> None:
+        self.damaged = True
+        self.damage_notes.append(what)
+        self.warn(what)
+
+
+class Channels:
+    """The channel records seen so far, and the messages counted per channel id."""
+
+    def __init__(self) -> None:
+        self.by_id: dict[int, McapChannel] = {}
+        self.counts: dict[int, int] = {}
+        self.undeclared = 0  # messages on a channel id no channel record declared
+        # a reader of planned pieces keeps the plan's channels (PieceReader): they were chosen
+        # by their topics, and a record read again must not rename one under the chosen keys
+        self.fixed = False
+
+    def add(self, ch: McapChannel) -> None:
+        if self.fixed and ch.id in self.by_id:
+            return
+        if self.by_id.get(ch.id) != ch:
+            self.by_id[ch.id] = ch
+
+    def add_records(self, others: list[tuple[int, bytes]]) -> None:
+        """The channel records among a chunk's other records (a damaged one is ignored)."""
+        for op, body in others:
+            if op == OP_CHANNEL:
+                try:
+                    self.add(parse_channel(body))
+                except (struct.error, UnicodeDecodeError):
+                    continue
+
+    def count(self, loc: Located) -> list[int]:
+        """Count a piece's messages per channel; the declared channels among them."""
+        per_channel = np.bincount(loc.channel_ids)
+        known: list[int] = []
+        for cid in np.flatnonzero(per_channel).tolist():
+            c = int(per_channel[cid])
+            self.counts[cid] = self.counts.get(cid, 0) + c
+            if cid not in self.by_id:
+                self.undeclared += c
+            else:
+                known.append(cid)
+        return known
+
+    def topic_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for cid, c in self.counts.items():
+            topic = self.by_id[cid].topic if cid in self.by_id else f"<channel {cid}>"
+            counts[topic] = counts.get(topic, 0) + c
+        return counts
+
+
+class ChannelDecoders(Protocol):
+    """The decoders of channels in encodings other than JSON
+    (:class:`amtlog.io.mcap.decoded.Decoders`)."""
+
+    not_decoded: dict[str, str]  # topic -> why its messages cannot be read
+
+    def decoder(self, cid: int) -> ColumnDecoder | None: ...
+
+    def add_records(self, others: list[tuple[int, bytes]]) -> None: ...
+
+    def decode(
+        self, raw: bytes, loc: Located, cid: int, paths: list[str], piece: int
+    ) -> list[tuple[str, Part]]: ...
+
+    def warnings(self, path: Path) -> list[str]: ...
+
+
+class Fields:
+    """Which requested paths each channel is read for: JSON ones by the bulk parser (whose
+    polars ``schema`` and ``paths`` are made here), the others by ``decoders`` if any."""
+
+    def __init__(
+        self,
+        requests: Sequence[FieldRequest],
+        channels: Channels,
+        notes: Notes,
+        decoders: ChannelDecoders | None = None,
+    ) -> None:
+        self.requests = list(requests)
+        self.channels = channels
+        self.decoders = decoders
         self.schema, self.paths = json_schema([r.path for r in self.requests])
         for r in self.requests:
             if r.path not in self.paths:
-                self.warnings.append(
-                    f"{path}: field {r.path!r} cannot be read (it is also a parent)"
-                )
-        # per (channel id, path): list of (log_times, values, piece of each sample)
+                notes.warn(f"field {r.path!r} cannot be read (it is also a parent)")
+        self.skipped_encodings: dict[str, str] = {}  # topic -> its encoding, read by no one
+        # per channel id: the answer, and the channel record and decoder it was made for
+        self._wanted: dict[int, tuple[McapChannel, ColumnDecoder | None, list[str]]] = {}
+
+    def wanted(self, cid: int) -> list[str]:
+        """The paths channel ``cid`` is read for (empty: its messages are skipped)."""
+        ch = self.channels.by_id.get(cid)
+        if ch is None:
+            return []
+        dec = None
+        if self.decoders is not None and ch.message_encoding != JSON_ENCODING:
+            dec = self.decoders.decoder(cid)
+        hit = self._wanted.get(cid)
+        if hit is not None and hit[0] is ch and hit[1] is dec:
+            return hit[2]
+        out: list[str] = []
+        if dec is not None:
+            out = sorted(
+                {
+                    r.path
+                    for r in self.requests
+                    if dec.has(r.path) and (r.topic is None or r.topic == ch.topic)
+                }
+            )
+        elif ch.message_encoding == JSON_ENCODING:
+            out = sorted(
+                {
+                    r.path
+                    for r in self.requests
+                    if r.path in self.paths and (r.topic is None or r.topic == ch.topic)
+                }
+            )
+        elif self.decoders is None or ch.topic not in self.decoders.not_decoded:
+            self.skipped_encodings[ch.topic] = ch.message_encoding
+        self._wanted[cid] = (ch, dec, out)
+        return out
+
+    def skip_warnings(self, path: Path) -> list[str]:
+        """What was skipped whole: topics in an encoding no one reads, undeclared channels."""
+        out = [
+            f"{path}: topic {topic} skipped: message encoding {enc!r} is not json"
+            for topic, enc in sorted(self.skipped_encodings.items())
+        ]
+        if self.channels.undeclared:
+            out.append(
+                f"{path}: {self.channels.undeclared} messages on undeclared channels skipped"
+            )
+        return out
+
+
+class Store(Protocol):
+    """Where the numbers read go, per (channel id, path)."""
+
+    def add(self, key: tuple[int, str], part: Part) -> None: ...
+
+
+class Parts:
+    """The numbers read, per (channel id, path): (log_times, values, piece of each sample)."""
+
+    def __init__(self) -> None:
         self.parts: dict[tuple[int, str], list[Part]] = {}
+
+    def add(self, key: tuple[int, str], part: Part) -> None:
+        self.parts.setdefault(key, []).append(part)
+
+    def take(self) -> dict[tuple[int, str], list[Part]]:
+        """Everything added so far, handed over (the store is empty after)."""
+        parts, self.parts = self.parts, {}
+        return parts
+
+    def samples(self, channels: Channels) -> tuple[FieldSamples, ...]:
+        """One :class:`FieldSamples` per (topic, path), ordered by log_time."""
+        by_topic: dict[tuple[str, str], list[Part]] = {}
+        for (cid, p), parts in self.parts.items():
+            by_topic.setdefault((channels.by_id[cid].topic, p), []).extend(parts)
+        samples: list[FieldSamples] = []
+        for (topic, p), parts in sorted(by_topic.items()):
+            lt = np.concatenate([a for a, _, _ in parts])
+            v = np.concatenate([b for _, b, _ in parts])
+            back = int(np.count_nonzero(lt[1:] < np.maximum.accumulate(lt)[:-1])) if lt.size else 0
+            if back:
+                order = np.argsort(lt, kind="stable")
+                lt, v = lt[order], v[order]
+            samples.append(FieldSamples(topic, p, lt, v, back))
+        return tuple(samples)
+
+
+class BatchParser:
+    """The JSON payloads of the channels read, joined one a line into batches that polars
+    parses in a worker thread; each number to ``store``, each value that is not a number
+    counted (per topic and path), each payload that is not JSON counted."""
+
+    def __init__(
+        self, fields: Fields, store: Store, keep: set[tuple[str, str]] | None = None
+    ) -> None:
+        self.fields = fields
+        self.store = store
+        self.keep = keep  # (topic, path) whose numbers go to the store; None: all
         self.batch: list[bytes] = []
         self.batch_cids: list[NDArray[np.int64]] = []
         self.batch_lts: list[NDArray[np.int64]] = []
         self.batch_pieces: list[NDArray[np.int64]] = []
         self.batch_lens: list[NDArray[np.int64]] = []  # each message's payload length
-        self.piece = 0  # number of the piece (chunk / run of loose messages) being read
-        self.pieces_seen = 0  # pieces handed to add_messages, damaged ones excluded
         self.batch_size = 0
         self.batch_n = 0
         self.unreadable = 0
+        # per (topic, path): payload values that are there but not numbers, and the first
+        self.not_numbers: dict[tuple[str, str], tuple[int, str]] = {}
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="amtlog-ndjson")
         self.in_flight: (
             tuple[Future[Parsed], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], Lines]
             | None
         ) = None
-        # per (topic, path): payload values that are there but not numbers, and the first
-        self.not_numbers: dict[tuple[str, str], tuple[int, str]] = {}
-        self.chunks_ok = 0
-        self.skipped_encodings: dict[str, str] = {}
-        self.unknown_channel = 0
-        self._wanted_cache: dict[int, list[str]] = {}
-        self.keep: set[tuple[str, str]] | None = None  # (topic, path) to keep; None: all
-        self.fixed_channels = False
-        # the piece being read: (byte, end byte, a chunk?, its message index records)
-        self.at: tuple[int, int, bool, tuple[tuple[int, int], ...]] = (0, 0, True, ())
 
-    # which paths a channel id is asked for (empty: skip its messages)
-    def wanted(self, cid: int) -> list[str]:
-        if cid in self._wanted_cache:
-            return self._wanted_cache[cid]
-        ch = self.channels.get(cid)
-        out: list[str] = []
-        if ch is not None:
-            if ch.message_encoding != JSON_ENCODING:
-                self.skipped_encodings[ch.topic] = ch.message_encoding
-            else:
-                out = sorted(
-                    {
-                        r.path
-                        for r in self.requests
-                        if r.path in self.paths and (r.topic is None or r.topic == ch.topic)
-                    }
-                )
-            self._wanted_cache[cid] = out
-        return out
-
-    def add_channel(self, ch: McapChannel) -> None:
-        if self.fixed_channels and ch.id in self.channels:
-            return  # a reader of scanned pieces keeps the scan's channels (PieceReader)
-        if self.channels.get(ch.id) != ch:
-            self.channels[ch.id] = ch
-            self._wanted_cache.pop(ch.id, None)
-
-    def add_records(self, others: list[tuple[int, bytes]]) -> None:
-        for op, body in others:
-            if op == OP_CHANNEL:
-                try:
-                    self.add_channel(parse_channel(body))
-                except (struct.error, UnicodeDecodeError):
-                    continue
-
-    def count(self, loc: Located) -> list[int]:
-        """Count a piece's messages per channel; the channels whose messages are read."""
-        self.add_records(loc.others)
-        per_channel = np.bincount(loc.channel_ids)
-        keep_ids: list[int] = []
-        for cid in np.flatnonzero(per_channel).tolist():
-            c = int(per_channel[cid])
-            self.counts[cid] = self.counts.get(cid, 0) + c
-            if cid not in self.channels:
-                self.unknown_channel += c
-            elif self.wanted(cid):
-                keep_ids.append(cid)
-        return keep_ids
-
-    def add_messages(self, raw: bytes, loc: Located) -> None:
-        self.add_joined(raw, loc, None)
-
-    def add_joined(self, raw: bytes, loc: Located, pieces: NDArray[np.int64] | None) -> None:
-        """The messages of several pieces joined, ``pieces`` the piece number of each message
-        (None: all of the piece being read); :class:`PieceReader` joins small chunks."""
-        if loc.offsets.size == 0:
-            return
-        self.pieces_seen += 1
-        keep_ids = self.count(loc)
-        if not keep_ids:
-            return
-        if len(keep_ids) == 1:
-            sel = loc.channel_ids == keep_ids[0]
-        else:
-            sel = np.isin(loc.channel_ids, keep_ids)
+    def add(
+        self, raw: bytes, loc: Located, cids: list[int], pieces: NDArray[np.int64] | int
+    ) -> None:
+        """The payloads of channels ``cids`` in ``raw`` to the batch, ``pieces`` the piece
+        number of each message of ``loc`` (or of all of them)."""
+        sel = loc.channel_ids == cids[0] if len(cids) == 1 else np.isin(loc.channel_ids, cids)
         sel &= loc.lengths > MSG_HEADER - 9 + 1
         offs = loc.offsets[sel]
         if offs.size == 0:
@@ -205,7 +327,7 @@ class Reader:
         self.batch_cids.append(loc.channel_ids[sel])
         self.batch_lts.append(loc.log_times[sel])
         self.batch_pieces.append(
-            np.full(offs.size, self.piece, dtype=np.int64) if pieces is None else pieces[sel]
+            np.full(offs.size, pieces, dtype=np.int64) if isinstance(pieces, int) else pieces[sel]
         )
         self.batch_size += len(data)
         self.batch_n += int(offs.size)
@@ -229,30 +351,38 @@ class Reader:
         self.batch, self.batch_cids, self.batch_lts, self.batch_pieces = [], [], [], []
         self.batch_lens = []
         self.batch_size = self.batch_n = 0
-        future = self.pool.submit(parse_batch, data, n, self.schema, self.paths)
+        f = self.fields
+        future = self.pool.submit(parse_batch, data, n, f.schema, f.paths)
         self.collect()
         self.in_flight = (future, cids, lts, pieces, Lines(data, newlines))
 
     def collect(self) -> None:
+        """Wait for the batch in flight, if any, and take its values."""
         if self.in_flight is None:
             return
         future, cids, lts, pieces, lines = self.in_flight
         self.in_flight = None
         values, bad = future.result()
         self.unreadable += bad
+        by_id = self.fields.channels.by_id
         for cid in np.unique(cids).tolist():
             on = cids == cid
-            for p in self.wanted(cid):
-                if self.keep is not None and (self.channels[cid].topic, p) not in self.keep:
+            for p in self.fields.wanted(cid):
+                if self.keep is not None and (by_id[cid].topic, p) not in self.keep:
                     continue  # parsed all the same: its bad JSON is counted
                 v = values[p]
                 nan = np.isnan(v)
                 m = on & ~nan
                 if m.any():
-                    self.parts.setdefault((cid, p), []).append((lts[m], v[m], pieces[m]))
+                    self.store.add((cid, p), (lts[m], v[m], pieces[m]))
                 miss = on & nan
                 if miss.any():
                     self._not_numbers(lines, cid, p, np.flatnonzero(miss), every=not m.any())
+
+    def drain(self) -> None:
+        """Parse what is batched and wait for it."""
+        self.flush()
+        self.collect()
 
     def _not_numbers(
         self, lines: Lines, cid: int, path: str, rows: NDArray[np.intp], every: bool
@@ -266,7 +396,8 @@ class Reader:
         """
         keys = path.split(".")
         needle = b'"' + keys[-1].encode() + b'"'
-        n, first = self.not_numbers.get((self.channels[cid].topic, path), (0, ""))
+        topic = self.fields.channels.by_id[cid].topic
+        n, first = self.not_numbers.get((topic, path), (0, ""))
         for k, r in enumerate(rows.tolist()):
             line = lines[r]
             if needle not in line and b"\\u" not in line:
@@ -287,7 +418,64 @@ class Reader:
                 first = json.dumps(obj)[:24]
             n += 1
         if n:
-            self.not_numbers[(self.channels[cid].topic, path)] = (n, first)
+            self.not_numbers[(topic, path)] = (n, first)
+
+    def warnings(self, path: Path) -> list[str]:
+        """Values that are not numbers, payloads that are not JSON."""
+        out = [
+            f"{path}: topic {topic} field {p}: {n} values are not finite numbers"
+            f" (the first: {first}); skipped them"
+            for (topic, p), (n, first) in sorted(self.not_numbers.items())
+        ]
+        if self.unreadable:
+            out.append(f"{path}: {self.unreadable} messages are not valid JSON; skipped")
+        return out
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def open_chunk(
+    notes: Notes,
+    body: bytes,
+    index_offsets: list[NDArray[np.int64]],
+    pos: int,
+    inflated: tuple[bytes | None, str] | None = None,
+) -> tuple[bytes, Located] | None:
+    """Decompress (unless ``inflated`` is :func:`inflate`'s answer already), check and
+    locate the messages of a chunk; None (and the damage noted) if it is damaged."""
+    raw, note = inflate(body, pos) if inflated is None else inflated
+    if raw is None:
+        notes.damage(note)
+        return None
+    offsets = np.concatenate(index_offsets) if index_offsets else None
+    loc = locate(raw, offsets)
+    if loc is None:
+        notes.damage(f"chunk at byte {pos} has damaged records; skipped it")
+        return None
+    return raw, loc
+
+
+class Walk:
+    """What :func:`amtlog.io.mcap.chunks.read_data` drives: each piece of the file (a chunk,
+    a run of messages outside chunks) opened, checked and handed to ``messages``; channel
+    records to ``channels``; damage to ``notes``."""
+
+    def __init__(
+        self, notes: Notes, channels: Channels, messages: Callable[[bytes, Located], None]
+    ) -> None:
+        self.notes = notes
+        self.channels = channels
+        self.messages = messages
+        self.chunks_ok = 0
+        # the piece being read: (byte, end byte, a chunk?, its message index records)
+        self.at: tuple[int, int, bool, tuple[tuple[int, int], ...]] = (0, 0, True, ())
+
+    def add_channel(self, ch: McapChannel) -> None:
+        self.channels.add(ch)
+
+    def damage(self, what: str) -> None:
+        self.notes.damage(what)
 
     def chunk(
         self,
@@ -299,9 +487,10 @@ class Reader:
         """A chunk record's body at byte ``pos``, with its message index records (their
         offsets, and their (byte, length) in the file)."""
         self.at = (pos, pos + 9 + len(body), True, index_spans)
-        opened = self.open_chunk(body, index_offsets, pos)
+        opened = open_chunk(self.notes, body, index_offsets, pos)
         if opened is not None:
-            self.add_messages(*opened)
+            self.chunks_ok += 1
+            self.messages(*opened)
 
     def loose(self, raw: bytes, first: int, end: int) -> None:
         """A run of messages outside chunks, ``raw`` their records from file bytes
@@ -309,86 +498,76 @@ class Reader:
         self.at = (first, end, False, ())
         loc = locate(raw, None)
         if loc is not None:
-            self.add_messages(raw, loc)
+            self.messages(raw, loc)
 
-    def open_chunk(
+
+class FieldReader:
+    """The requested fields of every message handed to it (by its :attr:`walk`, or by
+    :class:`amtlog.io.mcap.pieces.PieceReader`): messages counted per channel, JSON
+    payloads batched to the parser, other encodings decoded in place by ``decoders``."""
+
+    def __init__(
         self,
-        body: bytes,
-        index_offsets: list[NDArray[np.int64]],
-        pos: int,
-        inflated: tuple[bytes | None, str] | None = None,
-    ) -> tuple[bytes, Located] | None:
-        """Decompress (unless ``inflated`` is :func:`inflate`'s answer already), check and
-        locate the messages of a chunk; None (and a warning) if it is damaged."""
-        raw, note = inflate(body, pos) if inflated is None else inflated
-        if raw is None:
-            self.damage(note)
-            return None
-        offsets = np.concatenate(index_offsets) if index_offsets else None
-        loc = locate(raw, offsets)
-        if loc is None:
-            self.damage(f"chunk at byte {pos} has damaged records; skipped it")
-            return None
-        self.chunks_ok += 1
-        return raw, loc
+        path: Path,
+        requests: Sequence[FieldRequest],
+        decoders: ChannelDecoders | None = None,
+        store: Store | None = None,
+        keep: set[tuple[str, str]] | None = None,
+        channels: Channels | None = None,
+    ) -> None:
+        self.notes = Notes(path)
+        self.channels = channels if channels is not None else Channels()  # the decoders' too
+        self.fields = Fields(requests, self.channels, self.notes, decoders)
+        self.decoders = decoders
+        self.store: Store = store if store is not None else Parts()
+        self.parser = BatchParser(self.fields, self.store, keep)
+        self.walk = Walk(self.notes, self.channels, self.add_messages)
+        self.piece = 0  # number of the piece (chunk / run of loose messages) being read
+
+    def add_messages(self, raw: bytes, loc: Located) -> None:
+        self.add_joined(raw, loc, None)
+
+    def add_joined(self, raw: bytes, loc: Located, pieces: NDArray[np.int64] | None) -> None:
+        """The messages of several pieces joined, ``pieces`` the piece number of each message
+        (None: all of the piece being read); :class:`PieceReader` joins small chunks."""
+        if loc.offsets.size == 0:
+            return
+        if self.decoders is not None:
+            self.decoders.add_records(loc.others)
+        self.channels.add_records(loc.others)
+        cids = [c for c in self.channels.count(loc) if self.fields.wanted(c)]
+        decoded: list[int] = []
+        if self.decoders is not None:
+            decoded = [c for c in cids if self.decoders.decoder(c) is not None]
+            cids = [c for c in cids if c not in decoded]
+        if cids:
+            self.parser.add(raw, loc, cids, self.piece if pieces is None else pieces)
+        for cid in decoded:
+            assert self.decoders is not None
+            for p, part in self.decoders.decode(raw, loc, cid, self.fields.wanted(cid), self.piece):
+                self.store.add((cid, p), part)
 
     def skip_warnings(self) -> list[str]:
-        out = [
-            f"{self.path}: topic {topic} skipped: message encoding {enc!r} is not json"
-            for topic, enc in sorted(self.skipped_encodings.items())
-        ]
-        if self.unknown_channel:
-            out.append(
-                f"{self.path}: {self.unknown_channel} messages on undeclared channels skipped"
-            )
+        out = self.fields.skip_warnings(self.notes.path)
+        if self.decoders is not None:
+            out.extend(self.decoders.warnings(self.notes.path))
         return out
-
-    def unreadable_warnings(self) -> list[str]:
-        out = [
-            f"{self.path}: topic {topic} field {path}: {n} values are not finite numbers"
-            f" (the first: {first}); skipped them"
-            for (topic, path), (n, first) in sorted(self.not_numbers.items())
-        ]
-        if self.unreadable:
-            out.append(f"{self.path}: {self.unreadable} messages are not valid JSON; skipped")
-        return out
-
-    def topic_counts(self) -> dict[str, int]:
-        counts: dict[str, int] = {}
-        for cid, c in self.counts.items():
-            topic = self.channels[cid].topic if cid in self.channels else f"<channel {cid}>"
-            counts[topic] = counts.get(topic, 0) + c
-        return counts
-
-    def damage(self, what: str) -> None:
-        self.damaged = True
-        self.damage_notes.append(what)
-        self.warnings.append(f"{self.path}: {what}")
 
     def result(self, summary: McapSummary | None) -> McapData:
-        self.flush()
-        self.collect()
-        by_topic: dict[tuple[str, str], list[Part]] = {}
-        for (cid, p), parts in self.parts.items():
-            by_topic.setdefault((self.channels[cid].topic, p), []).extend(parts)
-        samples: list[FieldSamples] = []
-        for (topic, p), parts in sorted(by_topic.items()):
-            lt = np.concatenate([a for a, _, _ in parts])
-            v = np.concatenate([b for _, b, _ in parts])
-            back = int(np.count_nonzero(lt[1:] < np.maximum.accumulate(lt)[:-1])) if lt.size else 0
-            if back:
-                order = np.argsort(lt, kind="stable")
-                lt, v = lt[order], v[order]
-            samples.append(FieldSamples(topic, p, lt, v, back))
-        self.warnings.extend(self.skip_warnings())
-        self.warnings.extend(self.unreadable_warnings())
+        """Everything read, once the walk is over."""
+        self.parser.drain()
+        assert isinstance(self.store, Parts), "a reader with a store of its own keeps no samples"
         return McapData(
-            channels=dict(self.channels),
-            samples=tuple(samples),
-            message_counts=self.topic_counts(),
-            warnings=tuple(self.warnings),
+            channels=dict(self.channels.by_id),
+            samples=self.store.samples(self.channels),
+            message_counts=self.channels.topic_counts(),
+            warnings=(
+                *self.notes.warnings,
+                *self.skip_warnings(),
+                *self.parser.warnings(self.notes.path),
+            ),
             summary=summary,
-            damaged=self.damaged,
+            damaged=self.notes.damaged,
         )
 
 
@@ -415,31 +594,35 @@ def read_fields(path: str | Path, requests: Sequence[FieldRequest]) -> McapData:
         The file is not MCAP (bad magic), or it is damaged before its first complete chunk.
     """
     p = Path(path)
-    reader = Reader(p, requests)
-    with walking(p, reader) as summary:
-        data = reader.result(summary if not reader.damaged else None)
-    refuse_unread(p, reader)
+    reader = FieldReader(p, requests)
+    with walking(p, reader.walk, reader.parser.close) as summary:
+        data = reader.result(summary if not reader.notes.damaged else None)
+    refuse_unread(p, reader.walk)
     return data
 
 
 @contextmanager
-def walking(p: Path, reader: Reader) -> Iterator[McapSummary | None]:
-    """Every data record of the file through ``reader`` (the summary's channels first);
-    yields the summary, and shuts the reader's pool down however it ends."""
+def walking(
+    p: Path, walk: Walk, close: Callable[[], None] | None = None
+) -> Iterator[McapSummary | None]:
+    """Every data record of the file through ``walk`` (the summary's channels first);
+    yields the summary, and calls ``close`` (a worker's shutdown) however it ends."""
     try:
         with p.open("rb") as f:
             size = check_magic(f, p)
             summary = summary_of(f, size)
             if summary is not None:
                 for ch in summary.channels.values():
-                    reader.add_channel(ch)
-            read_data(f, size, reader)
+                    walk.add_channel(ch)
+            read_data(f, size, walk)
         yield summary
     finally:
-        reader.pool.shutdown(wait=True, cancel_futures=True)
+        if close is not None:
+            close()
 
 
-def refuse_unread(p: Path, reader: Reader) -> None:
+def refuse_unread(p: Path, walk: Walk) -> None:
     """BadInput when the file is damaged before its first complete chunk."""
-    if reader.damaged and reader.chunks_ok == 0 and not reader.counts:
-        raise BadInput(f"{p}: damaged before its first complete chunk ({reader.damage_notes[0]})")
+    if walk.notes.damaged and walk.chunks_ok == 0 and not walk.channels.counts:
+        notes = walk.notes.damage_notes
+        raise BadInput(f"{p}: damaged before its first complete chunk ({notes[0]})")

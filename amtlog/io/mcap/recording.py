@@ -98,8 +98,8 @@ def read_with_origin(p: Path, bed: Bed) -> tuple[list[RawChannel], dict[str, int
     """As :func:`read`, and the log_time (ns) that is t = 0 s of its channels."""
 
     wanted = field_requests(bed)
-    data, reader = read_fields_with(p, list(wanted.values()))
-    unread = reader.unreadable_topics()
+    data, not_read = read_fields_with(p, list(wanted.values()))
+    unread = not_read.topics
     warnings = list(data.warnings)
     counts = dict(data.summary.message_counts) if data.summary else {}
     if not counts or sum(counts.values()) != sum(data.message_counts.values()):
@@ -134,11 +134,11 @@ def read_with_origin(p: Path, bed: Bed) -> tuple[list[RawChannel], dict[str, int
                 " log_time order; sorted them by log_time"
             )
         chosen[ch.name] = best
-    if missing and reader.unavailable:  # not "not found": a package is missing
+    if missing and not_read.unavailable:  # not "not found": a package is missing
         lost = sorted(t for t, why in unread.items() if why.startswith("message encoding"))
         raise BadInput(
             f"{p}: topic{'s' if len(lost) > 1 else ''} {', '.join(lost)} cannot be read:"
-            f" {reader.unavailable}",
+            f" {not_read.unavailable}",
             "they are dependencies of amtlog: reinstalling it (pip install amtlog) brings them",
         )
     if missing:
