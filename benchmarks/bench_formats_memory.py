@@ -61,7 +61,7 @@ def main() -> int:
                 args = [AMTLOG, cmd, str(p[fmt]), "--json"]
                 if cmd == "estimate":
                     args += ["--bed", str(p["bed"])]
-                _wall, mib = timed(args)
+                _wall, mib, _cpu = timed(args)
                 peaks.setdefault((fmt, cmd), {})[h] = mib
     for (fmt, cmd), by in peaks.items():
         lo, hi = min(hours), max(hours)

@@ -123,21 +123,22 @@ def topics_toml() -> str:
 
 def timed(
     cmd: list[str], stdout: Path | None = None, prefix: tuple[str, ...] = ()
-) -> tuple[float, float]:
-    """(wall seconds, peak RSS MiB) of one whole process, via GNU time."""
-    wall, mib, _ = _gnu_time(cmd, stdout, prefix)
-    return wall, mib
+) -> tuple[float, float, float]:
+    """(wall seconds, peak RSS MiB, CPU seconds) of one whole process, via GNU time."""
+    wall, mib, _, cpu = _gnu_time(cmd, stdout, prefix)
+    return wall, mib, cpu
 
 
 def _gnu_time(
     cmd: list[str], stdout: Path | None = None, prefix: tuple[str, ...] = ()
-) -> tuple[float, float, int]:
-    """(wall s, peak RSS MiB, exit code) of ``prefix + [/usr/bin/time ...] + cmd``."""
+) -> tuple[float, float, int, float]:
+    """(wall s, peak RSS MiB, exit code, CPU s: user + system, every thread) of
+    ``prefix + [/usr/bin/time ...] + cmd``."""
     with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
         out = stdout.open("w") if stdout else subprocess.DEVNULL
         try:
             proc = subprocess.run(
-                [*prefix, "/usr/bin/time", "-o", tf.name, "-f", "%e %M", *cmd],
+                [*prefix, "/usr/bin/time", "-o", tf.name, "-f", "%e %M %U %S", *cmd],
                 stdout=out,
                 stderr=subprocess.DEVNULL,
                 check=False,
@@ -146,8 +147,11 @@ def _gnu_time(
             if stdout:
                 out.close()  # type: ignore[union-attr]
         text = Path(tf.name).read_text().split()
-    wall, kb = (float(text[-2]), float(text[-1])) if len(text) >= 2 else (math.nan, math.nan)
-    return wall, kb / 1024.0, proc.returncode
+    if len(text) >= 4:
+        wall, kb, cpu = float(text[-4]), float(text[-3]), float(text[-2]) + float(text[-1])
+    else:
+        wall = kb = cpu = math.nan
+    return wall, kb / 1024.0, proc.returncode, cpu
 
 
 def check_accuracy(estimate_json: Path, truth_json: Path) -> dict[str, Any]:
@@ -175,8 +179,8 @@ CGROUP = Path("/sys/fs/cgroup/memory/amtlog-bench")  # cgroup v1 memory controll
 
 def capped(
     cmd: list[str], cap_mib: int, stdout: Path | None = None, group: Path = CGROUP
-) -> tuple[float, float, int] | None:
-    """(wall s, peak MiB, exit code) of ``cmd`` in a memory cgroup (``group``, one per
+) -> tuple[float, float, int, float] | None:
+    """(wall s, peak MiB, exit code, CPU s) of ``cmd`` in a memory cgroup (``group``, one per
     benchmark: they may run at once) limited to ``cap_mib`` (swap included), or None where no
     such cgroup can be made here.  (An address-space cap, ``ulimit -v``, does not do: polars'
     allocator reserves far more than it uses.)"""
@@ -248,20 +252,26 @@ def main() -> int:
             cases.insert(1, ("json.loads per message", [PY, "-c", NAIVE, mcap], None, (), 1))
         # in rounds, every case once per round: a stretch of load on the shared machine then
         # falls on all of them alike, not on one case's runs (and its ratio)
-        got: dict[str, list[tuple[float, float]]] = {c[0]: [] for c in cases}
+        got: dict[str, list[tuple[float, float, float]]] = {c[0]: [] for c in cases}
         for r in range(max(c[4] for c in cases)):
             for name, cmd, stdout, prefix, runs in cases:
                 if r < runs:
                     got[name].append(timed(cmd, stdout, prefix))
     rows = [
-        (name, statistics.median(w for w, _ in res), max(m for _, m in res))
+        (
+            name,
+            statistics.median(w for w, _, _ in res),
+            max(m for _, m, _ in res),
+            statistics.median(c for _, _, c in res),
+        )
         for name, res in got.items()
     ]
-    est_mcap = next(r[1:] for r in rows if r[0] == "amtlog estimate (MCAP)")
-    est_csv = next(r[1:] for r in rows if r[0] == "amtlog estimate (CSV)")
+    est_mcap = next(r[1:3] for r in rows if r[0] == "amtlog estimate (MCAP)")
+    est_csv = next(r[1:3] for r in rows if r[0] == "amtlog estimate (CSV)")
     acc = check_accuracy(out_json, p["truth"])
     acc_csv = check_accuracy(folder / "estimate_csv.json", p["truth"])
     base_mcap = next(r[1] for r in rows if r[0] == "mcap bare iteration")
+    base_mcap_cpu = next(r[3] for r in rows if r[0] == "mcap bare iteration")
     base_csv = next(r[1] for r in rows if r[0] == "polars.read_csv")
     read_csv_amtlog = next(r[1] for r in rows if r[0].startswith("amtlog read (CSV"))
     size_mb = p["mcap"].stat().st_size / 2**20
@@ -273,9 +283,16 @@ def main() -> int:
         f"CSV {p['csv'].stat().st_size / 2**20:.0f} MiB; median of {a.runs}, in rounds; "
         f"joint fit in {fit_impl}, bytecode compiled"
     )
-    print(f"{'case':34} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}")
-    for name, wall, mem in rows:
-        print(f"{name:34} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}")
+    print(
+        f"{'case':34} {'wall s':>8} {'peak MiB':>9} {'/ mcap bare':>12} {'/ read_csv':>11}"
+        f" {'cpu s':>7} {'cpu / bare':>10}"
+    )
+    for name, wall, mem, cpu in rows:
+        print(
+            f"{name:34} {wall:8.2f} {mem:9.0f} {wall / base_mcap:12.3f} {wall / base_csv:11.2f}"
+            f" {cpu:7.2f} {cpu / base_mcap_cpu:10.3f}"
+        )
+    print("cpu s: user + system seconds, every thread (less moved by the machine's other load)")
     print("¹ the same, with a bed file that names each channel's topic: nothing to search for")
     print("² AMTLOG_PURE_PYTHON=1: the joint fit in numpy (what runs where the C one is not built)")
     print("³ the CSV read in blocks and cut into start-up windows, as estimate does, no estimate")
@@ -297,8 +314,8 @@ def main() -> int:
         print(f"{'hours':>6} {'MCAP s':>8} {'MCAP MiB':>9} {'CSV s':>8} {'CSV MiB':>8}")
         for h in curve:
             ph = build(folder, h)
-            wm, mm = timed([AMTLOG, "estimate", str(ph["mcap"]), "--bed", bed, "--json"])
-            wc, mc = timed([AMTLOG, "estimate", str(ph["csv"]), "--bed", bed, "--json"])
+            wm, mm, _ = timed([AMTLOG, "estimate", str(ph["mcap"]), "--bed", bed, "--json"])
+            wc, mc, _ = timed([AMTLOG, "estimate", str(ph["csv"]), "--bed", bed, "--json"])
             print(f"{h:6g} {wm:8.2f} {mm:9.0f} {wc:8.2f} {mc:8.0f}")
     if a.huge_hours > 0:
         ph = build(folder, a.huge_hours)

@@ -58,7 +58,7 @@ def run_capped(cmd: list[str], cap_mib: int | None, group: str, stdout: Path | N
     elif cap_mib:
         prefix = ("prlimit", f"--as={cap_mib * 2**20}")
         how = "RLIMIT_AS"
-    wall, peak, code = _gnu_time(cmd, stdout, prefix)
+    wall, peak, code, _cpu = _gnu_time(cmd, stdout, prefix)
     group_peak = None
     if g is not None:
         try:
