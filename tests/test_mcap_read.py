@@ -216,3 +216,68 @@ def test_many_small_batches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> 
     data = read_fields(p, [FieldRequest("motor_speed")])
     np.testing.assert_array_equal(one(data, "/s", "motor_speed")[1], 1000.0 + np.arange(2000))
     np.testing.assert_array_equal(one(data, "/t", "motor_speed")[1], 1000.0 + np.arange(700))
+
+
+def _redeclared(path: Path) -> Path:
+    """Channel 1 on /s declared ``cbor`` with three messages, then declared again as JSON
+    (same id, same topic) with three more: a chunk per message, no summary, no CRCs."""
+    import io
+    import struct
+
+    buf = io.BytesIO()
+    w = Writer(
+        buf,
+        chunk_size=1,
+        compression=CompressionType.NONE,
+        index_types=IndexType.NONE,
+        repeat_channels=False,
+        repeat_schemas=False,
+        use_statistics=False,
+        use_summary_offsets=False,
+        enable_crcs=False,
+    )
+    w.start()
+    first = w.register_channel("/s", "cbor", 0)
+    for i in range(3):
+        w.add_message(first, T0 + i, json.dumps({"motor_speed": float(i)}).encode(), T0 + i)
+    again = w.register_channel("/s", "json", 0)
+    for i in range(3, 6):
+        w.add_message(again, T0 + i, json.dumps({"motor_speed": float(i)}).encode(), T0 + i)
+    w.finish()
+    data = bytearray(buf.getvalue())
+
+    def same_id(start: int, end: int) -> None:
+        """The second channel record and its messages get the first one's id."""
+        pos = start
+        while pos + 9 <= end:
+            op, ln = struct.unpack_from("<BQ", data, pos)
+            if op == 0x06:  # a chunk: its records start after the compression and length
+                (clen,) = struct.unpack_from("<I", data, pos + 9 + 28)
+                body = pos + 9 + 32 + clen + 8
+                same_id(body, pos + 9 + ln)
+            elif op in (0x04, 0x05) and struct.unpack_from("<H", data, pos + 9)[0] == again:
+                struct.pack_into("<H", data, pos + 9, first)
+            pos += 9 + ln
+
+    same_id(8, len(data) - 8)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_channel_declared_again_is_read_as_it_is_declared_now(tmp_path: Path) -> None:
+    from amtlog.io.mcap import decoded
+    from amtlog.io.mcap.plan import scan
+
+    p = _redeclared(tmp_path / "again.mcap")
+    skipped = f"{p}: topic /s skipped: message encoding 'cbor' is not json"
+    for read in (read_fields, decoded.read_fields):
+        data = read(p, [FieldRequest("motor_speed")])
+        lt, v = one(data, "/s", "motor_speed")
+        np.testing.assert_array_equal(v, [3.0, 4.0, 5.0])
+        np.testing.assert_array_equal(lt, T0 + np.arange(3, 6))
+        assert data.message_counts == {"/s": 6}
+        assert data.warnings == (skipped,)
+        assert [(c.id, c.message_encoding) for c in data.channels.values()] == [(1, "json")]
+    found = scan(p, [FieldRequest("motor_speed")])
+    assert found.present == {("/s", "motor_speed")}
+    assert found.warnings == (skipped,)
