@@ -258,8 +258,12 @@ static int least_squares(const double *z, idx n, int p, double *theta, double *c
 /* One start-up's data on the fine grid for one clutch lag: loadmodel.Problem */
 typedef struct {
     idx n, nf, i_moving;
-    int p;              /* the free form's parameters: 3, or 4 with the viscous term */
+    int p;              /* the free form's parameters: 3, or 4 with the viscous or Stribeck term */
+    int stribeck;       /* the fourth column is the Stribeck one (-G's mean), not the angle's */
+    double ws;          /* the Stribeck speed w_s (rad/s) */
     const double *lat, *speed;
+    double *g_obs;      /* exp(-(w/w_s)^2) at the readings (Stribeck) */
+    double *big_gs;     /* G, the running integral of exp(-(w/w_s)^2) on the grid (Stribeck) */
     double t_half;
     double *z;          /* n x (p+1): [f_mean, -(t_obs - t_half), 1, (-theta_mean), speed] */
     double *drive_obs, *s_obs;
@@ -357,10 +361,13 @@ static double period_mean(const Problem *pb, const double *g2, double te, double
 
 /* Problem's constructor: the fine grid, the drive torque, its integrals and the position
  * noise's random walk on it, and the observations' regressors; viscous adds the output's angle
- * column.  ``extra`` doubles of scratch are kept after the problem's arrays, at *extra_at.
- * 0 with an exception set when the readings span no usable grid or memory is short. */
-static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra, double **extra_at)
+ * column, a Stribeck speed ws > 0 (instead) the Stribeck column (stribeck.Columns).  ``extra``
+ * doubles of scratch are kept after the problem's arrays, at *extra_at.  0 with an exception
+ * set when the readings span no usable grid or memory is short. */
+static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, size_t extra,
+                       double **extra_at)
 {
+    int stribeck = ws > 0.0;
     idx n = in->n;
     const double *te = in->te, *win = in->win;
     double fdt = in->fdt;
@@ -381,11 +388,12 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
         return 0;
     }
     idx nf = (idx)span;
-    int p = viscous ? 4 : 3;
-    /* tf xf drive big_f big_g walk peak | drive_obs s_obs | z (n x (p+1)) | extra */
-    size_t grids = viscous ? 8 : 7;
-    double *work = scratch_of(sizeof(double) * (grids * (size_t)nf + (size_t)((2 + p + 1) * n)) +
-                              sizeof(double) * extra);
+    int fourth = viscous || stribeck, p = fourth ? 4 : 3;
+    /* tf xf drive big_f big_g walk peak [big_th2 [big_gs]] | drive_obs s_obs [g_obs] |
+     * z (n x (p+1)) | extra */
+    size_t grids = 7 + (size_t)fourth + (size_t)stribeck, obs = 2 + (size_t)stribeck;
+    double *work = scratch_of(sizeof(double) * (grids * (size_t)nf + (obs + (size_t)p + 1) *
+                                                (size_t)n) + sizeof(double) * extra);
     if (work == NULL) {
         PyErr_NoMemory();
         return 0;
@@ -393,6 +401,8 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
     pb->n = n;
     pb->nf = nf;
     pb->p = p;
+    pb->stribeck = stribeck;
+    pb->ws = ws;
     pb->lat = in->lat;
     pb->speed = in->y;
     pb->t_half = in->t_half;
@@ -403,10 +413,12 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
     double *big_g = pb->big_f + nf;
     pb->walk = big_g + nf;
     pb->peak = pb->walk + nf;
-    double *big_th2 = viscous ? pb->peak + nf : NULL;
+    double *big_th2 = fourth ? pb->peak + nf : NULL;
+    pb->big_gs = stribeck ? big_th2 + nf : NULL;
     pb->drive_obs = pb->peak + (grids - 6) * (size_t)nf;
     pb->s_obs = pb->drive_obs + n;
-    pb->z = pb->s_obs + n;
+    pb->g_obs = stribeck ? pb->s_obs + n : NULL;
+    pb->z = pb->s_obs + (obs - 1) * (size_t)n;
     *extra_at = pb->z + (p + 1) * n;
 
     double *tf = pb->tf, *xf = pb->xf, *drive = pb->drive, *big_f = pb->big_f, *walk = pb->walk;
@@ -459,9 +471,10 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
             peak_run = drive[i];
         pb->peak[i] = peak_run;
     }
-    if (viscous) {
-        /* the output's angle (rad) from the measured speed, 0 before the first reading;
-         * the speed on the grid goes through big_g, free once the F means are taken below */
+    if (fourth) {
+        /* the output's angle (rad) from the measured speed, 0 before the first reading, or
+         * (Stribeck) the integrals G and GG of g = exp(-(w/w_s)^2), g = 1 at rest; the speed
+         * on the grid goes through big_th2, overwritten by the double integral as it goes */
         double *t_obs = pb->drive_obs; /* for now: the readings' mid instants */
         for (idx k = 0; k < n; k++)
             t_obs[k] = te[k] - 0.5 * win[k];
@@ -469,14 +482,25 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
         double th_run = 0.0, th2_run = 0.0, wf_prev = 0.0;
         for (idx i = 0; i < nf; i++) {
             double wf = big_th2[i];
+            if (stribeck) {
+                double u = wf / ws;
+                wf = exp(-(u * u));
+            }
             if (i > 0) {
                 double th_new = th_run + 0.5 * (wf + wf_prev) * fdt;
                 th2_run = th2_run + 0.5 * (th_new + th_run) * fdt;
                 th_run = th_new;
             }
+            if (stribeck)
+                pb->big_gs[i] = th_run;
             big_th2[i] = th2_run;
             wf_prev = wf;
         }
+        if (stribeck)
+            for (idx k = 0; k < n; k++) {
+                double u = in->y[k] / ws;
+                pb->g_obs[k] = exp(-(u * u));
+            }
     }
     /* the observations: speed = a*F_mean - b*(t - t_half) + c [- d*Theta_mean] */
     int s = p + 1;
@@ -486,7 +510,7 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
         zk[0] = period_mean(pb, big_g, te[k], win[k]);
         zk[1] = -(t_obs - in->t_half);
         zk[2] = 1.0;
-        if (viscous)
+        if (fourth)
             zk[3] = -period_mean(pb, big_th2, te[k], win[k]);
         zk[p] = in->y[k];
         pb->drive_obs[k] = interp_grid(t_obs, tf, drive, nf, delta);
@@ -495,18 +519,23 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, size_t extra,
     return 1;
 }
 
-/* rls.whiten_random_walk of z with the weights loadmodel.Problem.whiten gives for theta =
- * (a, b, c[, d]) of the free form (d only where the design has the viscous column) */
-static void whiten(const Problem *pb, const double *theta, double walk0, double *out)
+#define MAX_WHITENED 16 /* columns whiten_columns takes */
+
+/* rls.whiten_random_walk of the n x s array z with the weights loadmodel.Problem.whiten gives
+ * for theta = (a, b, c[, d]) of the free form (d only where the design has the viscous column;
+ * e, the Stribeck excess, as stribeck._whiten gives them, where it has the Stribeck one) */
+static void whiten_columns(const Problem *pb, const double *theta, double walk0, const double *z,
+                           int s, double *out)
 {
     idx n = pb->n;
-    int s = pb->p + 1, viscous = pb->p == 4;
+    int fourth = pb->p == 4;
+    const double *w4 = pb->stribeck ? pb->g_obs : pb->speed; /* what the fourth term takes */
     double p_post = 0.0, wk_prev = 0.0;
-    double mean[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    double mean[MAX_WHITENED] = {0.0};
     for (idx k = 0; k < n; k++) {
         double acc = theta[0] * pb->drive_obs[k] - theta[1];
-        if (viscous)
-            acc = acc - theta[3] * pb->speed[k];
+        if (fourth)
+            acc = acc - theta[3] * w4[k];
         double al = acc * pb->lat[k];
         double q = al * al / 12.0 + READING_FLOOR_RAD_S * READING_FLOOR_RAD_S;
         double ds = pb->s_obs[k] - walk0;
@@ -517,7 +546,7 @@ static void whiten(const Problem *pb, const double *theta, double walk0, double 
         double v = p + q;
         double gain = p / v;
         double sv = sqrt(v);
-        const double *zk = pb->z + s * k;
+        const double *zk = z + s * k;
         double *ok = out + s * k;
         for (int c = 0; c < s; c++) {
             ok[c] = (zk[c] - mean[c]) / sv;
@@ -526,22 +555,28 @@ static void whiten(const Problem *pb, const double *theta, double walk0, double 
     }
 }
 
+/* whiten_columns of the problem's own [X | y] */
+static void whiten(const Problem *pb, const double *theta, double walk0, double *out)
+{
+    whiten_columns(pb, theta, walk0, pb->z, pb->p + 1, out);
+}
+
 /* the breakaway-constrained fit: free = M constrained, M the identity on a, b (and d) with the
- * intercept's row c = f0 a + dt0 b, f0 = -F(t0), dt0 = t0 - t_half (loadmodel._constraint_map) */
+ * intercept's row c = f0 a + dt0 b, f0 = -F(t0), dt0 = t0 - t_half (loadmodel._constraint_map);
+ * the Stribeck load's (a, b, e) has c = f0 a + dt0 b + g0 e, g0 = G(t0) (stribeck.fit_at) */
 typedef struct {
-    int pc;                     /* 2, or 3 with the viscous term (a, b, d) */
+    int pc;                     /* 2, or 3 with the viscous or Stribeck term (a, b, d) */
     double theta[3], cov[9], ssr;
-    double f0, dt0;             /* row 3 of M */
+    double row2[3];             /* row 3 of M: f0, dt0, g0 (0 but for the Stribeck load) */
 } Constrained;
 
 /* the free parameter each constrained one is (a, b, d) */
 static const int FREE_OF[3] = {0, 1, 3};
 
 /* column j of X M for the row r of a whitened [X | y] */
-static double constrained_column(const double *r, int j, double f0, double dt0)
+static double constrained_column(const double *r, int j, const double row2[3])
 {
-    double row2 = j == 0 ? f0 : (j == 1 ? dt0 : 0.0);
-    return r[FREE_OF[j]] + r[2] * row2;
+    return r[FREE_OF[j]] + r[2] * row2[j];
 }
 
 /* the breakaway-constrained fit on whitened z, the breakaway instant iterated to its fixed
@@ -552,16 +587,17 @@ static int constrained(const Problem *pb, const double *zw, double *lam, Constra
     int p = pb->p, pc = p - 1;
     double gram[16], cross[4];
     normal_equations(zw, pb->n, p, gram, cross);
-    double th[3] = {NAN, NAN, NAN}, cov[9], f0 = NAN, dt0 = NAN;
+    double th[3] = {NAN, NAN, NAN}, cov[9], row2[3] = {NAN, NAN, 0.0};
     for (int i = 0; i < 9; i++)
         cov[i] = NAN;
     for (int it = 0; it < CONSTRAINT_ITERATIONS; it++) {
         double tz = crossing(pb->tf, pb->drive, pb->peak, pb->nf, *lam, pb->i_moving);
         if (!isfinite(tz))
             return 0;
-        f0 = -interp_grid(tz, pb->tf, pb->big_f, pb->nf, pb->delta);
-        dt0 = tz - pb->t_half;
-        double row2[3] = {f0, dt0, 0.0};
+        row2[0] = -interp_grid(tz, pb->tf, pb->big_f, pb->nf, pb->delta);
+        row2[1] = tz - pb->t_half;
+        if (pb->stribeck)
+            row2[2] = interp_grid(tz, pb->tf, pb->big_gs, pb->nf, pb->delta);
         /* A = M^T gram M, c = M^T cross */
         double gm[4][3], a[9], c[3];
         for (int i = 0; i < p; i++)
@@ -577,7 +613,8 @@ static int constrained(const Problem *pb, const double *zw, double *lam, Constra
         mat_vec(cov, c, pc, th);
         if (!(th[0] > 0))
             return 0;
-        double new_lam = th[1] / th[0];
+        /* the load at rest: T0 = b/a, or T0 + dT = (b + e)/a */
+        double new_lam = pb->stribeck ? (th[1] + th[2]) / th[0] : th[1] / th[0];
         int done = fabs(new_lam - *lam) < 1e-7 * fabs(*lam);
         *lam = new_lam;
         if (done)
@@ -587,9 +624,9 @@ static int constrained(const Problem *pb, const double *zw, double *lam, Constra
     double sum = 0.0;
     for (idx k = 0; k < pb->n; k++) {
         const double *r = zw + s * k;
-        double dot = constrained_column(r, 0, f0, dt0) * th[0];
+        double dot = constrained_column(r, 0, row2) * th[0];
         for (int j = 1; j < pc; j++)
-            dot += constrained_column(r, j, f0, dt0) * th[j];
+            dot += constrained_column(r, j, row2) * th[j];
         double e = r[p] - dot;
         sum += e * e;
     }
@@ -597,8 +634,7 @@ static int constrained(const Problem *pb, const double *zw, double *lam, Constra
     memcpy(out->theta, th, sizeof th);
     memcpy(out->cov, cov, sizeof cov);
     out->ssr = sum;
-    out->f0 = f0;
-    out->dt0 = dt0;
+    memcpy(out->row2, row2, sizeof row2);
     return 1;
 }
 
@@ -607,7 +643,9 @@ static void constrained_free(const Constrained *fc, double full[4])
 {
     full[0] = fc->theta[0];
     full[1] = fc->theta[1];
-    full[2] = fc->f0 * fc->theta[0] + fc->dt0 * fc->theta[1];
+    full[2] = fc->row2[0] * fc->theta[0] + fc->row2[1] * fc->theta[1];
+    if (fc->row2[2] != 0.0) /* the Stribeck load's e G(t0) */
+        full[2] = full[2] + fc->row2[2] * fc->theta[2];
     full[3] = fc->pc == 3 ? fc->theta[2] : 0.0;
 }
 
@@ -620,7 +658,7 @@ static void constrained_detail(const Problem *pb, const double *zw, const Constr
         const double *r = zw + s * k;
         double dot = 0.0;
         for (int j = 0; j < pc; j++) {
-            double x = constrained_column(r, j, fc->f0, fc->dt0);
+            double x = constrained_column(r, j, fc->row2);
             xw[pc * k + j] = x;
             dot = j == 0 ? x * fc->theta[0] : dot + x * fc->theta[j];
         }
@@ -628,10 +666,11 @@ static void constrained_detail(const Problem *pb, const double *zw, const Constr
     }
 }
 
-/* the breakaway instant and clutch position of a fit whose load is b/a (loadmodel._breakaway) */
-static void breakaway(const Problem *pb, double a, double b, double *t_break, double *x_break)
+/* the breakaway instant and clutch position of a fit whose load at rest is ``level``
+ * (loadmodel._breakaway: b/a) */
+static void breakaway(const Problem *pb, double level, double *t_break, double *x_break)
 {
-    double t = crossing(pb->tf, pb->drive, pb->peak, pb->nf, b / a, pb->i_moving);
+    double t = crossing(pb->tf, pb->drive, pb->peak, pb->nf, level, pb->i_moving);
     if (!isfinite(t))
         t = pb->tf[0];
     *t_break = t;
@@ -669,7 +708,8 @@ static PyObject *fit(PyObject *self, PyObject *args)
     PyObject *result = NULL;
     Problem pb;
     double *zw;
-    if (!take_inputs(&in, objs, "fit") || !lay_problem(&pb, &in, 0, (size_t)(16 * in.n), &zw))
+    if (!take_inputs(&in, objs, "fit") ||
+        !lay_problem(&pb, &in, 0, 0.0, (size_t)(16 * in.n), &zw))
         goto done;
     idx n = in.n;
     /* zw: the constrained fit's whitened data; zbest: the free fit's; zc: the accepted zw;
@@ -742,7 +782,7 @@ static PyObject *fit(PyObject *self, PyObject *args)
     int ok = a > 0;
     double t_break = NAN, x_break = NAN;
     if (ok)
-        breakaway(&pb, a, bb, &t_break, &x_break);
+        breakaway(&pb, bb / a, &t_break, &x_break);
     PyObject *xw_b = Py_None, *yw_b = Py_None;
     Py_INCREF(Py_None);
     Py_INCREF(Py_None);
@@ -752,7 +792,7 @@ static PyObject *fit(PyObject *self, PyObject *args)
         for (idx k = 0; k < n; k++) {
             const double *r = (use_c ? zc : zbest) + 4 * k;
             for (int j = 0; j < p; j++)
-                xw[p * k + j] = use_c ? constrained_column(r, j, fc.f0, fc.dt0) : r[j];
+                xw[p * k + j] = use_c ? constrained_column(r, j, fc.row2) : r[j];
             yw[k] = r[3];
         }
         Py_DECREF(xw_b);
@@ -786,20 +826,13 @@ PyDoc_STRVAR(model_fit_doc,
 "the bytes of float64 arrays cov (p x p), residuals (n) and design (n x p), whitened, p the\n"
 "parameters fitted: 3 (free) or 2 (constrained), one more with the viscous term.");
 
-static PyObject *model_fit(PyObject *self, PyObject *args)
+/* model_fit and stribeck_fit once their arguments are parsed: the Stribeck load where ws > 0
+ * (then viscous is 0 and the fit constrained) */
+static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int want_constrained,
+                          int refine, int rounds, double ws, const char *who)
 {
-    (void)self;
-    PyObject *objs[6];
-    Inputs in;
-    int viscous, want_constrained, refine, rounds;
-    in.got = 0;
-    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddppii", &objs[0], &objs[1], &objs[2],
-                          &objs[3], &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3,
-                          &in.engage, &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt,
-                          &in.lag, &viscous, &want_constrained, &refine, &rounds))
-        return NULL;
     if (refine < 1) {
-        PyErr_SetString(PyExc_ValueError, "model_fit: refine must be at least 1");
+        PyErr_Format(PyExc_ValueError, "%s: refine must be at least 1", who);
         return NULL;
     }
     PyObject *result = NULL;
@@ -807,10 +840,10 @@ static PyObject *model_fit(PyObject *self, PyObject *args)
     double *zw;
     idx n = 0;
     /* zw | cov (16) | residuals (n) | design (n x 4) */
-    if (!take_inputs(&in, objs, "model_fit"))
+    if (!take_inputs(in, objs, who))
         goto done;
-    n = in.n;
-    if (!lay_problem(&pb, &in, viscous, (size_t)(10 * n + 16), &zw))
+    n = in->n;
+    if (!lay_problem(&pb, in, viscous, ws, (size_t)(10 * n + 16), &zw))
         goto done;
     int p = pb.p, s = p + 1;
     double *cov = zw + s * n, *e = cov + 16, *xw = e + n;
@@ -827,7 +860,7 @@ static PyObject *model_fit(PyObject *self, PyObject *args)
         result = Py_None;
         goto done;
     }
-    double full[4] = {th[0], th[1], th[2], viscous ? th[3] : 0.0};
+    double full[4] = {th[0], th[1], th[2], p == 4 ? th[3] : 0.0};
     int pf = p; /* the parameters of the fit returned */
     if (!want_constrained) {
         for (idx k = 0; k < n; k++) {
@@ -840,7 +873,7 @@ static PyObject *model_fit(PyObject *self, PyObject *args)
         }
     } else {
         /* Problem.constrained_from: the last round that succeeded, None when none did */
-        double lam = full[1] / full[0];
+        double lam = (ws > 0.0 ? full[1] + full[3] : full[1]) / full[0];
         int have = 0;
         Constrained fc;
         for (int r = 0; r < rounds; r++) {
@@ -866,7 +899,7 @@ static PyObject *model_fit(PyObject *self, PyObject *args)
         }
     }
     double t_break, x_break;
-    breakaway(&pb, full[0], full[1], &t_break, &x_break);
+    breakaway(&pb, (ws > 0.0 ? full[1] + full[3] : full[1]) / full[0], &t_break, &x_break);
     PyObject *cov_b = bytes_of(cov, pf * pf), *e_b = bytes_of(e, n), *xw_b = bytes_of(xw, n * pf);
     if (cov_b != NULL && e_b != NULL && xw_b != NULL)
         result = Py_BuildValue("(ddddOdOOdd)", full[0], full[1], full[2], full[3], cov_b, ssr, e_b,
@@ -876,6 +909,221 @@ static PyObject *model_fit(PyObject *self, PyObject *args)
     Py_XDECREF(xw_b);
 
 done:
+    scratch_trim();
+    release_inputs(in);
+    return result;
+}
+
+static PyObject *model_fit(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6];
+    Inputs in;
+    int viscous, want_constrained, refine, rounds;
+    in.got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddppii", &objs[0], &objs[1], &objs[2],
+                          &objs[3], &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3,
+                          &in.engage, &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt,
+                          &in.lag, &viscous, &want_constrained, &refine, &rounds))
+        return NULL;
+    return load_fit(objs, &in, viscous, want_constrained, refine, rounds, 0.0, "model_fit");
+}
+
+PyDoc_STRVAR(stribeck_fit_doc,
+"stribeck_fit(t_edge, window, speed, latency, x_t, x_v, x_period_s, c1, c2, c3, engage_mm,\n"
+"             gain, t_ref_s, t_start_s, sigma_x_mm, fine_dt_s, lag_s, speed_rad_s, refine,\n"
+"             rounds)\n"
+"--\n\n"
+"The breakaway-constrained Stribeck fit of one start-up at one w_s = speed_rad_s > 0:\n"
+"amtlog.estimate.stribeck.fit_at_numpy, its free fit's weights refined ``refine`` times and\n"
+"``rounds`` rounds of the constrained one.  Returns what model_fit returns, (a, b, c, e)\n"
+"the free form's parameters (e = dT/J) and p = 3: (a, b, e).");
+
+static PyObject *stribeck_fit(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6];
+    Inputs in;
+    double ws;
+    int refine, rounds;
+    in.got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOddddddddddddii", &objs[0], &objs[1], &objs[2], &objs[3],
+                          &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3, &in.engage,
+                          &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt, &in.lag, &ws,
+                          &refine, &rounds))
+        return NULL;
+    if (!(ws > 0.0 && isfinite(ws))) {
+        PyErr_SetString(PyExc_ValueError, "stribeck_fit: speed_rad_s must be positive");
+        return NULL;
+    }
+    return load_fit(objs, &in, 0, 1, refine, rounds, ws, "stribeck_fit");
+}
+
+
+/* --- the Stribeck score test (stribeck.score_numpy) ------------------------------------------ */
+
+/* v minus its projection on the orthonormal columns q (m columns of n, one after the other) */
+static void project_out(double *v, const double *q, int m, idx n)
+{
+    for (int j = 0; j < m; j++) {
+        const double *qj = q + (size_t)j * (size_t)n;
+        double d = 0.0;
+        for (idx k = 0; k < n; k++)
+            d += qj[k] * v[k];
+        for (idx k = 0; k < n; k++)
+            v[k] -= d * qj[k];
+    }
+}
+
+/* orthonormal columns spanning the m columns of a (n each, one after the other; overwritten)
+ * by Gram-Schmidt, each column's projection taken out twice ("twice is enough"); a column
+ * that vanishes is dropped.  The columns kept. */
+static int orthonormal(double *a, int m, idx n)
+{
+    int kept = 0;
+    for (int j = 0; j < m; j++) {
+        double *v = a + (size_t)j * (size_t)n, *dst = a + (size_t)kept * (size_t)n;
+        for (int twice = 0; twice < 2; twice++)
+            project_out(v, a, kept, n);
+        double norm = 0.0;
+        for (idx k = 0; k < n; k++)
+            norm += v[k] * v[k];
+        norm = sqrt(norm);
+        if (!(norm > 0.0))
+            continue;
+        for (idx k = 0; k < n; k++)
+            dst[k] = v[k] / norm;
+        kept++;
+    }
+    return kept;
+}
+
+static double dot_of(const double *x, const double *y, idx n)
+{
+    double d = 0.0;
+    for (idx k = 0; k < n; k++)
+        d += x[k] * y[k];
+    return d;
+}
+
+PyDoc_STRVAR(stribeck_score_doc,
+"stribeck_score(t_edge, window, speed, latency, x_t, x_v, x_period_s, c1, c2, c3, engage_mm,\n"
+"               gain, t_ref_s, t_start_s, sigma_x_mm, fine_dt_s, lag_s, a, b, t_break_s,\n"
+"               speeds)\n"
+"--\n\n"
+"The largest one-sided score statistic for a Stribeck excess over ``speeds`` (a float64\n"
+"array of w_s, rad/s) at the breakaway-constrained constant fit (a, b) whose breakaway is\n"
+"t_break_s: amtlog.estimate.stribeck.score_numpy.");
+
+static PyObject *stribeck_score(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6], *speeds_obj;
+    Inputs in;
+    Py_buffer sp_view;
+    int have_sp = 0;
+    double a, b, tz;
+    in.got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOddddddddddddddO", &objs[0], &objs[1], &objs[2],
+                          &objs[3], &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3,
+                          &in.engage, &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt,
+                          &in.lag, &a, &b, &tz, &speeds_obj))
+        return NULL;
+    PyObject *result = NULL;
+    double *work = NULL;
+    idx ks;
+    if (!get_buffer(speeds_obj, &sp_view, "speeds", &ks))
+        return NULL;
+    have_sp = 1;
+    const double *speeds = sp_view.buf;
+    if (ks < 1 || ks > MAX_WHITENED - 4) {
+        PyErr_Format(PyExc_ValueError, "stribeck_score: 1 to %d speeds", MAX_WHITENED - 4);
+        goto done;
+    }
+    Problem pb;
+    double *unused;
+    if (!take_inputs(&in, objs, "stribeck_score") || !lay_problem(&pb, &in, 0, 0.0, 0, &unused))
+        goto done;
+    idx n = in.n, nf = pb.nf;
+    int cols = 3 + (int)ks + 1; /* [F_mean, t, 1, the Stribeck columns, y] */
+    /* sf G GG (nf each) | z zw (n x cols each) | q (2 n) | r v (n each) | gz (ks) */
+    size_t count = 3 * (size_t)nf + 2 * (size_t)cols * (size_t)n + 4 * (size_t)n + (size_t)ks;
+    work = malloc(sizeof(double) * count);
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *sf = work, *big_g = sf + nf, *big_gg = big_g + nf, *z = big_gg + nf;
+    double *zw = z + (size_t)cols * (size_t)n, *q = zw + (size_t)cols * (size_t)n;
+    double *r = q + 2 * (size_t)n, *v = r + n, *gz = v + n;
+    const double *te = in.te, *win = in.win;
+    /* the measured speed on the grid (Problem.speed_fine), then each w_s's columns as
+     * stribeck.Columns.columns lays them: -GG's mean over each tooth period, and G at t0 */
+    for (idx k = 0; k < n; k++)
+        v[k] = te[k] - 0.5 * win[k];
+    interp_sorted(pb.tf, nf, v, in.y, n, 0.0, 0.0, sf);
+    double fdt = in.fdt;
+    for (idx j = 0; j < ks; j++) {
+        double ws = speeds[j], g_prev = 0.0, g_run = 0.0, gg_run = 0.0;
+        for (idx i = 0; i < nf; i++) {
+            double u = sf[i] / ws, g = exp(-(u * u));
+            if (i > 0) {
+                double g_new = g_run + 0.5 * (g + g_prev) * fdt;
+                gg_run = gg_run + 0.5 * (g_new + g_run) * fdt;
+                g_run = g_new;
+            }
+            big_g[i] = g_run;
+            big_gg[i] = gg_run;
+            g_prev = g;
+        }
+        gz[j] = interp_grid(tz, pb.tf, big_g, nf, pb.delta);
+        for (idx k = 0; k < n; k++)
+            z[(size_t)cols * (size_t)k + 3 + (size_t)j] = -period_mean(&pb, big_gg, te[k], win[k]);
+    }
+    for (idx k = 0; k < n; k++) {
+        double *zk = z + (size_t)cols * (size_t)k;
+        const double *pk = pb.z + 4 * k;
+        zk[0] = pk[0];
+        zk[1] = pk[1];
+        zk[2] = pk[2];
+        zk[cols - 1] = pk[3];
+    }
+    /* whitened at the constant fit (e = 0), the random walk from the breakaway on */
+    double theta[4] = {a, b, 0.0, 0.0};
+    whiten_columns(&pb, theta, interp_grid(tz, pb.tf, pb.walk, nf, pb.delta), z, cols, zw);
+    /* the constrained constant load's regressors X M (loadmodel.Problem.constraint_map) */
+    double f0 = -interp_grid(tz, pb.tf, pb.big_f, nf, pb.delta), dt0 = tz - pb.t_half;
+    for (idx k = 0; k < n; k++) {
+        const double *wk = zw + (size_t)cols * (size_t)k;
+        q[k] = wk[0] + wk[2] * f0;
+        q[n + k] = wk[1] + wk[2] * dt0;
+        r[k] = wk[cols - 1];
+    }
+    int m = orthonormal(q, 2, n);
+    project_out(r, q, m, n);
+    double s2 = dot_of(r, r, n) / (double)(n - 2 > 1 ? n - 2 : 1);
+    if (!(s2 > 1.0)) /* Python's max(1.0, s2): 1 for a nan too */
+        s2 = 1.0;
+    double best = 0.0;
+    for (idx j = 0; j < ks; j++) {
+        for (idx k = 0; k < n; k++) {
+            const double *wk = zw + (size_t)cols * (size_t)k;
+            v[k] = wk[3 + j] + gz[j] * wk[2];
+        }
+        project_out(v, q, m, n);
+        double zz = dot_of(v, v, n), zr = dot_of(v, r, n);
+        if (zz > 0 && zr > 0) { /* the direction of an excess dT > 0 */
+            double stat = zr * zr / zz / s2;
+            if (stat > best)
+                best = stat;
+        }
+    }
+    result = PyFloat_FromDouble(best);
+
+done:
+    free(work);
+    if (have_sp)
+        PyBuffer_Release(&sp_view);
     scratch_trim();
     release_inputs(&in);
     return result;
@@ -1078,6 +1326,8 @@ done:
 static PyMethodDef methods[] = {
     {"fit", fit, METH_VARARGS, fit_doc},
     {"model_fit", model_fit, METH_VARARGS, model_fit_doc},
+    {"stribeck_fit", stribeck_fit, METH_VARARGS, stribeck_fit_doc},
+    {"stribeck_score", stribeck_score, METH_VARARGS, stribeck_score_doc},
     {"readings", readings, METH_VARARGS, readings_doc},
     {"paper", paper, METH_VARARGS, paper_doc},
     {NULL, NULL, 0, NULL},

@@ -113,3 +113,62 @@ def paper(
 ) -> tuple[float, float, int]:
     """The paper's eqs. (2)-(9) on grid rows [h, end): (load_nm, inertia_kgm2, m)
     (``amtlog.estimate.paper.paper_numpy``)."""
+
+def stribeck_fit(
+    t_edge: _F64,
+    window: _F64,
+    speed: _F64,
+    latency: _F64,
+    x_t: _F64,
+    x_v: _F64,
+    x_period_s: float,
+    c1: float,
+    c2: float,
+    c3: float,
+    engage_mm: float,
+    gain: float,
+    t_ref_s: float,
+    t_start_s: float,
+    sigma_x_mm: float,
+    fine_dt_s: float,
+    lag_s: float,
+    speed_rad_s: float,
+    refine: int,
+    rounds: int,
+    /,
+) -> tuple[float, float, float, float, bytes, float, bytes, bytes, float, float] | None:
+    """The breakaway-constrained Stribeck fit of one start-up at one w_s = ``speed_rad_s``
+    (> 0) and clutch lag (``amtlog.estimate.stribeck.fit_at_numpy``, its free fit's weights
+    refined ``refine`` times and ``rounds`` rounds of the constrained fit).
+
+    None where there is no fit.  Else what :func:`model_fit` returns, with (a, b, c, e) the
+    free form's parameters (e = dT/J) and p = 3, the fitted (a, b, e).
+    """
+
+def stribeck_score(
+    t_edge: _F64,
+    window: _F64,
+    speed: _F64,
+    latency: _F64,
+    x_t: _F64,
+    x_v: _F64,
+    x_period_s: float,
+    c1: float,
+    c2: float,
+    c3: float,
+    engage_mm: float,
+    gain: float,
+    t_ref_s: float,
+    t_start_s: float,
+    sigma_x_mm: float,
+    fine_dt_s: float,
+    lag_s: float,
+    a: float,
+    b: float,
+    t_break_s: float,
+    speeds: _F64,
+    /,
+) -> float:
+    """The largest one-sided score statistic for a Stribeck excess over ``speeds`` (w_s,
+    rad/s; 1 to 12 of them) at the breakaway-constrained constant fit (a, b) whose breakaway
+    instant is ``t_break_s`` (``amtlog.estimate.stribeck.score_numpy``)."""

@@ -24,6 +24,7 @@ from amtlog.estimate import (
     kernels,
     loadmodel,
     readings,
+    stribeck,
 )
 from amtlog.recording import Recording, Stream
 from amtlog.segment import find_startups
@@ -284,7 +285,12 @@ def _model_slips(sim: Simulation, bed: Bed) -> list[loadmodel.Slip]:
     return out
 
 
-def _same_model(a: loadmodel.ModelFit | None, b: loadmodel.ModelFit | None) -> None:
+def _same_model(
+    a: loadmodel.ModelFit | None,
+    b: loadmodel.ModelFit | None,
+    rtol: float = 1e-9,
+    t_rtol: float = 1e-12,
+) -> None:
     assert a is not None and b is not None
     assert (a.viscous, a.constrained, a.lag_s, a.p) == (b.viscous, b.constrained, b.lag_s, b.p)
     for f in MODEL_FIELDS:
@@ -293,8 +299,8 @@ def _same_model(a: loadmodel.ModelFit | None, b: loadmodel.ModelFit | None) -> N
         # relative to the largest entry of each column (a whitened residual near 0 is no scale)
         scale = np.max(np.abs(x), axis=0) if x.ndim else abs(x)
         worst = float(np.max(np.abs(y - x) / scale))
-        assert worst <= 1e-9, f"{f}: {worst:.2e}"
-    assert b.t_breakaway_s == pytest.approx(a.t_breakaway_s, rel=1e-12)
+        assert worst <= rtol, f"{f}: {worst:.2e}"
+    assert b.t_breakaway_s == pytest.approx(a.t_breakaway_s, rel=t_rtol)
     assert b.clutch_position_breakaway_mm == pytest.approx(a.clutch_position_breakaway_mm, rel=1e-9)
 
 
@@ -324,6 +330,70 @@ def test_c_model_fit_with_one_refinement_and_a_viscous_load(default_bed: Bed) ->
             _same_model(py, C.model_fits([loadmodel.Problem(slip)], viscous, True, 1)[0])
 
 
+@pytest.mark.parametrize("frac", [0.0, 0.3])
+def test_c_stribeck_fit_is_the_numpy_fit(default_bed: Bed, frac: float) -> None:
+    # the Stribeck profile's fits, at every w_s of its grid and one between, at two lags, on
+    # clean start-ups and on a 30 % static excess.  The whitened design and the covariance to
+    # 1e-8, the breakaway to 1e-10: they are that sensitive (the numpy fit's own design moves
+    # by 2e-9 when its readings move by 2e-16)
+    starts = (StartupSpec(1, 1285.2), StartupSpec(3, 1000.0, ramp_mm_s=0.8))
+    sim = simulate(SimConfig(startups=starts, seed=5, departures=Departures(stribeck_frac=frac)))
+    fitted = 0
+    for slip in _model_slips(sim, default_bed):
+        for lag in (0.0, 0.03):
+            for w in (*stribeck.SPEEDS_RAD_S, 0.77):
+                pb = loadmodel.Problem(slip, lag)
+                py = stribeck.fit_at_numpy(pb, stribeck.Columns(pb), w)
+                c = C.stribeck_fit(loadmodel.Problem(slip, lag), None, w)
+                if py is None:
+                    assert c is None
+                    continue
+                fitted += 1
+                assert c is not None
+                _same_model(py, c, rtol=1e-8, t_rtol=1e-10)
+                assert c.inertia_kgm2 == pytest.approx(py.inertia_kgm2, rel=1e-9)
+                # relative to the load at rest, T0 + dT (at a w_s far from the excess's, T0
+                # alone can be a small difference of large terms)
+                static = py.load_torque_nm + stribeck.excess_nm(py)
+                assert c.load_torque_nm == pytest.approx(py.load_torque_nm, abs=1e-9 * static)
+                assert c.stribeck_speed_rad_s == py.stribeck_speed_rad_s == w
+    assert fitted > 40
+
+
+def test_c_stribeck_score_is_the_numpy_score(default_bed: Bed) -> None:
+    # the score test at the constrained constant fit: small (clean) and large (an excess)
+    sims = [
+        simulate(SimConfig(startups=(StartupSpec(1, 1285.2), StartupSpec(3, 1000.0)), seed=s,
+                           departures=Departures(stribeck_frac=f)))
+        for s, f in ((5, 0.0), (6, 0.0), (5, 0.15))
+    ]  # fmt: skip
+    scores = []
+    for sim in sims:
+        for slip in _model_slips(sim, default_bed):
+            for lag in (0.0, 0.03):
+                const = loadmodel.Problem(slip, lag).fit_numpy(False, True)
+                assert const is not None
+                py = stribeck.score_numpy(loadmodel.Problem(slip, lag), const)
+                c = C.stribeck_score(loadmodel.Problem(slip, lag), const)
+                assert c == pytest.approx(py, rel=1e-9, abs=1e-11)
+                scores.append(py)
+    assert min(scores) < stribeck.SCORE_LIMIT < max(scores)
+
+
+def test_c_stribeck_functions_refuse_bad_arguments(
+    two_gear_sim: Simulation, default_bed: Bed
+) -> None:
+    assert kernels.C_MODULE is not None
+    (slip, *_) = _model_slips(two_gear_sim, default_bed)
+    args = list(kernels._slip_args(slip))
+    with pytest.raises(ValueError, match="positive"):
+        kernels.C_MODULE.stribeck_fit(*args, 0.0, 0.0, 2, 3)
+    with pytest.raises(TypeError, match="speeds"):
+        kernels.C_MODULE.stribeck_score(*args, 0.0, 1.0, 1.0, 3.0, np.ones(3, dtype=np.float32))
+    with pytest.raises(ValueError, match="speeds"):
+        kernels.C_MODULE.stribeck_score(*args, 0.0, 1.0, 1.0, 3.0, np.ones(13))
+
+
 @pytest.mark.parametrize("case", ["no position noise estimate", "clutch that never moves"])
 def test_c_model_fit_and_numpy_fit_fail_alike(
     two_gear_sim: Simulation, default_bed: Bed, case: str
@@ -338,6 +408,9 @@ def test_c_model_fit_and_numpy_fit_fail_alike(
         for constrained in (False, True):
             assert loadmodel.Problem(slip).fit_numpy(viscous, constrained) is None
             assert C.model_fits([loadmodel.Problem(slip)], viscous, constrained, 2)[0] is None
+    pb = loadmodel.Problem(slip)
+    assert stribeck.fit_at_numpy(pb, stribeck.Columns(pb), 1.0) is None
+    assert C.stribeck_fit(loadmodel.Problem(slip), None, 1.0) is None
 
 
 def test_c_model_fit_refuses_bad_arguments(two_gear_sim: Simulation, default_bed: Bed) -> None:

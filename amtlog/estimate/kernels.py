@@ -9,6 +9,10 @@ or without ``--out``:
 * ``constant_fit``: the constant-load joint fit (:class:`amtlog.estimate.core.CoreFit`);
 * ``model_fits``: load models' fits at clutch lags (:meth:`loadmodel.Problem.fit`: the
   load-model candidates and the clutch-lag profile);
+* ``stribeck_fit``: the breakaway-constrained Stribeck fit at one w_s
+  (:func:`amtlog.estimate.stribeck.fit_at`: the Stribeck profile);
+* ``stribeck_score``: the score test for a Stribeck excess (:func:`amtlog.estimate.stribeck.score`,
+  on every start-up whose constant fit passes the residual tests);
 * ``paper``: the paper's recipe, eqs. (2)-(9), without its history.
 
 ``AMTLOG_PURE_PYTHON=1`` in the environment chooses numpy even where C was built (the test
@@ -20,7 +24,7 @@ from __future__ import annotations
 
 import os
 from types import ModuleType
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +36,9 @@ from amtlog.estimate.core import CoreFit, constant_fit_numpy
 from amtlog.estimate.paper import PAPER_N_INIT, PaperInputs, PaperResult, paper_numpy
 from amtlog.estimate.readings import Readings, output_speed_readings_numpy
 from amtlog.recording import Recording
+
+if TYPE_CHECKING:  # stribeck calls through this module
+    from amtlog.estimate.stribeck import Columns
 
 FloatArray = NDArray[np.float64]
 
@@ -59,6 +66,19 @@ class Kernel(Protocol):
         is none."""
         ...
 
+    def stribeck_fit(
+        self, pb: lm.Problem, cols: Columns | None, speed_rad_s: float
+    ) -> lm.ModelFit | None:
+        """The breakaway-constrained Stribeck fit of ``pb`` at w_s = ``speed_rad_s``; ``cols``
+        the problem's :class:`amtlog.estimate.stribeck.Columns` (the numpy fit's regressor; laid
+        anew when None)."""
+        ...
+
+    def stribeck_score(self, pb: lm.Problem, const: lm.ModelFit) -> float:
+        """The largest one-sided score statistic for a Stribeck excess at the
+        breakaway-constrained constant fit ``const`` of ``pb``."""
+        ...
+
     def paper(self, d: PaperInputs) -> PaperResult:
         """The paper's recipe on the aligned grid, without its history."""
         ...
@@ -84,6 +104,20 @@ class NumpyKernel:
     ) -> list[lm.ModelFit | None]:
         """:func:`amtlog.estimate.loadmodel.fit_numpy_many`: all problems at once."""
         return lm.fit_numpy_many(problems, viscous, constrained, refine)
+
+    def stribeck_fit(
+        self, pb: lm.Problem, cols: Columns | None, speed_rad_s: float
+    ) -> lm.ModelFit | None:
+        """:func:`amtlog.estimate.stribeck.fit_at_numpy`."""
+        from amtlog.estimate import stribeck  # it calls through this module
+
+        return stribeck.fit_at_numpy(pb, cols or stribeck.Columns(pb), speed_rad_s)
+
+    def stribeck_score(self, pb: lm.Problem, const: lm.ModelFit) -> float:
+        """:func:`amtlog.estimate.stribeck.score_numpy`."""
+        from amtlog.estimate import stribeck
+
+        return stribeck.score_numpy(pb, const)
 
     def paper(self, d: PaperInputs) -> PaperResult:
         """:func:`amtlog.estimate.paper.paper_numpy`."""
@@ -176,6 +210,37 @@ class CKernel:
             viscous, constrained, pb.lag_s, theta, cov, ssr, e, xw, t_break, x_break
         )  # fmt: skip
 
+    def stribeck_fit(
+        self, pb: lm.Problem, cols: Columns | None, speed_rad_s: float
+    ) -> lm.ModelFit | None:
+        """The C version of :func:`amtlog.estimate.stribeck.fit_at_numpy` (which lays its own
+        columns: ``cols`` is not used)."""
+        got = self.module.stribeck_fit(
+            *_slip_args(pb.slip), float(pb.lag_s), float(speed_rad_s), STRIBECK_REFINE,
+            STRIBECK_ROUNDS,
+        )  # fmt: skip
+        if got is None:
+            return None
+        a, b, c, e_load, cov_b, ssr, e_b, xw_b, t_break, x_break = got
+        e = np.frombuffer(e_b, dtype=np.float64)
+        return lm.ModelFit(
+            False, True, pb.lag_s, np.array([a, b, c, e_load]),
+            np.frombuffer(cov_b, dtype=np.float64).reshape(3, 3), ssr, e,
+            np.frombuffer(xw_b, dtype=np.float64).reshape(e.size, 3), t_break, x_break,
+            stribeck_speed_rad_s=speed_rad_s,
+        )  # fmt: skip
+
+    def stribeck_score(self, pb: lm.Problem, const: lm.ModelFit) -> float:
+        """The C version of :func:`amtlog.estimate.stribeck.score_numpy`."""
+        from amtlog.estimate import stribeck
+
+        th = const.theta
+        got = self.module.stribeck_score(
+            *_slip_args(pb.slip), float(pb.lag_s), float(th[0]), float(th[1]),
+            float(const.t_breakaway_s), _f64(np.array(stribeck.SCORE_SPEEDS_RAD_S)),
+        )  # fmt: skip
+        return float(got)
+
     def paper(self, d: PaperInputs) -> PaperResult:
         """The C version of :func:`amtlog.estimate.paper.paper_numpy`."""
         c1, c2, c3 = d.clutch.coefficients
@@ -186,9 +251,13 @@ class CKernel:
         return PaperResult(load, None if m < PAPER_N_INIT else j, m, None)
 
 
+# stribeck.fit_at_numpy's free-fit refinements and constrained rounds, which the C fit is told
+STRIBECK_REFINE = 2
+STRIBECK_ROUNDS = 3
+
 # what CKernel calls: a module built from an older _jointfit.c (an editable install whose
 # sources moved on without a rebuild) lacks some, and is not used
-C_FUNCTIONS = ("fit", "model_fit", "readings", "paper")
+C_FUNCTIONS = ("fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "paper")
 C_STALE = ""  # why a built C module is not used ("" when it is, or none was built)
 
 

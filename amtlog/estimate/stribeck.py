@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from amtlog import diagnostics
+from amtlog.estimate import kernels
 from amtlog.estimate import loadmodel as lm
 from amtlog.numerics import t975
 from amtlog.rls import whiten_random_walk, wls
@@ -124,6 +125,13 @@ def _whiten(
 
 
 def fit_at(pb: lm.Problem, cols: Columns, speed_rad_s: float) -> lm.ModelFit | None:
+    """The breakaway-constrained Stribeck fit at one w_s (None where there is none), through
+    the kernel (:data:`kernels.KERNEL`: in C where it was built; :func:`fit_at_numpy` the
+    reference)."""
+    return kernels.KERNEL.stribeck_fit(pb, cols, speed_rad_s)
+
+
+def fit_at_numpy(pb: lm.Problem, cols: Columns, speed_rad_s: float) -> lm.ModelFit | None:
     """The breakaway-constrained Stribeck fit at one w_s (None where there is none): the free
     fit's weights refined twice, then as :meth:`loadmodel.Problem.constrained_from` with the
     breakaway at the static load (b + e)/a."""
@@ -227,6 +235,14 @@ def excess_nm(fit: lm.ModelFit) -> float:
 
 
 def score(pb: lm.Problem, const: lm.ModelFit) -> float:
+    """The largest one-sided score (Rao) statistic for an excess dT > 0 over
+    :data:`SCORE_SPEEDS_RAD_S`, at the breakaway-constrained constant fit ``const``, through
+    the kernel (:data:`kernels.KERNEL`: in C where it was built; :func:`score_numpy` the
+    reference)."""
+    return kernels.KERNEL.stribeck_score(pb, const)
+
+
+def score_numpy(pb: lm.Problem, const: lm.ModelFit) -> float:
     """The largest one-sided score (Rao) statistic for an excess dT > 0 over
     :data:`SCORE_SPEEDS_RAD_S`, at the breakaway-constrained constant fit ``const``.
 
