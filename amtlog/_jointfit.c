@@ -255,6 +255,14 @@ static int least_squares(const double *z, idx n, int p, double *theta, double *c
     return 1;
 }
 
+/* exp(-(u*u)), the Stribeck load's fading: 0 where it underflows (beyond 2^-1075 it rounds to
+ * 0 in any correct exp; libm's exp takes a slow path, with errno, for every such point) */
+static double fading(double u)
+{
+    double x = u * u;
+    return x > 745.2 ? 0.0 : exp(-x);
+}
+
 /* One start-up's data on the fine grid for one clutch lag: loadmodel.Problem */
 typedef struct {
     idx n, nf, i_moving;
@@ -483,8 +491,7 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
         for (idx i = 0; i < nf; i++) {
             double wf = big_th2[i];
             if (stribeck) {
-                double u = wf / ws;
-                wf = exp(-(u * u));
+                wf = fading(wf / ws);
             }
             if (i > 0) {
                 double th_new = th_run + 0.5 * (wf + wf_prev) * fdt;
@@ -498,8 +505,7 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
         }
         if (stribeck)
             for (idx k = 0; k < n; k++) {
-                double u = in->y[k] / ws;
-                pb->g_obs[k] = exp(-(u * u));
+                pb->g_obs[k] = fading(in->y[k] / ws);
             }
     }
     /* the observations: speed = a*F_mean - b*(t - t_half) + c [- d*Theta_mean] */
@@ -1066,7 +1072,7 @@ static PyObject *stribeck_score(PyObject *self, PyObject *args)
     for (idx j = 0; j < ks; j++) {
         double ws = speeds[j], g_prev = 0.0, g_run = 0.0, gg_run = 0.0;
         for (idx i = 0; i < nf; i++) {
-            double u = sf[i] / ws, g = exp(-(u * u));
+            double g = fading(sf[i] / ws);
             if (i > 0) {
                 double g_new = g_run + 0.5 * (g + g_prev) * fdt;
                 gg_run = gg_run + 0.5 * (g_new + g_run) * fdt;
@@ -1127,6 +1133,153 @@ done:
     scratch_trim();
     release_inputs(&in);
     return result;
+}
+
+
+/* --- glitch samples (outliers.glitches) ----------------------------------------------------- */
+
+#define MAX_HALF_WINDOW 16
+
+/* the median of the m (odd) values at x, nan where one is nan (numpy.median's rule) */
+static double odd_median(const double *x, int m)
+{
+    double w[2 * MAX_HALF_WINDOW + 1];
+    for (int i = 0; i < m; i++) {
+        if (isnan(x[i]))
+            return x[i];
+        int j = i;
+        while (j > 0 && w[j - 1] > x[i]) {
+            w[j] = w[j - 1];
+            j--;
+        }
+        w[j] = x[i];
+    }
+    return w[m / 2];
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+PyDoc_STRVAR(glitches_doc,
+"glitches(v, floor, rel_floor, k, half, max_glitches)\n"
+"--\n\n"
+"Which samples of v are glitches: amtlog.outliers.glitches, the same arithmetic.  Returns the\n"
+"bytes of a bool array (1 for a glitch).");
+
+static PyObject *glitches(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *v_obj;
+    double floor_, rel, k;
+    int half, max_glitches;
+    if (!PyArg_ParseTuple(args, "Odddii", &v_obj, &floor_, &rel, &k, &half, &max_glitches))
+        return NULL;
+    if (half < 0 || half > MAX_HALF_WINDOW) {
+        PyErr_Format(PyExc_ValueError, "glitches: half must be 0 to %d", MAX_HALF_WINDOW);
+        return NULL;
+    }
+    Py_buffer view;
+    idx n;
+    if (!get_buffer(v_obj, &view, "v", &n))
+        return NULL;
+    const double *v = view.buf;
+    PyObject *out = PyBytes_FromStringAndSize(NULL, n);
+    if (out == NULL)
+        goto done;
+    char *bad = PyBytes_AS_STRING(out);
+    memset(bad, 0, (size_t)n);
+    if (n < 2 * half + 2)
+        goto done;
+    /* w (n + 2 half: the bridged signal, padded) | med | dev | the good deviations */
+    double *work = scratch_of(sizeof(double) * (4 * (size_t)n + 2 * (size_t)half));
+    if (work == NULL) {
+        Py_CLEAR(out);
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *w = work, *med = w + n + 2 * half, *dev = med + n, *good = dev + n;
+    int width = 2 * half + 1, found = 0;
+    idx passes = n / 4 < max_glitches ? n / 4 : max_glitches;
+    for (idx pass = 0; pass < passes; pass++) {
+        /* the signal with the glitches found so far bridged (numpy.interp over the others) */
+        double *wv = w + half;
+        if (!found)
+            memcpy(wv, v, sizeof(double) * (size_t)n);
+        else {
+            idx prev = -1; /* the last good sample before i */
+            for (idx i = 0; i < n; i++) {
+                if (!bad[i]) {
+                    wv[i] = v[i];
+                    prev = i;
+                    continue;
+                }
+                idx next = i + 1;
+                while (next < n && bad[next])
+                    next++;
+                if (prev < 0)
+                    wv[i] = v[next]; /* before the first good sample: its value */
+                else if (next >= n)
+                    wv[i] = v[prev];
+                else {
+                    double xp[2] = {(double)prev, (double)next}, fp[2] = {v[prev], v[next]};
+                    wv[i] = between((double)i, xp, fp, 0);
+                }
+            }
+        }
+        for (int j = 0; j < half; j++) {
+            w[j] = wv[0];
+            wv[n + j] = wv[n - 1];
+        }
+        idx m = 0;
+        for (idx i = 0; i < n; i++) {
+            med[i] = odd_median(w + i, width);
+            dev[i] = fabs(v[i] - med[i]);
+            if (!bad[i])
+                good[m++] = dev[i];
+        }
+        /* numpy.median of the good deviations: nan if one is nan, else the middle one (the
+         * mean of the middle two) */
+        double sigma_med = NAN;
+        int any_nan = 0;
+        for (idx i = 0; i < m; i++)
+            if (isnan(good[i])) {
+                any_nan = 1;
+                break;
+            }
+        if (!any_nan && m > 0) {
+            qsort(good, (size_t)m, sizeof(double), cmp_double);
+            sigma_med = m % 2 ? good[m / 2] : (good[m / 2 - 1] + good[m / 2]) / 2.0;
+        }
+        double base = k * (1.4826 * sigma_med) + floor_;
+        /* numpy.argmax: the first largest ratio, or the first nan */
+        idx worst = -1;
+        double top = 0.0;
+        int is_nan = 0;
+        for (idx i = 0; i < n; i++) {
+            double ratio = bad[i] ? 0.0 : dev[i] / (base + rel * fabs(med[i]));
+            if (isnan(ratio)) {
+                worst = i;
+                is_nan = 1;
+                break;
+            }
+            if (worst < 0 || ratio > top) {
+                worst = i;
+                top = ratio;
+            }
+        }
+        if (is_nan || !(top > 1.0))
+            break;
+        bad[worst] = 1;
+        found = 1;
+    }
+
+done:
+    scratch_trim();
+    PyBuffer_Release(&view);
+    return out;
 }
 
 
@@ -1328,6 +1481,7 @@ static PyMethodDef methods[] = {
     {"model_fit", model_fit, METH_VARARGS, model_fit_doc},
     {"stribeck_fit", stribeck_fit, METH_VARARGS, stribeck_fit_doc},
     {"stribeck_score", stribeck_score, METH_VARARGS, stribeck_score_doc},
+    {"glitches", glitches, METH_VARARGS, glitches_doc},
     {"readings", readings, METH_VARARGS, readings_doc},
     {"paper", paper, METH_VARARGS, paper_doc},
     {NULL, NULL, 0, NULL},

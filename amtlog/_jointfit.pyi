@@ -172,3 +172,9 @@ def stribeck_score(
     """The largest one-sided score statistic for a Stribeck excess over ``speeds`` (w_s,
     rad/s; 1 to 12 of them) at the breakaway-constrained constant fit (a, b) whose breakaway
     instant is ``t_break_s`` (``amtlog.estimate.stribeck.score_numpy``)."""
+
+def glitches(
+    v: _F64, floor: float, rel_floor: float, k: float, half: int, max_glitches: int, /
+) -> bytes:
+    """Which samples of ``v`` are glitches (``amtlog.outliers.glitches``, the same arithmetic):
+    the bytes of a bool array, 1 for a glitch."""

@@ -28,7 +28,11 @@ def running_median(v: NDArray[np.float64], half: int = HALF_WINDOW) -> NDArray[n
         return v.copy()
     padded = np.concatenate([np.full(half, v[0]), v, np.full(half, v[-1])])
     win = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
-    return np.asarray(np.median(win, axis=1), dtype=np.float64)
+    if np.isnan(v).any():  # numpy.median's nan for every window that holds one
+        return np.asarray(np.median(win, axis=1), dtype=np.float64)
+    # the middle of an odd count: numpy.median's value (which is that value's mean, so a -0.0
+    # comes out as 0.0: the + 0.0), at a third of its cost
+    return np.partition(win, half, axis=1)[:, half] + 0.0
 
 
 def glitches(

@@ -16,7 +16,7 @@ import pytest
 
 from amtlog import outliers, units
 from amtlog.config import Bed
-from amtlog.estimate import StartupEstimate, estimate_recording
+from amtlog.estimate import StartupEstimate, estimate_recording, kernels
 from amtlog.simulate import SimConfig, Simulation, StartupSpec, simulate, to_recording
 
 STARTS = (StartupSpec(1, 1285.2), StartupSpec(3, 1000.0, ramp_mm_s=0.8))
@@ -103,6 +103,8 @@ def test_without_glitch_rejection_the_same_samples_move_estimates(
     for mod in [m for name, m in sys.modules.items() if name.startswith("amtlog")]:
         if getattr(mod, "glitches", None) is real:
             monkeypatch.setattr(mod, "glitches", lambda v, *a, **k: np.zeros(len(v), bool))
+    # and the C glitch test, where it runs (the estimators call it through the kernel)
+    monkeypatch.setattr(kernels.KERNEL, "glitches", lambda v, *a: np.zeros(len(v), bool))
     wheels = (units.INPUT_SPEED, units.OUTPUT_SPEED)
     silent = [
         (channel, value, place)

@@ -16,7 +16,7 @@ from amtlog import units
 from amtlog.config import Bed, load_bed, parse_bed
 from amtlog.errors import ConfigError
 from amtlog.estimate import StartupEstimate, estimate_recording
-from amtlog.outliers import glitches
+from amtlog.outliers import glitches, running_median
 from amtlog.pipeline import estimate_file
 from amtlog.simulate import (
     Departures,
@@ -219,6 +219,22 @@ def test_glitches_spares_a_monotone_ramp_and_finds_a_spike() -> None:
     assert not glitches(ramp, floor=0.2).any()
     ramp[120] = 65535.0
     assert np.nonzero(glitches(ramp, floor=0.2))[0].tolist() == [120]
+
+
+def test_the_running_median_is_numpys_median_bit_for_bit() -> None:
+    # its partition stands for numpy.median: the same values, -0.0 and nan windows included
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 8, 50, 301):
+        v = np.round(rng.normal(0, 1, n), 1)
+        v[rng.integers(0, n)] = -0.0
+        for with_nan in (False, True):
+            if with_nan:
+                v[rng.integers(0, n)] = np.nan
+            for half in (1, 3):
+                padded = np.concatenate([np.full(half, v[0]), v, np.full(half, v[-1])])
+                win = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+                want = np.median(win, axis=1)
+                assert running_median(v, half).tobytes() == want.tobytes()
 
 
 def test_an_estimate_below_the_transmissions_own_inertia_is_implausible() -> None:

@@ -467,6 +467,29 @@ def test_c_candidates_give_the_numpy_estimates(
                 assert y == pytest.approx(x, rel=1e-9, abs=1e-12), f
 
 
+def test_c_glitches_are_the_numpy_glitches() -> None:
+    # ramps, steps, constants, quantised noise, with error codes, spikes, nan and inf, at the
+    # readings' and the clutch position's floors: the same samples, as the arithmetic is the same
+    rng = np.random.default_rng(1)
+    flagged = 0
+    for trial in range(600):
+        n = int(rng.integers(0, 300))
+        shape = [
+            np.cumsum(rng.normal(0.1, 0.05, n)), np.round(rng.normal(0, 1, n), 1),
+            np.full(n, 3.0), np.linspace(0, 10, n) + rng.normal(0, 0.01, n),
+            rng.integers(0, 3, n).astype(float),
+        ][trial % 5]  # fmt: skip
+        for _ in range(int(rng.integers(0, 6)) if n else 0):
+            shape[rng.integers(0, n)] = rng.choice([65535.0, 0.0, -50.0, np.nan, np.inf])
+        for floor, rel in ((0.2, 0.05), (0.3, 0.0), (0.0, 0.0)):
+            with np.errstate(all="ignore"):  # the nan and inf samples
+                want = kernels.NUMPY.glitches(shape, floor, rel)
+            got = C.glitches(shape, floor, rel)
+            assert got.dtype == want.dtype and np.array_equal(got, want), (trial, floor, rel)
+            flagged += int(want.any())
+    assert flagged > 300
+
+
 def test_a_c_module_built_from_older_sources_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
     # an editable install whose _jointfit.c moved on without a rebuild: the module lacks a
     # function the kernel calls; numpy runs instead and --version says why (an outside trial

@@ -6,6 +6,8 @@ chooses one **once, at import**, as :data:`KERNEL`, and every estimator calls th
 or without ``--out``:
 
 * ``readings``: both tone wheels' readings of a start-up as output-shaft speeds;
+* ``glitches``: the glitch samples of a signal (:func:`amtlog.outliers.glitches`: each
+  wheel's readings and the clutch position of every start-up);
 * ``constant_fit``: the constant-load joint fit (:class:`amtlog.estimate.core.CoreFit`);
 * ``model_fits``: load models' fits at clutch lags (:meth:`loadmodel.Problem.fit`: the
   load-model candidates and the clutch-lag profile);
@@ -29,7 +31,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from amtlog import units
+from amtlog import outliers, units
 from amtlog.config import Bed
 from amtlog.estimate import loadmodel as lm
 from amtlog.estimate.core import CoreFit, constant_fit_numpy
@@ -52,6 +54,11 @@ class Kernel(Protocol):
         self, rec: Recording, bed: Bed, ratio: float, t_lo: float, t_hi: float
     ) -> Readings:
         """Both tone wheels' readings in (t_lo, t_hi] as output-shaft speeds, in time order."""
+        ...
+
+    def glitches(self, v: FloatArray, floor: float, rel_floor: float) -> NDArray[np.bool_]:
+        """Which samples of ``v`` are glitches (:func:`amtlog.outliers.glitches` with its
+        default test)."""
         ...
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
@@ -94,6 +101,10 @@ class NumpyKernel:
     ) -> Readings:
         """:func:`amtlog.estimate.readings.output_speed_readings_numpy`."""
         return output_speed_readings_numpy(rec, bed, ratio, t_lo, t_hi)
+
+    def glitches(self, v: FloatArray, floor: float, rel_floor: float) -> NDArray[np.bool_]:
+        """:func:`amtlog.outliers.glitches`."""
+        return outliers.glitches(v, floor, rel_floor)
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """:func:`amtlog.estimate.core.constant_fit_numpy`."""
@@ -172,6 +183,14 @@ class CKernel:
             float(ratio), units.RPM_PER_RAD_S, float(t_lo), float(t_hi),
         )  # fmt: skip
         return Readings(np.frombuffer(table, dtype=np.float64).reshape(6, -1))
+
+    def glitches(self, v: FloatArray, floor: float, rel_floor: float) -> NDArray[np.bool_]:
+        """The C version of :func:`amtlog.outliers.glitches`."""
+        got = self.module.glitches(
+            _f64(v), float(floor), float(rel_floor), outliers.K_SIGMA, outliers.HALF_WINDOW,
+            outliers.MAX_GLITCHES,
+        )  # fmt: skip
+        return np.frombuffer(got, dtype=np.bool_).copy()
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """The C version of :func:`amtlog.estimate.core.constant_fit_numpy`."""
@@ -257,7 +276,9 @@ STRIBECK_ROUNDS = 3
 
 # what CKernel calls: a module built from an older _jointfit.c (an editable install whose
 # sources moved on without a rebuild) lacks some, and is not used
-C_FUNCTIONS = ("fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "paper")
+C_FUNCTIONS = (
+    "fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "glitches", "paper",
+)  # fmt: skip
 C_STALE = ""  # why a built C module is not used ("" when it is, or none was built)
 
 

@@ -2,7 +2,8 @@
 out of them (docs/method.md, "The joint estimator" and "Glitches").
 
 Pure numpy: :mod:`amtlog.estimate.kernels` chooses between the numpy reading of the speed
-streams here and the C one.
+streams here and the C one, and between the numpy glitch test (:func:`amtlog.outliers.glitches`)
+and the C one.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from numpy.typing import NDArray
 
 from amtlog import units
 from amtlog.config import Bed
-from amtlog.outliers import glitches
 from amtlog.recording import Recording, Stream
 
 SOURCES = ("output", "input")  # the tone wheel a reading came from, by its code
@@ -248,6 +248,13 @@ GLITCH_SHARE_LIMIT = 0.02  # more glitches than this share of the readings: a se
 MAX_TOOTH_PERIOD_S = 2.0  # a reading over a longer tooth period is no reading (TCUs time out)
 
 
+def _glitches(v: NDArray[np.float64], floor: float, rel_floor: float = 0.0) -> NDArray[np.bool_]:
+    """:func:`amtlog.outliers.glitches` through the kernel (in C where it was built)."""
+    from amtlog.estimate import kernels  # which imports this module
+
+    return kernels.KERNEL.glitches(v, floor, rel_floor)
+
+
 def drop_glitch_readings(r: Readings) -> tuple[Readings, int]:
     """The readings without glitch samples (each wheel judged on its own readings), nor
     readings of an absurd tooth period (a speed of 5e-324 rpm reads as 1e322 s: fuzzing)."""
@@ -255,13 +262,13 @@ def drop_glitch_readings(r: Readings) -> tuple[Readings, int]:
     code = r.table[5]
     for c in np.unique(code):
         sel = np.nonzero((code == c) & ~bad)[0]
-        bad[sel] = glitches(r.speed_rad_s[sel], GLITCH_FLOOR_RAD_S, GLITCH_REL)
+        bad[sel] = _glitches(r.speed_rad_s[sel], GLITCH_FLOOR_RAD_S, GLITCH_REL)
     k = int(bad.sum())
     return (Readings(r.table[:, ~bad]), k) if k else (r, 0)
 
 
 def drop_glitch_positions(xs: Stream) -> tuple[Stream, int]:
     """The clutch position stream without glitch samples."""
-    bad = glitches(xs.v, GLITCH_FLOOR_MM)
+    bad = _glitches(xs.v, GLITCH_FLOOR_MM)
     k = int(bad.sum())
     return (Stream(xs.t[~bad], xs.v[~bad], xs.period_s), k) if k else (xs, 0)
