@@ -1283,6 +1283,403 @@ done:
 }
 
 
+/* --- residual diagnostics (diagnostics.diagnose) -------------------------------------------- */
+
+/* sum_{t >= k} x_t x_{t-k}: the autocovariance sums of diagnostics.acf (before its division) */
+static double lagged_dot(const double *x, idx n, idx k)
+{
+    double d = 0.0;
+    for (idx t = k; t < n; t++)
+        d += x[t] * x[t - k];
+    return d;
+}
+
+/* diagnostics.newey_west_lags of one column (mean removed) */
+static idx nw_lags(const double *h, idx n)
+{
+    if (n < 3)
+        return 0;
+    idx pilot = (idx)(4.0 * pow((double)n / 100.0, 2.0 / 9.0));
+    if (pilot > n - 1)
+        pilot = n - 1;
+    double s0 = 0.0, s1 = 0.0, first = lagged_dot(h, n, 0) / (double)n;
+    for (idx k = 1; k <= pilot; k++) {
+        double sk = lagged_dot(h, n, k) / (double)n;
+        s0 += sk;
+        s1 += (double)k * sk;
+    }
+    s0 = first + 2.0 * s0;
+    s1 = 2.0 * s1;
+    if (!(s0 > 0))
+        return pilot;
+    double r = s1 / s0;
+    double gamma = 1.1447 * pow(r * r, 1.0 / 3.0);
+    double best = gamma * pow((double)n, 1.0 / 3.0);
+    idx lag = best >= (double)(n - 1) ? n - 1 : (idx)best; /* int(), then at most n - 1 */
+    return lag < 0 ? 0 : lag;
+}
+
+/* exp(-2 pi i k / size) for k < size/2, the FFT's twiddles: kept between calls for the largest
+ * size up to TWIDDLES_KEPT (a smaller power of 2 takes every (size/n)-th); larger, laid anew */
+#define TWIDDLES_KEPT ((idx)1 << 16)
+static double *twiddles = NULL;
+static idx twiddles_size = 0;
+
+static const double *twiddles_for(idx n, idx *stride, double **owned)
+{
+    *owned = NULL;
+    if (n <= twiddles_size) {
+        *stride = twiddles_size / n;
+        return twiddles;
+    }
+    double *tw = malloc(sizeof(double) * (size_t)n);
+    if (tw == NULL)
+        return NULL;
+    for (idx k = 0; k < n / 2; k++) {
+        double ang = -2.0 * M_PI * (double)k / (double)n;
+        tw[2 * k] = cos(ang);
+        tw[2 * k + 1] = sin(ang);
+    }
+    *stride = 1;
+    if (n <= TWIDDLES_KEPT) {
+        free(twiddles);
+        twiddles = tw;
+        twiddles_size = n;
+    } else
+        *owned = tw;
+    return tw;
+}
+
+/* in-place radix-2 FFT of n (a power of 2) complex values z (re, im interleaved: two arrays a
+ * power of 2 apart alias in the cache), the sign of numpy's forward transform:
+ * Z_m = sum_j z_j exp(-2 pi i j m / n); 0 when memory is short */
+static int fft(double *z, idx n)
+{
+    idx stride;
+    double *owned;
+    const double *tw = twiddles_for(n, &stride, &owned);
+    if (tw == NULL)
+        return 0;
+    for (idx i = 1, j = 0; i < n; i++) {
+        idx bit = n >> 1;
+        for (; j & bit; bit >>= 1)
+            j ^= bit;
+        j ^= bit;
+        if (i < j) {
+            double t = z[2 * i];
+            z[2 * i] = z[2 * j];
+            z[2 * j] = t;
+            t = z[2 * i + 1];
+            z[2 * i + 1] = z[2 * j + 1];
+            z[2 * j + 1] = t;
+        }
+    }
+    for (idx len = 2; len <= n; len <<= 1) {
+        idx half = len >> 1, step = stride * (n / len);
+        /* block by block, each in order (a sweep of the whole array per twiddle, the other way
+         * round, was ten times slower: memory-bound) */
+        for (idx i0 = 0; i0 < n; i0 += len)
+            for (idx k = 0; k < half; k++) {
+                /* exp(-2 pi i k / len), from the table (no recurrence: its error would grow) */
+                double wr = tw[2 * k * step], wi = tw[2 * k * step + 1];
+                double *a = z + 2 * (i0 + k), *b = a + 2 * half;
+                double xr = b[0] * wr - b[1] * wi, xi = b[0] * wi + b[1] * wr;
+                b[0] = a[0] - xr;
+                b[1] = a[1] - xi;
+                a[0] += xr;
+                a[1] += xi;
+            }
+    }
+    free(owned);
+    return 1;
+}
+
+/* diagnostics._gls_power at one frequency */
+static double gls_power(double c, double s, double yc, double ys, double s2r, double s2i,
+                        double yy)
+{
+    double cc = 0.5 * (1.0 + s2r) - c * c;
+    double ss = 0.5 * (1.0 - s2r) - s * s;
+    double cs = 0.5 * s2i - c * s;
+    double d = cc * ss - cs * cs;
+    if (!(d > 1e-12))
+        return 0.0;
+    double p = (ss * yc * yc + cc * ys * ys - 2.0 * cs * yc * ys) / (yy * d);
+    if (isnan(p))
+        return p; /* numpy.clip keeps a nan */
+    return p < 0.0 ? 0.0 : (p > 1.0 ? 1.0 : p);
+}
+
+/* diagnostics._gls_power of the direct sums (diagnostics._gls_sums) at frequency f */
+static double gls_exact(const double *tc, const double *y, idx n, double f, double yy)
+{
+    double c1 = 0, s1 = 0, cy = 0, sy = 0, c2 = 0, cs = 0;
+    for (idx k = 0; k < n; k++) {
+        double ph = 2.0 * M_PI * (f * tc[k]);
+        double c = cos(ph), s = sin(ph);
+        c1 += c;
+        s1 += s;
+        cy += c * y[k];
+        sy += s * y[k];
+        c2 += c * c;
+        cs += c * s;
+    }
+    double dn = (double)n;
+    return gls_power(c1 / dn, s1 / dn, cy / dn, sy / dn, (2.0 * c2 - dn) / dn, 2.0 * cs / dn, yy);
+}
+
+/* diagnostics.dominant_frequency without its false-alarm probability: *f, *power and 0, or 1
+ * (no band: nan, nan) or 2 (constant residuals: nan, 0); -1 with an exception set */
+static int dominant(const double *t, const double *r, idx n, double f_min, double f_max,
+                    double oversample, double *f_out, double *p_out)
+{
+    double tmin = INFINITY, tmax = -INFINITY;
+    for (idx k = 0; k < n; k++) {
+        tmin = t[k] < tmin ? t[k] : tmin;
+        tmax = t[k] > tmax ? t[k] : tmax;
+    }
+    double span = n ? tmax - tmin : 0.0;
+    if (n < 5 || !(span > 0) || !(0 <= f_min && f_min < f_max))
+        return 1;
+    double mean = 0.0;
+    for (idx k = 0; k < n; k++)
+        mean += r[k];
+    mean /= (double)n;
+    double *tc = malloc(sizeof(double) * 2 * (size_t)n);
+    if (tc == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    double *y = tc + n, yy = 0.0;
+    for (idx k = 0; k < n; k++) {
+        tc[k] = t[k] - tmin;
+        y[k] = r[k] - mean;
+        yy += y[k] * y[k];
+    }
+    yy /= (double)n;
+    if (!(yy > 0)) {
+        free(tc);
+        return 2;
+    }
+    double df = 1.0 / (oversample * span);
+    double klo_d = floor(f_min / df), khi_d = ceil(f_max / df);
+    idx k_lo = klo_d > 1 ? (idx)klo_d : 1;
+    idx k_hi = khi_d > (double)(k_lo + 1) ? (idx)khi_d : k_lo + 1;
+    idx kmax = 2 * k_hi;
+    /* _fast_sums: 8+ nodes a cycle at the top frequency, a power of 2 */
+    idx need = 8 * (kmax + 1) - 1, size = 1;
+    while (size <= need)
+        size <<= 1;
+    /* z (size complex: the ones' grid real, y's imaginary) | each sample's first node and its
+     * offset from it */
+    double *z = calloc(2 * (size_t)size + 2 * (size_t)n, sizeof(double));
+    if (z == NULL) {
+        free(tc);
+        PyErr_NoMemory();
+        return -1;
+    }
+    double *base_at = z + 2 * size, *d_at = base_at + n;
+    /* _extirpolate of the ones (the real parts) and of y (the imaginary): Lagrange weights
+     * over 6 nodes, spread in numpy.bincount's order (node by node, then sample by sample) */
+    static const double denom[6] = {-120.0, 24.0, -12.0, 12.0, -24.0, 120.0};
+    double dsize = (double)size;
+    for (idx k = 0; k < n; k++) {
+        double x = fmod(tc[k] * df * dsize, dsize);
+        if (x < 0)
+            x += dsize; /* numpy's % takes the divisor's sign */
+        base_at[k] = floor(x) - 2.0;
+        d_at[k] = x - base_at[k];
+    }
+    for (int o = 0; o < 6; o++)
+        for (idx k = 0; k < n; k++) {
+            idx base = (idx)base_at[k];
+            double d = d_at[k], before = 1.0, after = 1.0;
+            for (int j = 0; j < o; j++)
+                before = j == 0 ? d - 0.0 : before * (d - (double)j);
+            for (int j = 5; j > o; j--)
+                after = j == 5 ? d - 5.0 : after * (d - (double)j);
+            double w = before * after / denom[o];
+            idx at = (base + o) % size;
+            if (at < 0)
+                at += size;
+            z[2 * at] += w;
+            z[2 * at + 1] += w * y[k];
+        }
+    if (!fft(z, size)) {
+        free(tc);
+        free(z);
+        PyErr_NoMemory();
+        return -1;
+    }
+    /* the two real transforms from the one complex one, conjugated (sum G e^{+i...}), / n:
+     * s1 = A*(m)/n, sy = B*(m)/n with A = (Z_m + conj Z_{-m})/2, B = (Z_m - conj Z_{-m})/(2i) */
+    double dn = (double)n, best = -1.0;
+    idx i_best = 0, count = k_hi - k_lo + 1;
+    double *power = malloc(sizeof(double) * (size_t)count);
+    if (power == NULL) {
+        free(tc);
+        free(z);
+        PyErr_NoMemory();
+        return -1;
+    }
+#define SUMS(m, a_re, a_im, b_re, b_im)                                                        \
+    do {                                                                                       \
+        idx m_ = (m), q_ = m_ ? size - m_ : 0;                                                 \
+        double zr = z[2 * m_], zi = z[2 * m_ + 1], wr = z[2 * q_], wi = -z[2 * q_ + 1];        \
+        a_re = 0.5 * (zr + wr) / dn;                                                           \
+        a_im = -(0.5 * (zi + wi)) / dn;                                                        \
+        b_re = 0.5 * (zi - wi) / dn;                                                           \
+        b_im = (0.5 * (zr - wr)) / dn;                                                         \
+    } while (0)
+    for (idx j = 0; j < count; j++) {
+        idx k = k_lo + j;
+        double ar, ai, br, bi, a2r, a2i, unused_r, unused_i;
+        SUMS(k, ar, ai, br, bi);
+        SUMS(2 * k, a2r, a2i, unused_r, unused_i);
+        (void)unused_r;
+        (void)unused_i;
+        power[j] = gls_power(ar, ai, br, bi, a2r, a2i, yy);
+        if (!isnan(best) && (power[j] > best || isnan(power[j]))) { /* numpy.argmax */
+            best = power[j];
+            i_best = j;
+        }
+    }
+#undef SUMS
+    double shift = 0.0;
+    if (0 < i_best && i_best < count - 1) {
+        double a = power[i_best - 1], b = power[i_best], c = power[i_best + 1];
+        if (a - 2 * b + c < 0) {
+            shift = 0.5 * (a - c) / (a - 2 * b + c);
+            shift = shift < -0.5 ? -0.5 : (shift > 0.5 ? 0.5 : shift);
+        }
+    }
+    double k_best = (double)(k_lo + i_best);
+    double cands[2] = {k_best * df, (k_best + shift) * df};
+    double e0 = gls_exact(tc, y, n, cands[0], yy), e1 = gls_exact(tc, y, n, cands[1], yy);
+    int j = (e1 > e0 || (isnan(e1) && !isnan(e0))) ? 1 : 0;
+    *f_out = cands[j];
+    *p_out = j ? e1 : e0;
+    free(power);
+    free(z);
+    free(tc);
+    return 0;
+}
+
+PyDoc_STRVAR(diagnostics_doc,
+"diagnostics(resid, t, u, lags, maxlag, f_min_hz, f_max_hz, oversample)\n"
+"--\n\n"
+"The numbers behind diagnostics.diagnose (n >= 4 residuals at instants t, the input u):\n"
+"(q, lag1, ess, xcorr, xcorr_lag, f_hz, power, status): the Ljung-Box statistic over\n"
+"``lags`` lags (nan for constant residuals), the lag-1 autocorrelation, the effective sample\n"
+"size, the largest cross-correlation with u within +-maxlag and its lag (nan, 0 where either\n"
+"is constant), and the Lomb-Scargle peak on f_min..f_max with its power; status 1 where the\n"
+"band or the instants leave no periodogram (nan, nan), 2 for constant residuals (nan, 0).");
+
+static PyObject *diagnostics_(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[3];
+    Py_buffer b[3];
+    int got = 0;
+    idx lens[3], lags, maxlag;
+    double f_min, f_max, oversample;
+    if (!PyArg_ParseTuple(args, "OOOnnddd", &objs[0], &objs[1], &objs[2], &lags, &maxlag,
+                          &f_min, &f_max, &oversample))
+        return NULL;
+    static const char *names[3] = {"resid", "t", "u"};
+    PyObject *result = NULL;
+    double *x = NULL;
+    for (; got < 3; got++)
+        if (!get_buffer(objs[got], &b[got], names[got], &lens[got]))
+            goto done;
+    idx n = lens[0];
+    if (lens[1] != n || lens[2] != n || n < 4 || lags < 1 || lags >= n || maxlag < 0) {
+        PyErr_SetString(PyExc_ValueError,
+                        "diagnostics: fewer than 4 residuals, lengths that differ, or lags "
+                        "out of range");
+        goto done;
+    }
+    const double *r = b[0].buf, *t = b[1].buf, *u = b[2].buf;
+    x = malloc(sizeof(double) * 2 * (size_t)n);
+    if (x == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *yv = x + n, mr = 0.0, mu = 0.0;
+    for (idx k = 0; k < n; k++) {
+        mr += r[k];
+        mu += u[k];
+    }
+    mr /= (double)n;
+    mu /= (double)n;
+    for (idx k = 0; k < n; k++) {
+        x[k] = r[k] - mr;
+        yv[k] = u[k] - mu;
+    }
+    double dn = (double)n, c0 = lagged_dot(x, n, 0);
+    /* Ljung-Box and the lag-1 autocorrelation (diagnostics.acf: nan beyond lag 0 if c0 = 0) */
+    double q = NAN, lag1 = NAN;
+    if (c0 > 0) {
+        double sum = 0.0;
+        for (idx k = 1; k <= lags; k++) {
+            double rho = lagged_dot(x, n, k) / c0;
+            sum += rho * rho / (double)(n - k);
+        }
+        q = dn * (dn + 2.0) * sum;
+        lag1 = lagged_dot(x, n, 1) / c0;
+    }
+    /* effective_sample_size: the Bartlett-weighted autocorrelations up to the Newey-West lag */
+    double ess = dn;
+    idx lag = nw_lags(x, n);
+    if (lag > n - 1)
+        lag = n - 1;
+    if (c0 > 0) {
+        double sum = 0.0;
+        for (idx k = 1; k <= lag; k++)
+            sum += (1.0 - (double)k / ((double)lag + 1.0)) * (lagged_dot(x, n, k) / c0);
+        double tau = 1.0 + 2.0 * sum;
+        tau = tau > 1.0 ? tau : 1.0;
+        ess = dn / (tau < dn ? tau : dn);
+    }
+    /* xcorr_max: c_L = sum_t x_{t+L} y_t over L = -maxlag..maxlag, the first largest |c| */
+    double xc = NAN;
+    idx xc_lag = 0;
+    double norm = sqrt(lagged_dot(x, n, 0) * lagged_dot(yv, n, 0));
+    if (norm > 0) {
+        idx ml = maxlag < n - 1 ? maxlag : n - 1;
+        double top = -1.0;
+        for (idx lg = -ml; lg <= ml; lg++) {
+            double c = 0.0;
+            if (lg >= 0)
+                for (idx tt = 0; tt + lg < n; tt++)
+                    c += x[tt + lg] * yv[tt];
+            else
+                for (idx tt = -lg; tt < n; tt++)
+                    c += x[tt + lg] * yv[tt];
+            double v = c / norm;
+            if (!isnan(top) && (fabs(v) > top || isnan(v))) { /* numpy.argmax */
+                top = fabs(v);
+                xc = v;
+                xc_lag = lg;
+            }
+        }
+    }
+    double f_hz = NAN, power = NAN;
+    int status = dominant(t, r, n, f_min, f_max, oversample, &f_hz, &power);
+    if (status < 0)
+        goto done;
+    if (status == 2)
+        power = 0.0;
+    result = Py_BuildValue("(ddddnddi)", q, lag1, ess, xc, xc_lag, f_hz, power, status);
+
+done:
+    free(x);
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(&b[i]);
+    return result;
+}
+
+
 /* --- tone-wheel readings (readings.output_speed_readings_numpy) ----------------------------- */
 
 typedef struct {
@@ -1482,6 +1879,7 @@ static PyMethodDef methods[] = {
     {"stribeck_fit", stribeck_fit, METH_VARARGS, stribeck_fit_doc},
     {"stribeck_score", stribeck_score, METH_VARARGS, stribeck_score_doc},
     {"glitches", glitches, METH_VARARGS, glitches_doc},
+    {"diagnostics", diagnostics_, METH_VARARGS, diagnostics_doc},
     {"readings", readings, METH_VARARGS, readings_doc},
     {"paper", paper, METH_VARARGS, paper_doc},
     {NULL, NULL, 0, NULL},

@@ -178,3 +178,20 @@ def glitches(
 ) -> bytes:
     """Which samples of ``v`` are glitches (``amtlog.outliers.glitches``, the same arithmetic):
     the bytes of a bool array, 1 for a glitch."""
+
+def diagnostics(
+    resid: _F64,
+    t: _F64,
+    u: _F64,
+    lags: int,
+    maxlag: int,
+    f_min_hz: float,
+    f_max_hz: float,
+    oversample: float,
+    /,
+) -> tuple[float, float, float, float, int, float, float, int]:
+    """The numbers behind ``amtlog.diagnostics.diagnose`` (its ``Core``) for n >= 4 residuals
+    at instants ``t`` and the input ``u``: (Ljung-Box Q over ``lags`` lags, lag-1
+    autocorrelation, effective sample size, cross-correlation peak within +-``maxlag`` and its
+    lag, Lomb-Scargle peak (Hz) on the band and its power, status: 0 a peak, 1 no band, 2
+    constant residuals)."""

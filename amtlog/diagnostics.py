@@ -23,6 +23,7 @@ True
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -312,19 +313,27 @@ def xcorr_max(r: ArrayLike, u: ArrayLike, maxlag: int) -> CrossCorrelation:
     x = x - x.mean()
     y = y - y.mean()
     norm = math.sqrt(float(x @ x) * float(y @ y))
-    bound = 1.959963984540054 / math.sqrt(n)
     if not norm > 0:
-        return CrossCorrelation(math.nan, 0, bound, math.nan)
+        return _cross_correlation(math.nan, 0, n, maxlag)
     size = 1 << (2 * n - 1).bit_length()
     c = np.fft.irfft(np.fft.rfft(x, size) * np.conj(np.fft.rfft(y, size)), size)
     # c[k] = sum_t x_{t+k} y_t: lag k >= 0 at c[k], lag -k at c[size - k]
     lags = np.arange(-maxlag, maxlag + 1)
     vals = c[lags % size] / norm
     i = int(np.argmax(np.abs(vals)))
-    one = 2.0 * normal_sf(abs(float(vals[i])) * math.sqrt(n))
-    m = lags.size
+    return _cross_correlation(float(vals[i]), int(lags[i]), n, maxlag)
+
+
+def _cross_correlation(value: float, lag: int, n: int, maxlag: int) -> CrossCorrelation:
+    """:func:`xcorr_max`'s result for the peak ``value`` at ``lag`` of n residuals over lags
+    +-``maxlag`` (nan: residuals or input constant)."""
+    bound = 1.959963984540054 / math.sqrt(n)
+    if math.isnan(value):
+        return CrossCorrelation(math.nan, 0, bound, math.nan)
+    one = 2.0 * normal_sf(abs(value) * math.sqrt(n))
+    m = 2 * maxlag + 1
     p = -math.expm1(m * math.log1p(-one)) if one < 1.0 else 1.0
-    return CrossCorrelation(float(vals[i]), int(lags[i]), bound, min(1.0, p))
+    return CrossCorrelation(value, lag, bound, min(1.0, p))
 
 
 # --- oscillation: Lomb-Scargle --------------------------------------------------------------
@@ -429,8 +438,11 @@ def _baluev_fap(z: float, n: int, bandwidth_hz: float, t: FloatArray) -> float:
     return float(min(1.0, -math.expm1(-tau) + fap1 * math.exp(-tau)))
 
 
+OVERSAMPLE = 5.0  # the Lomb-Scargle grid's points per 1/T
+
+
 def dominant_frequency(
-    t: ArrayLike, r: ArrayLike, f_min: float, f_max: float, oversample: float = 5.0
+    t: ArrayLike, r: ArrayLike, f_min: float, f_max: float, oversample: float = OVERSAMPLE
 ) -> Oscillation:
     """The strongest sinusoid in residuals ``r`` sampled at irregular instants ``t`` (s).
 
@@ -452,12 +464,12 @@ def dominant_frequency(
     n = tt.size
     span = float(tt.max() - tt.min()) if n else 0.0
     if n < 5 or not span > 0 or not 0 <= f_min < f_max:
-        return Oscillation(math.nan, math.nan, math.nan)
+        return _oscillation(math.nan, math.nan, _NO_BAND, tt, f_min, f_max)
     tc = tt - tt.min()
     y = y - y.mean()
     yy = float(y @ y) / n
     if not yy > 0:
-        return Oscillation(math.nan, 0.0, 1.0)
+        return _oscillation(math.nan, 0.0, _CONSTANT, tt, f_min, f_max)
     df = 1.0 / (oversample * span)
     k_lo = max(1, math.floor(f_min / df))
     k_hi = max(k_lo + 1, math.ceil(f_max / df))
@@ -473,9 +485,23 @@ def dominant_frequency(
     cands = np.array([k[i] * df, (k[i] + shift) * df])
     exact = _gls_power(*_gls_sums(tc, y, cands), yy)  # the exact power, for the false alarm
     j = int(np.argmax(exact))
-    f_best, p_best = float(cands[j]), float(exact[j])
-    fap = _baluev_fap(p_best, n, f_max - f_min, tt)
-    return Oscillation(float(f_best), p_best, fap)
+    return _oscillation(float(cands[j]), float(exact[j]), _PEAK, tt, f_min, f_max)
+
+
+# what a periodogram came to (the C kernel says it by these codes too, amtlog/_jointfit.c)
+_PEAK, _NO_BAND, _CONSTANT = 0, 1, 2
+
+
+def _oscillation(
+    f_hz: float, power: float, status: int, t: FloatArray, f_min: float, f_max: float
+) -> Oscillation:
+    """:func:`dominant_frequency`'s result: the peak ``f_hz`` of normalised ``power`` and its
+    false-alarm probability over the band, or no periodogram (``status``)."""
+    if status == _NO_BAND:
+        return Oscillation(math.nan, math.nan, math.nan)
+    if status == _CONSTANT:
+        return Oscillation(math.nan, 0.0, 1.0)
+    return Oscillation(f_hz, power, _baluev_fap(power, t.size, f_max - f_min, t))
 
 
 # --- all together ---------------------------------------------------------------------------
@@ -525,6 +551,16 @@ def default_maxlag(n: int) -> int:
     return max(0, min(25, n // 4))
 
 
+# the numbers behind diagnose() in one call, from (residuals, instants, input, Ljung-Box lags,
+# cross-correlation lags, band): (Ljung-Box Q, lag-1 autocorrelation, effective sample size,
+# cross-correlation peak and its lag, periodogram peak and its power, what the periodogram came
+# to); the C kernel's (amtlog.estimate.kernels), where diagnose() computes them one by one
+Core = Callable[
+    [FloatArray, FloatArray, FloatArray, int, int, float, float],
+    tuple[float, float, float, float, int, float, float, int],
+]
+
+
 def diagnose(
     resid: ArrayLike,
     t: ArrayLike,
@@ -534,6 +570,7 @@ def diagnose(
     f_min_hz: float | None = None,
     f_max_hz: float | None = None,
     maxlag: int | None = None,
+    core: Core | None = None,
 ) -> ResidualDiagnostics:
     """All residual diagnostics of one fit.
 
@@ -542,6 +579,8 @@ def diagnose(
     ``n_params`` the coefficients fitted.  The oscillation band defaults to 2/T .. min(25 Hz,
     half the mean sampling rate) (T the span: at least two cycles in the record; 25 Hz is three
     times the 2-8 Hz first modes of belt drive lines); ``maxlag`` to :func:`default_maxlag`.
+    ``core`` computes the statistics in one call (:data:`Core`) instead of the functions of
+    this module.
     """
     r = _vector(resid)
     tt = _vector(t, "instants")
@@ -557,19 +596,29 @@ def diagnose(
     if n < 4:
         return ResidualDiagnostics(chi2, nan, nan, 0, n, float(n), nan, 0, nan, nan, nan, nan)
     lags = default_lags(n)
-    _, lb_p = ljung_box(r, lags)
-    xc = xcorr_max(r, uu, default_maxlag(n) if maxlag is None else maxlag)
+    ml = default_maxlag(n) if maxlag is None else maxlag
     span = float(tt.max() - tt.min())
     lo = 2.0 / span if f_min_hz is None and span > 0 else (f_min_hz or 0.0)
     hi = min(25.0, 0.5 * (n - 1) / span) if f_max_hz is None and span > 0 else (f_max_hz or 0.0)
-    osc = dominant_frequency(tt, r, lo, hi)
+    if core is None:
+        _, lb_p = ljung_box(r, lags)
+        xc = xcorr_max(r, uu, ml)
+        osc = dominant_frequency(tt, r, lo, hi)
+        lag1, ess = lag1_autocorr(r), effective_sample_size(r)
+    else:
+        if ml < 0:
+            raise ValueError("xcorr_max needs n >= 2 and maxlag >= 0")
+        q, lag1, ess, xc_value, xc_lag, f_hz, power, status = core(r, tt, uu, lags, ml, lo, hi)
+        lb_p = chi2_sf(q, lags)
+        xc = _cross_correlation(xc_value, xc_lag, n, min(ml, n - 1))
+        osc = _oscillation(f_hz, power, status, tt, lo, hi)
     return ResidualDiagnostics(
         chi2_per_dof=chi2,
-        lag1_autocorr=lag1_autocorr(r),
+        lag1_autocorr=lag1,
         ljung_box_p=lb_p,
         ljung_box_lags=lags,
         observations=n,
-        effective_observations=effective_sample_size(r),
+        effective_observations=ess,
         input_xcorr=xc.value,
         input_xcorr_lag=xc.lag,
         input_xcorr_p=xc.p_value,

@@ -490,6 +490,32 @@ def test_c_glitches_are_the_numpy_glitches() -> None:
     assert flagged > 300
 
 
+def test_c_diagnostics_are_the_numpy_diagnostics() -> None:
+    # white, AR(1) and oscillating residuals at irregular instants, constant residuals and a
+    # constant input, the joint fit's band and wider ones: the same fields to 1e-10
+    rng = np.random.default_rng(2)
+    for trial in range(300):
+        n = int(rng.integers(4, 500))
+        t = np.sort(rng.uniform(0, rng.uniform(0.3, 8), n)) + rng.uniform(0, 100)
+        e = rng.normal(0, 1, n)
+        if trial % 5 == 1:
+            for i in range(1, n):
+                e[i] += 0.8 * e[i - 1]
+        elif trial % 5 == 2:
+            e += 2 * np.sin(2 * np.pi * rng.uniform(1, 20) * t)
+        elif trial % 10 == 3:
+            e = np.full(n, 0.5)
+        u = np.cumsum(rng.normal(0, 1, n)) if trial % 7 else np.full(n, 2.0)
+        band = (1.5, 15.0) if trial % 3 else (0.0, float(rng.uniform(0.5, 40)))
+        want, got = kernels.NUMPY.diagnose(e, t, u, 2, band), C.diagnose(e, t, u, 2, band)
+        for key, x in want.to_json().items():
+            y = got.to_json()[key]
+            if isinstance(x, int) or x is None:
+                assert y == x, (trial, key)
+            else:
+                assert y == pytest.approx(x, rel=1e-10, abs=1e-300), (trial, key)
+
+
 def test_a_c_module_built_from_older_sources_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
     # an editable install whose _jointfit.c moved on without a rebuild: the module lacks a
     # function the kernel calls; numpy runs instead and --version says why (an outside trial

@@ -218,8 +218,7 @@ def _diagnose(
 ) -> diagnostics.ResidualDiagnostics:
     """The residual diagnostics of docs/method.md; the input is the drive torque's rate, so
     that a lead or lag shows (a residual trend correlates with the torque's level too)."""
-    lo, hi = OSCILLATION_BAND_HZ
-    return diagnostics.diagnose(e, t, np.gradient(u, t), p, f_min_hz=lo, f_max_hz=hi)
+    return kernels.KERNEL.diagnose(e, t, np.gradient(u, t), p, OSCILLATION_BAND_HZ)
 
 
 def _not_white(d: diagnostics.ResidualDiagnostics | None) -> bool:

@@ -8,6 +8,7 @@ or without ``--out``:
 * ``readings``: both tone wheels' readings of a start-up as output-shaft speeds;
 * ``glitches``: the glitch samples of a signal (:func:`amtlog.outliers.glitches`: each
   wheel's readings and the clutch position of every start-up);
+* ``diagnose``: the residual diagnostics of a fit (:func:`amtlog.diagnostics.diagnose`);
 * ``constant_fit``: the constant-load joint fit (:class:`amtlog.estimate.core.CoreFit`);
 * ``model_fits``: load models' fits at clutch lags (:meth:`loadmodel.Problem.fit`: the
   load-model candidates and the clutch-lag profile);
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from amtlog import outliers, units
+from amtlog import diagnostics, outliers, units
 from amtlog.config import Bed
 from amtlog.estimate import loadmodel as lm
 from amtlog.estimate.core import CoreFit, constant_fit_numpy
@@ -43,6 +44,7 @@ if TYPE_CHECKING:  # stribeck calls through this module
     from amtlog.estimate.stribeck import Columns
 
 FloatArray = NDArray[np.float64]
+Band = tuple[float, float]  # Hz
 
 
 class Kernel(Protocol):
@@ -59,6 +61,12 @@ class Kernel(Protocol):
     def glitches(self, v: FloatArray, floor: float, rel_floor: float) -> NDArray[np.bool_]:
         """Which samples of ``v`` are glitches (:func:`amtlog.outliers.glitches` with its
         default test)."""
+        ...
+
+    def diagnose(
+        self, resid: FloatArray, t: FloatArray, u: FloatArray, n_params: int, band: Band
+    ) -> diagnostics.ResidualDiagnostics:
+        """:func:`amtlog.diagnostics.diagnose` with the oscillation band ``band`` (Hz)."""
         ...
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
@@ -105,6 +113,13 @@ class NumpyKernel:
     def glitches(self, v: FloatArray, floor: float, rel_floor: float) -> NDArray[np.bool_]:
         """:func:`amtlog.outliers.glitches`."""
         return outliers.glitches(v, floor, rel_floor)
+
+    def diagnose(
+        self, resid: FloatArray, t: FloatArray, u: FloatArray, n_params: int, band: Band
+    ) -> diagnostics.ResidualDiagnostics:
+        """:func:`amtlog.diagnostics.diagnose`."""
+        lo, hi = band
+        return diagnostics.diagnose(resid, t, u, n_params, f_min_hz=lo, f_max_hz=hi)
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """:func:`amtlog.estimate.core.constant_fit_numpy`."""
@@ -192,6 +207,24 @@ class CKernel:
         )  # fmt: skip
         return np.frombuffer(got, dtype=np.bool_).copy()
 
+    def diagnose(
+        self, resid: FloatArray, t: FloatArray, u: FloatArray, n_params: int, band: Band
+    ) -> diagnostics.ResidualDiagnostics:
+        """:func:`amtlog.diagnostics.diagnose`, its statistics from one C call."""
+        lo, hi = band
+        return diagnostics.diagnose(
+            resid, t, u, n_params, f_min_hz=lo, f_max_hz=hi, core=self._diagnostics
+        )
+
+    def _diagnostics(
+        self, r: FloatArray, t: FloatArray, u: FloatArray, lags: int, maxlag: int,
+        lo: float, hi: float,
+    ) -> tuple[float, float, float, float, int, float, float, int]:  # fmt: skip
+        """:data:`amtlog.diagnostics.Core` in C."""
+        return self.module.diagnostics(
+            _f64(r), _f64(t), _f64(u), lags, maxlag, lo, hi, diagnostics.OVERSAMPLE
+        )
+
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """The C version of :func:`amtlog.estimate.core.constant_fit_numpy`."""
         got = self.module.fit(*_slip_args(slip), lm.BREAKAWAY_LR_LIMIT, True)
@@ -277,7 +310,8 @@ STRIBECK_ROUNDS = 3
 # what CKernel calls: a module built from an older _jointfit.c (an editable install whose
 # sources moved on without a rebuild) lacks some, and is not used
 C_FUNCTIONS = (
-    "fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "glitches", "paper",
+    "fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "glitches", "diagnostics",
+    "paper",
 )  # fmt: skip
 C_STALE = ""  # why a built C module is not used ("" when it is, or none was built)
 
