@@ -19,6 +19,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from results import target
 
 from amtlog.config import Bed, ClutchCurve
 from amtlog.estimate import estimate_recording, paper_estimate
@@ -180,6 +181,8 @@ def main() -> int:
             c = j[key]
             verdict = "within" if 93.0 <= c <= 97.0 else "OUTSIDE"
             print(f"joint 95 % interval coverage, {label}: {c:.1f} % ({verdict} 93-97 %)")
+            target(f"joint 95 % interval coverage, {label}, 93-97 %", f"{c:.1f} %",
+                   93.0 <= c <= 97.0, issue=11, note=f"{a.runs} recordings")  # fmt: skip
     pr = paper_scenario()
     summary: dict[str, Any] = {"monte_carlo": s}
     for gear, paper_err in ((1, 4.80), (3, 1.85)):

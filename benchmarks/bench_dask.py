@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from results import target
+
 BIN = Path(sys.executable).parent
 AMTLOG = str(BIN / "amtlog")
 DASK = "--dask local:2"
@@ -155,6 +157,10 @@ def main() -> int:
     same = all(d == docs[0] for d in docs) and all(c == csvs[0] for c in csvs)
     n_startups = sum(len(r["startups"]) for r in docs[0]["recordings"])
     print(f"same estimate.json and startups.csv in all runs: {same} ({n_startups} start-ups)")
+    note = f"{args.recordings} recordings, median of {args.runs}"
+    target("--dask local:2 within 15 % of --jobs 2", f"{overhead * 100:+.1f} %",
+           overhead <= TARGET_OVERHEAD, issue=12, note=note)  # fmt: skip
+    target("the same results in every run", str(same), same, issue=12, note=note)
     return 0 if same else 1
 
 

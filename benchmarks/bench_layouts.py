@@ -49,6 +49,7 @@ PY = sys.executable
 
 from bench_ingest import BARE  # noqa: E402
 from bench_scale import check_accuracy, tiled  # noqa: E402
+from results import target  # noqa: E402
 
 KIB = 1024
 CHUNKS = {"16k": 16 * KIB, "256k": 256 * KIB, "1m": 1024 * KIB, "4m": 4096 * KIB}
@@ -320,6 +321,7 @@ def main() -> int:
     ]
     for label, value, ok in rows:
         print(f"{label:46} {value:>13}  {'met' if ok else 'NOT met'}")
+        target(label.strip(), value, ok, note=f"worst of {len(files)} layouts, {a.hours:g} h")
     print("(in brackets: the same in CPU seconds)")
     print(
         f"accuracy (first layout): {acc0['ok']}/{acc0['truth']} ok, inertia error median "

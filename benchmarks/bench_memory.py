@@ -7,19 +7,24 @@ once and cached in ``$TMPDIR/amtlog-bench/scale/``) of ``--hours`` hours (defaul
 whole process in a cgroup-v1 memory group of ``--cap-mib`` (default 384; swap included;
 benchmarks/memcap.py, which falls back to RLIMIT_AS where no cgroup can be made):
 
-- ``amtlog estimate REC --json`` (reads in blocks);
+- ``amtlog estimate REC --out DIR`` (reads in blocks; writes every observation's history and
+  estimates.mcap in bounded memory too; ``estimate --json`` alone is bench_scale's
+  ``--huge-hours`` case);
 - ``amtlog info REC --json`` (reads in blocks: rates and gaps from streaming statistics);
 - ``amtlog fit-clutch REC --bed BED`` (reads in blocks: amtlog/clutch/blocks.py), on REC
   (no kiss-point test nor clutch_torque: exit 7 once read) and on a recording of the same
   length with a kiss-point test and the clutch_torque channel in every tile of 20 start-ups
   (``fit-clutch`` then fits 20 start-ups' slipping samples a tile; cached beside REC);
-- ``amtlog report`` on the estimate's result of the recording (``--format html``);
+- ``amtlog report`` on that results folder (``--format html``: the summary figures and those
+  of the flagged start-ups);
 - ``amtlog estimate --out`` on bench_report's recording of ``--startups`` start-ups (default
   480, 1.72 h; its observation histories are streamed into the result files).
 
 For each: exit code (137: killed at the cap), wall time, the process's peak RSS and the
-cgroup's peak (children and page cache included).  The report's own benchmark on 480
-start-ups is bench_report.py.
+cgroup's peak (children and page cache included); a command meets the target when it ran to
+its end under the cap and its own peak RSS is at most the cap (the cgroup's peak counts the
+page cache, which the kernel takes back before it kills anything).  The report's own
+benchmark on 480 start-ups is bench_report.py.
 
 Run:  .venv/bin/python benchmarks/bench_memory.py [--hours 24] [--cap-mib 384] [--only fit,info]
 """
@@ -42,9 +47,10 @@ PY = sys.executable
 
 from bench_report import build as build_startups  # noqa: E402
 from bench_scale import build  # noqa: E402
-from memcap import run_capped  # noqa: E402
+from memcap import run_capped, unique_group  # noqa: E402
+from results import target  # noqa: E402
 
-GROUP = "amtlog-bench-memory"
+GROUP = unique_group("amtlog-bench-memory")  # two runs at once must not share a cap
 
 
 def build_clutch(folder: Path, hours: float) -> tuple[Path, Path]:
@@ -86,19 +92,19 @@ def main() -> int:
     ap.add_argument("--cap-mib", type=int, default=384)
     ap.add_argument("--startups", type=int, default=480, help="for estimate --out")
     ap.add_argument("--only", default="", help="run the commands whose names hold one of these "
-                    "comma-separated words (report needs estimate --json's result)")  # fmt: skip
+                    "comma-separated words (report needs estimate --out's result)")  # fmt: skip
     a = ap.parse_args()
     subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "scale"
     p = build(folder, a.hours)
     rec, bed = str(p["mcap"]), str(p["bed"])
-    res = folder / f"estimate_{a.hours:g}h.json"
+    res = folder / f"memory-results-{a.hours:g}h"
     page = folder / f"report_{a.hours:g}h.html"
     many, many_bed = build_startups(folder.parent / "report", a.startups)
     worn, worn_bed = build_clutch(folder, a.hours)
     many_out = folder.parent / "report" / "memory-results"
     cases = [
-        ("estimate --json", [AMTLOG, "estimate", rec, "--bed", bed, "--json"], res),
+        ("estimate --out", [AMTLOG, "estimate", rec, "--bed", bed, "--out", str(res)], None),
         ("info --json", [AMTLOG, "info", rec, "--json"], None),
         ("fit-clutch", [AMTLOG, "fit-clutch", rec, "--bed", bed, "--json"], None),
         ("fit-clutch (clutch)", [AMTLOG, "fit-clutch", str(worn), "--bed", str(worn_bed),
@@ -130,6 +136,10 @@ def main() -> int:
             f"{name:22} {r.exit_code:>5} {r.wall_s:8.1f} {r.peak_mib:9.0f} {cg:11.0f}  "
             f"{'met' if ok else 'NOT met (killed at the cap)' if killed else 'NOT met'}{note}"
         )
+        length = f"{a.startups} start-ups" if name.endswith(f"({a.startups})") else f"{a.hours:g} h"
+        target(f"{name} under {a.cap_mib} MiB ({length})",
+               f"exit {r.exit_code}, peak {r.peak_mib:.0f} MiB, {r.wall_s:.0f} s", ok,
+               note=f"{r.how}; cgroup peak {cg:.0f} MiB with the page cache")  # fmt: skip
     print(
         "exit codes other than 0 and 137: the command's own answer (fit-clutch: 7 when the "
         "recording holds no kiss-point test nor clutch_torque, as the simulated one)"

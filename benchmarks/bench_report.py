@@ -40,7 +40,8 @@ PY = sys.executable
 PER_TILE = 20  # start-ups in bench_scale's simulated set
 
 from bench_scale import tiled  # noqa: E402
-from memcap import Run, run_capped  # noqa: E402
+from memcap import Run, run_capped, unique_group  # noqa: E402
+from results import target  # noqa: E402
 
 
 def build(folder: Path, startups: int) -> tuple[Path, Path]:
@@ -85,12 +86,13 @@ def main() -> int:
     rep_cmd = [AMTLOG, "report", str(res), "--format", "html", "--out", str(page)]
     est: list[Run] = []
     rep: list[Run] = []
+    cg = unique_group("amtlog-bench-report")
     for _ in range(a.runs):
-        est.append(run_capped(est_cmd, None, "amtlog-bench-report"))
+        est.append(run_capped(est_cmd, None, cg))
         if est[-1].exit_code != 0:
             print(f"estimate failed (exit {est[-1].exit_code}): {' '.join(est_cmd)}")
             return 1
-        rep.append(run_capped(rep_cmd, a.cap_mib, "amtlog-bench-report"))
+        rep.append(run_capped(rep_cmd, a.cap_mib, cg))
     html_mb = page.stat().st_size / 1e6
     text = page.read_text(encoding="utf-8")
     n_img = text.count("<img ")
@@ -124,15 +126,30 @@ def main() -> int:
         ("figures >= 100 dpi, fonts >= 9 pt", f"{DPI} dpi, {fonts} pt", DPI >= 100 and fonts >= 9),
     ]
     print(f"\n{'target':36} {'got':>14}  verdict")
+    note = f"{a.startups} start-ups, median of {a.runs}"
     for name, got, ok in rows:
         print(f"{name:36} {got:>14}  {verdict(ok)}")
+        target(name, got, ok, note=note)
     if a.all:
-        r = run_capped([*rep_cmd, "--figures", "all"], a.cap_mib, "amtlog-bench-report")
+        r = run_capped([*rep_cmd, "--figures", "all"], a.cap_mib, cg)
+        mb = page.stat().st_size / 1e6
+        n_all = page.read_text(encoding="utf-8").count("<img ")
         print(
             f"\n--figures all: {r.wall_s:.1f} s, peak {r.peak_mib:.0f} MiB (cgroup "
-            f"{r.group_peak_mib or math.nan:.0f}), exit {r.exit_code}, "
-            f"{page.stat().st_size / 1e6:.1f} MB"
+            f"{r.group_peak_mib or math.nan:.0f}), exit {r.exit_code}, {mb:.1f} MB, "
+            f"{n_all} images"
         )
+        mem_all = max(r.peak_mib, r.group_peak_mib or 0.0)
+        note = f"{a.startups} start-ups, --figures all, one run; {n_all} images"
+        for name, got, ok in (
+            ("HTML <= 10 MB", f"{mb:.2f} MB", mb <= a.max_html_mb),
+            ("report time <= estimate time", f"{r.wall_s / t_est:.2f}", r.wall_s <= t_est),
+            (f"report peak <= {a.cap_mib} MiB", f"{mem_all:.0f} MiB", mem_all <= a.cap_mib),
+            (f"report runs under a {a.cap_mib} MiB cap", f"exit {r.exit_code}",
+             r.exit_code not in (137, -9)),
+        ):  # fmt: skip
+            print(f"{name:36} {got:>14}  {verdict(ok)}")
+            target(name, got, ok, note=note)
     return 0
 
 

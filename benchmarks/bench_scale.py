@@ -48,6 +48,7 @@ PY = sys.executable
 
 # the same baselines as the ingest benchmark (this folder is on sys.path when run as a script)
 from bench_ingest import BARE, NAIVE  # noqa: E402
+from results import target  # noqa: E402
 
 READ_CSV = """
 import sys
@@ -174,7 +175,8 @@ def check_accuracy(estimate_json: Path, truth_json: Path) -> dict[str, Any]:
     }
 
 
-CGROUP = Path("/sys/fs/cgroup/memory/amtlog-bench")  # cgroup v1 memory controller
+# cgroup v1 memory controller; a group of this run's own (two runs at once must not share a cap)
+CGROUP = Path(f"/sys/fs/cgroup/memory/amtlog-bench-scale-{os.getpid()}")
 
 
 def capped(
@@ -308,6 +310,43 @@ def main() -> int:
             f"{acc_d['ok']} ok; inertia error median {acc_d['inertia_median_pct']:.2f} %, "
             f"max {acc_d['inertia_max_pct']:.2f} %; load torque max {acc_d['load_max_pct']:.2f} %"
         )
+    note = f"{a.hours:g} h, median of {a.runs}"
+    numpy_fit = next(r[1] for r in rows if r[0].startswith("amtlog estimate (CSV, numpy"))
+    target(
+        "estimate (MCAP) / mcap bare iteration <= 0.3",
+        f"{est_mcap[0] / base_mcap:.3f}",
+        est_mcap[0] / base_mcap <= 0.3,
+        note=note,
+    )
+    target(
+        "estimate (CSV) / polars.read_csv <= 2",
+        f"{est_csv[0] / base_csv:.2f}",
+        est_csv[0] / base_csv <= 2.0,
+        note=f"{note}; reading alone {read_csv_amtlog / base_csv:.2f}",
+    )
+    target(
+        "estimate (CSV), numpy fit / C fit",
+        f"{numpy_fit / est_csv[0]:.2f}",
+        None,
+        note="for reference: the halving of the numpy fallback has no baseline here",
+    )
+    target(
+        "estimate peak < 1024 MiB",
+        f"{max(est_mcap[1], est_csv[1]):.0f} MiB",
+        max(est_mcap[1], est_csv[1]) < 1024,
+        note=note,
+    )
+    for label, acc_d in (("MCAP", acc), ("CSV", acc_csv)):
+        good = acc_d["found"] == acc_d["truth"] == acc_d["ok"]
+        worst = max(acc_d["inertia_max_pct"], acc_d["load_max_pct"])
+        target(
+            f"accuracy ({label}): every start-up ok, within 2 %, median < 0.5 %",
+            f"{acc_d['ok']}/{acc_d['truth']} ok, max {worst:.2f} %, median "
+            f"{acc_d['inertia_median_pct']:.2f} %",
+            good and worst <= 2.0 and acc_d["inertia_median_pct"] < 0.5,
+            issue=3,
+            note=note,
+        )
     curve = [float(h) for h in a.memory_curve.split(",") if h.strip()]
     if curve:
         print("\npeak memory against recording length (amtlog estimate --json, one run each)")
@@ -333,6 +372,11 @@ def main() -> int:
             f"of {cap} MiB:"
         )
         print(f"  amtlog estimate: exit {got[2]}, {got[0]:.1f} s, peak {got[1]:.0f} MiB")
+        target(
+            f"estimate of {a.huge_hours:g} h under {cap} MiB",
+            f"exit {got[2]}, peak {got[1]:.0f} MiB, {got[0]:.0f} s",
+            got[2] == 0 and got[1] <= cap,
+        )
         if whole is not None:
             print(
                 f"  amtlog info (reads in blocks, streaming statistics): exit {whole[2]}"

@@ -4,13 +4,17 @@
 included) and gives its wall time, the peak RSS of the process itself (GNU time's ``%M``, its
 children not included), its exit code (137: killed at the cap) and the group's peak
 (``memory.max_usage_in_bytes``: every process of the command, worker processes included, and
-the page cache of the files it read).  Where no cgroup can be made, the command runs under
+the page cache of the files it read).  The group is removed once the command has ended; give
+each benchmark run its own name (:func:`unique_group`): two runs at once in one group would
+share its cap and its peak.  Where no cgroup can be made, the command runs under
 ``RLIMIT_AS`` instead, which is weaker (polars' allocator reserves address space far beyond
 what it uses, so a command may fail under it while fitting in the memory), and says so.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +28,11 @@ class Run:
     exit_code: int
     group_peak_mib: float | None  # the cgroup's peak (children and page cache too)
     how: str  # "cgroup" or "RLIMIT_AS" or "none"
+
+
+def unique_group(base: str) -> str:
+    """A cgroup name of this process's own: ``base`` and the pid."""
+    return f"{base}-{os.getpid()}"
 
 
 def _group(name: str, cap_mib: int) -> Path | None:
@@ -65,4 +74,6 @@ def run_capped(cmd: list[str], cap_mib: int | None, group: str, stdout: Path | N
             group_peak = int((g / "memory.max_usage_in_bytes").read_text()) / 2**20
         except (OSError, ValueError):
             group_peak = None
+        with contextlib.suppress(OSError):
+            g.rmdir()  # empty once the command ended (a cgroup-v1 group is removed by rmdir)
     return Run(wall, peak, code, group_peak, how)

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 from accuracy import draw
+from results import target
 
 from amtlog import units
 from amtlog.config import load_bed
@@ -239,30 +240,41 @@ def print_table(rows: list[dict[str, Any]]) -> None:
 
 def verdicts(rows: list[dict[str, Any]]) -> list[str]:
     """The issue's targets, each with its measured number."""
+    return [f"{name} {got}: {word}" for name, got, _ok, word in verdict_rows(rows)]
+
+
+def verdict_rows(rows: list[dict[str, Any]]) -> list[tuple[str, str, bool, str]]:
+    """(target, measured, met, verdict word) of each of the issue's targets."""
     out = []
     clean = rows[0]
     fa = clean["flag_rate_pct"]
-    out.append(f"clean false alarms {fa:.1f} % (target <= 1 %): {'met' if fa <= 1 else 'NOT met'}")
+    out.append(("clean false alarms", f"{fa:.1f} % (target <= 1 %)", fa <= 1, ""))
     for q, label in (("j", "inertia"), ("t", "load torque")):
         c = clean[f"{q}_coverage_pct"]
         ok = c is not None and 93 <= c <= 97
-        out.append(
-            f"clean {label} coverage {_f(c, 0)} % (target 93-97 %): {'met' if ok else 'NOT met'}"
-        )
+        out.append((f"clean {label} coverage", f"{_f(c, 0)} % (target 93-97 %)", ok, ""))
     silent = sum(s["silent_wrong"] for s in rows if s["own_data"])
     out.append(
-        f"silent wrong start-ups under departures in the start-up's own data: {silent} "
-        f"(target 0): {'met' if silent == 0 else 'NOT met'}"
+        (
+            "silent wrong start-ups under departures in the start-up's own data:",
+            f"{silent} (target 0)",
+            silent == 0,
+            "",
+        )
     )
     for s in rows:
         if s["departure"] in ("viscous", "clock_offset"):
             mx = max(s["j_max_pct"] or np.inf, s["t_max_pct"] or np.inf)
+            ok = mx <= LIMIT_PCT
             out.append(
-                f"{s['departure']} {s['severity']}: max |error| {mx:.1f} % "
-                f"({_f(s['within_3pct_pct'], 0).strip()} % of start-ups within 3 %): "
-                f"{'within 3 %' if mx <= LIMIT_PCT else 'NOT within 3 %'}"
+                (
+                    f"{s['departure']} {s['severity']}: max |error|",
+                    f"{mx:.1f} % ({_f(s['within_3pct_pct'], 0).strip()} % of start-ups within 3 %)",
+                    ok,
+                    "within 3 %" if ok else "NOT within 3 %",
+                )
             )
-    return out
+    return [(n, g, ok, w or ("met" if ok else "NOT met")) for n, g, ok, w in out]
 
 
 def _commit() -> str:
@@ -349,6 +361,8 @@ def main() -> int:
     print()
     for line in verdicts(summary_rows):
         print(line)
+    for name, got, ok, _word in verdict_rows(summary_rows):
+        target(name.rstrip(":"), got, ok, issue=11, note=f"seed {a.seed}")
     if a.json:
         doc = {
             "commit": commit,
