@@ -410,7 +410,8 @@ def _write_estimates_mcap(
             origins[r.path] = 0  # it was read a moment ago; if not now, seconds from 0
     cols = ["recording", "startup", "method", "observation", "t_s"]
     cols += [c for c in OBSERVATION_COLUMNS if c not in cols]
-    obs = pl.read_parquet(observations, columns=cols)
+    # scanned, not read: its rows are read a stretch at a time as the messages are made
+    obs = pl.scan_parquet(observations).select(cols)
     write_estimates_mcap(target, results, obs, origins)
 
 

@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import polars as pl
 import pytest
 
@@ -66,6 +67,17 @@ def test_streamed_messages_and_file_are_the_whole_lists(
     assert len(want) > 100 and len({t for _, t, _ in want}) < len(want)  # ties are there
     for batch in (1, 7, 10_000):
         assert list(em.messages(results, obs, origins, batch=batch)) == want
+    # the file scanned, its rows read a few at a time (two runs: one per recording)
+    scan = pl.scan_parquet(tmp_path / "observations.parquet")
+    first = int((obs["recording"] == obs["recording"][0]).sum())
+    out = np.empty(obs.height, dtype=np.int64)
+    assert em._obs_ns_into(scan, origins, out).tolist() == [0, first]
+    for rows, budget in ((5, 8), (1000, 1 << 19)):
+        monkeypatch.setattr(em, "READ_ROWS", rows)
+        monkeypatch.setattr(em, "READ_BUDGET_ROWS", budget)
+        for batch in (1, 7, 10_000):
+            assert list(em.messages(results, scan, origins, batch=batch)) == want
+    monkeypatch.undo()
     # the file: the same bytes as written from the whole list
     em.write_estimates_mcap(tmp_path / "streamed.mcap", results, obs, origins)
     monkeypatch.setattr(em, "messages", lambda *a, **k: iter(whole_list(*a[:3])))

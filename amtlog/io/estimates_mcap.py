@@ -84,11 +84,13 @@ def _clean(v: Any) -> Any:
 
 
 OBSERVATION_BATCH = 8_192  # observation rows turned into messages at a time
+READ_ROWS = 65_536  # observation rows read from the file at a time (each stretch of rows)
+READ_BUDGET_ROWS = 1 << 19  # at most this many rows held, over all stretches
 
 
 def messages(
     results: Sequence[RecordingEstimate],
-    observations: pl.DataFrame,
+    observations: pl.DataFrame | pl.LazyFrame,
     origins: Mapping[str, int],
     batch: int = OBSERVATION_BATCH,
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
@@ -96,9 +98,11 @@ def messages(
     start-ups and events first among equal times, then the observations in row order).
 
     Made as they are written: a day's 5 M observations held as messages at once were about
-    1 kB each (``estimate --out`` on 480 start-ups peaked at 500 MiB for this).  Only the
-    order is worked out for all of them (two int64 per message); ``batch`` rows at a time
-    become messages.
+    1 kB each (``estimate --out`` on 480 start-ups peaked at 500 MiB for this), and held as a
+    frame of their columns about 100 B each.  Only the order is worked out for all of them
+    (two int64 per message, the times read a stretch of rows at a time); ``batch`` rows at a
+    time become messages, read from ``observations`` (a frame, or a scan of
+    observations.parquet) as :class:`_Rows` says.
     """
     from amtlog.results import StartupRecord
 
@@ -114,20 +118,23 @@ def messages(
                 if t is not None and math.isfinite(t):
                     msg = {"recording": r.path, "startup": s.index, "event": event, "t_s": t}
                     head.append((TOPIC_EVENT, _ns(origin, t), msg))
-    cols = ["recording", "startup", "method", *ESTIMATE_FIELDS]
-    obs = observations.select([c for c in cols if c in observations.columns])
-    times = np.fromiter((t for _, t, _ in head), dtype=np.int64, count=len(head))
-    if obs.height:
-        times = np.concatenate([times, _obs_ns(obs, origins)])
+    lf = observations.lazy()
+    names = lf.collect_schema().names()
+    cols = [c for c in ["recording", "startup", "method", *ESTIMATE_FIELDS] if c in names]
+    n_obs = int(lf.select(pl.len()).collect().item()) if "t_s" in names else 0
+    n_head = len(head)
+    times = np.empty(n_head + n_obs, dtype=np.int64)
+    times[:n_head] = np.fromiter((t for _, t, _ in head), dtype=np.int64, count=n_head)
+    runs = _obs_ns_into(lf, origins, times[n_head:])
+    rows = _Rows(lf.select(cols), n_obs, runs)
     # a stable sort, as list.sort: equal times keep the order above
     order = np.argsort(times, kind="stable")
-    n_head = len(head)
     for lo in range(0, order.size, batch):
         part = order[lo : lo + batch]
-        rows = part[part >= n_head] - n_head
+        want = part[part >= n_head] - n_head
         # rows in ascending order, then each message found by its row (a sorted gather)
-        want = np.unique(rows)
-        batch_rows = obs[want].iter_rows(named=True) if want.size else iter(())
+        want.sort()
+        batch_rows = rows.take(want).iter_rows(named=True) if want.size else iter(())
         made = dict(zip(want.tolist(), batch_rows, strict=True))
         for i, t in zip(part.tolist(), times[part].tolist(), strict=True):
             if i < n_head:
@@ -150,10 +157,85 @@ def _obs_ns(obs: pl.DataFrame, origins: Mapping[str, int]) -> NDArray[np.int64]:
     return np.asarray(np.maximum(origin + rel, 0), dtype=np.int64)
 
 
+def _obs_ns_into(
+    lf: pl.LazyFrame, origins: Mapping[str, int], out: NDArray[np.int64]
+) -> NDArray[np.int64]:
+    """Every observation's log_time (ns) into ``out``, the rows read a stretch at a time;
+    returns the first row of each run of rows of one recording."""
+    starts = [0]
+    n = 0
+    last: str | None = None
+    if out.size:
+        for b in lf.select("recording", "t_s").collect_batches(chunk_size=READ_ROWS):
+            if not b.height:
+                continue
+            out[n : n + b.height] = _obs_ns(b, origins)
+            rec = b["recording"]
+            new = (rec != rec.shift(1)).fill_null(rec[0] != last).to_numpy()
+            starts.extend((n + np.flatnonzero(new)).tolist())
+            last = rec[-1]
+            n += b.height
+    if n != out.size:
+        raise ValueError(f"observations: {n} rows read, {out.size} counted")
+    return np.unique(np.asarray(starts, dtype=np.int64))
+
+
+class _Rows:
+    """Rows of the observations by index, asked for in the order of their log_time.
+
+    With at most :data:`READ_BUDGET_ROWS` rows, they are read at once.  Otherwise each run of
+    one recording's rows (the results folder holds them one recording after another) is read
+    forward a stretch of :data:`READ_ROWS` rows at a time (less with many recordings), and
+    the rows before the first one not yet asked for are let go.  Rows asked for in time order
+    lie close together within a recording: its start-ups follow one another in time, and
+    only the rows of one start-up (its methods' observations) interleave.  So a few
+    stretches are held, however long the recordings.
+    """
+
+    def __init__(self, lf: pl.LazyFrame, n: int, starts: NDArray[np.int64]) -> None:
+        self.lf = lf
+        self.whole = lf.collect() if n <= READ_BUDGET_ROWS else None
+        self.starts = starts
+        self.ends = np.concatenate([starts[1:], [n]]).astype(np.int64)
+        self.step = max(1024, min(READ_ROWS, READ_BUDGET_ROWS // max(1, starts.size)))
+        # per run: the index of the first row held, the rows held, and which were taken
+        self.held: dict[int, tuple[int, pl.DataFrame, NDArray[np.bool_]]] = {}
+
+    def take(self, want: NDArray[np.int64]) -> pl.DataFrame:
+        """The rows ``want`` (ascending, each asked for once), in that order."""
+        if self.whole is not None:
+            return self.whole[want]
+        run_of = np.searchsorted(self.starts, want, side="right") - 1
+        cuts = np.flatnonzero(np.diff(run_of)) + 1
+        firsts = np.concatenate([[0], cuts]).astype(np.int64)
+        frames = [
+            self._from_run(int(run_of[i]), g)
+            for i, g in zip(firsts.tolist(), np.split(want, cuts), strict=True)
+        ]
+        return frames[0] if len(frames) == 1 else pl.concat(frames, how="vertical")
+
+    def _from_run(self, run: int, want: NDArray[np.int64]) -> pl.DataFrame:
+        start = int(self.starts[run])
+        first, frame, taken = self.held.pop(run, (start, None, np.zeros(0, dtype=bool)))
+        top = first + taken.size
+        if int(want[-1]) >= top:
+            end = min(int(self.ends[run]), max(int(want[-1]) + 1, top + self.step))
+            more = self.lf.slice(top, end - top).collect()
+            frame = more if frame is None else pl.concat([frame, more], rechunk=True)
+            taken = np.concatenate([taken, np.zeros(end - top, dtype=bool)])
+        assert frame is not None
+        got = frame[want - first]
+        taken[want - first] = True
+        k = int(np.argmin(taken)) if not taken.all() else taken.size
+        if first + k < int(self.ends[run]):  # rows of this run still to come
+            self.held[run] = (first + k, frame.slice(k), taken[k:])
+        return got
+
+
 def write_estimates_mcap(
     path: Path,
     results: Sequence[RecordingEstimate],
-    observations: pl.DataFrame,
+    observations: pl.DataFrame | pl.LazyFrame,
     origins: Mapping[str, int],
 ) -> None:
     """Write estimates.mcap atomically (zstd chunks, a summary with statistics)."""
