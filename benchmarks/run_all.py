@@ -12,6 +12,7 @@ A benchmark that fails, or records no target, shows as a row of its own, so a ta
 NOT met row is a run in which every benchmark ran to its end.
 
 Run:  .venv/bin/python benchmarks/run_all.py [--only bench_report,bench_memory] [--docs FILE]
+      .venv/bin/python benchmarks/run_all.py --gather RUN.jsonl [--docs FILE]
 """
 
 from __future__ import annotations
@@ -127,7 +128,15 @@ def main() -> int:
     ap.add_argument("--only", default="", help="comma-separated words: run the benchmarks "
                     "whose file name holds one of them")  # fmt: skip
     ap.add_argument("--docs", type=Path, help="replace the marked block of this file")
+    ap.add_argument("--gather", type=Path, help="run nothing: the table of these JSON lines "
+                    "(benchmarks run by hand with $AMTLOG_BENCH_RESULTS set)")  # fmt: skip
     a = ap.parse_args()
+    if a.gather is not None:
+        block = [f"Machine: {machine()}; commit {commit()}.", "", *table(read(a.gather), [])]
+        print("\n".join(block))
+        if a.docs is not None:
+            replace_block(a.docs, block)
+        return 0
     words = [w for w in a.only.split(",") if w]
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "results"
     folder.mkdir(parents=True, exist_ok=True)

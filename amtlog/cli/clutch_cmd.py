@@ -174,16 +174,20 @@ def _recordings(
     from amtlog.io.fileio import atomic_write_text
     from amtlog.results import clutch_recordings_document
 
-    def recordings() -> Iterator[ClutchEvidence]:
-        # each file read in blocks, keeping what the fit uses: memory bounded for any length
+    def evidence(p: Path) -> ClutchEvidence:
         from amtlog.pywarnings import now_reading
 
+        now_reading(str(p))  # a library's warning names the file being read and fitted
+        ev = read_evidence(p, bed, torque_points, use_torque)
+        for w in ev.warnings:
+            warn(w, str(p))
+        return ev
+
+    def recordings() -> Iterator[ClutchEvidence]:
+        # each file read in blocks, keeping what the fit uses: memory bounded for any length.
+        # Not held here while the fit runs (fit_recordings frees its samples before the fit).
         for p in paths:
-            now_reading(str(p))  # a library's warning names the file being read and fitted
-            ev = read_evidence(p, bed, torque_points, use_torque)
-            for w in ev.warnings:
-                warn(w, str(p))
-            yield ev
+            yield evidence(p)
 
     try:
         res = clutch.fit_recordings(

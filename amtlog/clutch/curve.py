@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from amtlog import units
 from amtlog.config import ClutchCurve
 from amtlog.errors import FitError, MissingChannel
+from amtlog.memory import give_back
 from amtlog.numerics import FloatArray, minimize_1d, nnls, t975
 from amtlog.recording import Recording, Stream
 from amtlog.segment import LOCK_TOL_REL, LOCK_TOL_RPM, Startup
@@ -65,14 +66,28 @@ class ClutchFit:
         return self.curve().torque_nm(x_mm)
 
 
-def _cubic_design(d: FloatArray) -> FloatArray:
-    dp = np.clip(d, 0.0, None)
-    return np.column_stack([dp, dp**2, dp**3])
+def _cubic_design(x: FloatArray, kiss: float) -> FloatArray:
+    """The (n, 3) design [d, d^2, d^3] of eq. (1), d = max(x - kiss, 0).
+
+    Built in place beside one column's scratch: a day of slipping clutch_torque samples is
+    4.5 M points, whose column_stack of three temporaries peaked at 250 MB more than the
+    design.  The same floats as ``np.column_stack([dp, dp**2, dp**3])``: each column is
+    computed on a contiguous array as there, then copied in.
+    """
+    dp = np.subtract(x, kiss)
+    np.clip(dp, 0.0, None, out=dp)
+    a = np.empty((dp.size, 3), dtype=np.float64)
+    a[:, 0] = dp
+    np.square(dp, out=a[:, 1])  # dp**2 is np.square
+    np.power(dp, 3, out=dp)
+    a[:, 2] = dp
+    return a
 
 
 def _lstsq(a: FloatArray, y: FloatArray) -> tuple[FloatArray, float]:
     coef, *_ = np.linalg.lstsq(a, y, rcond=None)
-    r = y - a @ coef
+    r = a @ coef
+    np.subtract(y, r, out=r)  # y - a @ coef without a second temporary of the points
     return np.asarray(coef, dtype=np.float64), float(r @ r)
 
 
@@ -85,9 +100,11 @@ def _is_rising(coef: FloatArray, d_lo: float, d_hi: float) -> bool:
 
 
 def _fit_fixed(
-    x: FloatArray, y: FloatArray, kiss: float, constrain: bool
+    x: FloatArray, y: FloatArray, kiss: float, constrain: bool, a: FloatArray | None = None
 ) -> tuple[FloatArray, float]:
-    a = _cubic_design(x - kiss)
+    """Least squares at a given kiss point; ``a`` the design there when already built."""
+    if a is None:
+        a = _cubic_design(x, kiss)
     if constrain:
         coef = nnls(a, y)
         r = y - a @ coef
@@ -119,9 +136,14 @@ def _check_points(x: FloatArray, y: FloatArray, n_params: int) -> None:
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         raise FitError("calibration points contain NaN or infinite values")
     what = "3 coefficients and the kiss point" if n_params == 4 else "3 coefficients"
-    if np.unique(x).size < n_params:
+    # a few thousand positions have the distinct ones the fit needs; all of them are
+    # sorted (a copy of 4.5 M on a day of slipping samples) only when these do not
+    distinct = np.unique(x[:4096]).size
+    if distinct < n_params:
+        distinct = np.unique(x).size
+    if distinct < n_params:
         raise FitError(
-            f"{np.unique(x).size} distinct calibration positions cannot determine the {what}; "
+            f"{distinct} distinct calibration positions cannot determine the {what}; "
             f"need at least {n_params + 1} points"
         )
     if x.size <= n_params:
@@ -129,11 +151,24 @@ def _check_points(x: FloatArray, y: FloatArray, n_params: int) -> None:
             f"{x.size} calibration points cannot determine the {what} with an uncertainty; "
             f"need at least {n_params + 1} points"
         )
-    slope = np.polyfit(x, y, 1)[0]
+    slope = _slope(x, y)
     if not slope > 0:
         raise FitError(
             f"clutch_torque does not rise with clutch_position (linear slope {slope:.3g} N*m/mm)"
         )
+
+
+def _slope(x: FloatArray, y: FloatArray) -> float:
+    """The least-squares line's slope, from the centred sums a stretch at a time
+    (``np.polyfit(x, y, 1)``'s Vandermonde matrix and its square were two (n, 2)
+    temporaries; the slope is only tested for its sign)."""
+    mx, my = float(x.mean()), float(y.mean())
+    sxx = sxy = 0.0
+    for i in range(0, x.size, 1 << 16):
+        xc = x[i : i + (1 << 16)] - mx
+        sxx += float(xc @ xc)
+        sxy += float(xc @ (y[i : i + (1 << 16)] - my))
+    return sxy / sxx if sxx > 0 else math.nan
 
 
 def fit_points(
@@ -186,20 +221,20 @@ def fit_points(
                 f"calibration point at {x[i]:.4g} mm carries {y[i]:.4g} N*m but lies at or below "
                 f"the kiss point {kiss:.4g} mm"
             )
-        coef, rss = _fit_fixed(x, y, kiss, constrain=False)
+        jac = _cubic_design(x, kiss)  # the fit's design, and the covariance's Jacobian
+        coef, rss = _fit_fixed(x, y, kiss, constrain=False, a=jac)
         if not _is_rising(coef, float(x.min()) - kiss, float(x.max()) - kiss):
-            coef, rss = _fit_fixed(x, y, kiss, constrain=True)
+            coef, rss = _fit_fixed(x, y, kiss, constrain=True, a=jac)
             warnings.append(
                 "the least-squares curve does not rise over the calibrated range; "
                 "refitted with coefficients >= 0"
             )
-        jac = _cubic_design(x - kiss)
     else:
         kiss, coef, rss, ci, w = _fit_free(x, y)
         warnings.extend(w)
         d = np.clip(x - kiss, 0.0, None)
         slope = coef[0] + d * (2 * coef[1] + d * 3 * coef[2])
-        jac = np.column_stack([_cubic_design(x - kiss), -slope * (d > 0)])
+        jac = np.column_stack([_cubic_design(x, kiss), -slope * (d > 0)])
     if not np.any(coef > 0) or not _is_rising(coef, float(x.min()) - kiss, float(x.max()) - kiss):
         raise FitError("the calibration points cannot support a clutch curve rising from zero")
     dof = x.size - n_params
@@ -445,28 +480,40 @@ def select_torque_points(
     recording, or of the recording read in blocks: :mod:`amtlog.clutch.blocks`)."""
     if mode not in TORQUE_POINTS:
         raise ValueError(f"mode must be one of {TORQUE_POINTS}, got {mode!r}")
-    xs: list[FloatArray] = []
-    ys: list[FloatArray] = []
-    used: list[int] = []
+    # which samples of each start-up are kept, then the kept ones copied once into the
+    # result (a day's slipping samples are 4.5 M: no list of kept pieces beside it)
+    kept: list[tuple[TorqueSamples, NDArray[np.bool_] | None]] = []
+    n = 0
     for s in samples:
         x, y = s.position_mm, s.torque_nm
         if mode == "half-engagement":
-            xs.append(x)
-            ys.append(y)
-            used.append(s.index)
+            kept.append((s, None))
+            n += x.size
             continue
         keep = np.ones(x.size, dtype=bool)
         if min_torque_nm is not None:
             keep &= y > min_torque_nm
         if above_mm is not None:
             keep &= x > above_mm
-        if np.any(keep):
-            xs.append(x[keep])
-            ys.append(y[keep])
-            used.append(s.index)
-    if not xs:
+        k = int(np.count_nonzero(keep))
+        if k:
+            kept.append((s, keep))
+            n += k
+    if not kept:
         return np.empty(0), np.empty(0), ()
-    return np.concatenate(xs), np.concatenate(ys), tuple(used)
+    xs = np.empty(n, dtype=np.float64)
+    ys = np.empty(n, dtype=np.float64)
+    i = 0
+    for s, mask in kept:
+        x, y = (
+            (s.position_mm, s.torque_nm)
+            if mask is None
+            else (s.position_mm[mask], s.torque_nm[mask])
+        )
+        xs[i : i + x.size] = x
+        ys[i : i + y.size] = y
+        i += x.size
+    return xs, ys, tuple(s.index for s, _ in kept)
 
 
 def fit_clutch_torque(
@@ -486,6 +533,8 @@ def fit_torque_samples(
     mode: str,
     new: ClutchCurve,
     kiss_point_mm: float | None,
+    *,
+    consume: bool = False,
 ) -> tuple[ClutchFit, FloatArray, FloatArray, tuple[int, ...]]:
     """The curve through the start-ups' clutch_torque points; the kiss point fixed when given.
 
@@ -493,10 +542,17 @@ def fit_torque_samples(
     the samples whose noise happens to be high near it, which pulls the fitted kiss point
     early.  Without a known kiss point a first fit on samples above ``SLIP_MIN_TORQUE_NM``
     says where the curve reaches it; the fit then uses every sample beyond that position.
+
+    With ``consume``, ``samples`` is a list that is emptied once the last points are taken
+    from it, so that the start-ups' arrays (held by it alone) are freed before the fit.
     """
 
-    def points(**kw: Any) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    def points(last: bool = True, **kw: Any) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
         x, y, used = select_torque_points(samples, mode, **kw)
+        if consume and last:
+            assert isinstance(samples, list)
+            samples.clear()
+            give_back()  # the start-ups' arrays were small: freed, they stay in the heap
         if x.size == 0:
             raise FitError(f"no {mode} clutch_torque points in any start-up")
         return x, y, used
@@ -508,8 +564,9 @@ def fit_torque_samples(
         shape = ClutchCurve(new.coefficients, kiss_point_mm=kiss_point_mm)
         x, y, used = points(above_mm=shape.position_mm(SLIP_MIN_TORQUE_NM), min_torque_nm=None)
         return fit_points(x, y, kiss_point_mm=kiss_point_mm), x, y, used
-    x, y, _ = points()
+    x, y, _ = points(last=False)
     first = fit_points(x, y)
+    del x, y
     x, y, used = points(above_mm=first.curve().position_mm(SLIP_MIN_TORQUE_NM), min_torque_nm=None)
     return fit_points(x, y), x, y, used
 

@@ -5,7 +5,7 @@ from their kiss-point tests and clutch_torque channels.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from amtlog.clutch.kiss import KissTests, kiss_tests_in, require_kiss_channels
 from amtlog.clutch.wear import WearTrend, fit_wear_trend
 from amtlog.config import Bed, ClutchCurve
 from amtlog.errors import FitError
+from amtlog.memory import give_back
 from amtlog.numerics import FloatArray
 from amtlog.recording import Recording
 
@@ -163,8 +164,15 @@ def fit_recordings(
             torque_reason = f"{rec.path}: no {units.CLUTCH_TORQUE} channel"
         else:
             kiss = kt.kiss_point_mm if kt is not None else None
+            # the start-ups' samples are held by this list alone, which the fit empties once
+            # it has the points: a day's 4.5 M slipping samples are not held twice in the fit
+            samples = list(rec.torque)
+            rec = replace(rec, torque=None)
+            give_back()  # what reading the file freed, before the fit's large arrays
             try:
-                fit, x, y, used = fit_torque_samples(rec.torque, torque_points, new, kiss)
+                fit, x, y, used = fit_torque_samples(
+                    samples, torque_points, new, kiss, consume=True
+                )
                 rw.extend(f"{rec.path}: {w}" for w in fit.warnings)
             except FitError as exc:
                 torque_reason = f"{rec.path}: clutch_torque fit: {exc.message}"
