@@ -312,11 +312,12 @@ def main() -> int:
         )
     note = f"{a.hours:g} h, median of {a.runs}"
     numpy_fit = next(r[1] for r in rows if r[0].startswith("amtlog estimate (CSV, numpy"))
+    est_mcap_cpu = next(r[3] for r in rows if r[0] == "amtlog estimate (MCAP)")
     target(
         "estimate (MCAP) / mcap bare iteration <= 0.3",
         f"{est_mcap[0] / base_mcap:.3f}",
         est_mcap[0] / base_mcap <= 0.3,
-        note=note,
+        note=f"{note}; in CPU seconds {est_mcap_cpu / base_mcap_cpu:.3f}",
     )
     target(
         "estimate (CSV) / polars.read_csv <= 2",
