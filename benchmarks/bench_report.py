@@ -140,13 +140,19 @@ def main() -> int:
             f"{n_all} images"
         )
         mem_all = max(r.peak_mib, r.group_peak_mib or 0.0)
+        killed = r.exit_code in (137, -9)
         note = f"{a.startups} start-ups, --figures all, one run; {n_all} images"
+        if killed:  # the page is the run before's, and the time that of a killed process
+            note = f"{a.startups} start-ups, --figures all, one run: killed at the cap"
         for name, got, ok in (
-            ("HTML <= 10 MB", f"{mb:.2f} MB", mb <= a.max_html_mb),
-            ("report time <= estimate time", f"{r.wall_s / t_est:.2f}", r.wall_s <= t_est),
-            (f"report peak <= {a.cap_mib} MiB", f"{mem_all:.0f} MiB", mem_all <= a.cap_mib),
-            (f"report runs under a {a.cap_mib} MiB cap", f"exit {r.exit_code}",
-             r.exit_code not in (137, -9)),
+            ("HTML <= 10 MB", "not written" if killed else f"{mb:.2f} MB",
+             not killed and mb <= a.max_html_mb),
+            ("report time <= estimate time",
+             f"killed after {r.wall_s / t_est:.2f}" if killed else f"{r.wall_s / t_est:.2f}",
+             not killed and r.wall_s <= t_est),
+            (f"report peak <= {a.cap_mib} MiB", f"{mem_all:.0f} MiB" + (" (at the cap)"
+             if killed else ""), not killed and mem_all <= a.cap_mib),
+            (f"report runs under a {a.cap_mib} MiB cap", f"exit {r.exit_code}", not killed),
         ):  # fmt: skip
             print(f"{name:36} {got:>14}  {verdict(ok)}")
             target(name, got, ok, note=note)

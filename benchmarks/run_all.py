@@ -100,10 +100,9 @@ def table(rows: list[dict[str, Any]], ran: list[tuple[str, int, float]]) -> list
     ]
     for r in rows:
         note = f" ({r['note']})" if r.get("note") else ""
-        out.append(
-            f"| {r['bench']} | {r['issue']} | {r['target']} | {r['measured']}{note} "
-            f"| {verdict(r['ok'])} |"
-        )
+        cells = [r["bench"], str(r["issue"]), r["target"], f"{r['measured']}{note}"]
+        cells = [c.replace("|", "\\|") for c in cells]  # a cell's own bars (|error|)
+        out.append(f"| {' | '.join(cells)} | {verdict(r['ok'])} |")
     for name, rc, _wall in ran:
         if rc != 0:
             out.append(f"| {name} | | ran to its end | exit {rc} | NOT met |")
