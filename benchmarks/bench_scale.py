@@ -30,6 +30,7 @@ Run:  .venv/bin/python benchmarks/bench_scale.py [--hours 2] [--runs 3] [--memor
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -194,7 +195,10 @@ def capped(
     except OSError:
         return None
     shell = f'echo $$ > {group / "cgroup.procs"}; exec "$@"'
-    return _gnu_time(cmd, stdout, ("bash", "-c", shell, "bash"))
+    got = _gnu_time(cmd, stdout, ("bash", "-c", shell, "bash"))
+    with contextlib.suppress(OSError):
+        group.rmdir()  # this run's own group, empty once the command ended
+    return got
 
 
 def main() -> int:
