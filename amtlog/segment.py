@@ -38,6 +38,10 @@ MAX_STARTUP_S = 600.0
 # a start-up's data begin at most this long before the output first turns: a gear left
 # engaged at rest for an hour does not make the start-up an hour long (docs/method.md)
 MOTION_LEAD_S = 30.0
+# an output reading at or below this is at rest: the tail of a speed filter that smooths the
+# readings, or a sensor's noise floor, is not motion (a tone wheel's slowest reading is tens of
+# rpm, so an unfiltered recording's events do not move)
+REST_RPM = 0.5
 
 
 @dataclass(frozen=True)
@@ -124,7 +128,7 @@ def _one(
     t_start = float(t[a]) if began is None else began
     is_open = bool(b == n)
     warnings: list[str] = []
-    if n_out[a] > 0:
+    if n_out[a] > REST_RPM:
         # nothing to estimate: over MAX_STARTUP_S after gear-in (the run may last hours)
         b = min(b, int(np.searchsorted(t, t_start + MAX_STARTUP_S, side="right")))
         t_end = float(t[b - 1])
@@ -139,7 +143,7 @@ def _one(
             (f"output shaft already turning at {t_start:.2f} s when gear {g} was engaged",),
             is_open,
         )
-    moving = np.nonzero(n_out[a:b] > 0)[0]
+    moving = np.nonzero(n_out[a:b] > REST_RPM)[0]
     if moving.size == 0:
         t_end = float(t[b - 1])
         return Startup(

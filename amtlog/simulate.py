@@ -83,6 +83,9 @@ class Departures:
       ``SimConfig.max_clutch_torque_nm``); the bed file keeps eta0.
     - ``speed_quantum_rpm``: the recorder logs the three speed channels rounded to this
       quantum (rpm; 0 = not rounded), as a CAN signal of that resolution would carry them.
+    - ``speed_filter_s``: the three speed channels are logged through a first-order low-pass
+      of this time constant (s; 0 = unfiltered), as a TCU that smooths its speed signals
+      before it sends them would log them: each reading lags the shaft by about this much.
     - ``glitches``: that many bad samples per start-up on ``glitch_channel``, during the slip
       (breakaway to lock-up): ``65535`` (a bus error value, rpm), ``zero`` (a dropout) or
       ``spike`` (the reading plus ``glitch_spike_rpm``).
@@ -99,6 +102,7 @@ class Departures:
     kiss_offset_mm: float = 0.0
     efficiency_slope: float = 0.0
     speed_quantum_rpm: float = 0.0
+    speed_filter_s: float = 0.0
     glitches: int = 0
     glitch_kind: str = "65535"
     glitch_channel: str = units.OUTPUT_SPEED
@@ -123,6 +127,8 @@ class Departures:
             raise ValueError("glitches must be >= 0")
         if not self.speed_quantum_rpm >= 0:
             raise ValueError("speed_quantum_rpm must be >= 0")
+        if not self.speed_filter_s >= 0:
+            raise ValueError("speed_filter_s must be >= 0")
         if self.glitch_kind not in GLITCH_KINDS:
             raise ValueError(f"glitch kind must be one of {', '.join(GLITCH_KINDS)}")
         if self.glitch_channel not in GLITCH_CHANNELS:
@@ -711,6 +717,7 @@ def simulate(cfg: SimConfig) -> Simulation:
             0.0, cfg.torque_noise_nm * 10, ts.size
         )
     dep = cfg.departures
+    _filter_speeds(cfg, ts, samples)
     if dep.glitches:
         _add_glitches(cfg, ts, samples, events["startups"])
     _round_speeds(cfg, samples)
@@ -739,6 +746,7 @@ def simulate(cfg: SimConfig) -> Simulation:
 SENSOR_DEPARTURES = (
     "clock_offset_s",
     "speed_quantum_rpm",
+    "speed_filter_s",
     "glitches",
     "glitch_kind",
     "glitch_channel",
@@ -755,14 +763,17 @@ def with_sensor_departures(sim: Simulation, **changes: Any) -> Simulation:
     bad = sorted(set(changes) - set(SENSOR_DEPARTURES))
     if bad:
         raise ValueError(f"not a sensor departure: {', '.join(bad)}")
-    if sim.config.departures.glitches or sim.config.departures.speed_quantum_rpm:
+    d0 = sim.config.departures
+    if d0.glitches or d0.speed_quantum_rpm or d0.speed_filter_s:
         raise ValueError(
-            "the simulation already has glitches or rounded speeds; start from one without"
+            "the simulation already has glitches, rounded speeds or filtered speeds; "
+            "start from one without"
         )
     cfg = replace(sim.config, departures=replace(sim.config.departures, **changes))
     samples = {k: v.copy() for k, v in sim.samples.items()}
     truth = copy.deepcopy(sim.truth)
     truth.pop("departures", None)
+    _filter_speeds(cfg, sim.t, samples)
     if cfg.departures.glitches:
         _add_glitches(cfg, sim.t, samples, truth["startups"])
     _round_speeds(cfg, samples)
@@ -785,6 +796,26 @@ def _departures_doc(cfg: SimConfig) -> dict[str, Any]:
     }
     doc["efficiency_torque_max_nm"] = cfg.max_clutch_torque_nm
     return doc
+
+
+def _filter_speeds(
+    cfg: SimConfig, ts: NDArray[np.float64], samples: dict[str, NDArray[np.float64]]
+) -> None:
+    """The speed channels through a first-order low-pass of time constant ``speed_filter_s``
+    (in place), discretised exactly for a reading held between samples: y_k = a y_(k-1) +
+    (1 - a) x_k with a = exp(-dt_k / tau), started at the first reading."""
+    tau = cfg.departures.speed_filter_s
+    if tau <= 0 or ts.size == 0:
+        return
+    a = np.exp(-np.diff(ts, prepend=ts[0]) / tau)
+    for ch in GLITCH_CHANNELS:
+        x = samples[ch]
+        y = np.empty_like(x)
+        acc = float(x[0])
+        for k, (ak, xk) in enumerate(zip(a.tolist(), x.tolist(), strict=True)):
+            acc = ak * acc + (1.0 - ak) * xk
+            y[k] = acc
+        samples[ch] = y
 
 
 def _round_speeds(cfg: SimConfig, samples: dict[str, NDArray[np.float64]]) -> None:

@@ -62,6 +62,8 @@ class Case:
     severity: str
     departures: dict[str, Any]
     sensor: bool = False
+    # sensor departures on top of a physics departure's simulations (a combination)
+    then: dict[str, Any] | None = None
 
 
 CASES = [
@@ -74,6 +76,18 @@ CASES = [
     Case("stribeck", "static +5 %", {"stribeck_frac": 0.05}),
     Case("stribeck", "static +15 %", {"stribeck_frac": 0.15}),
     Case("stribeck", "static +30 %", {"stribeck_frac": 0.30}),
+    Case(
+        "stribeck+clock",
+        "+15 %, +20 ms",
+        {"stribeck_frac": 0.15},
+        then={"clock_offset_s": 0.020},
+    ),
+    Case(
+        "stribeck+clock",
+        "+20 % 1 rad/s, -30 ms",
+        {"stribeck_frac": 0.20, "stribeck_speed_rad_s": 1.0},
+        then={"clock_offset_s": -0.030},
+    ),
     Case("clock_offset", "+20 ms", {"clock_offset_s": 0.020}, sensor=True),
     Case("clock_offset", "+50 ms", {"clock_offset_s": 0.050}, sensor=True),
     Case("clock_offset", "-30 ms", {"clock_offset_s": -0.030}, sensor=True),
@@ -85,6 +99,8 @@ CASES = [
     Case("efficiency", "k 0.15", {"efficiency_slope": 0.15}),
     Case("rounding", "speeds 0.125 rpm", {"speed_quantum_rpm": 0.125}, sensor=True),
     Case("rounding", "speeds 1 rpm", {"speed_quantum_rpm": 1.0}, sensor=True),
+    Case("speed_filter", "tau 10 ms", {"speed_filter_s": 0.010}, sensor=True),
+    Case("speed_filter", "tau 20 ms", {"speed_filter_s": 0.020}, sensor=True),
     Case(
         "glitch",
         "65535 output",
@@ -106,7 +122,17 @@ CASES = [
 ]
 # the departures that show in a start-up's own data: the silent-wrong target applies to these
 # (the clutch-curve and efficiency ones are the cross-gear check's to catch, issue 11)
-OWN_DATA = {"clean", "compliance", "viscous", "stribeck", "clock_offset", "rounding", "glitch"}
+OWN_DATA = {
+    "clean",
+    "compliance",
+    "viscous",
+    "stribeck",
+    "stribeck+clock",
+    "clock_offset",
+    "rounding",
+    "speed_filter",
+    "glitch",
+}
 
 
 def truth_of(case: str, st: dict[str, Any]) -> tuple[float, float]:
@@ -117,7 +143,7 @@ def truth_of(case: str, st: dict[str, Any]) -> tuple[float, float]:
     if case == "viscous":
         # T0: the load at breakaway (w = 0), not the load at lock-up
         return st["inertia_kgm2"], st["load_torque_nm"]
-    if case == "stribeck":
+    if case in ("stribeck", "stribeck+clock"):
         # the running load T0, not the static (breakaway) value st["static_load_nm"]
         assert st["static_load_nm"] > st["load_torque_nm"]
         return st["inertia_kgm2"], st["load_torque_nm"]
@@ -220,7 +246,7 @@ def _f(v: float | None, w: int = 6, p: int = 1) -> str:
 
 def print_table(rows: list[dict[str, Any]]) -> None:
     head = (
-        f"{'departure':13} {'severity':14} {'n':>4} {'J med%':>6} {'J max%':>6} {'T med%':>6} "
+        f"{'departure':14} {'severity':21} {'n':>4} {'J med%':>6} {'J max%':>6} {'T med%':>6} "
         f"{'T max%':>6} {'Jcov%':>6} {'Tcov%':>6} {'flag%':>6} {'SILENT':>6} "
         f"{'pJ med':>6} {'pT med':>6} {'<=3%':>6}"
     )
@@ -229,7 +255,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
     for s in rows:
         tag = "" if s["own_data"] else "  (cross-gear check's)"
         print(
-            f"{s['departure']:13} {s['severity']:14} {s['startups']:4d} "
+            f"{s['departure']:14} {s['severity']:21} {s['startups']:4d} "
             f"{_f(s['j_median_pct'], p=2)} {_f(s['j_max_pct'])} {_f(s['t_median_pct'], p=2)} "
             f"{_f(s['t_max_pct'])} {_f(s['j_coverage_pct'])} {_f(s['t_coverage_pct'])} "
             f"{_f(s['flag_rate_pct'])} {s['silent_wrong']:6d} "
@@ -336,7 +362,10 @@ def main() -> int:
             else:
                 for cfg in phys_cfgs:
                     dep_cfg = replace(cfg, departures=Departures(**c.departures))
-                    rows.extend(startup_rows(simulate(dep_cfg), c.name, work))
+                    sim = simulate(dep_cfg)
+                    if c.then:
+                        sim = with_sensor_departures(sim, **c.then)
+                    rows.extend(startup_rows(sim, c.name, work))
             summary_rows.append(summarise(c, rows))
             print(f"\r{c.name} {c.severity:16}", end="", file=sys.stderr)
     print(file=sys.stderr)

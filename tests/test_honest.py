@@ -15,7 +15,7 @@ import pytest
 from amtlog import units
 from amtlog.config import Bed, load_bed, parse_bed
 from amtlog.errors import ConfigError
-from amtlog.estimate import StartupEstimate, estimate_recording
+from amtlog.estimate import RecordingEstimate, StartupEstimate, estimate_recording
 from amtlog.outliers import glitches, running_median
 from amtlog.pipeline import estimate_file
 from amtlog.simulate import (
@@ -285,6 +285,23 @@ def test_a_clutch_lag_only_one_start_up_needs_is_flagged() -> None:
         )  # fmt: skip
 
 
+def _planned(plan: list[tuple[int, float, float]], **kw: Any) -> SimConfig:
+    """A recording of benchmarks/mismatch.py: (gear, load N*m, ramp mm/s) per start-up."""
+    return SimConfig(startups=tuple(StartupSpec(g, load, ramp_mm_s=r) for g, load, r in plan), **kw)
+
+
+def _estimated_as_mcap(
+    cfg: SimConfig, tmp_path: Path, **sensor: Any
+) -> tuple[Simulation, RecordingEstimate]:
+    """``cfg`` simulated with the ``sensor`` departures, written as MCAP with its bed file and
+    estimated as `amtlog estimate` does it."""
+    sim = with_sensor_departures(simulate(cfg), **sensor)
+    write_mcap(sim, tmp_path / "run.mcap", compression="none")
+    (tmp_path / "bed.toml").write_text(bed_toml(cfg))
+    got = estimate_file(str(tmp_path / "run.mcap"), load_bed(tmp_path / "bed.toml"), "joint")
+    return sim, got
+
+
 def test_a_friction_law_standing_in_for_the_recordings_clock_offset_is_flagged(
     tmp_path: Path,
 ) -> None:
@@ -297,15 +314,11 @@ def test_a_friction_law_standing_in_for_the_recordings_clock_offset_is_flagged(
         (1, 1061.500181885606, 0.7368347516796376),
         (4, 1354.640523339271, 0.5300322063228348),
     ]
-    cfg = SimConfig(
-        startups=tuple(StartupSpec(g, load, ramp_mm_s=r) for g, load, r in plan),
-        output_teeth=85, input_teeth=103, position_noise_mm=0.0059048564020248925,
+    cfg = _planned(
+        plan, output_teeth=85, input_teeth=103, position_noise_mm=0.0059048564020248925,
         motor_speed_noise_rpm=0.7308747528501256, seed=210010,
     )  # fmt: skip
-    sim = with_sensor_departures(simulate(cfg), clock_offset_s=0.05)
-    write_mcap(sim, tmp_path / "run.mcap", compression="none")
-    (tmp_path / "bed.toml").write_text(bed_toml(cfg))
-    got = estimate_file(str(tmp_path / "run.mcap"), load_bed(tmp_path / "bed.toml"), "joint")
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.05)
     assert sum(e.clutch_lag_s is not None for e in got.startups) >= 2
     for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
         j, t = _err(e, tr)
@@ -313,7 +326,7 @@ def test_a_friction_law_standing_in_for_the_recordings_clock_offset_is_flagged(
             e.load_torque_ci95_nm, tr["load_torque_nm"]
         )
         assert max(j, t) < 0.03 or e.model_mismatch or held, (e.index, j, t, e.warnings)
-        if e.load_model == "stribeck":
+        if e.load_model == "stribeck" and e.clutch_lag_s is None:
             assert any("may stand in for it" in w for w in e.warnings)
 
 
@@ -350,3 +363,73 @@ def test_undithered_position_noise_widens_the_interval_not_the_estimate(
         assert wide is not None and wide > position_noise_mm(xs, *window)
     else:
         assert wide is None
+
+
+def _silent(e: StartupEstimate, tr: dict[str, Any]) -> bool:
+    """benchmarks/mismatch.py's silent wrong: over 3 % off, the interval missing, unflagged."""
+    j, t = _err(e, tr)
+    missed = (j > 0.03 and not _covers(e.inertia_ci95_kgm2, tr["inertia_kgm2"])) or (
+        t > 0.03 and not _covers(e.load_torque_ci95_nm, tr["load_torque_nm"])
+    )
+    return missed and not e.model_mismatch
+
+
+def test_a_stribeck_load_and_a_clock_offset_are_fitted_together(tmp_path: Path) -> None:
+    # benchmarks/mismatch.py's recordings(24, 31, 4)[3]: static friction 20 % above running,
+    # fading by 1 rad/s, and the clutch topic 30 ms early.  Without the lag profiled with the
+    # Stribeck load, start-ups 1 and 3 took the offset for part of the excess (J 7-10 % off) and
+    # start-up 2 chose the Stribeck load without a lag, J 29 % off, unflagged; the lagged fit was
+    # 0.2 apart in BIC and right
+    plan = [
+        (2, 849.9786637719967, 0.8926199246988747),
+        (3, 1126.597761172049, 0.5416550753485889),
+        (2, 625.4519644041452, 1.4702534439833927),
+        (4, 1688.8743218275647, 0.7222749404022095),
+    ]
+    cfg = _planned(
+        plan, output_teeth=107, input_teeth=63, position_noise_mm=0.003983191820774293,
+        motor_speed_noise_rpm=0.6951462012811152, seed=310003,
+        departures=Departures(stribeck_frac=0.2, stribeck_speed_rad_s=1.0),
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=-0.03)
+    lagged = 0
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        assert not _silent(e, tr), (e.index, _err(e, tr), e.warnings)
+        if e.load_model == "stribeck" and e.clutch_lag_ci95_s is not None:
+            lagged += 1
+            assert _covers(e.clutch_lag_ci95_s, -0.03), e.clutch_lag_ci95_s
+            assert max(_err(e, tr)) < 0.03
+    assert lagged >= 2
+
+
+def test_the_speed_filter_departure_is_a_first_order_lag() -> None:
+    t = np.arange(0.0, 1.0, 0.001)
+    v = np.where(t >= 0.5, 100.0, 0.0)
+    cfg = SimConfig(startups=STARTS, seed=5)
+    sim = Simulation(cfg, t, {ch: v.copy() for ch in SPEEDS}, {"startups": []})
+    got = with_sensor_departures(sim, speed_filter_s=0.02)
+    for ch in SPEEDS:
+        y = got.samples[ch]
+        assert y[t < 0.5].max() == 0.0
+        # one time constant after the step: 1 - 1/e of it
+        assert y[np.searchsorted(t, 0.52)] == pytest.approx(100 * (1 - np.exp(-1)), rel=0.03)
+        assert y[-1] == pytest.approx(100.0, rel=1e-6)
+    assert got.config.departures.speed_filter_s == 0.02
+    with pytest.raises(ValueError, match="filtered"):
+        with_sensor_departures(got, speed_filter_s=0.01)
+
+
+SPEEDS = (units.MOTOR_SPEED, units.INPUT_SPEED, units.OUTPUT_SPEED)
+
+
+@pytest.mark.parametrize("tau_s", [0.01, 0.02])
+def test_filtered_speeds_are_flagged_not_trusted(tau_s: float) -> None:
+    # an outside trial: a TCU's first-order speed filter of 10-20 ms put J 3.6-6.6 % off with
+    # intervals of +-1-2 %, unflagged; the readings model of a tone wheel does not hold
+    sim = with_sensor_departures(_sim(), speed_filter_s=tau_s)
+    for e, _ in _estimates(sim):
+        assert e.status == "ok", e.warnings
+        assert e.model_mismatch is True
+        assert any("filtered or resampled" in w for w in e.warnings), e.warnings
+    for e, _ in _estimates(_sim()):
+        assert not any("filtered or resampled" in w for w in e.warnings)

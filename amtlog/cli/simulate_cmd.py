@@ -164,6 +164,14 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
     help="Log the speed channels rounded to this resolution (rpm; 0: not rounded).",
 )
 @click.option(
+    "--speed-filter-ms",
+    type=click.FloatRange(min=0),
+    default=0.0,
+    show_default=True,
+    help="Log the speed channels through a first-order low-pass of this time constant "
+    "(ms; 0: unfiltered), as a TCU that smooths them.",
+)
+@click.option(
     "--clutch-scale",
     type=click.FloatRange(min=0, min_open=True),
     default=1.0,
@@ -249,6 +257,7 @@ def simulate(
     stribeck_speed_rad_s: float,
     clock_offset_ms: float,
     speed_quantum_rpm: float,
+    speed_filter_ms: float,
     clutch_scale: float,
     kiss_offset_mm: float,
     efficiency_slope: float,
@@ -284,6 +293,7 @@ def simulate(
             stribeck_speed_rad_s=stribeck_speed_rad_s,
             clock_offset_s=clock_offset_ms * 1e-3,
             speed_quantum_rpm=speed_quantum_rpm,
+            speed_filter_s=speed_filter_ms * 1e-3,
             clutch_scale=clutch_scale,
             kiss_offset_mm=kiss_offset_mm,
             efficiency_slope=efficiency_slope,

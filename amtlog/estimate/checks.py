@@ -111,6 +111,45 @@ def implausible_values(
     return ""
 
 
+# a tone wheel's reading changes only when a tooth passes: where its tooth period is this many
+# sample periods or more, a raw reading holds for as long; one that changes at (nearly) every
+# sample there has been filtered or resampled on its way to the log
+SMOOTH_MIN_PERIODS = 3.0
+SMOOTH_RATIO = 0.5  # updates this much closer than the tooth period (median) are not a wheel's
+SMOOTH_MIN_READINGS = 20
+
+
+def smoothed_speeds(r: Readings, st: Startup) -> str:
+    """Speed readings that change more often than their tone wheel can ("" when they do not,
+    or too few readings show it): a TCU's filter, or a resampling onto a common time grid,
+    smooths the wheel's steps and delays them by up to a tooth period, which the readings model
+    (the mean speed over the last tooth period, docs/method.md) does not hold (a 10-20 ms
+    first-order filter put J 3.6-6.6 % off with intervals of +-1-2 %, unflagged, in an outside
+    trial).  Judged over the slip, per wheel, where the tooth period is at least
+    :data:`SMOOTH_MIN_PERIODS` sample periods."""
+    assert st.t_lockup_s is not None
+    sel = r.t_sample_s <= st.t_lockup_s
+    out = []
+    for code, name in enumerate(("output", "input")):
+        mine = sel & (r.table[5] == code)
+        t, tooth, spread = r.t_sample_s[mine], r.window_s[mine], r.latency_s[mine]
+        if t.size < SMOOTH_MIN_READINGS + 1:
+            continue
+        gap = np.diff(t)
+        slow = tooth[1:] >= SMOOTH_MIN_PERIODS * spread[1:]
+        if int(slow.sum()) < SMOOTH_MIN_READINGS:
+            continue
+        ratio = float(np.median(gap[slow] / tooth[1:][slow]))
+        if ratio < SMOOTH_RATIO:
+            out.append(
+                f"the {name} speed changes every {1e3 * float(np.median(gap[slow])):.3g} ms "
+                f"where its tone wheel can change only every "
+                f"{1e3 * float(np.median(tooth[1:][slow])):.3g} ms (a tooth period): it has "
+                "been filtered or resampled before logging, which delays it"
+            )
+    return "; ".join(out)
+
+
 LAG_AGREEMENT_Z = 3.0  # start-ups' clutch lags further apart than this (in sigmas) disagree
 
 
@@ -159,11 +198,15 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                 "between the topics would show in all of them"
             )
         elif e.index in lag_idx and len(lagged) > 1:
-            z = ((e.clutch_lag_s or 0.0) - mean) / sd[e.index]
+            # against the others' weighted mean (a start-up in its own mean pulls it closer:
+            # a Stribeck excess took a +20 ms offset for 30 ms, z 2.7 with itself, 3.3 without)
+            w_rest = sum(w.values()) - w[e.index]
+            rest = (mean * sum(w.values()) - w[e.index] * (e.clutch_lag_s or 0.0)) / w_rest
+            z = ((e.clutch_lag_s or 0.0) - rest) / math.hypot(sd[e.index], w_rest**-0.5)
             if abs(z) > LAG_AGREEMENT_Z:
                 why = (
                     f"its clutch lag {1e3 * (e.clutch_lag_s or 0.0):.0f} ms disagrees with the "
-                    f"recording's ({1e3 * mean:.0f} ms, z = {z:+.1f})"
+                    f"other start-ups' ({1e3 * rest:.0f} ms, z = {z:+.1f})"
                 )
         if why:
             e = replace(

@@ -141,6 +141,9 @@ def joint_fit(
             found = stribeck.candidate(make(0.0))
             if found is not None:
                 cands.append(found)
+                lagged = stribeck.lagged_candidate(make, found)
+                if lagged is not None:
+                    cands.append(lagged)
             if cands:
                 chosen, others = lm.choose(cands)
                 diag = None
@@ -206,6 +209,9 @@ def _stribeck_search(
         prof = lm.profile_lag(make, False, s2)
         if prof is not None:
             cands.append(lm.Candidate("clutch lag", prof.best, 1, prof.lag_ci95_s))
+        lagged = stribeck.lagged_candidate(make, found)
+        if lagged is not None:
+            cands.append(lagged)
         chosen, others = lm.choose(cands)
         if chosen is base:
             return const, [], None
@@ -281,11 +287,11 @@ def _joint_result(
     ci_j = (j - tq * sd_j, j + tq * sd_j)
     ci_l = (load - tq * sd_l, load + tq * sd_l)
     if chosen.bounds is not None:  # a profiled parameter's own uncertainty (a Stribeck w_s)
-        ci_j, ci_l = _union(ci_j, chosen.bounds["inertia"]), _union(ci_l, chosen.bounds["load"])
+        ci_j, ci_l = lm.hull(ci_j, chosen.bounds["inertia"]), lm.hull(ci_l, chosen.bounds["load"])
     warnings: list[str] = []
     if rival is not None and rival.bounds is not None:
         rj, rl = rival.fit.inertia_kgm2, rival.fit.load_torque_nm
-        wider = _union(ci_j, rival.bounds["inertia"]), _union(ci_l, rival.bounds["load"])
+        wider = lm.hull(ci_j, rival.bounds["inertia"]), lm.hull(ci_l, rival.bounds["load"])
         if wider != (ci_j, ci_l):
             ci_j, ci_l = wider
             warnings.append(
@@ -305,17 +311,25 @@ def _joint_result(
             causes.append(f"sensor faults: {rejected} glitch samples in {n} readings")
     # models that are no special case of the chosen one (nor it of them), that the data cannot
     # tell from it, and that give other numbers: the interval takes them in
+    # and the same model with a clutch lag added, when the lag's BIC penalty alone keeps it out:
+    # where a clock offset moves the breakaway, a Stribeck excess may stand in for it (J 29 %
+    # off, unflagged, with the lagged fit 0.2 apart in BIC and right: an outside trial)
     for o in others:
-        if o.nested(chosen) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
+        lag_only = lm.PARAMETERS[o.name] - lm.PARAMETERS[chosen.name] == {"tau"}
+        if (o.nested(chosen) and not lag_only) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
             continue
         oj, ol = o.fit.inertia_kgm2, o.fit.load_torque_nm
         # its numbers, or its intervals where a profiled parameter gives it some
         bj, bl = (o.bounds["inertia"], o.bounds["load"]) if o.bounds else ((oj, oj), (ol, ol))
-        wider = _union(ci_j, bj), _union(ci_l, bl)
+        wider = lm.hull(ci_j, bj), lm.hull(ci_l, bl)
         if wider != (ci_j, ci_l):
+            what = (
+                f"the same load with a clutch lag of {1e3 * o.fit.lag_s:.0f} ms"
+                if lag_only
+                else f"a {o.name.replace('stribeck', 'Stribeck')} load"
+            )
             causes.append(
-                f"a {o.name.replace('stribeck', 'Stribeck')} load fits about as well and "
-                f"gives J {oj:.4g} kg*m^2, "
+                f"{what} fits about as well and gives J {oj:.4g} kg*m^2, "
                 f"T_L {ol:.4g} N*m (the interval takes it in)"
             )
             ci_j, ci_l = wider
@@ -338,7 +352,7 @@ def _joint_result(
         sd_e = _sd(fit, hac, grads["excess"])
         excess_ci = (excess - tq * sd_e, excess + tq * sd_e)
         if chosen.bounds is not None:
-            excess_ci = _union(excess_ci, chosen.bounds["excess"])
+            excess_ci = lm.hull(excess_ci, chosen.bounds["excess"])
     hist = None
     if detail:
         hist = _joint_history(fit.design, fit.residuals + fit.design @ _fitted(fit), r)
@@ -365,10 +379,6 @@ def _joint_result(
         model_mismatch=bool(causes),
         rejected_samples=rejected,
     )
-
-
-def _union(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
-    return (min(a[0], b[0]), max(a[1], b[1]))
 
 
 def _load_model(fit: lm.ModelFit) -> str:
@@ -398,7 +408,11 @@ def _lag_effect(chosen: lm.Candidate, others: list[lm.Candidate], what: str) -> 
     if not span > 0:
         return 0.0
     # the quantity's slope in the lag, from the same load model's fit without a lag
-    base = {"clutch lag": "constant", "viscous, clutch lag": "viscous"}.get(chosen.name)
+    base = {
+        "clutch lag": "constant",
+        "viscous, clutch lag": "viscous",
+        "stribeck, clutch lag": "stribeck",
+    }.get(chosen.name)
     ref = next((o.fit for o in others if o.name == base), None)
     if ref is None or f.lag_s == 0.0:
         return 0.0

@@ -781,6 +781,11 @@ CHI2_1_95 = 3.841
 BREAKAWAY_LR_LIMIT = 10.83  # chi-square(1) at p = 0.001
 
 
+def hull(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    """The smallest interval holding both intervals."""
+    return (min(a[0], b[0]), max(a[1], b[1]))
+
+
 def bic(fit: ModelFit, s2: float, extra: int = 0) -> float:
     """Schwarz's criterion with the noise scale ``s2`` common to all candidates (the lag, when
     profiled, is ``extra`` parameter)."""
@@ -807,6 +812,7 @@ PARAMETERS: dict[str, frozenset[str]] = {
     "viscous, clutch lag": frozenset({"d", "tau"}),
     # e the excess at rest, w_s the speed it fades over (amtlog.estimate.stribeck)
     "stribeck": frozenset({"e", "w_s"}),
+    "stribeck, clutch lag": frozenset({"e", "w_s", "tau"}),
 }
 
 

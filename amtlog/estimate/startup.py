@@ -18,6 +18,7 @@ from amtlog.estimate.checks import (
     implausible,
     implausible_values,
     lags_agree,
+    smoothed_speeds,
     wheels_disagree,
 )
 from amtlog.estimate.joint import joint_fit
@@ -141,10 +142,10 @@ def estimate_startup(
         hist = _tagged(joint.history, "method", "joint")
         if paper_hist is not None:
             hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
-    disagree = wheels_disagree(readings, st)
-    if disagree:
-        warnings.append(f"model mismatch: start-up {st.index}: {disagree}")
-        joint = replace(joint, model_mismatch=True)
+    for why in (wheels_disagree(readings, st), smoothed_speeds(readings, st)):
+        if why:
+            warnings.append(f"model mismatch: start-up {st.index}: {why}")
+            joint = replace(joint, model_mismatch=True)
     why = implausible(joint, rec, st, bed, ratio, eta)
     if why:
         warnings.append(f"start-up {st.index}: implausible estimate: {why}")

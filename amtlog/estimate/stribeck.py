@@ -22,6 +22,7 @@ every start-up whose constant fit passes the residual tests; where it is large, 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,6 +224,90 @@ def profile(pb: lm.Problem) -> Profile | None:
                 if f is not None:
                     edges.append(f)
     return Profile(tuple(fits), best, tuple(edges))
+
+
+# the clutch lag profiled with the Stribeck load: a coarse scan over loadmodel's lags, this far
+# apart, then the best lag's neighbours at loadmodel.LAG_STEP_S
+LAG_SCAN_STEP_S = 0.02
+
+
+def lagged_candidate(
+    make: Callable[[float], lm.Problem], at_zero: lm.Candidate
+) -> lm.Candidate | None:
+    """The Stribeck load with the clutch lag profiled too (docs/method.md, "Stribeck friction
+    and a clock offset"), from ``at_zero``, its fit without a lag; None where no lag gives an
+    excess dT > 0.
+
+    A late clutch clock places the breakaway late as a static excess does, and a Stribeck fit
+    without the lag took a 20 ms offset for an excess (J 3-17 % off with intervals of +-2-5 %,
+    an outside trial).  Both are fitted together: the lags of :data:`loadmodel.LAG_LIMIT_S` a
+    :data:`LAG_SCAN_STEP_S` apart at three w_s around ``at_zero``'s (a factor 2 apart), then
+    the best lag's neighbours :data:`loadmodel.LAG_STEP_S` away, a parabola through the best
+    three, and the whole w_s profile at that lag.  The lag's 95 % interval is where the least
+    SSR over w_s rises by chi2(1, 0.95) times the residual variance."""
+    w0 = at_zero.fit.stribeck_speed_rad_s or SPEEDS_RAD_S[len(SPEEDS_RAD_S) // 2]
+    k0 = int(np.argmin([abs(math.log(w / w0)) for w in SPEEDS_RAD_S]))
+    near = tuple(SPEEDS_RAD_S[k] for k in (k0 - 2, k0, k0 + 2) if 0 <= k < len(SPEEDS_RAD_S))
+    points: dict[float, tuple[float, float]] = {0.0: (at_zero.fit.ssr, w0)}  # lag: (SSR, w_s)
+
+    def scan(lag: float, speeds: tuple[float, ...]) -> None:
+        lag = round(lag, 9)
+        if lag in points or abs(lag) > lm.LAG_LIMIT_S + 1e-9:
+            return
+        pb = make(lag)
+        cols = Columns(pb)
+        got = [(f.ssr, w) for w in speeds if (f := _friction(fit_at(pb, cols, w))) is not None]
+        points[lag] = min(got) if got else (math.inf, w0)
+
+    coarse = np.arange(-lm.LAG_LIMIT_S, lm.LAG_LIMIT_S + 1e-9, LAG_SCAN_STEP_S)
+    for lag in coarse:
+        scan(float(lag), near)
+    lag_k = min(points, key=lambda lag: points[lag][0])
+    w_k = points[lag_k][1]
+    kw = SPEEDS_RAD_S.index(w_k) if w_k in SPEEDS_RAD_S else k0
+    fine = tuple(SPEEDS_RAD_S[k] for k in (kw - 1, kw, kw + 1) if 0 <= k < len(SPEEDS_RAD_S))
+    for step in (-lm.LAG_STEP_S, lm.LAG_STEP_S):
+        scan(lag_k + step, fine)
+    lags = np.array(sorted(points))
+    ssr = np.array([points[lag][0] for lag in lags])
+    if not np.isfinite(ssr).any():
+        return None
+    k = int(np.argmin(ssr))
+    lag = float(lags[k])
+    if 0 < k < lags.size - 1 and np.isfinite(ssr[k - 1]) and np.isfinite(ssr[k + 1]):
+        h1, h2 = lags[k] - lags[k - 1], lags[k + 1] - lags[k]
+        if abs(h1 - h2) < 1e-9:
+            den = ssr[k - 1] - 2 * ssr[k] + ssr[k + 1]
+            if den > 0:
+                lag = float(lags[k] + 0.5 * h1 * (ssr[k - 1] - ssr[k + 1]) / den)
+    prof = profile(make(lag))
+    if prof is None or (lag != lags[k] and prof.best.ssr > ssr[k]):
+        lag = float(lags[k])
+        prof = profile(make(lag))
+    if prof is None:
+        return None
+    b = prof.best
+    s2 = b.s2(2)
+    # each point stands for half the way to its neighbours
+    edges = np.concatenate([[lags[0] - lm.LAG_STEP_S], 0.5 * (lags[1:] + lags[:-1])])
+    ends = np.concatenate([0.5 * (lags[1:] + lags[:-1]), [lags[-1] + lm.LAG_STEP_S]])
+    inside = ssr <= b.ssr + lm.CHI2_1_95 * s2
+    if not inside.any():
+        inside = ssr <= ssr.min()
+    ci = (min(float(edges[inside].min()), lag), max(float(ends[inside].max()), lag))
+    tq = t975(max(b.residuals.size - b.p - 2, 1))
+    # the intervals over the lags inside the lag's interval too: J trades off against the
+    # lag and w_s together (the best lag's alone missed J by 1-4 % where the excess fades
+    # by 1 rad/s, an outside trial's +20 and +50 ms)
+    bounds = prof.bounds(tq)
+    for other in lags[inside]:
+        if abs(float(other) - lag) < 0.5 * lm.LAG_STEP_S:
+            continue
+        p2 = profile(make(float(other)))
+        if p2 is not None:
+            more = p2.bounds(tq)
+            bounds = {k: lm.hull(v, more[k]) for k, v in bounds.items()}
+    return lm.Candidate("stribeck, clutch lag", b, 2, ci, bounds=bounds)
 
 
 def _friction(fit: lm.ModelFit | None) -> lm.ModelFit | None:
