@@ -14,7 +14,8 @@ from amtlog.errors import BadInput
 from amtlog.estimate import RecordingEstimate, StartupEstimate
 from amtlog.results import STARTUP_FIELDS, StartupRecord
 
-DETAIL_FIELDS = {"history", "trace"}  # --out files only, never in the JSON
+# --out files only, and the alternatives for the recording's checks: never in the JSON
+DETAIL_FIELDS = {"history", "trace", "alternatives"}
 
 
 def test_the_json_form_has_every_field_of_the_estimators_result() -> None:

@@ -157,6 +157,59 @@ def _friction_name(e: StartupEstimate) -> str:
     return "Stribeck load" if e.load_model == "stribeck" else "static friction"
 
 
+# an alternative is taken on the recording's word only where its lag agrees this well (closer
+# than the LAG_AGREEMENT_Z that flags): one 2.1 sigma off, taken, was 3.01 % off unflagged
+ADOPT_LAG_Z = 2.0
+
+
+def _lag_sd(e: StartupEstimate) -> float:
+    """A lag's standard deviation from its 95 % interval (at least 1 ms)."""
+    assert e.clutch_lag_ci95_s is not None
+    return max((e.clutch_lag_ci95_s[1] - e.clutch_lag_ci95_s[0]) / 3.92, 1e-3)
+
+
+def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
+    """Where most of a recording's start-ups show a clutch lag, the recording has a clock
+    offset and the models without a lag are ruled out for all its start-ups: each start-up
+    whose result rests on one (its chosen model has no lag, or a model without a lag widened
+    its intervals and flagged it) takes its alternative with a lag
+    (:attr:`StartupEstimate.alternatives`), where that lag agrees with the other start-ups'.
+    Measured (benchmarks/mismatch.py, seed 11, clutch topic 20 ms late): 18 of 160 start-ups
+    flagged, 15 of them right to 1.5 % with intervals widened to +-25-60 % by a Stribeck load
+    without the lag; 4 chose that Stribeck load, 12-24 % off."""
+    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+    lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
+    plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
+    if len(lagged) < 2 or len(lagged) <= len(plain):
+        return ests
+    w = {e.index: _lag_sd(e) ** -2 for e in lagged}
+    total = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged)
+    out = []
+    for e in ests:
+        if (
+            e.status == STATUS_OK
+            and e.alternatives
+            and (e.clutch_lag_s is None or e.model_mismatch)
+        ):
+            own = w.get(e.index, 0.0)
+            rest_w = sum(w.values()) - own
+            rest = (total - own * (e.clutch_lag_s or 0.0)) / rest_w
+            for a in e.alternatives:
+                if a.clutch_lag_s is None or a.clutch_lag_ci95_s is None:
+                    continue
+                z = (a.clutch_lag_s - rest) / math.hypot(_lag_sd(a), rest_w**-0.5)
+                if abs(z) <= ADOPT_LAG_Z:
+                    note = (
+                        f"start-up {e.index}: {len(lagged)} of {len(ok)} start-ups show a clutch "
+                        f"clock lag of {1e3 * rest:.0f} ms, a clock offset of the recording: "
+                        "the models without a lag are ruled out here too"
+                    )
+                    e = replace(a, warnings=(*a.warnings, note), history=e.history, trace=e.trace)
+                    break
+        out.append(e)
+    return out
+
+
 def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     """A clock offset between topics is the recording's, not a start-up's: every start-up of the
     recording must show it alike.  A start-up whose clutch lag stands alone (the others fit
@@ -169,11 +222,7 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     if len(ok) < 2 or not lagged:
         return ests
     plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
-    sd = {
-        e.index: max((e.clutch_lag_ci95_s[1] - e.clutch_lag_ci95_s[0]) / 3.92, 1e-3)
-        for e in lagged
-        if e.clutch_lag_ci95_s is not None
-    }
+    sd = {e.index: _lag_sd(e) for e in lagged}
     w = {k: 1.0 / v**2 for k, v in sd.items()}
     lag_idx = set(sd)
     mean = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged) / sum(w.values())

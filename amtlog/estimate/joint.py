@@ -51,6 +51,7 @@ P_INPUT = 1e-6  # residuals correlated with the drive torque's rate beyond this 
 P_OSCILLATION = 1e-4  # a periodogram peak beyond this false-alarm probability
 
 
+MAX_ALTERNATIVES = 3  # lagged models kept for the recording's check (checks.with_recording_lag)
 AMBIGUOUS_BIC = 10.0  # models closer than this in BIC cannot be told apart (Kass-Raftery)
 
 
@@ -83,6 +84,9 @@ class JointResult:
     residuals: diagnostics.ResidualDiagnostics | None = None
     model_mismatch: bool = False
     rejected_samples: int = 0
+    # the result if the recording shows a clutch lag (checks.lags_agree chooses): the models
+    # without a lag ruled out; no history
+    alternatives: tuple[JointResult, ...] = ()
 
 
 def joint_fit(
@@ -162,20 +166,43 @@ def joint_fit(
         return "fit_failed"
     if diag is None:
         diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p + chosen.extra)
+
     # undithered position noise: the same fit under the error's long-run variance gives the
     # intervals, the fit above the estimates, weights and tests (docs/method.md, "Intervals")
-    wide = None
-    if sigma_wide is not None:
-        f = chosen.fit
+    def wide(f: lm.ModelFit) -> lm.ModelFit | None:
+        if sigma_wide is None:
+            return None
         pbw = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s)
         if f.stribeck_speed_rad_s:
-            wide = stribeck.fit_at(pbw, stribeck.Columns(pbw), f.stribeck_speed_rad_s)
-        else:
-            wide = pbw.fit(f.viscous, f.constrained)
+            return stribeck.fit_at(pbw, stribeck.Columns(pbw), f.stribeck_speed_rad_s)
+        return pbw.fit(f.viscous, f.constrained)
+
+    rejected = bad_r + bad_x
     try:
-        return _joint_result(st, r, chosen, others, diag, bad_r + bad_x, detail, wide, rival)
+        res = _joint_result(st, r, chosen, others, diag, rejected, detail, wide(chosen.fit), rival)
+        alts: list[JointResult] = []
+        if chosen.lag_ci95_s is not None:
+            # the same result without the rivals that have no lag, where they widened it
+            alt = _joint_result(
+                st, r, chosen, others, diag, rejected, False, wide(chosen.fit), None, True
+            )
+            if (alt.inertia_ci95_kgm2, alt.warnings) != (res.inertia_ci95_kgm2, res.warnings):
+                alts.append(alt)
+        else:
+            # the models with a lag, best first, unless the start-up's own data rule them out
+            # (the recording's check takes the first whose lag agrees with the others')
+            lagged_others = [o for o in others if o.lag_ci95_s is not None]
+            for best in lagged_others[:MAX_ALTERNATIVES]:
+                if lm.bic_gap(chosen, best) >= AMBIGUOUS_BIC:
+                    break
+                rest = [chosen, *(o for o in others if o is not best)]
+                d = _diagnose(best.fit.residuals, t_mid, drive_obs, best.fit.p + best.extra)
+                alts.append(
+                    _joint_result(st, r, best, rest, d, rejected, False, wide(best.fit), None, True)
+                )
     except np.linalg.LinAlgError:  # absurd values (fuzzing): a singular Newey-West design
         return "fit_failed"
+    return replace(res, alternatives=tuple(alts)) if alts else res
 
 
 def _stribeck_search(
@@ -260,11 +287,13 @@ def _joint_result(
     detail: bool,
     wide: lm.ModelFit | None = None,
     rival: lm.Candidate | None = None,
+    lagged_only: bool = False,
 ) -> JointResult:
     """Estimates, intervals and the model-mismatch verdict of the chosen load model; ``wide``
     is the same model fitted under a larger position noise, whose inertia variance the interval
     takes where it is larger; ``rival`` a Stribeck load the data cannot tell from the chosen
-    one, whose intervals the reported ones take in."""
+    one, whose intervals the reported ones take in; with ``lagged_only``, only the other
+    models with a clutch lag can be such rivals (the recording shows one)."""
     fit = chosen.fit
     n = fit.residuals.size
     dof = max(diag.effective_observations - fit.p - chosen.extra, 1.0)
@@ -315,6 +344,8 @@ def _joint_result(
     # where a clock offset moves the breakaway, a Stribeck excess may stand in for it (J 29 %
     # off, unflagged, with the lagged fit 0.2 apart in BIC and right: an outside trial)
     for o in others:
+        if lagged_only and o.lag_ci95_s is None:
+            continue
         lag_only = lm.PARAMETERS[o.name] - lm.PARAMETERS[chosen.name] == {"tau"}
         if (o.nested(chosen) and not lag_only) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
             continue

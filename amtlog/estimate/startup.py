@@ -20,8 +20,9 @@ from amtlog.estimate.checks import (
     lags_agree,
     smoothed_speeds,
     wheels_disagree,
+    with_recording_lag,
 )
-from amtlog.estimate.joint import joint_fit
+from amtlog.estimate.joint import JointResult, joint_fit
 from amtlog.estimate.paper import PAPER_N_INIT, PaperInputs, PaperResult, paper_history
 from amtlog.estimate.readings import drop_glitch_readings, max_belt_accel
 from amtlog.estimate.types import RecordingEstimate, StartupEstimate
@@ -136,44 +137,52 @@ def estimate_startup(
     if isinstance(joint, str):
         warnings.append(f"start-up {st.index}: joint estimate not possible ({joint})")
         return StartupEstimate(status=joint, warnings=tuple(warnings), history=paper_hist, **common)
-    warnings.extend(joint.warnings)
     hist = paper_hist
     if joint.history is not None:
         hist = _tagged(joint.history, "method", "joint")
         if paper_hist is not None:
             hist = pl.concat([hist, paper_hist], how="diagonal_relaxed")
-    for why in (wheels_disagree(readings, st), smoothed_speeds(readings, st)):
+    # the start-up's own causes, which every alternative result shares
+    shared = [
+        f"model mismatch: start-up {st.index}: {why}"
+        for why in (wheels_disagree(readings, st), smoothed_speeds(readings, st))
+        if why
+    ]
+
+    def result(j: JointResult) -> StartupEstimate:
+        out = [*warnings, *j.warnings, *shared]
+        if shared:
+            j = replace(j, model_mismatch=True)
+        why = implausible(j, rec, st, bed, ratio, eta)
         if why:
-            warnings.append(f"model mismatch: start-up {st.index}: {why}")
-            joint = replace(joint, model_mismatch=True)
-    why = implausible(joint, rec, st, bed, ratio, eta)
-    if why:
-        warnings.append(f"start-up {st.index}: implausible estimate: {why}")
-    return StartupEstimate(
-        status=STATUS_IMPLAUSIBLE if why else STATUS_OK,
-        load_model=joint.load_model,
-        viscous_nms_rad=joint.viscous_nms_rad,
-        viscous_ci95_nms_rad=joint.viscous_ci95_nms_rad,
-        stribeck_excess_nm=joint.stribeck_excess_nm,
-        stribeck_excess_ci95_nm=joint.stribeck_excess_ci95_nm,
-        stribeck_speed_rad_s=joint.stribeck_speed_rad_s,
-        clutch_lag_s=joint.clutch_lag_s,
-        clutch_lag_ci95_s=joint.clutch_lag_ci95_s,
-        model_mismatch=joint.model_mismatch,
-        rejected_samples=joint.rejected_samples,
-        **_residual_fields(joint.residuals),
-        t_breakaway_s=joint.t_breakaway_s,
-        clutch_position_breakaway_mm=joint.clutch_position_breakaway_mm,
-        load_torque_nm=joint.load_torque_nm,
-        load_torque_ci95_nm=joint.load_torque_ci95_nm,
-        inertia_kgm2=joint.inertia_kgm2,
-        inertia_ci95_kgm2=joint.inertia_ci95_kgm2,
-        observations=joint.observations,
-        breakaway_constrained=joint.constrained,
-        warnings=tuple(warnings),
-        history=hist,
-        **common,
-    )
+            out.append(f"start-up {st.index}: implausible estimate: {why}")
+        return StartupEstimate(
+            status=STATUS_IMPLAUSIBLE if why else STATUS_OK,
+            load_model=j.load_model,
+            viscous_nms_rad=j.viscous_nms_rad,
+            viscous_ci95_nms_rad=j.viscous_ci95_nms_rad,
+            stribeck_excess_nm=j.stribeck_excess_nm,
+            stribeck_excess_ci95_nm=j.stribeck_excess_ci95_nm,
+            stribeck_speed_rad_s=j.stribeck_speed_rad_s,
+            clutch_lag_s=j.clutch_lag_s,
+            clutch_lag_ci95_s=j.clutch_lag_ci95_s,
+            model_mismatch=j.model_mismatch,
+            rejected_samples=j.rejected_samples,
+            **_residual_fields(j.residuals),
+            t_breakaway_s=j.t_breakaway_s,
+            clutch_position_breakaway_mm=j.clutch_position_breakaway_mm,
+            load_torque_nm=j.load_torque_nm,
+            load_torque_ci95_nm=j.load_torque_ci95_nm,
+            inertia_kgm2=j.inertia_kgm2,
+            inertia_ci95_kgm2=j.inertia_ci95_kgm2,
+            observations=j.observations,
+            breakaway_constrained=j.constrained,
+            warnings=tuple(out),
+            **common,
+        )
+
+    alternatives = tuple(result(a) for a in joint.alternatives)
+    return replace(result(joint), history=hist, alternatives=alternatives)
 
 
 def _residual_fields(d: diagnostics.ResidualDiagnostics | None) -> dict[str, Any]:
@@ -246,7 +255,7 @@ def recording_estimate(
     """The recording's result, with a warning when it has no (complete) start-up; start-ups
     whose clutch lags the recording contradicts are flagged
     (:func:`amtlog.estimate.checks.lags_agree`)."""
-    ests = lags_agree(ests)
+    ests = lags_agree(with_recording_lag(ests))
     out = list(warnings)
     if not starts:
         out.append(f"{path}: no start-up found (no gear was ever engaged)")

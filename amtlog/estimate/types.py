@@ -17,10 +17,14 @@ class StartupEstimate(StartupRecord):
 
     ``history`` is the recursive form of the estimate (observations.parquet), ``trace`` the
     aligned signals around the start-up (traces.parquet); both with ``detail`` only.
+    ``alternatives`` are for the recording's own checks and are not written.
     """
 
     history: pl.DataFrame | None = field(default=None, repr=False, compare=False)
     trace: pl.DataFrame | None = field(default=None, repr=False, compare=False)
+    # the start-up's result if its recording shows a clutch lag: the models without a lag
+    # ruled out (amtlog.estimate.checks.lags_agree chooses; no history)
+    alternatives: tuple[StartupEstimate, ...] = field(default=(), repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """The documented JSON object (:class:`amtlog.results.StartupRecord`)."""
