@@ -168,3 +168,25 @@ def test_kiss_test_takes_the_input_inertia_from_the_bed(
         ["fit-clutch", "--kiss-test", str(rec), "--bed", str(with_j), "--input-inertia-kgm2", "0"]
     )
     assert isinstance(exc, AmtlogError) and exc.exit_code == ExitCode.CONFIG
+
+
+@pytest.mark.parametrize(
+    ("command", "option"),
+    [
+        (["fit-clutch", "points.csv"], "--friction"),
+        (["fit-clutch", "points.csv"], "--kiss-point-mm"),
+        (["simulate", "out.mcap"], "--clock-offset-ms"),
+        (["simulate", "out.mcap"], "--stribeck-frac"),
+        (["simulate", "out.mcap"], "--speed-filter-ms"),
+    ],
+)
+@pytest.mark.parametrize("value", ["nan", "inf"])
+def test_a_float_option_that_is_no_finite_number_is_a_usage_error(
+    tmp_path: Path, command: list[str], option: str, value: str
+) -> None:
+    # fit-clutch's and simulate's float options let nan through (report's did not)
+    args = [command[0], str(tmp_path / command[1]), option, value]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 2, r.output
+    assert option in r.output and "finite" in r.output
+    assert not (tmp_path / command[1]).exists()

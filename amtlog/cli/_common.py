@@ -37,6 +37,18 @@ class FiniteFloatRange(click.FloatRange):
         return got
 
 
+class FiniteFloat(click.types.FloatParamType):
+    """A float option that refuses nan and inf, as :class:`FiniteFloatRange` does, for an
+    option with no bounds."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        """The number, or a usage error (exit 2) naming the option."""
+        got = super().convert(value, param, ctx)
+        if not math.isfinite(got):
+            self.fail(f"{got} is not a finite number", param, ctx)
+        return got
+
+
 def echo_json(doc: Any) -> None:
     from amtlog.io.fileio import json_text
 

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from amtlog.cli._common import Option, echo_json, print_tables, warn
+from amtlog.cli._common import FiniteFloat, Option, echo_json, print_tables, warn
 from amtlog.errors import BadInput, ConfigError, FitError
 
 if TYPE_CHECKING:
@@ -36,8 +36,14 @@ and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
     type=click.Path(dir_okay=False, path_type=Path),
     metavar="POINTS.csv | RECORDING...",
 )
-@click.option("--kiss-point-mm", type=float, help="Fix the kiss point (mm) instead of fitting it.")
-@click.option("--friction", type=float, help="Friction coefficient mu'; also report K1..K3.")
+@click.option(
+    "--kiss-point-mm",
+    type=FiniteFloat(),
+    help="Fix the kiss point (mm) instead of fitting it.",
+)
+@click.option(
+    "--friction", type=FiniteFloat(), help="Friction coefficient mu'; also report K1..K3."
+)
 @click.option(
     "--kiss-test",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -50,7 +56,7 @@ and a wear trend. --out writes a [clutch] table (and a PNG plot beside it) that
 )
 @click.option(
     "--input-inertia-kgm2",
-    type=float,
+    type=FiniteFloat(),
     cls=Option,
     show_default="the bed's [transmission] input_inertia_kgm2",
     help="Input-shaft inertia (kg·m²) for kiss-point tests.",

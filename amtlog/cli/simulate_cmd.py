@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from amtlog.cli._common import Option
+from amtlog.cli._common import FiniteFloat, FiniteFloatRange, Option
 from amtlog.errors import ConfigError
 
 
@@ -110,62 +110,62 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
 )
 @click.option(
     "--compliance-hz",
-    type=click.FloatRange(min=0, min_open=True),
+    type=FiniteFloatRange(min=0, min_open=True),
     default=None,
     help="Two-mass output side: first (free-free) mode of the shaft/belt spring (Hz, e.g. 2-8).",
 )
 @click.option(
     "--compliance-output-share",
-    type=click.FloatRange(0, 1, min_open=True, max_open=True),
+    type=FiniteFloatRange(0, 1, min_open=True, max_open=True),
     default=0.2,
     show_default=True,
     help="With --compliance-hz: share of the output inertia on the transmission side (1).",
 )
 @click.option(
     "--compliance-damping-ratio",
-    type=click.FloatRange(min=0),
+    type=FiniteFloatRange(min=0),
     default=0.05,
     show_default=True,
     help="With --compliance-hz: damping ratio of the mode (1).",
 )
 @click.option(
     "--viscous-frac",
-    type=click.FloatRange(min=0),
+    type=FiniteFloatRange(min=0),
     default=0.0,
     show_default=True,
     help="Load T0 + c*w: c*w at the nominal lock-up speed as a share of T0 (1, e.g. 0.05-0.3).",
 )
 @click.option(
     "--stribeck-frac",
-    type=click.FloatRange(min=0),
+    type=FiniteFloatRange(min=0),
     default=0.0,
     show_default=True,
     help="Stribeck friction: static load this share above the running T0 (1, e.g. 0.15-0.3).",
 )
 @click.option(
     "--stribeck-speed-rad-s",
-    type=click.FloatRange(min=0, min_open=True),
+    type=FiniteFloatRange(min=0, min_open=True),
     default=2.0,
     show_default=True,
     help="With --stribeck-frac: output speed w_s of the decay exp(-(w/w_s)^2) (rad/s).",
 )
 @click.option(
     "--clock-offset-ms",
-    type=float,
+    type=FiniteFloat(),
     default=0.0,
     show_default=True,
     help="Clutch-position topic stamped this late (>0) or early (<0) against the speeds (ms).",
 )
 @click.option(
     "--speed-quantum-rpm",
-    type=float,
+    type=FiniteFloat(),
     default=0.0,
     show_default=True,
     help="Log the speed channels rounded to this resolution (rpm; 0: not rounded).",
 )
 @click.option(
     "--speed-filter-ms",
-    type=click.FloatRange(min=0),
+    type=FiniteFloatRange(min=0),
     default=0.0,
     show_default=True,
     help="Log the speed channels through a first-order low-pass of this time constant "
@@ -173,21 +173,21 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
 )
 @click.option(
     "--clutch-scale",
-    type=click.FloatRange(min=0, min_open=True),
+    type=FiniteFloatRange(min=0, min_open=True),
     default=1.0,
     show_default=True,
     help="True clutch coefficients = nominal x this (1); --bed-out keeps the nominal curve.",
 )
 @click.option(
     "--kiss-offset-mm",
-    type=float,
+    type=FiniteFloat(),
     default=0.0,
     show_default=True,
     help="True kiss point = nominal + this (mm); --bed-out keeps the nominal kiss point.",
 )
 @click.option(
     "--efficiency-slope",
-    type=click.FloatRange(0, 1, max_open=True),
+    type=FiniteFloatRange(0, 1, max_open=True),
     default=0.0,
     show_default=True,
     help="eta = eta0 - k*T_c/600 N*m with k this (1); --bed-out keeps eta0.",
@@ -215,7 +215,7 @@ and, with a departure, its settings under "departures" (fields in docs/simulate.
 )
 @click.option(
     "--glitch-spike-rpm",
-    type=float,
+    type=FiniteFloat(),
     default=200.0,
     show_default=True,
     help="With --glitch-kind spike: added to the reading (rpm).",
