@@ -486,3 +486,30 @@ def test_the_recordings_clock_offset_rules_out_the_models_without_a_lag(
     assert e.inertia_ci95_kgm2 is not None
     lo, hi = e.inertia_ci95_kgm2
     assert hi / lo < 1.1  # not widened by a model the recording rules out
+
+
+def test_speeds_logged_to_1_rpm_are_named_as_the_cause_not_compliance(tmp_path: Path) -> None:
+    # benchmarks/mismatch.py, seed 11, its 4th recording with speeds logged to 1 rpm: start-ups
+    # 0 and 3 (gear 4, 30-tooth output wheel) were flagged for oscillations at 13 and 4 Hz, "a
+    # compliant belt or shaft", with J within 0.3 %: the rounding's pattern dominates the
+    # residuals (chi2/dof 10-13), and the warning now says so
+    plan = [
+        (4, 549.612031066143, 0.7007689541612193),
+        (1, 1018.6218106334593, 0.9689081634224846),
+        (2, 1546.0416331044466, 0.8393206607424453),
+        (4, 525.3158226462467, 0.659823694104981),
+    ]
+    cfg = _planned(
+        plan, output_teeth=30, input_teeth=120, position_noise_mm=0.005677727839145477,
+        motor_speed_noise_rpm=0.7528319330550075, seed=110003,
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, speed_quantum_rpm=1.0)
+    rounded = 0
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        assert max(_err(e, tr)) < 0.01
+        assert not any("compliant" in w for w in e.warnings), e.warnings
+        rounded += any("the speeds are logged rounded" in w for w in e.warnings)
+    assert rounded >= 2
+    # unrounded, the same recording has neither warning
+    _, got = _estimated_as_mcap(cfg, tmp_path)
+    assert not any("logged rounded" in w for e in got.startups for w in e.warnings)

@@ -331,6 +331,15 @@ def _joint_result(
                 "its intervals"
             )
     causes = _causes(chosen, diag)
+    pattern = [c for c in causes if c.startswith((OSCILLATION_CAUSE, NOT_WHITE_CAUSE))]
+    if pattern and _rounded(r, diag):
+        # the likely cause is the rounding: say so instead of compliance or a drift
+        causes = [c for c in causes if c not in pattern]
+        causes.append(
+            f"the speeds are logged rounded and the rounding dominates the residuals "
+            f"(chi2/dof {diag.chi2_per_dof:.3g}): their tests cannot tell a departure of the "
+            "model from its pattern (" + "; ".join(c.split(" (")[0] for c in pattern) + ")"
+        )
     if rejected:
         warnings.append(
             f"start-up {st.index}: {rejected} glitch sample{'s' if rejected > 1 else ''} "
@@ -454,6 +463,33 @@ def _lag_effect(chosen: lm.Candidate, others: list[lm.Candidate], what: str) -> 
     return abs(slope) * 0.5 * span / 1.96
 
 
+OSCILLATION_CAUSE = "the residuals oscillate at"
+NOT_WHITE_CAUSE = "the residuals are not white"
+# speeds logged rounded (a CAN signal's resolution, 1 rpm): where the rounding's error pattern
+# dominates the residuals (chi2/dof above this, against about 1 for 0.125 rpm), a periodogram
+# peak is its pattern, not a mode: 1 rpm flagged 15.6 % of clean start-ups for oscillations
+# at 4-15 Hz with J within 0.4 % (benchmarks/mismatch.py, seed 11)
+ROUNDED_CHI2 = 2.0
+ROUNDED_MIN_LEVELS = 20  # distinct reading values that show a lattice
+
+
+def _rounded(r: Readings, d: diagnostics.ResidualDiagnostics) -> bool:
+    """Are a wheel's readings on a lattice (logged rounded), with residuals the rounding
+    dominates?"""
+    if not d.chi2_per_dof > ROUNDED_CHI2:
+        return False
+    for code in (0, 1):
+        u = np.unique(r.speed_rad_s[r.table[5] == code])
+        u = u[u > 0]
+        if u.size < ROUNDED_MIN_LEVELS:
+            continue
+        q = float(np.min(np.diff(u)))
+        k = u / q
+        if q > 0 and bool(np.all(np.abs(k - np.round(k)) < 1e-6 * np.maximum(k, 1.0))):
+            return True
+    return False
+
+
 def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[str]:
     """What the chosen model leaves unexplained, each with its likely cause (docs/method.md,
     "Model mismatch")."""
@@ -461,7 +497,7 @@ def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[st
     fit = chosen.fit
     if d.oscillation_p < P_OSCILLATION and d.oscillation_hz is not None:
         out.append(
-            f"the residuals oscillate at {d.oscillation_hz:.1f} Hz (a compliant belt or "
+            f"{OSCILLATION_CAUSE} {d.oscillation_hz:.1f} Hz (a compliant belt or "
             "shaft: a two-mass drive line)"
         )
     if not fit.constrained:
