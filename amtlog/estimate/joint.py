@@ -63,6 +63,10 @@ OSCILLATION_BAND_HZ = (1.5, 15.0)  # first modes of belt drive lines are 2-8 Hz
 
 @dataclass(frozen=True)
 class JointResult:
+    """One start-up's joint estimate: the chosen load model's numbers with their 95 %
+    intervals, its residual diagnostics and model-mismatch verdict (docs/json.md names the
+    fields as :class:`amtlog.results.StartupRecord` carries them)."""
+
     load_torque_nm: float
     load_torque_ci95_nm: tuple[float, float]
     inertia_kgm2: float
@@ -123,6 +127,49 @@ def joint_fit(
     def make(lag: float) -> lm.Problem:
         return lm.Problem(slip, lag)
 
+    chosen, others, rival, diag = _choose(
+        slip, make, load_model, kernel or kernels.KERNEL, t_mid, drive_obs, sigma_wide
+    )
+    if chosen is None or not chosen.fit.theta[0] > 0:
+        return "fit_failed"
+
+    # undithered position noise: the same fit under the error's long-run variance gives the
+    # intervals, the fit above the estimates, weights and tests (docs/method.md, "Intervals")
+    def wide(f: lm.ModelFit) -> lm.ModelFit | None:
+        if sigma_wide is None:
+            return None
+        pbw = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s)
+        if f.stribeck_speed_rad_s:
+            return stribeck.fit_at(pbw, stribeck.Columns(pbw), f.stribeck_speed_rad_s)
+        return pbw.fit(f.viscous, f.constrained)
+
+    ctx = _Context(st, r, t_mid, drive_obs, bad_r + bad_x, wide)
+    if diag is None:
+        diag = ctx.diagnose(chosen)
+    try:
+        res = ctx.result(chosen, others, diag, detail, rival)
+        return _with_alternatives(ctx, chosen, others, diag, res)
+    except np.linalg.LinAlgError:  # absurd values (fuzzing): a singular Newey-West design
+        return "fit_failed"
+
+
+def _choose(
+    slip: lm.Slip,
+    make: Callable[[float], lm.Problem],
+    load_model: str,
+    kernel: kernels.Kernel,
+    t_mid: NDArray[np.float64],
+    drive_obs: NDArray[np.float64],
+    sigma_wide: float | None,
+) -> tuple[
+    lm.Candidate | None,
+    list[lm.Candidate],
+    lm.Candidate | None,
+    diagnostics.ResidualDiagnostics | None,
+]:
+    """The load model that gives the numbers (docs/method.md, "Choosing the model"), the
+    others fitted, a Stribeck load the data cannot tell from it, and the chosen fit's residual
+    diagnostics where they were computed."""
     chosen: lm.Candidate | None = None
     others: list[lm.Candidate] = []
     rival: lm.Candidate | None = None  # a Stribeck load the data cannot tell from the chosen
@@ -133,7 +180,7 @@ def joint_fit(
         if f is not None:
             chosen = lm.Candidate("viscous" if f.constrained else "viscous, static friction", f)
     else:
-        fit: CoreFit = (kernel or kernels.KERNEL).constant_fit(slip)
+        fit: CoreFit = kernel.constant_fit(slip)
         model = _as_model(fit) if fit.ok else None
         if model is not None:
             chosen = lm.Candidate("constant" if fit.p == 2 else "static friction", model)
@@ -141,13 +188,7 @@ def joint_fit(
             diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p)
         departs = chosen is None or not chosen.fit.constrained or _not_white(diag)
         if load_model == "auto" and departs:
-            cands = lm.candidates(make)
-            found = stribeck.candidate(make(0.0))
-            if found is not None:
-                cands.append(found)
-                lagged = stribeck.lagged_candidate(make, found)
-                if lagged is not None:
-                    cands.append(lagged)
+            cands = _every_candidate(make)
             if cands:
                 chosen, others = lm.choose(cands)
                 diag = None
@@ -162,46 +203,79 @@ def joint_fit(
             )
             if others:
                 diag = None
-    if chosen is None or not chosen.fit.theta[0] > 0:
-        return "fit_failed"
-    if diag is None:
-        diag = _diagnose(chosen.fit.residuals, t_mid, drive_obs, chosen.fit.p + chosen.extra)
+    return chosen, others, rival, diag
 
-    # undithered position noise: the same fit under the error's long-run variance gives the
-    # intervals, the fit above the estimates, weights and tests (docs/method.md, "Intervals")
-    def wide(f: lm.ModelFit) -> lm.ModelFit | None:
-        if sigma_wide is None:
-            return None
-        pbw = lm.Problem(replace(slip, sigma_x=sigma_wide), f.lag_s)
-        if f.stribeck_speed_rad_s:
-            return stribeck.fit_at(pbw, stribeck.Columns(pbw), f.stribeck_speed_rad_s)
-        return pbw.fit(f.viscous, f.constrained)
 
-    rejected = bad_r + bad_x
-    try:
-        res = _joint_result(st, r, chosen, others, diag, rejected, detail, wide(chosen.fit), rival)
-        alts: list[JointResult] = []
-        if chosen.lag_ci95_s is not None:
-            # the same result without the rivals that have no lag, where they widened it
-            alt = _joint_result(
-                st, r, chosen, others, diag, rejected, False, wide(chosen.fit), None, True
-            )
-            if (alt.inertia_ci95_kgm2, alt.warnings) != (res.inertia_ci95_kgm2, res.warnings):
-                alts.append(alt)
-        else:
-            # the models with a lag, best first, unless the start-up's own data rule them out
-            # (the recording's check takes the first whose lag agrees with the others')
-            lagged_others = [o for o in others if o.lag_ci95_s is not None]
-            for best in lagged_others[:MAX_ALTERNATIVES]:
-                if lm.bic_gap(chosen, best) >= AMBIGUOUS_BIC:
-                    break
-                rest = [chosen, *(o for o in others if o is not best)]
-                d = _diagnose(best.fit.residuals, t_mid, drive_obs, best.fit.p + best.extra)
-                alts.append(
-                    _joint_result(st, r, best, rest, d, rejected, False, wide(best.fit), None, True)
-                )
-    except np.linalg.LinAlgError:  # absurd values (fuzzing): a singular Newey-West design
-        return "fit_failed"
+def _every_candidate(make: Callable[[float], lm.Problem]) -> list[lm.Candidate]:
+    """Every load model, for BIC where the constant fit's tests failed: loadmodel's, the
+    Stribeck load, and the Stribeck load with the clutch lag."""
+    cands = lm.candidates(make)
+    found = stribeck.candidate(make(0.0))
+    if found is not None:
+        cands.append(found)
+        lagged = stribeck.lagged_candidate(make, found)
+        if lagged is not None:
+            cands.append(lagged)
+    return cands
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What every result of one start-up's fit shares: the start-up, its readings, the
+    inputs of the residual diagnostics, the glitches left out, and the fit under the
+    undithered position noise (:func:`joint_fit`'s ``wide``)."""
+
+    st: Startup
+    r: Readings
+    t_mid: NDArray[np.float64]
+    drive_obs: NDArray[np.float64]
+    rejected: int
+    wide: Callable[[lm.ModelFit], lm.ModelFit | None]
+
+    def diagnose(self, c: lm.Candidate) -> diagnostics.ResidualDiagnostics:
+        """The residual diagnostics of a candidate's fit."""
+        return _diagnose(c.fit.residuals, self.t_mid, self.drive_obs, c.fit.p + c.extra)
+
+    def result(
+        self,
+        chosen: lm.Candidate,
+        others: list[lm.Candidate],
+        diag: diagnostics.ResidualDiagnostics,
+        detail: bool = False,
+        rival: lm.Candidate | None = None,
+        lagged_only: bool = False,
+    ) -> JointResult:
+        """:func:`_joint_result` of ``chosen`` among ``others``."""
+        return _joint_result(
+            self.st, self.r, chosen, others, diag, self.rejected, detail,
+            self.wide(chosen.fit), rival, lagged_only,
+        )  # fmt: skip
+
+
+def _with_alternatives(
+    ctx: _Context,
+    chosen: lm.Candidate,
+    others: list[lm.Candidate],
+    diag: diagnostics.ResidualDiagnostics,
+    res: JointResult,
+) -> JointResult:
+    """``res`` with the results the recording's check may take instead where the recording
+    shows a clutch lag (:func:`amtlog.estimate.checks.with_recording_lag`)."""
+    alts: list[JointResult] = []
+    if chosen.lag_ci95_s is not None:
+        # the same result without the rivals that have no lag, where they widened it
+        alt = ctx.result(chosen, others, diag, lagged_only=True)
+        if (alt.inertia_ci95_kgm2, alt.warnings) != (res.inertia_ci95_kgm2, res.warnings):
+            alts.append(alt)
+    else:
+        # the models with a lag, best first, unless the start-up's own data rule them out
+        # (the recording's check takes the first whose lag agrees with the others')
+        lagged = [o for o in others if o.lag_ci95_s is not None]
+        for best in lagged[:MAX_ALTERNATIVES]:
+            if lm.bic_gap(chosen, best) >= AMBIGUOUS_BIC:
+                break
+            rest = [chosen, *(o for o in others if o is not best)]
+            alts.append(ctx.result(best, rest, ctx.diagnose(best), lagged_only=True))
     return replace(res, alternatives=tuple(alts)) if alts else res
 
 
@@ -277,6 +351,61 @@ def _sd(fit: lm.ModelFit, hac: NDArray[np.float64], grad: NDArray[np.float64]) -
     return math.sqrt(var) if var >= 0.0 else float("nan")
 
 
+def _rounding_named(
+    causes: list[str], r: Readings, diag: diagnostics.ResidualDiagnostics
+) -> list[str]:
+    """``causes`` with an oscillation and residuals that are not white put down to the speeds'
+    rounding, where it dominates the residuals (:func:`_rounded`): say so instead of
+    compliance or a drift."""
+    pattern = [c for c in causes if c.startswith((OSCILLATION_CAUSE, NOT_WHITE_CAUSE))]
+    if not pattern or not _rounded(r, diag):
+        return causes
+    return [c for c in causes if c not in pattern] + [
+        f"the speeds are logged rounded and the rounding dominates the residuals "
+        f"(chi2/dof {diag.chi2_per_dof:.3g}): their tests cannot tell a departure of the "
+        "model from its pattern (" + "; ".join(c.split(" (")[0] for c in pattern) + ")"
+    ]
+
+
+def _take_in(
+    chosen: lm.Candidate,
+    others: list[lm.Candidate],
+    ci_j: tuple[float, float],
+    ci_l: tuple[float, float],
+    causes: list[str],
+    lagged_only: bool,
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The intervals widened to take in the models the data cannot tell from the chosen one
+    (each appended to ``causes``)."""
+    # models that are no special case of the chosen one (nor it of them), that the data cannot
+    # tell from it, and that give other numbers: the interval takes them in
+    # and the same model with a clutch lag added, when the lag's BIC penalty alone keeps it out:
+    # where a clock offset moves the breakaway, a Stribeck excess may stand in for it (J 29 %
+    # off, unflagged, with the lagged fit 0.2 apart in BIC and right: an outside trial)
+    for o in others:
+        if lagged_only and o.lag_ci95_s is None:
+            continue
+        lag_only = lm.PARAMETERS[o.name] - lm.PARAMETERS[chosen.name] == {"tau"}
+        if (o.nested(chosen) and not lag_only) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
+            continue
+        oj, ol = o.fit.inertia_kgm2, o.fit.load_torque_nm
+        # its numbers, or its intervals where a profiled parameter gives it some
+        bj, bl = (o.bounds["inertia"], o.bounds["load"]) if o.bounds else ((oj, oj), (ol, ol))
+        wider = lm.hull(ci_j, bj), lm.hull(ci_l, bl)
+        if wider != (ci_j, ci_l):
+            what = (
+                f"the same load with a clutch lag of {1e3 * o.fit.lag_s:.0f} ms"
+                if lag_only
+                else f"a {o.name.replace('stribeck', 'Stribeck')} load"
+            )
+            causes.append(
+                f"{what} fits about as well and gives J {oj:.4g} kg*m^2, "
+                f"T_L {ol:.4g} N*m (the interval takes it in)"
+            )
+            ci_j, ci_l = wider
+    return ci_j, ci_l
+
+
 def _joint_result(
     st: Startup,
     r: Readings,
@@ -330,16 +459,7 @@ def _joint_result(
                 f"J {rj:.4g} kg*m^2, T_L {rl:.4g} N*m; the intervals are widened to hold "
                 "its intervals"
             )
-    causes = _causes(chosen, diag)
-    pattern = [c for c in causes if c.startswith((OSCILLATION_CAUSE, NOT_WHITE_CAUSE))]
-    if pattern and _rounded(r, diag):
-        # the likely cause is the rounding: say so instead of compliance or a drift
-        causes = [c for c in causes if c not in pattern]
-        causes.append(
-            f"the speeds are logged rounded and the rounding dominates the residuals "
-            f"(chi2/dof {diag.chi2_per_dof:.3g}): their tests cannot tell a departure of the "
-            "model from its pattern (" + "; ".join(c.split(" (")[0] for c in pattern) + ")"
-        )
+    causes = _rounding_named(_causes(chosen, diag), r, diag)
     if rejected:
         warnings.append(
             f"start-up {st.index}: {rejected} glitch sample{'s' if rejected > 1 else ''} "
@@ -347,32 +467,7 @@ def _joint_result(
         )
         if rejected > GLITCH_SHARE_LIMIT * n:
             causes.append(f"sensor faults: {rejected} glitch samples in {n} readings")
-    # models that are no special case of the chosen one (nor it of them), that the data cannot
-    # tell from it, and that give other numbers: the interval takes them in
-    # and the same model with a clutch lag added, when the lag's BIC penalty alone keeps it out:
-    # where a clock offset moves the breakaway, a Stribeck excess may stand in for it (J 29 %
-    # off, unflagged, with the lagged fit 0.2 apart in BIC and right: an outside trial)
-    for o in others:
-        if lagged_only and o.lag_ci95_s is None:
-            continue
-        lag_only = lm.PARAMETERS[o.name] - lm.PARAMETERS[chosen.name] == {"tau"}
-        if (o.nested(chosen) and not lag_only) or lm.bic_gap(chosen, o) >= AMBIGUOUS_BIC:
-            continue
-        oj, ol = o.fit.inertia_kgm2, o.fit.load_torque_nm
-        # its numbers, or its intervals where a profiled parameter gives it some
-        bj, bl = (o.bounds["inertia"], o.bounds["load"]) if o.bounds else ((oj, oj), (ol, ol))
-        wider = lm.hull(ci_j, bj), lm.hull(ci_l, bl)
-        if wider != (ci_j, ci_l):
-            what = (
-                f"the same load with a clutch lag of {1e3 * o.fit.lag_s:.0f} ms"
-                if lag_only
-                else f"a {o.name.replace('stribeck', 'Stribeck')} load"
-            )
-            causes.append(
-                f"{what} fits about as well and gives J {oj:.4g} kg*m^2, "
-                f"T_L {ol:.4g} N*m (the interval takes it in)"
-            )
-            ci_j, ci_l = wider
+    ci_j, ci_l = _take_in(chosen, others, ci_j, ci_l, causes, lagged_only)
     if causes:
         warnings.append(f"model mismatch: start-up {st.index}: " + "; ".join(causes))
     if lag_ci is not None:

@@ -22,6 +22,10 @@ PAPER_N_INIT = 4  # the paper starts its RLS from the first four observations
 
 @dataclass(frozen=True)
 class PaperResult:
+    """The paper's recipe on one start-up: the load torque at half engagement, eq. (2), the
+    inertia by weighted recursive least squares over the momentum observations, eqs. (3)-(9),
+    and the observations it used."""
+
     load_torque_nm: float
     inertia_kgm2: float | None
     observations: int
