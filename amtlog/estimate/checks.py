@@ -171,12 +171,11 @@ def _lag_sd(e: StartupEstimate) -> float:
 def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     """Where most of a recording's start-ups show a clutch lag, the recording has a clock
     offset and the models without a lag are ruled out for all its start-ups: each start-up
-    whose result rests on one (its chosen model has no lag, or a model without a lag widened
-    its intervals and flagged it) takes its alternative with a lag
+    whose chosen model has no lag takes its alternative with a lag
     (:attr:`StartupEstimate.alternatives`), where that lag agrees with the other start-ups'.
-    Measured (benchmarks/mismatch.py, seed 11, clutch topic 20 ms late): 18 of 160 start-ups
-    flagged, 15 of them right to 1.5 % with intervals widened to +-25-60 % by a Stribeck load
-    without the lag; 4 chose that Stribeck load, 12-24 % off."""
+    Its flag stays: a Stribeck excess common to a recording's start-ups can pass for a clock
+    offset (an outside trial).  Measured (benchmarks/mismatch.py, seed 11, clutch topic 20 ms
+    late): 4 start-ups chose a Stribeck load without the lag, 12-24 % off (flagged)."""
     ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
     lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
     plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
@@ -186,11 +185,7 @@ def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     total = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged)
     out = []
     for e in ests:
-        if (
-            e.status == STATUS_OK
-            and e.alternatives
-            and (e.clutch_lag_s is None or e.model_mismatch)
-        ):
+        if e.status == STATUS_OK and e.alternatives and e.clutch_lag_s is None:
             own = w.get(e.index, 0.0)
             rest_w = sum(w.values()) - own
             rest = (total - own * (e.clutch_lag_s or 0.0)) / rest_w
@@ -204,7 +199,22 @@ def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                         f"clock lag of {1e3 * rest:.0f} ms, a clock offset of the recording: "
                         "the models without a lag are ruled out here too"
                     )
-                    e = replace(a, warnings=(*a.warnings, note), history=e.history, trace=e.trace)
+                    notes = [*a.warnings, note]
+                    if e.model_mismatch and not a.model_mismatch:
+                        # the recording's word changes the numbers, never clears a flag: a
+                        # Stribeck excess common to its start-ups can pass for a clock offset
+                        # (an outside trial: one taken so, 10 % off, went unflagged)
+                        notes.append(
+                            f"model mismatch: start-up {e.index}: its own fit without a clutch "
+                            "lag was flagged; the lag may stand for a friction law instead"
+                        )
+                    e = replace(
+                        a,
+                        warnings=tuple(notes),
+                        model_mismatch=a.model_mismatch or e.model_mismatch,
+                        history=e.history,
+                        trace=e.trace,
+                    )
                     break
         out.append(e)
     return out

@@ -261,21 +261,20 @@ def _with_alternatives(
 ) -> JointResult:
     """``res`` with the results the recording's check may take instead where the recording
     shows a clutch lag (:func:`amtlog.estimate.checks.with_recording_lag`)."""
-    alts: list[JointResult] = []
     if chosen.lag_ci95_s is not None:
-        # the same result without the rivals that have no lag, where they widened it
-        alt = ctx.result(chosen, others, diag, lagged_only=True)
-        if (alt.inertia_ci95_kgm2, alt.warnings) != (res.inertia_ci95_kgm2, res.warnings):
-            alts.append(alt)
-    else:
-        # the models with a lag, best first, unless the start-up's own data rule them out
-        # (the recording's check takes the first whose lag agrees with the others')
-        lagged = [o for o in others if o.lag_ci95_s is not None]
-        for best in lagged[:MAX_ALTERNATIVES]:
-            if lm.bic_gap(chosen, best) >= AMBIGUOUS_BIC:
-                break
-            rest = [chosen, *(o for o in others if o is not best)]
-            alts.append(ctx.result(best, rest, ctx.diagnose(best), lagged_only=True))
+        return res
+    # the models with a lag, best first, unless the start-up's own data rule them out (the
+    # recording's check takes the first whose lag agrees with the others').  A lagged result
+    # whose lag-free rivals widened it keeps them: a Stribeck excess common to a recording's
+    # start-ups can pass for its clock offset, and dropping them made a start-up 13.5 % off
+    # silent (an outside trial)
+    alts: list[JointResult] = []
+    lagged = [o for o in others if o.lag_ci95_s is not None]
+    for best in lagged[:MAX_ALTERNATIVES]:
+        if lm.bic_gap(chosen, best) >= AMBIGUOUS_BIC:
+            break
+        rest = [chosen, *(o for o in others if o is not best)]
+        alts.append(ctx.result(best, rest, ctx.diagnose(best), lagged_only=True))
     return replace(res, alternatives=tuple(alts)) if alts else res
 
 
