@@ -487,3 +487,25 @@ def test_speeds_logged_to_1_rpm_are_named_as_the_cause_not_compliance(tmp_path: 
     # unrounded, the same recording has neither warning
     _, got = _estimated_as_mcap(cfg, tmp_path)
     assert not any("logged rounded" in w for e in got.startups for w in e.warnings)
+
+
+def test_a_flat_stribeck_profile_widens_the_constant_loads_interval(tmp_path: Path) -> None:
+    # an outside trial, seed 75, its 7th recording, start-up 3: static friction 10 % above
+    # running, fading by 1 rad/s, no offset.  The constant fit's residuals were white, the
+    # Stribeck profile flat (w_s 0.25-8 rad/s within 2.6 in SSR, J 124-148 kg*m^2) and its
+    # likelihood ratio 0: J came out 12.4 % low with +-0.6 %, unflagged
+    plan = [
+        (2, 1252.7174210268424, 1.3620187921861897),
+        (2, 1262.6304388864119, 0.8863372484561138),
+        (4, 1534.7411484095148, 1.2406672619091688),
+        (4, 804.3538366801165, 1.216573038008431),
+    ]
+    cfg = _planned(
+        plan, output_teeth=76, input_teeth=73, position_noise_mm=0.0032953920126405096,
+        motor_speed_noise_rpm=0.624378061534369, seed=750006,
+        departures=Departures(stribeck_frac=0.1, stribeck_speed_rad_s=1.0),
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path)
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        assert not _silent(e, tr), (e.index, _err(e, tr), e.inertia_ci95_kgm2, e.warnings)
+    assert any("over the w_s the data cannot tell apart" in w for w in got.startups[3].warnings)

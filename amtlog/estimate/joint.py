@@ -316,7 +316,24 @@ def _stribeck_search(
         if chosen is base:
             return const, [], None
         return chosen, others, None
-    return const, [], found if lr > stribeck.AMBIGUOUS_LR else None
+    return const, [], found if lr > stribeck.AMBIGUOUS_LR or _flat(found, base) else None
+
+
+# a Stribeck profile whose w_s interval holds fits this far (relative) from the constant load's
+# inertia: the data cannot tell them apart however small the likelihood ratio
+FLAT_PROFILE_REL = 0.03
+
+
+def _flat(found: lm.Candidate, base: lm.Candidate) -> bool:
+    """Does the Stribeck profile leave the inertia open beyond :data:`FLAT_PROFILE_REL` of the
+    constant load's?  An outside trial: a 10 % excess fading by 1 rad/s gave a flat profile
+    (SSR within 2.6 of the best from w_s 0.25 to 8 rad/s, J 124-148 kg*m^2), the likelihood
+    ratio 0, and the constant load J 12.4 % off with +-0.6 %, unflagged."""
+    if found.bounds is None:
+        return False
+    lo, hi = found.bounds["inertia"]
+    j = base.fit.inertia_kgm2
+    return bool(lo < j * (1 - FLAT_PROFILE_REL) or hi > j * (1 + FLAT_PROFILE_REL))
 
 
 def _diagnose(
@@ -391,6 +408,11 @@ def _take_in(
         # its numbers, or its intervals where a profiled parameter gives it some
         bj, bl = (o.bounds["inertia"], o.bounds["load"]) if o.bounds else ((oj, oj), (ol, ol))
         wider = lm.hull(ci_j, bj), lm.hull(ci_l, bl)
+        if lag_only and abs(o.fit.lag_s - chosen.fit.lag_s) < 0.5 * lm.LAG_STEP_S:
+            # its best lag is the chosen one's: the same numbers, with the lag's uncertainty in
+            # its intervals, which the reported ones take in; no other model (no flag)
+            ci_j, ci_l = wider
+            continue
         if wider != (ci_j, ci_l):
             what = (
                 f"the same load with a clutch lag of {1e3 * o.fit.lag_s:.0f} ms"
@@ -455,8 +477,9 @@ def _joint_result(
                 f"start-up {st.index}: a Stribeck load (static "
                 f"{stribeck.excess_nm(rival.fit):+.3g} N*m above running, fading by "
                 f"{rival.fit.stribeck_speed_rad_s:.2g} rad/s) fits almost as well and gives "
-                f"J {rj:.4g} kg*m^2, T_L {rl:.4g} N*m; the intervals are widened to hold "
-                "its intervals"
+                f"J {rj:.4g} kg*m^2, T_L {rl:.4g} N*m (J {rival.bounds['inertia'][0]:.4g}"
+                f"-{rival.bounds['inertia'][1]:.4g} kg*m^2 over the w_s the data cannot tell "
+                "apart); the intervals are widened to hold them"
             )
     causes = _rounding_named(_causes(chosen, diag), r, diag)
     if rejected:
