@@ -508,4 +508,4 @@ def test_a_flat_stribeck_profile_widens_the_constant_loads_interval(tmp_path: Pa
     sim, got = _estimated_as_mcap(cfg, tmp_path)
     for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
         assert not _silent(e, tr), (e.index, _err(e, tr), e.inertia_ci95_kgm2, e.warnings)
-    assert any("over the w_s the data cannot tell apart" in w for w in got.startups[3].warnings)
+    assert any("the intervals are widened to hold" in w for w in got.startups[3].warnings)

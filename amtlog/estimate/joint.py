@@ -191,6 +191,7 @@ def _choose(
             cands = _every_candidate(make)
             if cands:
                 chosen, others = lm.choose(cands)
+                rival = _flat_rival(chosen, others)
                 diag = None
         elif load_model == "auto" and chosen is not None:
             # white residuals: only a score test can start the search for a small excess
@@ -322,6 +323,18 @@ def _stribeck_search(
 # a Stribeck profile whose w_s interval holds fits this far (relative) from the constant load's
 # inertia: the data cannot tell them apart however small the likelihood ratio
 FLAT_PROFILE_REL = 0.03
+
+
+def _flat_rival(chosen: lm.Candidate, others: list[lm.Candidate]) -> lm.Candidate | None:
+    """The Stribeck load, with the chosen model's lag or without, where its profile is flat
+    around a chosen model that is no Stribeck load (:func:`_flat`): its intervals are taken in.
+    An outside trial: 10 % excess fading by 1 rad/s with the clutch 20 ms late, the lag model
+    chosen with the right lag and J 11-13 % off, unflagged."""
+    if chosen.fit.stribeck_speed_rad_s:
+        return None
+    name = "stribeck" if chosen.lag_ci95_s is None else "stribeck, clutch lag"
+    found = next((o for o in others if o.name == name), None)
+    return found if found is not None and _flat(found, chosen) else None
 
 
 def _flat(found: lm.Candidate, base: lm.Candidate) -> bool:
@@ -477,9 +490,8 @@ def _joint_result(
                 f"start-up {st.index}: a Stribeck load (static "
                 f"{stribeck.excess_nm(rival.fit):+.3g} N*m above running, fading by "
                 f"{rival.fit.stribeck_speed_rad_s:.2g} rad/s) fits almost as well and gives "
-                f"J {rj:.4g} kg*m^2, T_L {rl:.4g} N*m (J {rival.bounds['inertia'][0]:.4g}"
-                f"-{rival.bounds['inertia'][1]:.4g} kg*m^2 over the w_s the data cannot tell "
-                "apart); the intervals are widened to hold them"
+                f"J {rj:.4g} kg*m^2, T_L {rl:.4g} N*m; the intervals are widened to hold "
+                "its intervals"
             )
     causes = _rounding_named(_causes(chosen, diag), r, diag)
     if rejected:
