@@ -69,18 +69,22 @@ class ClutchFit:
 def _cubic_design(x: FloatArray, kiss: float) -> FloatArray:
     """The (n, 3) design [d, d^2, d^3] of eq. (1), d = max(x - kiss, 0).
 
-    Built in place beside one column's scratch: a day of slipping clutch_torque samples is
+    Built in place, the cube a stretch at a time: a day of slipping clutch_torque samples is
     4.5 M points, whose column_stack of three temporaries peaked at 250 MB more than the
-    design.  The same floats as ``np.column_stack([dp, dp**2, dp**3])``: each column is
-    computed on a contiguous array as there, then copied in.
+    design.  The same floats as ``np.column_stack([dp, dp**2, dp**3])``: the difference,
+    clip and square are exact wherever they are computed, and the cube is taken on
+    contiguous stretches whose lengths are a multiple of any vector width, as on the whole.
     """
-    dp = np.subtract(x, kiss)
-    np.clip(dp, 0.0, None, out=dp)
-    a = np.empty((dp.size, 3), dtype=np.float64)
-    a[:, 0] = dp
-    np.square(dp, out=a[:, 1])  # dp**2 is np.square
-    np.power(dp, 3, out=dp)
-    a[:, 2] = dp
+    a = np.empty((x.size, 3), dtype=np.float64)
+    d = a[:, 0]
+    np.subtract(x, kiss, out=d)
+    np.clip(d, 0.0, None, out=d)
+    np.square(d, out=a[:, 1])  # dp**2 is np.square
+    step = 1 << 16
+    for i in range(0, x.size, step):
+        cube = d[i : i + step].copy()
+        np.power(cube, 3, out=cube)
+        a[i : i + step, 2] = cube
     return a
 
 
