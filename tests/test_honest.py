@@ -509,3 +509,27 @@ def test_a_flat_stribeck_profile_widens_the_constant_loads_interval(tmp_path: Pa
     for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
         assert not _silent(e, tr), (e.index, _err(e, tr), e.inertia_ci95_kgm2, e.warnings)
     assert any("the intervals are widened to hold" in w for w in got.startups[3].warnings)
+
+
+def test_a_lag_that_disagrees_with_the_recordings_takes_an_agreeing_fit(tmp_path: Path) -> None:
+    # benchmarks/mismatch.py, seed 11, its 38th recording with the clutch topic 50 ms late:
+    # start-up 3 fitted a Stribeck load with a 24 ms lag, taking half the offset for friction,
+    # J 26.6 % off (flagged); the constant load at 50 ms, within dBIC 10 of it, is right
+    plan = [
+        (4, 986.6782547375874, 1.0750044697370882),
+        (2, 999.1550109268837, 0.8268611586401614),
+        (2, 518.2145489463969, 0.5052596832331911),
+        (4, 585.6749508158322, 1.3655452041910494),
+    ]
+    cfg = _planned(
+        plan, output_teeth=77, input_teeth=87, position_noise_mm=0.007823705673594184,
+        motor_speed_noise_rpm=0.9661510084132381, seed=110037,
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.05)
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        assert not _silent(e, tr)
+    e, tr = got.startups[3], sim.truth["startups"][3]
+    assert max(_err(e, tr)) < 0.03, (_err(e, tr), e.warnings)
+    assert e.clutch_lag_ci95_s is not None and _covers(e.clutch_lag_ci95_s, 0.05)
+    assert e.model_mismatch is True
+    assert any("disagreed with the recording's" in w for w in e.warnings)

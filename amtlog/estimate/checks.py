@@ -171,8 +171,8 @@ def _lag_sd(e: StartupEstimate) -> float:
 def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     """Where most of a recording's start-ups show a clutch lag, the recording has a clock
     offset and the models without a lag are ruled out for all its start-ups: each start-up
-    whose chosen model has no lag takes its alternative with a lag
-    (:attr:`StartupEstimate.alternatives`), where that lag agrees with the other start-ups'.
+    whose chosen model has no lag, or a lag that disagrees with the other start-ups', takes its
+    alternative with a lag (:attr:`StartupEstimate.alternatives`) that agrees with theirs.
     Its flag stays: a Stribeck excess common to a recording's start-ups can pass for a clock
     offset (an outside trial).  Measured (benchmarks/mismatch.py, seed 11, clutch topic 20 ms
     late): 4 start-ups chose a Stribeck load without the lag, 12-24 % off (flagged)."""
@@ -185,10 +185,18 @@ def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     total = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged)
     out = []
     for e in ests:
-        if e.status == STATUS_OK and e.alternatives and e.clutch_lag_s is None:
+        if e.status == STATUS_OK and e.alternatives:
             own = w.get(e.index, 0.0)
             rest_w = sum(w.values()) - own
             rest = (total - own * (e.clutch_lag_s or 0.0)) / rest_w
+            # a start-up with a lag of its own keeps it unless it disagrees with the others'
+            # (a Stribeck load took half of a 50 ms offset for friction: J 22-27 % off, flagged)
+            disagrees = e.clutch_lag_s is not None and (
+                abs(e.clutch_lag_s - rest) / math.hypot(_lag_sd(e), rest_w**-0.5) > LAG_AGREEMENT_Z
+            )
+            if e.clutch_lag_s is not None and not disagrees:
+                out.append(e)
+                continue
             for a in e.alternatives:
                 if a.clutch_lag_s is None or a.clutch_lag_ci95_s is None:
                     continue
@@ -200,7 +208,13 @@ def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                         "the models without a lag are ruled out here too"
                     )
                     notes = [*a.warnings, note]
-                    if e.model_mismatch and not a.model_mismatch:
+                    if disagrees:
+                        notes.append(
+                            f"model mismatch: start-up {e.index}: its own fit's clutch lag "
+                            f"{1e3 * (e.clutch_lag_s or 0.0):.0f} ms disagreed with the "
+                            "recording's; these are its numbers at an agreeing lag"
+                        )
+                    elif e.model_mismatch and not a.model_mismatch:
                         # the recording's word changes the numbers, never clears a flag: a
                         # Stribeck excess common to its start-ups can pass for a clock offset
                         # (an outside trial: one taken so, 10 % off, went unflagged)
@@ -211,7 +225,7 @@ def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                     e = replace(
                         a,
                         warnings=tuple(notes),
-                        model_mismatch=a.model_mismatch or e.model_mismatch,
+                        model_mismatch=a.model_mismatch or e.model_mismatch or disagrees,
                         history=e.history,
                         trace=e.trace,
                     )

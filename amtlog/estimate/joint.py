@@ -262,13 +262,11 @@ def _with_alternatives(
 ) -> JointResult:
     """``res`` with the results the recording's check may take instead where the recording
     shows a clutch lag (:func:`amtlog.estimate.checks.with_recording_lag`)."""
-    if chosen.lag_ci95_s is not None:
-        return res
-    # the models with a lag, best first, unless the start-up's own data rule them out (the
-    # recording's check takes the first whose lag agrees with the others').  A lagged result
-    # whose lag-free rivals widened it keeps them: a Stribeck excess common to a recording's
-    # start-ups can pass for its clock offset, and dropping them made a start-up 13.5 % off
-    # silent (an outside trial)
+    # the (other) models with a lag, best first, unless the start-up's own data rule them out
+    # (the recording's check takes the first whose lag agrees with the others', where the
+    # chosen one has no lag or one that disagrees).  A lagged result whose lag-free rivals
+    # widened it keeps them: a Stribeck excess common to a recording's start-ups can pass for
+    # its clock offset, and dropping them made a start-up 13.5 % off silent (an outside trial)
     alts: list[JointResult] = []
     lagged = [o for o in others if o.lag_ci95_s is not None]
     for best in lagged[:MAX_ALTERNATIVES]:
