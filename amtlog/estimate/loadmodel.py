@@ -737,6 +737,19 @@ def cumtrapz(y: FloatArray) -> FloatArray:
     return out
 
 
+def vertex(y: FloatArray, k: int, h: float = 1.0) -> tuple[float, float] | None:
+    """The minimum of the parabola through ``y[k-1], y[k], y[k+1]`` (``h`` apart): its offset
+    from ``y[k]``'s abscissa and the second difference; None at an end of ``y``, next to a
+    value that is not finite, or where the three are not convex.  The profiles' refinement (the
+    clutch lag, the Stribeck w_s, the two together)."""
+    if not (0 < k < y.size - 1 and np.isfinite(y[k - 1]) and np.isfinite(y[k + 1])):
+        return None
+    den = y[k - 1] - 2 * y[k] + y[k + 1]
+    if not den > 0:
+        return None
+    return float(0.5 * h * (y[k - 1] - y[k + 1]) / den), float(den)
+
+
 @dataclass(frozen=True)
 class LagProfile:
     """The constrained fit's SSR over clutch lags, and the best lag with its 95% interval."""
@@ -758,17 +771,16 @@ def profile_lag(make: Callable[[float], Problem], viscous: bool, s2: float) -> L
     k = int(np.argmin(ssr))
     best = fits[k]
     assert best is not None
-    if 0 < k < lags.size - 1 and np.isfinite(ssr[k - 1]) and np.isfinite(ssr[k + 1]):
-        den = ssr[k - 1] - 2 * ssr[k] + ssr[k + 1]
-        if den > 0:
-            lag = float(lags[k] + 0.5 * LAG_STEP_S * (ssr[k - 1] - ssr[k + 1]) / den)
-            refined = make(lag).fit(viscous, True)
-            if refined is not None and refined.ssr < best.ssr:
-                best = refined
-                lags = np.append(lags, lag)
-                ssr = np.append(ssr, refined.ssr)
-                order = np.argsort(lags)
-                lags, ssr = lags[order], ssr[order]
+    top = vertex(ssr, k, LAG_STEP_S)
+    if top is not None:
+        lag = float(lags[k] + top[0])
+        refined = make(lag).fit(viscous, True)
+        if refined is not None and refined.ssr < best.ssr:
+            best = refined
+            lags = np.append(lags, lag)
+            ssr = np.append(ssr, refined.ssr)
+            order = np.argsort(lags)
+            lags, ssr = lags[order], ssr[order]
     inside = lags[ssr <= best.ssr + 3.841 * max(s2, 1.0)]
     half = 0.5 * LAG_STEP_S
     ci = (float(inside.min()) - half, float(inside.max()) + half)

@@ -203,26 +203,23 @@ def profile(pb: lm.Problem) -> Profile | None:
     best = fits[k]
     assert best is not None
     edges: list[lm.ModelFit] = []
-    if 0 < k < len(fits) - 1 and np.isfinite(ssr[k - 1]) and np.isfinite(ssr[k + 1]):
-        den = ssr[k - 1] - 2 * ssr[k] + ssr[k + 1]
-        if den > 0:
-            # SSR(u) = S* + den/2 (u - u*)^2 in grid steps u of log w_s: the minimum, and the
-            # ends of w_s's 95 % interval, where it has risen by chi2(1, 0.95) s2 (the grid
-            # alone, a factor 1.4 apart, would miss a sharp profile's width)
-            step = math.log(SPEEDS_RAD_S[1] / SPEEDS_RAD_S[0])
-            u = 0.5 * (ssr[k - 1] - ssr[k + 1]) / den
-            refined = _friction(fit_at(pb, cols, SPEEDS_RAD_S[k] * math.exp(u * step)))
-            if refined is not None and refined.ssr < best.ssr:
-                best = refined
-                fits.append(refined)
-            half = math.sqrt(2.0 * 3.841 * best.s2(1) / den)
-            for end in (u - half, u + half):
-                w = min(
-                    max(SPEEDS_RAD_S[k] * math.exp(end * step), SPEEDS_RAD_S[0]), SPEEDS_RAD_S[-1]
-                )
-                f = _friction(fit_at(pb, cols, w))
-                if f is not None:
-                    edges.append(f)
+    top = lm.vertex(ssr, k)
+    if top is not None:
+        u, den = top
+        # SSR(u) = S* + den/2 (u - u*)^2 in grid steps u of log w_s: the minimum, and the
+        # ends of w_s's 95 % interval, where it has risen by chi2(1, 0.95) s2 (the grid
+        # alone, a factor 1.4 apart, would miss a sharp profile's width)
+        step = math.log(SPEEDS_RAD_S[1] / SPEEDS_RAD_S[0])
+        refined = _friction(fit_at(pb, cols, SPEEDS_RAD_S[k] * math.exp(u * step)))
+        if refined is not None and refined.ssr < best.ssr:
+            best = refined
+            fits.append(refined)
+        half = math.sqrt(2.0 * 3.841 * best.s2(1) / den)
+        for end in (u - half, u + half):
+            w = min(max(SPEEDS_RAD_S[k] * math.exp(end * step), SPEEDS_RAD_S[0]), SPEEDS_RAD_S[-1])
+            f = _friction(fit_at(pb, cols, w))
+            if f is not None:
+                edges.append(f)
     return Profile(tuple(fits), best, tuple(edges))
 
 
@@ -274,12 +271,11 @@ def lagged_candidate(
         return None
     k = int(np.argmin(ssr))
     lag = float(lags[k])
-    if 0 < k < lags.size - 1 and np.isfinite(ssr[k - 1]) and np.isfinite(ssr[k + 1]):
+    if 0 < k < lags.size - 1:
         h1, h2 = lags[k] - lags[k - 1], lags[k + 1] - lags[k]
-        if abs(h1 - h2) < 1e-9:
-            den = ssr[k - 1] - 2 * ssr[k] + ssr[k + 1]
-            if den > 0:
-                lag = float(lags[k] + 0.5 * h1 * (ssr[k - 1] - ssr[k + 1]) / den)
+        top = lm.vertex(ssr, k, h1) if abs(h1 - h2) < 1e-9 else None
+        if top is not None:
+            lag = float(lags[k] + top[0])
     prof = profile(make(lag))
     if prof is None or (lag != lags[k] and prof.best.ssr > ssr[k]):
         lag = float(lags[k])
