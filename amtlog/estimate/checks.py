@@ -168,6 +168,51 @@ def _lag_sd(e: StartupEstimate) -> float:
     return max((e.clutch_lag_ci95_s[1] - e.clutch_lag_ci95_s[0]) / 3.92, 1e-3)
 
 
+@dataclass(frozen=True)
+class _Lags:
+    """The clutch lags of a recording's start-ups, for the checks that judge one start-up's
+    lag against the others' (:func:`with_recording_lag`, :func:`lags_agree`)."""
+
+    ok: list[StartupEstimate]  # ok, with a load model
+    lagged: list[StartupEstimate]  # of those, the ones with a lag and its interval
+    plain: list[StartupEstimate]  # of those, the ones without a lag and not flagged
+    weights: dict[int, float]  # 1 / sd^2 of each lagged start-up's lag, by index
+
+    @staticmethod
+    def of(ests: list[StartupEstimate]) -> _Lags:
+        """The lags of ``ests``."""
+        ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+        lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
+        plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
+        return _Lags(ok, lagged, plain, {e.index: _lag_sd(e) ** -2 for e in lagged})
+
+    @property
+    def offset(self) -> bool:
+        """Does the recording show a clock offset: two start-ups or more with a lag, and more
+        than fit without one?"""
+        return len(self.lagged) >= 2 and len(self.lagged) > len(self.plain)
+
+    def _total(self) -> float:
+        return sum(self.weights[e.index] * (e.clutch_lag_s or 0.0) for e in self.lagged)
+
+    def mean_s(self) -> float:
+        """The lagged start-ups' weighted mean lag."""
+        return self._total() / sum(self.weights.values())
+
+    def others(self, e: StartupEstimate) -> tuple[float, float]:
+        """The weighted mean lag of the lagged start-ups other than ``e``, and its sd (a
+        start-up in its own mean pulls it closer: a Stribeck excess took a +20 ms offset for
+        30 ms, z 2.7 with itself, 3.3 without)."""
+        own = self.weights.get(e.index, 0.0)
+        rest_w = sum(self.weights.values()) - own
+        return (self._total() - own * (e.clutch_lag_s or 0.0)) / rest_w, rest_w**-0.5
+
+    def z(self, lag_s: float, sd_s: float, e: StartupEstimate) -> float:
+        """How far a lag (sd ``sd_s``) lies from the others' (:meth:`others`), in sigmas."""
+        rest, rest_sd = self.others(e)
+        return (lag_s - rest) / math.hypot(sd_s, rest_sd)
+
+
 def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     """Where most of a recording's start-ups show a clutch lag, the recording has a clock
     offset and the models without a lag are ruled out for all its start-ups: each start-up
@@ -176,62 +221,55 @@ def with_recording_lag(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     Its flag stays: a Stribeck excess common to a recording's start-ups can pass for a clock
     offset (an outside trial).  Measured (benchmarks/mismatch.py, seed 11, clutch topic 20 ms
     late): 4 start-ups chose a Stribeck load without the lag, 12-24 % off (flagged)."""
-    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
-    lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
-    plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
-    if len(lagged) < 2 or len(lagged) <= len(plain):
+    lags = _Lags.of(ests)
+    if not lags.offset:
         return ests
-    w = {e.index: _lag_sd(e) ** -2 for e in lagged}
-    total = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged)
-    out = []
-    for e in ests:
-        if e.status == STATUS_OK and e.alternatives:
-            own = w.get(e.index, 0.0)
-            rest_w = sum(w.values()) - own
-            rest = (total - own * (e.clutch_lag_s or 0.0)) / rest_w
-            # a start-up with a lag of its own keeps it unless it disagrees with the others'
-            # (a Stribeck load took half of a 50 ms offset for friction: J 22-27 % off, flagged)
-            disagrees = e.clutch_lag_s is not None and (
-                abs(e.clutch_lag_s - rest) / math.hypot(_lag_sd(e), rest_w**-0.5) > LAG_AGREEMENT_Z
+    return [_agreeing(e, lags) if e.status == STATUS_OK and e.alternatives else e for e in ests]
+
+
+def _agreeing(e: StartupEstimate, lags: _Lags) -> StartupEstimate:
+    """``e``, or, where it has no lag or one that disagrees with the other start-ups', its
+    first alternative whose lag agrees with theirs (:func:`with_recording_lag`)."""
+    # a start-up with a lag of its own keeps it unless it disagrees with the others' (a
+    # Stribeck load took half of a 50 ms offset for friction: J 22-27 % off, flagged)
+    lag = e.clutch_lag_s
+    disagrees = lag is not None and abs(lags.z(lag, _lag_sd(e), e)) > LAG_AGREEMENT_Z
+    if lag is not None and not disagrees:
+        return e
+    rest, _ = lags.others(e)
+    for a in e.alternatives:
+        if a.clutch_lag_s is None or a.clutch_lag_ci95_s is None:
+            continue
+        if abs(lags.z(a.clutch_lag_s, _lag_sd(a), e)) > ADOPT_LAG_Z:
+            continue
+        notes = [
+            *a.warnings,
+            f"start-up {e.index}: {len(lags.lagged)} of {len(lags.ok)} start-ups show a clutch "
+            f"clock lag of {1e3 * rest:.0f} ms, a clock offset of the recording: the models "
+            "without a lag are ruled out here too",
+        ]
+        if disagrees:
+            notes.append(
+                f"model mismatch: start-up {e.index}: its own fit's clutch lag "
+                f"{1e3 * (lag or 0.0):.0f} ms disagreed with the recording's; these are its "
+                "numbers at an agreeing lag"
             )
-            if e.clutch_lag_s is not None and not disagrees:
-                out.append(e)
-                continue
-            for a in e.alternatives:
-                if a.clutch_lag_s is None or a.clutch_lag_ci95_s is None:
-                    continue
-                z = (a.clutch_lag_s - rest) / math.hypot(_lag_sd(a), rest_w**-0.5)
-                if abs(z) <= ADOPT_LAG_Z:
-                    note = (
-                        f"start-up {e.index}: {len(lagged)} of {len(ok)} start-ups show a clutch "
-                        f"clock lag of {1e3 * rest:.0f} ms, a clock offset of the recording: "
-                        "the models without a lag are ruled out here too"
-                    )
-                    notes = [*a.warnings, note]
-                    if disagrees:
-                        notes.append(
-                            f"model mismatch: start-up {e.index}: its own fit's clutch lag "
-                            f"{1e3 * (e.clutch_lag_s or 0.0):.0f} ms disagreed with the "
-                            "recording's; these are its numbers at an agreeing lag"
-                        )
-                    elif e.model_mismatch and not a.model_mismatch:
-                        # the recording's word changes the numbers, never clears a flag: a
-                        # Stribeck excess common to its start-ups can pass for a clock offset
-                        # (an outside trial: one taken so, 10 % off, went unflagged)
-                        notes.append(
-                            f"model mismatch: start-up {e.index}: its own fit without a clutch "
-                            "lag was flagged; the lag may stand for a friction law instead"
-                        )
-                    e = replace(
-                        a,
-                        warnings=tuple(notes),
-                        model_mismatch=a.model_mismatch or e.model_mismatch or disagrees,
-                        history=e.history,
-                        trace=e.trace,
-                    )
-                    break
-        out.append(e)
-    return out
+        elif e.model_mismatch and not a.model_mismatch:
+            # the recording's word changes the numbers, never clears a flag: a Stribeck excess
+            # common to its start-ups can pass for a clock offset (an outside trial: one taken
+            # so, 10 % off, went unflagged)
+            notes.append(
+                f"model mismatch: start-up {e.index}: its own fit without a clutch lag was "
+                "flagged; the lag may stand for a friction law instead"
+            )
+        return replace(
+            a,
+            warnings=tuple(notes),
+            model_mismatch=a.model_mismatch or e.model_mismatch or disagrees,
+            history=e.history,
+            trace=e.trace,
+        )
+    return e
 
 
 def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
@@ -241,45 +279,37 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     something else (static or Stribeck friction, a poorly excited start-up).  Where most
     start-ups show a lag, one that fits a friction law instead is flagged too: the friction
     may stand in for the lag."""
-    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
-    lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
+    lags = _Lags.of(ests)
+    ok, lagged, plain = lags.ok, lags.lagged, lags.plain
     if len(ok) < 2 or not lagged:
         return ests
-    plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
-    sd = {e.index: _lag_sd(e) for e in lagged}
-    w = {k: 1.0 / v**2 for k, v in sd.items()}
-    lag_idx = set(sd)
-    mean = sum(w[e.index] * (e.clutch_lag_s or 0.0) for e in lagged) / sum(w.values())
+    mean = lags.mean_s()
     # the recording shows a clock offset: a start-up that fits a friction law instead (a
     # Stribeck excess fading within 0.5 rad/s, or the free static-friction fit) may be placing
     # its breakaway as the lag would (an offset of +20-50 ms chose a Stribeck load with J
     # 30-74 % off, unflagged, in benchmarks/mismatch.py at seed 21)
-    offset = len(lagged) >= 2 and len(lagged) > len(plain)
     ok_idx = {e.index for e in ok}
     out = []
     for e in ests:
         why = ""
         friction = e.load_model == "stribeck" or e.breakaway_constrained is False
-        if offset and e.index in ok_idx and e.clutch_lag_s is None and friction:
+        if lags.offset and e.index in ok_idx and e.clutch_lag_s is None and friction:
             why = (
                 f"{len(lagged)} of {len(ok)} start-ups show a clutch clock lag of "
                 f"{1e3 * mean:.0f} ms; the {_friction_name(e)} fitted here may stand in for it"
             )
-        elif e.index in lag_idx and len(plain) >= len(lagged):
+        elif e.index in lags.weights and len(plain) >= len(lagged):
             why = (
                 f"only {len(lagged)} of {len(ok)} start-ups need a clutch lag; a clock offset "
                 "between the topics would show in all of them"
             )
-        elif e.index in lag_idx and len(lagged) > 1:
-            # against the others' weighted mean (a start-up in its own mean pulls it closer:
-            # a Stribeck excess took a +20 ms offset for 30 ms, z 2.7 with itself, 3.3 without)
-            w_rest = sum(w.values()) - w[e.index]
-            rest = (mean * sum(w.values()) - w[e.index] * (e.clutch_lag_s or 0.0)) / w_rest
-            z = ((e.clutch_lag_s or 0.0) - rest) / math.hypot(sd[e.index], w_rest**-0.5)
+        elif e.index in lags.weights and len(lagged) > 1:
+            lag = e.clutch_lag_s or 0.0
+            z = lags.z(lag, _lag_sd(e), e)
             if abs(z) > LAG_AGREEMENT_Z:
                 why = (
-                    f"its clutch lag {1e3 * (e.clutch_lag_s or 0.0):.0f} ms disagrees with the "
-                    f"other start-ups' ({1e3 * rest:.0f} ms, z = {z:+.1f})"
+                    f"its clutch lag {1e3 * lag:.0f} ms disagrees with the other start-ups' "
+                    f"({1e3 * lags.others(e)[0]:.0f} ms, z = {z:+.1f})"
                 )
         if why:
             e = replace(
