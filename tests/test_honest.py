@@ -374,6 +374,12 @@ def _silent(e: StartupEstimate, tr: dict[str, Any]) -> bool:
     return missed and not e.model_mismatch
 
 
+def _none_silent(sim: Simulation, got: RecordingEstimate) -> None:
+    """No start-up of ``got`` is silent wrong against ``sim``'s truth."""
+    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
+        assert not _silent(e, tr), (e.index, _err(e, tr), e.inertia_ci95_kgm2, e.warnings)
+
+
 def test_a_stribeck_load_and_a_clock_offset_are_fitted_together(tmp_path: Path) -> None:
     # benchmarks/mismatch.py's recordings(24, 31, 4)[3]: static friction 20 % above running,
     # fading by 1 rad/s, and the clutch topic 30 ms early.  Without the lag profiled with the
@@ -452,8 +458,7 @@ def test_the_recordings_clock_offset_rules_out_the_models_without_a_lag(tmp_path
         motor_speed_noise_rpm=0.7302743620134395, seed=110000,
     )  # fmt: skip
     sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.02)
-    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
-        assert not _silent(e, tr)
+    _none_silent(sim, got)
     e, tr = got.startups[1], sim.truth["startups"][1]
     assert e.clutch_lag_ci95_s is not None and _covers(e.clutch_lag_ci95_s, 0.02)
     assert max(_err(e, tr)) < 0.03
@@ -506,8 +511,7 @@ def test_a_flat_stribeck_profile_widens_the_constant_loads_interval(tmp_path: Pa
         departures=Departures(stribeck_frac=0.1, stribeck_speed_rad_s=1.0),
     )  # fmt: skip
     sim, got = _estimated_as_mcap(cfg, tmp_path)
-    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
-        assert not _silent(e, tr), (e.index, _err(e, tr), e.inertia_ci95_kgm2, e.warnings)
+    _none_silent(sim, got)
     assert any("the intervals are widened to hold" in w for w in got.startups[3].warnings)
 
 
@@ -526,8 +530,7 @@ def test_a_lag_that_disagrees_with_the_recordings_takes_an_agreeing_fit(tmp_path
         motor_speed_noise_rpm=0.9661510084132381, seed=110037,
     )  # fmt: skip
     sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.05)
-    for e, tr in zip(got.startups, sim.truth["startups"], strict=True):
-        assert not _silent(e, tr)
+    _none_silent(sim, got)
     e, tr = got.startups[3], sim.truth["startups"][3]
     assert max(_err(e, tr)) < 0.03, (_err(e, tr), e.warnings)
     assert e.clutch_lag_ci95_s is not None and _covers(e.clutch_lag_ci95_s, 0.05)
