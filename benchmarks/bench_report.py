@@ -16,7 +16,9 @@ both alike), it times whole processes:
 and prints the targets: the page's size (<= 10 MB), report time / estimate time (<= 1), the
 report's peak memory (<= 384 MiB: its own RSS, and the cgroup's, which adds the figure
 workers and the page cache), and that it ran to the end under the cap.  ``--all`` also times
-``--figures all`` once (minutes: every start-up drawn).
+``--figures all`` in each round (every start-up drawn, as light SVG panels), into its own
+page, with the same targets, and reads the resolution and the smallest font of its panels
+from the page's markup.
 
 Run:  .venv/bin/python benchmarks/bench_report.py [--startups 480] [--runs 3] [--all]
 """
@@ -67,6 +69,55 @@ def verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
+def panel_markup(text: str) -> tuple[int, int, float, float]:
+    """(panels, images, the largest panel in kB, the smallest font in pt) of a page."""
+    import re
+
+    from amtlog.report.panels import UNITS_PER_IN
+
+    svgs = re.findall(r"<svg.*?</svg>", text, flags=re.S)
+    sizes = [float(v) for v in re.findall(r'font-size="([0-9.]+)"', "".join(svgs))]
+    big = max((len(s.encode()) for s in svgs), default=0) / 1e3
+    return len(svgs), text.count("<img "), big, min(sizes, default=math.nan) / UNITS_PER_IN * 72
+
+
+def all_targets(runs: list[Run], page: Path, t_est: float, a: argparse.Namespace) -> None:
+    """The targets of ``--figures all``, from its runs and its page."""
+    from amtlog.report.panels import UNITS_PER_IN
+
+    killed = any(r.exit_code in (137, -9) for r in runs)
+    t = statistics.median(r.wall_s for r in runs)
+    mem = max(max(r.peak_mib, r.group_peak_mib or 0.0) for r in runs)
+    exits = sorted({r.exit_code for r in runs})
+    written = page.exists() and not killed
+    mb = page.stat().st_size / 1e6 if written else math.nan
+    n_svg, n_img, big_kb, font_pt = panel_markup(page.read_text("utf-8")) if written else (
+        0, 0, math.nan, math.nan)  # fmt: skip
+    own = max(r.peak_mib for r in runs)
+    print(
+        f"\n--figures all: {t:.2f} s (median of {len(runs)}), peak {own:.0f} MiB (cgroup "
+        f"{max(r.group_peak_mib or math.nan for r in runs):.0f}), exits {exits}, "
+        f"{mb:.2f} MB, {n_svg} panels (largest {big_kb:.1f} kB), {n_img} images"
+    )
+    note = f"{a.startups} start-ups, --figures all, median of {len(runs)}; {n_svg} panels"
+    if killed:  # the time is that of a killed process
+        note = f"{a.startups} start-ups, --figures all: killed at the cap"
+    for name, got, ok in (
+        ("HTML <= 10 MB", "not written" if not written else f"{mb:.2f} MB",
+         written and mb <= a.max_html_mb),
+        ("report time <= estimate time",
+         f"killed after {t / t_est:.2f}" if killed else f"{t / t_est:.2f}",
+         not killed and t <= t_est),
+        (f"report peak <= {a.cap_mib} MiB", f"{mem:.0f} MiB" + (" (at the cap)"
+         if killed else ""), not killed and mem <= a.cap_mib),
+        (f"report runs under a {a.cap_mib} MiB cap", f"exit {exits}", not killed),
+        ("figures >= 100 dpi, fonts >= 9 pt", f"{UNITS_PER_IN} dpi, {font_pt:.1f} pt",
+         written and UNITS_PER_IN >= 100 and font_pt >= 9),
+    ):  # fmt: skip
+        print(f"{name:36} {got:>14}  {verdict(ok)}")
+        target(name, got, ok, note=note)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -75,7 +126,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--cap-mib", type=int, default=384)
     ap.add_argument("--max-html-mb", type=float, default=10.0)
-    ap.add_argument("--all", action="store_true", help="also time --figures all, once")
+    ap.add_argument("--all", action="store_true", help="also time --figures all, each round")
     a = ap.parse_args()
     subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "report"
@@ -84,15 +135,22 @@ def main() -> int:
     page = folder / "report.html"
     est_cmd = [AMTLOG, "estimate", str(rec), "--bed", str(bed), "--out", str(res)]
     rep_cmd = [AMTLOG, "report", str(res), "--format", "html", "--out", str(page)]
+    page_all = folder / "report-all.html"
+    all_cmd = [AMTLOG, "report", str(res), "--format", "html", "--out", str(page_all),
+               "--figures", "all"]  # fmt: skip
     est: list[Run] = []
     rep: list[Run] = []
+    rep_all: list[Run] = []
     cg = unique_group("amtlog-bench-report")
+    page_all.unlink(missing_ok=True)  # a killed run must not be read as the page of another
     for _ in range(a.runs):
         est.append(run_capped(est_cmd, None, cg))
         if est[-1].exit_code != 0:
             print(f"estimate failed (exit {est[-1].exit_code}): {' '.join(est_cmd)}")
             return 1
         rep.append(run_capped(rep_cmd, a.cap_mib, cg))
+        if a.all:
+            rep_all.append(run_capped(all_cmd, a.cap_mib, cg))
     html_mb = page.stat().st_size / 1e6
     text = page.read_text(encoding="utf-8")
     n_img = text.count("<img ")
@@ -131,31 +189,7 @@ def main() -> int:
         print(f"{name:36} {got:>14}  {verdict(ok)}")
         target(name, got, ok, note=note)
     if a.all:
-        r = run_capped([*rep_cmd, "--figures", "all"], a.cap_mib, cg)
-        mb = page.stat().st_size / 1e6
-        n_all = page.read_text(encoding="utf-8").count("<img ")
-        print(
-            f"\n--figures all: {r.wall_s:.1f} s, peak {r.peak_mib:.0f} MiB (cgroup "
-            f"{r.group_peak_mib or math.nan:.0f}), exit {r.exit_code}, {mb:.1f} MB, "
-            f"{n_all} images"
-        )
-        mem_all = max(r.peak_mib, r.group_peak_mib or 0.0)
-        killed = r.exit_code in (137, -9)
-        note = f"{a.startups} start-ups, --figures all, one run; {n_all} images"
-        if killed:  # the page is the run before's, and the time that of a killed process
-            note = f"{a.startups} start-ups, --figures all, one run: killed at the cap"
-        for name, got, ok in (
-            ("HTML <= 10 MB", "not written" if killed else f"{mb:.2f} MB",
-             not killed and mb <= a.max_html_mb),
-            ("report time <= estimate time",
-             f"killed after {r.wall_s / t_est:.2f}" if killed else f"{r.wall_s / t_est:.2f}",
-             not killed and r.wall_s <= t_est),
-            (f"report peak <= {a.cap_mib} MiB", f"{mem_all:.0f} MiB" + (" (at the cap)"
-             if killed else ""), not killed and mem_all <= a.cap_mib),
-            (f"report runs under a {a.cap_mib} MiB cap", f"exit {r.exit_code}", not killed),
-        ):  # fmt: skip
-            print(f"{name:36} {got:>14}  {verdict(ok)}")
-            target(name, got, ok, note=note)
+        all_targets(rep_all, page_all, t_est, a)
     return 0
 
 

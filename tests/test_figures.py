@@ -3,9 +3,9 @@ position in (a), whole curves in (c), the note on the paper's bias, symbols, fil
 
 from __future__ import annotations
 
-import json
 import re
 import struct
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,32 +20,20 @@ from amtlog.report.plots import (
     Figures,
     _full_ylim,
     figure_names,
-    read_observations,
     startup_figure,
-    startup_observations,
 )
+
+# conftest's startup_data: start-up k's observations, traces and events
+Startups = Callable[[int], tuple[Any, Any, dict[str, float | None]]]
 
 
 @pytest.fixture(scope="module")
-def results(samples: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("fig") / "res"
-    with pytest.raises(SystemExit) as e:
-        main(["estimate", str(samples / "new_clutch.mcap"), "--bed", str(samples / "bed.toml"),
-              "-o", str(out)])  # fmt: skip
-    assert e.value.code == 0
-    return out
+def results(new_clutch_results: Path) -> Path:
+    return new_clutch_results
 
 
-def _svg(results: Path, index: int) -> str:
-    rec = json.loads((results / "estimate.json").read_text())["recordings"][0]
-    s = rec["startups"][index]
-    obs = startup_observations(read_observations(results / "observations.parquet"),
-                               rec["path"], index)  # fmt: skip
-    tr = startup_observations(
-        read_observations(results / "traces.parquet", ("recording", "startup", "t_s")),
-        rec["path"], index,
-    )  # fmt: skip
-    events = {k: s[k] for k in ("t_half_engagement_s", "t_breakaway_s", "t_lockup_s")}
+def _svg(startup_data: Startups, index: int) -> str:
+    obs, tr, events = startup_data(index)
     return startup_figure(obs, "start-up", "svg", tr, events).decode()
 
 
@@ -81,8 +69,10 @@ def test_file_names_keep_order_past_999() -> None:
     ]  # fmt: skip
 
 
-def test_panel_a_marks_the_events_and_shows_the_clutch(results: Path) -> None:
-    svg = _svg(results, 0)
+def test_panel_a_marks_the_events_and_shows_the_clutch(
+    startup_data: Startups,
+) -> None:
+    svg = _svg(startup_data, 0)
     for text in ("half engagement", "breakaway", "lock-up", "clutch x (mm)", "motor nₘ"):
         assert text in svg, text
     # a dimensionless axis has no "(1)"; the note on the paper's RLS points to the method

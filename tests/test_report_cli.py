@@ -90,7 +90,11 @@ def test_html_is_one_file_with_embedded_figures(results: Path, tmp_path: Path) -
                         "--plots", str(plots), "--figures", "all")  # fmt: skip
     assert code == 0
     page = page_path.read_text(encoding="utf-8")
-    assert page.count('src="data:image/png;base64,') == 2 + 2  # the summary ones, then each
+    # the summary figures as images; with --figures all each start-up as SVG panels, and its
+    # matplotlib figure only in the --plots folder
+    assert page.count('src="data:image/png;base64,') == 2
+    assert page.count("<svg ") == 2
+    assert '<figure id="run-startup000"><svg ' in page
     assert "(c) RLS convergence of the inertia" in page
     assert sorted(p.name for p in plots.iterdir()) == [
         "run-startup000.png", "run-startup001.png", "summary-1-per-gear.png",
@@ -194,7 +198,11 @@ def test_html_draws_a_start_up_figure_only_when_flagged_by_default(
         code, _, _ = invoke(str(results / "out"), "--format", "html", "--out", str(page_path),
                             *args)  # fmt: skip
         page = page_path.read_text(encoding="utf-8")
-        return code, page.count('<img alt="run.mcap start-up ')
+        # a start-up's figure: a matplotlib image, or (--figures all) SVG panels
+        return code, page.count('<img alt="run.mcap start-up ') + page.count(
+            '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 1000 670" width="960" '
+            'height="643" role="img" aria-label="run.mcap start-up '
+        )
 
     assert images() == (0, 0)  # both start-ups pass, without a warning: the summary only
     assert images("--max-belt-accel", "0.01") == (ExitCode.CHECK_FAILED, 2)  # both fail

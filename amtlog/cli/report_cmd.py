@@ -90,7 +90,8 @@ Exit status: 0 every check holds; 1 a check failed; 3 a result does not exist;
     show_default=True,
     help="Which start-ups get a figure of their own (HTML and --plots): those that failed a "
     "check or carry a warning, every one, or none.  The summary figures over all start-ups "
-    "are always drawn.",
+    "are always drawn.  With 'all' the HTML page draws each start-up as light SVG panels "
+    "(docs/report.md).",
 )
 @click.option(
     "--plot-format",

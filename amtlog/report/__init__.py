@@ -121,7 +121,9 @@ def run(
 ) -> tuple[Report, str]:  # fmt: skip
     """Load, check and render (and write the figures into ``plots_dir``: the summary ones
     and those of the start-ups ``figures`` selects, see :func:`~amtlog.report.plots.selected`;
-    they are drawn ``jobs`` at a time, ``progress.step`` as each is done).  With no readable
+    they are drawn ``jobs`` at a time, ``progress.step`` as each is done).  An HTML page
+    with ``figures="all"`` shows each start-up as light SVG panels
+    (:mod:`~amtlog.report.panels`), not matplotlib images.  With no readable
     input, raises the error (the only one's, or a BadInput naming them all)."""
     good, bad = load_results(inputs)
     if not good:
@@ -133,9 +135,13 @@ def run(
     rep = build_report(good, flags, bad)
     figs = None
     if fmt == "html" or plots_dir is not None:
-        from amtlog.report.plots import draw_figures, write_plots
+        from amtlog.report.plots import FIGURES_ALL, draw_figures, write_plots
 
-        figs = draw_figures(rep, plot_format, jobs, progress, figures)
+        # every start-up in the page: light SVG panels (a page of hundreds stays small and
+        # quick); matplotlib's images only where files are asked for, or a few flagged ones
+        light = fmt == "html" and figures == FIGURES_ALL
+        images = plots_dir is not None or not light
+        figs = draw_figures(rep, plot_format, jobs, progress, figures, images, light)
         if plots_dir is not None:
             write_plots(figs, plots_dir)
     return rep, render(rep, fmt, figs)

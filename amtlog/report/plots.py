@@ -18,7 +18,7 @@ import io
 import math
 import re
 from collections.abc import Collection, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     import polars as pl
 
     from amtlog.progress import Progress
-    from amtlog.report.model import Report, StartupRow
+    from amtlog.report.model import Report, SourceInfo, StartupRow
     from amtlog.report.summary_plots import SummaryFigure
 
 PLOT_FORMATS = ("png", "svg")
@@ -43,24 +43,28 @@ def read_observations(
     path: str | Path,
     required: tuple[str, ...] = ("recording", "startup", "method"),
     wanted: Collection[tuple[str, int]] | None = None,
+    columns: Collection[str] | None = None,
 ) -> pl.DataFrame:
     """observations.parquet (or traces.parquet) as written by ``amtlog estimate --out``, or
     only the rows of the ``wanted`` (recording, start-up) pairs (and perhaps a few more: pick
-    each with :func:`startup_observations`); BadInput if unreadable."""
+    each with :func:`startup_observations`), and of the columns only ``columns`` (those of
+    them it has, and the ``required`` ones); BadInput if unreadable."""
     import polars as pl
 
     try:
-        if wanted is None:
+        if wanted is None and columns is None:
             df = pl.read_parquet(path)
         else:
             # only the start-ups to draw: a night's observations are far larger than a few
             # start-ups' (the report's memory stays bounded by what it draws)
             lazy = pl.scan_parquet(path)
             names = lazy.collect_schema().names()
-            if not set(required) - set(names):
+            if wanted is not None and not set(required) - set(names):
                 recs = sorted({rec for rec, _ in wanted})
                 idx = sorted({k for _, k in wanted})
                 lazy = lazy.filter(pl.col("recording").is_in(recs) & pl.col("startup").is_in(idx))
+            if columns is not None:
+                lazy = lazy.select([n for n in names if n in set(columns) | set(required)])
             df = lazy.collect()
     except Exception as exc:  # polars raises several types for a damaged file
         raise BadInput(f"{path}: cannot read observations: {exc}") from None
@@ -347,6 +351,8 @@ class Figures:
     notes: dict[str, str]  # source -> why it has no figures
     summary: tuple[SummaryFigure, ...] = ()
     which: str = FIGURES_ALL  # the --figures selection the images were drawn for
+    # (source, recording, start-up) -> the light panels' <svg> (amtlog.report.panels)
+    panels: dict[tuple[str, str, int], str] = field(default_factory=dict)
 
 
 # below this many figures the workers' start (matplotlib's import) costs more than it saves
@@ -363,57 +369,96 @@ def _draw_all(jobs: list[_Job]) -> list[bytes]:
 
 def draw_figures(
     rep: Report, fmt: str = "png", jobs: int = 1, progress: Progress | None = None,
-    which: str = FIGURES_FLAGGED,
+    which: str = FIGURES_FLAGGED, images: bool = True, panels: bool = False,
 ) -> Figures:  # fmt: skip
     """Draw the summary figures over all start-ups and the figure of each start-up that
-    ``which`` selects (:func:`selected`), ``jobs`` worker processes at a time (a figure
-    takes about half a second: a night's start-ups are minutes); a result without (readable)
-    observations gets a note.  ``progress.step`` is called as each figure is done."""
+    ``which`` selects (:func:`selected`): with ``images``, by matplotlib, ``jobs`` worker
+    processes at a time (a figure takes about half a second: a night's start-ups are
+    minutes); with ``panels``, as light inline SVG (:mod:`amtlog.report.panels`: a few
+    milliseconds each, here).  A result without (readable) observations gets a note.
+    ``progress.step`` is called as each figure is done."""
     from amtlog.report.summary_plots import summary_figures
 
-    images: dict[tuple[str, str, int], bytes] = {}
+    images_by_key: dict[tuple[str, str, int], bytes] = {}
     notes: dict[str, str] = {}
     keys: list[tuple[str, str, int]] = []
     todo: list[_Job] = []
-    chosen = selected(rep.rows, which)
+    chosen = selected(rep.rows, which) if images or panels else []
+    svgs: dict[tuple[str, str, int], str] = {}
+    if panels and progress is not None:
+        progress.total(sum(1 for r in chosen if _source(rep, r.source).observations_path))
     for src in rep.sources:
+        rows = [r for r in chosen if r.source == src.source]
         if src.observations_path is None:
             notes[src.source] = (
                 f"{src.source}: no observations.parquet beside the results, so no figures "
                 "per start-up (give the `amtlog estimate --out` folder for them)"
             )
             continue
-        rows = [r for r in chosen if r.source == src.source]
         if not rows:
             continue
-        wanted = {(r.recording, r.index) for r in rows}
-        try:
-            obs = read_observations(src.observations_path, wanted=wanted)
-        except BadInput as exc:
-            notes[src.source] = f"{exc.message}; no figures"
+        if panels:
+            from amtlog.report.panels import draw_panels
+
+            got, note = draw_panels(src.source, src.observations_path, rows, progress)
+            svgs.update(got)
+            if note:
+                notes[src.source] = note
+            if not images:
+                continue
+        obs, traces, note = read_source(src.source, src.observations_path,
+                                         {(r.recording, r.index) for r in rows})  # fmt: skip
+        if note:
+            notes[src.source] = note
+        if obs is None:
             continue
-        traces = None
-        trace_path = Path(src.observations_path).with_name(TRACES_PARQUET)
-        if trace_path.exists():
-            try:
-                traces = read_observations(
-                    trace_path, required=("recording", "startup", "t_s"), wanted=wanted
-                )
-            except BadInput as exc:
-                notes[src.source] = f"{exc.message}; speed panels show the readings only"
         for r in rows:
-            title = f"{Path(r.recording).name} start-up {r.index} (gear {r.gear})"
             df = startup_observations(obs, r.recording, r.index)
             tr = None if traces is None else startup_observations(traces, r.recording, r.index)
             keys.append((src.source, r.recording, r.index))
-            events = {k: getattr(r, k) for k, _, _ in EVENTS}
-            todo.append((df, title, fmt, tr, events))
-    if progress is not None:
+            todo.append((df, figure_title(r), fmt, tr, figure_events(r)))
+    if progress is not None and not panels:
         progress.total(len(todo))
     summary = summary_figures(rep, fmt)
-    for key, data in zip(keys, _drawn(todo, jobs, progress), strict=True):
-        images[key] = data
-    return Figures(fmt, images, notes, summary, which)
+    for key, data in zip(keys, _drawn(todo, jobs, None if panels else progress), strict=True):
+        images_by_key[key] = data
+    return Figures(fmt, images_by_key, notes, summary, which, svgs)
+
+
+def figure_title(r: StartupRow) -> str:
+    """A start-up's figure's title."""
+    return f"{Path(r.recording).name} start-up {r.index} (gear {r.gear})"
+
+
+def figure_events(r: StartupRow) -> dict[str, float | None]:
+    """The start-up's events that panel (a) marks."""
+    return {k: getattr(r, k) for k, _, _ in EVENTS}
+
+
+def _source(rep: Report, source: str) -> SourceInfo:
+    return next(s for s in rep.sources if s.source == source)
+
+
+def read_source(
+    source: str, path: str | Path, wanted: Collection[tuple[str, int]],
+    columns: Collection[str] | None = None,
+) -> tuple[pl.DataFrame | None, pl.DataFrame | None, str | None]:  # fmt: skip
+    """The observations and traces (None: no traces.parquet) of the ``wanted`` start-ups of
+    one source, and a note when either is unreadable (no observations: no figures)."""
+    try:
+        obs = read_observations(path, wanted=wanted, columns=columns)
+    except BadInput as exc:
+        return None, None, f"{exc.message}; no figures"
+    trace_path = Path(path).with_name(TRACES_PARQUET)
+    if not trace_path.exists():
+        return obs, None, None
+    try:
+        traces = read_observations(
+            trace_path, required=("recording", "startup", "t_s"), wanted=wanted
+        )
+    except BadInput as exc:
+        return obs, None, f"{exc.message}; speed panels show the readings only"
+    return obs, traces, None
 
 
 def _drawn(todo: list[_Job], jobs: int, progress: Progress | None) -> list[bytes]:
@@ -439,21 +484,27 @@ def _drawn(todo: list[_Job], jobs: int, progress: Progress | None) -> list[bytes
     return out
 
 
-def figure_names(figs: Figures) -> list[str]:
-    """Each figure's file name, ``<recording>-startup<k>.<fmt>`` with ``k`` zero-padded to
-    one width (at least 3 digits), so the files list in start-up order."""
-    width = max([3, *(len(str(index)) for _, _, index in figs.images)])
+def figure_stems(keys: Collection[tuple[str, str, int]]) -> list[str]:
+    """Each figure's name without its suffix, ``<recording>-startup<k>`` with ``k``
+    zero-padded to one width (at least 3 digits), so the names sort in start-up order."""
+    width = max([3, *(len(str(index)) for _, _, index in keys)])
     names: list[str] = []
     used: set[str] = set()
-    for _, recording, index in figs.images:
+    for _, recording, index in keys:
         stem = f"{_slug(Path(recording).stem)}-startup{index:0{width}d}"
         name, k = stem, 1
         while name in used:
             k += 1
             name = f"{stem}-{k}"
         used.add(name)
-        names.append(f"{name}.{figs.fmt}")
+        names.append(name)
     return names
+
+
+def figure_names(figs: Figures) -> list[str]:
+    """Each figure's file name, :func:`figure_stems` and ``.<fmt>``, so the files list in
+    start-up order."""
+    return [f"{stem}.{figs.fmt}" for stem in figure_stems(figs.images)]
 
 
 def write_plots(figs: Figures, out_dir: str | Path) -> list[Path]:

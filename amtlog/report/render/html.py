@@ -159,6 +159,12 @@ def _selection_line(rep: Report, figs: Figures) -> str:
     from amtlog.report.plots import FIGURES_ALL, FIGURES_NONE, flagged, selected
 
     n = len(rep.rows)
+    if figs.which == FIGURES_ALL and figs.panels:
+        return (
+            f"Every start-up ({n}) has its figure (--figures all), drawn as vector panels "
+            "from at most four points of each curve per 1/100 inch (the first, lowest, "
+            "highest and last: no peak is lost), so that the page stays small."
+        )
     if figs.which == FIGURES_ALL:
         return f"Every start-up ({n}) has its figure (--figures all)."
     if figs.which == FIGURES_NONE:
@@ -177,17 +183,24 @@ def _selection_line(rep: Report, figs: Figures) -> str:
 
 
 def _html_figures(rep: Report, names: Mapping[str, str], figs: Figures) -> list[str]:
+    from amtlog.report.plots import figure_stems
+
+    # a panel's id is its figure's file name without the suffix: report.html#run-startup007
+    ids = dict(zip(figs.panels, figure_stems(figs.panels), strict=True))
     out: list[str] = []
     for src in rep.sources:
         if src.source in figs.notes:
             out.append(f"<p>{html.escape(figs.notes[src.source])}.</p>")
         for r in (r for r in rep.rows if r.source == src.source):
-            data = figs.images.get((src.source, r.recording, r.index))
-            if data is None:
+            key = (src.source, r.recording, r.index)
+            panel, data = figs.panels.get(key), figs.images.get(key)
+            if panel is None and data is None:
                 continue
             title = f"{names[r.recording]} start-up {r.index} (gear {r.gear})"
+            drawn = _img(figs, data or b"", title) if panel is None else panel
+            at = f' id="{html.escape(ids[key])}"' if key in ids else ""
             out.append(
-                f"<figure>{_img(figs, data, title)}"
+                f"<figure{at}>{drawn}"
                 f"<figcaption>{html.escape(title)}: (a) observed speeds, cf. Figs. 5/9; "
                 "(b) momentum observations, Figs. 6/10; (c) RLS convergence of the inertia, "
                 "Figs. 7/11; (d) estimation accuracy, Figs. 8/12.</figcaption></figure>"
