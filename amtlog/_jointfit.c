@@ -30,11 +30,13 @@
 
 typedef Py_ssize_t idx;
 
-/* One scratch area, kept between calls and grown as needed: a start-up's fit needs a few
- * hundred kB, which malloc would map and unmap (and the kernel zero) on every call.  The
- * functions hold the GIL throughout, so one area serves them all. */
-static void *scratch = NULL;
-static size_t scratch_bytes = 0;
+/* One scratch area per thread, kept between calls and grown as needed: a start-up's fit needs
+ * a few hundred kB, which malloc would map and unmap (and the kernel zero) on every call.  The
+ * fits release the GIL while they compute (amtlog.pipeline estimates a recording's start-ups on
+ * several threads), so each thread has its own; a thread that is done with the fits gives its
+ * area back by release_scratch() (C11's _Thread_local: no destructor runs at a thread's end). */
+static _Thread_local void *scratch = NULL;
+static _Thread_local size_t scratch_bytes = 0;
 
 static void *scratch_of(size_t bytes)
 {
@@ -370,8 +372,20 @@ static double period_mean(const Problem *pb, const double *g2, double te, double
 /* Problem's constructor: the fine grid, the drive torque, its integrals and the position
  * noise's random walk on it, and the observations' regressors; viscous adds the output's angle
  * column, a Stribeck speed ws > 0 (instead) the Stribeck column (stribeck.Columns).  ``extra``
- * doubles of scratch are kept after the problem's arrays, at *extra_at.  0 with an exception
- * set when the readings span no usable grid or memory is short. */
+ * doubles of scratch are kept after the problem's arrays, at *extra_at.  LAID, or (no Python
+ * API is called: it runs without the GIL) NO_GRID when the readings span no usable grid and
+ * NO_MEMORY when memory is short: laid_or_raise() sets the exception. */
+enum { LAID = 1, NO_GRID = 0, NO_MEMORY = -1 };
+
+static int laid_or_raise(int status)
+{
+    if (status == NO_GRID)
+        PyErr_SetString(PyExc_ValueError, "fit: the readings span no usable fine grid");
+    else if (status == NO_MEMORY)
+        PyErr_NoMemory();
+    return status == LAID;
+}
+
 static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, size_t extra,
                        double **extra_at)
 {
@@ -391,10 +405,8 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
     t0 -= 0.5;
     double t1 = tmax + fdt, stop = t1 + fdt;
     double span = ceil((stop - t0) / fdt);
-    if (!(span >= 2 && span <= MAX_FINE_POINTS)) { /* nan too */
-        PyErr_SetString(PyExc_ValueError, "fit: the readings span no usable fine grid");
-        return 0;
-    }
+    if (!(span >= 2 && span <= MAX_FINE_POINTS)) /* nan too */
+        return NO_GRID;
     idx nf = (idx)span;
     int fourth = viscous || stribeck, p = fourth ? 4 : 3;
     /* tf xf drive big_f big_g walk peak [big_th2 [big_gs]] | drive_obs s_obs [g_obs] |
@@ -402,10 +414,8 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
     size_t grids = 7 + (size_t)fourth + (size_t)stribeck, obs = 2 + (size_t)stribeck;
     double *work = scratch_of(sizeof(double) * (grids * (size_t)nf + (obs + (size_t)p + 1) *
                                                 (size_t)n) + sizeof(double) * extra);
-    if (work == NULL) {
-        PyErr_NoMemory();
-        return 0;
-    }
+    if (work == NULL)
+        return NO_MEMORY;
     pb->n = n;
     pb->nf = nf;
     pb->p = p;
@@ -522,7 +532,7 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
         pb->drive_obs[k] = interp_grid(t_obs, tf, drive, nf, delta);
         pb->s_obs[k] = interp_grid(t_obs, tf, walk, nf, delta);
     }
-    return 1;
+    return LAID;
 }
 
 #define MAX_WHITENED 16 /* columns whiten_columns takes */
@@ -697,27 +707,23 @@ PyDoc_STRVAR(fit_doc,
 "ok is False when the slope a is not positive; xw (n x p) and yw are bytes of float64\n"
 "with detail, else None.");
 
-static PyObject *fit(PyObject *self, PyObject *args)
+/* What fit() computes, without the GIL: the constant-load fit of constant_fit_numpy */
+typedef struct {
+    int laid;    /* lay_problem's status */
+    int singular; /* no free fit: ok is False, every number nan */
+    int ok, p;
+    double a, bb, c00, c01, c11, ssr, lr, t_break, x_break;
+    const double *xw, *yw; /* with detail: in the scratch, n x p and n */
+} ConstantFit;
+
+static void fit_core(Inputs *in, double lr_limit, int detail, ConstantFit *out)
 {
-    (void)self;
-    PyObject *objs[6];
-    Inputs in;
-    double lr_limit;
-    int detail;
-    in.got = 0;
-    in.lag = 0.0;
-    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddp", &objs[0], &objs[1], &objs[2], &objs[3],
-                          &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3, &in.engage,
-                          &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt, &lr_limit,
-                          &detail))
-        return NULL;
-    PyObject *result = NULL;
     Problem pb;
     double *zw;
-    if (!take_inputs(&in, objs, "fit") ||
-        !lay_problem(&pb, &in, 0, 0.0, (size_t)(16 * in.n), &zw))
-        goto done;
-    idx n = in.n;
+    out->laid = lay_problem(&pb, in, 0, 0.0, (size_t)(16 * in->n), &zw);
+    if (out->laid != LAID)
+        return;
+    idx n = in->n;
     /* zw: the constrained fit's whitened data; zbest: the free fit's; zc: the accepted zw;
      * after them the detail's regressors and readings */
     double *zbest = zw + 4 * n, *zc = zbest + 4 * n;
@@ -729,11 +735,9 @@ static PyObject *fit(PyObject *self, PyObject *args)
         whiten(&pb, th0, 0.0, zbest);
         singular = !least_squares(zbest, n, 3, th_u, cov_u, &ssr_u);
     }
-    if (singular) { /* no fit (a clutch that never moved): ok is False, as numpy says it */
-        result = Py_BuildValue("(OddddddidddOO)", Py_False, NAN, NAN, NAN, NAN, NAN, NAN, 3, NAN,
-                               NAN, NAN, Py_None, Py_None);
-        goto done;
-    }
+    out->singular = singular;
+    if (singular) /* no fit (a clutch that never moved): ok is False, as numpy says it */
+        return;
     /* the breakaway-constrained fit, its weights refined twice */
     Constrained fc, trial;
     memset(&fc, 0, sizeof fc);
@@ -766,32 +770,30 @@ static PyObject *fit(PyObject *self, PyObject *args)
         if (lr > lr_limit)
             use_c = 0;
     }
-    double a, bb, c00, c01, c11, ssr;
-    int p;
+    out->lr = lr;
     if (use_c) {
-        a = fc.theta[0];
-        bb = fc.theta[1];
-        c00 = fc.cov[0];
-        c01 = fc.cov[1];
-        c11 = fc.cov[3];
-        ssr = fc.ssr;
-        p = 2;
+        out->a = fc.theta[0];
+        out->bb = fc.theta[1];
+        out->c00 = fc.cov[0];
+        out->c01 = fc.cov[1];
+        out->c11 = fc.cov[3];
+        out->ssr = fc.ssr;
+        out->p = 2;
     } else {
-        a = th_u[0];
-        bb = th_u[1];
-        c00 = cov_u[0];
-        c01 = cov_u[1];
-        c11 = cov_u[4];
-        ssr = ssr_u;
-        p = 3;
+        out->a = th_u[0];
+        out->bb = th_u[1];
+        out->c00 = cov_u[0];
+        out->c01 = cov_u[1];
+        out->c11 = cov_u[4];
+        out->ssr = ssr_u;
+        out->p = 3;
     }
-    int ok = a > 0;
-    double t_break = NAN, x_break = NAN;
-    if (ok)
-        breakaway(&pb, bb / a, &t_break, &x_break);
-    PyObject *xw_b = Py_None, *yw_b = Py_None;
-    Py_INCREF(Py_None);
-    Py_INCREF(Py_None);
+    int p = out->p;
+    out->ok = out->a > 0;
+    out->t_break = out->x_break = NAN;
+    if (out->ok)
+        breakaway(&pb, out->bb / out->a, &out->t_break, &out->x_break);
+    out->xw = out->yw = NULL;
     if (detail) {
         /* in the scratch after zc: the regressors (n x p) and the readings */
         double *xw = zc + 4 * n, *yw = xw + 3 * n;
@@ -801,18 +803,55 @@ static PyObject *fit(PyObject *self, PyObject *args)
                 xw[p * k + j] = use_c ? constrained_column(r, j, fc.row2) : r[j];
             yw[k] = r[3];
         }
+        out->xw = xw;
+        out->yw = yw;
+    }
+}
+
+static PyObject *fit(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6];
+    Inputs in;
+    double lr_limit;
+    int detail;
+    in.got = 0;
+    in.lag = 0.0;
+    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddp", &objs[0], &objs[1], &objs[2], &objs[3],
+                          &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3, &in.engage,
+                          &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt, &lr_limit,
+                          &detail))
+        return NULL;
+    PyObject *result = NULL;
+    ConstantFit f;
+    if (!take_inputs(&in, objs, "fit"))
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    fit_core(&in, lr_limit, detail, &f);
+    Py_END_ALLOW_THREADS
+    if (!laid_or_raise(f.laid))
+        goto done;
+    if (f.singular) {
+        result = Py_BuildValue("(OddddddidddOO)", Py_False, NAN, NAN, NAN, NAN, NAN, NAN, 3, NAN,
+                               NAN, NAN, Py_None, Py_None);
+        goto done;
+    }
+    PyObject *xw_b = Py_None, *yw_b = Py_None;
+    Py_INCREF(Py_None);
+    Py_INCREF(Py_None);
+    if (detail) {
         Py_DECREF(xw_b);
         Py_DECREF(yw_b);
-        xw_b = bytes_of(xw, n * p);
-        yw_b = bytes_of(yw, n);
+        xw_b = bytes_of(f.xw, in.n * f.p);
+        yw_b = bytes_of(f.yw, in.n);
         if (xw_b == NULL || yw_b == NULL) {
             Py_XDECREF(xw_b);
             Py_XDECREF(yw_b);
             goto done;
         }
     }
-    result = Py_BuildValue("(OddddddidddNN)", ok ? Py_True : Py_False, a, bb, c00, c01, c11, ssr,
-                           p, lr, t_break, x_break, xw_b, yw_b);
+    result = Py_BuildValue("(OddddddidddNN)", f.ok ? Py_True : Py_False, f.a, f.bb, f.c00, f.c01,
+                           f.c11, f.ssr, f.p, f.lr, f.t_break, f.x_break, xw_b, yw_b);
 
 done:
     scratch_trim();
@@ -832,25 +871,26 @@ PyDoc_STRVAR(model_fit_doc,
 "the bytes of float64 arrays cov (p x p), residuals (n) and design (n x p), whitened, p the\n"
 "parameters fitted: 3 (free) or 2 (constrained), one more with the viscous term.");
 
-/* model_fit and stribeck_fit once their arguments are parsed: the Stribeck load where ws > 0
- * (then viscous is 0 and the fit constrained) */
-static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int want_constrained,
-                          int refine, int rounds, double ws, const char *who)
+/* What load_fit computes, without the GIL */
+typedef struct {
+    int laid;          /* lay_problem's status */
+    int have;          /* a fit (else None) */
+    int pf;            /* the parameters of the fit returned */
+    double full[4], ssr, t_break, x_break;
+    const double *cov, *e, *xw; /* in the scratch: pf x pf, n, n x pf */
+} LoadFit;
+
+static void load_fit_core(Inputs *in, int viscous, int want_constrained, int refine, int rounds,
+                          double ws, LoadFit *out)
 {
-    if (refine < 1) {
-        PyErr_Format(PyExc_ValueError, "%s: refine must be at least 1", who);
-        return NULL;
-    }
-    PyObject *result = NULL;
     Problem pb;
     double *zw;
-    idx n = 0;
+    idx n = in->n;
+    out->have = 0;
     /* zw | cov (16) | residuals (n) | design (n x 4) */
-    if (!take_inputs(in, objs, who))
-        goto done;
-    n = in->n;
-    if (!lay_problem(&pb, in, viscous, ws, (size_t)(10 * n + 16), &zw))
-        goto done;
+    out->laid = lay_problem(&pb, in, viscous, ws, (size_t)(10 * n + 16), &zw);
+    if (out->laid != LAID)
+        return;
     int p = pb.p, s = p + 1;
     double *cov = zw + s * n, *e = cov + 16, *xw = e + n;
 
@@ -861,13 +901,14 @@ static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int 
         whiten(&pb, th, 0.0, zw);
         ok = least_squares(zw, n, p, th, cov, &ssr);
     }
-    if (!ok || !(th[0] > 0)) {
-        Py_INCREF(Py_None);
-        result = Py_None;
-        goto done;
-    }
-    double full[4] = {th[0], th[1], th[2], p == 4 ? th[3] : 0.0};
-    int pf = p; /* the parameters of the fit returned */
+    if (!ok || !(th[0] > 0))
+        return;
+    double *full = out->full;
+    full[0] = th[0];
+    full[1] = th[1];
+    full[2] = th[2];
+    full[3] = p == 4 ? th[3] : 0.0;
+    int pf = p;
     if (!want_constrained) {
         for (idx k = 0; k < n; k++) {
             const double *rw = zw + s * k;
@@ -898,18 +939,49 @@ static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int 
             for (idx k = 0; k < n; k++)
                 ssr += e[k] * e[k];
         }
-        if (!have) {
-            Py_INCREF(Py_None);
-            result = Py_None;
-            goto done;
-        }
+        if (!have)
+            return;
     }
-    double t_break, x_break;
-    breakaway(&pb, (ws > 0.0 ? full[1] + full[3] : full[1]) / full[0], &t_break, &x_break);
-    PyObject *cov_b = bytes_of(cov, pf * pf), *e_b = bytes_of(e, n), *xw_b = bytes_of(xw, n * pf);
+    breakaway(&pb, (ws > 0.0 ? full[1] + full[3] : full[1]) / full[0], &out->t_break,
+              &out->x_break);
+    out->have = 1;
+    out->pf = pf;
+    out->ssr = ssr;
+    out->cov = cov;
+    out->e = e;
+    out->xw = xw;
+}
+
+/* model_fit and stribeck_fit once their arguments are parsed: the Stribeck load where ws > 0
+ * (then viscous is 0 and the fit constrained) */
+static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int want_constrained,
+                          int refine, int rounds, double ws, const char *who)
+{
+    if (refine < 1) {
+        PyErr_Format(PyExc_ValueError, "%s: refine must be at least 1", who);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    LoadFit f;
+    if (!take_inputs(in, objs, who))
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    load_fit_core(in, viscous, want_constrained, refine, rounds, ws, &f);
+    Py_END_ALLOW_THREADS
+    if (!laid_or_raise(f.laid))
+        goto done;
+    if (!f.have) {
+        Py_INCREF(Py_None);
+        result = Py_None;
+        goto done;
+    }
+    idx n = in->n;
+    int pf = f.pf;
+    PyObject *cov_b = bytes_of(f.cov, pf * pf), *e_b = bytes_of(f.e, n);
+    PyObject *xw_b = bytes_of(f.xw, n * pf);
     if (cov_b != NULL && e_b != NULL && xw_b != NULL)
-        result = Py_BuildValue("(ddddOdOOdd)", full[0], full[1], full[2], full[3], cov_b, ssr, e_b,
-                               xw_b, t_break, x_break);
+        result = Py_BuildValue("(ddddOdOOdd)", f.full[0], f.full[1], f.full[2], f.full[3], cov_b,
+                               f.ssr, e_b, xw_b, f.t_break, f.x_break);
     Py_XDECREF(cov_b);
     Py_XDECREF(e_b);
     Py_XDECREF(xw_b);
@@ -1021,54 +1093,32 @@ PyDoc_STRVAR(stribeck_score_doc,
 "array of w_s, rad/s) at the breakaway-constrained constant fit (a, b) whose breakaway is\n"
 "t_break_s: amtlog.estimate.stribeck.score_numpy.");
 
-static PyObject *stribeck_score(PyObject *self, PyObject *args)
+/* stribeck_score's statistic into *best, without the GIL: lay_problem's status */
+static int score_core(Inputs *in, double a, double b, double tz, const double *speeds,
+                      idx ks, double *best_out)
 {
-    (void)self;
-    PyObject *objs[6], *speeds_obj;
-    Inputs in;
-    Py_buffer sp_view;
-    int have_sp = 0;
-    double a, b, tz;
-    in.got = 0;
-    if (!PyArg_ParseTuple(args, "OOOOOOddddddddddddddO", &objs[0], &objs[1], &objs[2],
-                          &objs[3], &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3,
-                          &in.engage, &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt,
-                          &in.lag, &a, &b, &tz, &speeds_obj))
-        return NULL;
-    PyObject *result = NULL;
-    double *work = NULL;
-    idx ks;
-    if (!get_buffer(speeds_obj, &sp_view, "speeds", &ks))
-        return NULL;
-    have_sp = 1;
-    const double *speeds = sp_view.buf;
-    if (ks < 1 || ks > MAX_WHITENED - 4) {
-        PyErr_Format(PyExc_ValueError, "stribeck_score: 1 to %d speeds", MAX_WHITENED - 4);
-        goto done;
-    }
     Problem pb;
     double *unused;
-    if (!take_inputs(&in, objs, "stribeck_score") || !lay_problem(&pb, &in, 0, 0.0, 0, &unused))
-        goto done;
-    idx n = in.n, nf = pb.nf;
+    int laid = lay_problem(&pb, in, 0, 0.0, 0, &unused);
+    if (laid != LAID)
+        return laid;
+    idx n = in->n, nf = pb.nf;
     int cols = 3 + (int)ks + 1; /* [F_mean, t, 1, the Stribeck columns, y] */
     /* sf G GG (nf each) | z zw (n x cols each) | q (2 n) | r v (n each) | gz (ks) */
     size_t count = 3 * (size_t)nf + 2 * (size_t)cols * (size_t)n + 4 * (size_t)n + (size_t)ks;
-    work = malloc(sizeof(double) * count);
-    if (work == NULL) {
-        PyErr_NoMemory();
-        goto done;
-    }
+    double *work = malloc(sizeof(double) * count);
+    if (work == NULL)
+        return NO_MEMORY;
     double *sf = work, *big_g = sf + nf, *big_gg = big_g + nf, *z = big_gg + nf;
     double *zw = z + (size_t)cols * (size_t)n, *q = zw + (size_t)cols * (size_t)n;
     double *r = q + 2 * (size_t)n, *v = r + n, *gz = v + n;
-    const double *te = in.te, *win = in.win;
+    const double *te = in->te, *win = in->win;
     /* the measured speed on the grid (Problem.speed_fine), then each w_s's columns as
      * stribeck.Columns.columns lays them: -GG's mean over each tooth period, and G at t0 */
     for (idx k = 0; k < n; k++)
         v[k] = te[k] - 0.5 * win[k];
-    interp_sorted(pb.tf, nf, v, in.y, n, 0.0, 0.0, sf);
-    double fdt = in.fdt;
+    interp_sorted(pb.tf, nf, v, in->y, n, 0.0, 0.0, sf);
+    double fdt = in->fdt;
     for (idx j = 0; j < ks; j++) {
         double ws = speeds[j], g_prev = 0.0, g_run = 0.0, gg_run = 0.0;
         for (idx i = 0; i < nf; i++) {
@@ -1124,10 +1174,47 @@ static PyObject *stribeck_score(PyObject *self, PyObject *args)
                 best = stat;
         }
     }
+    *best_out = best;
+    free(work);
+    return LAID;
+}
+
+static PyObject *stribeck_score(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6], *speeds_obj;
+    Inputs in;
+    Py_buffer sp_view;
+    int have_sp = 0;
+    double a, b, tz;
+    in.got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOddddddddddddddO", &objs[0], &objs[1], &objs[2],
+                          &objs[3], &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3,
+                          &in.engage, &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt,
+                          &in.lag, &a, &b, &tz, &speeds_obj))
+        return NULL;
+    PyObject *result = NULL;
+    idx ks;
+    if (!get_buffer(speeds_obj, &sp_view, "speeds", &ks))
+        return NULL;
+    have_sp = 1;
+    const double *speeds = sp_view.buf;
+    if (ks < 1 || ks > MAX_WHITENED - 4) {
+        PyErr_Format(PyExc_ValueError, "stribeck_score: 1 to %d speeds", MAX_WHITENED - 4);
+        goto done;
+    }
+    if (!take_inputs(&in, objs, "stribeck_score"))
+        goto done;
+    int laid;
+    double best;
+    Py_BEGIN_ALLOW_THREADS
+    laid = score_core(&in, a, b, tz, speeds, ks, &best);
+    Py_END_ALLOW_THREADS
+    if (!laid_or_raise(laid))
+        goto done;
     result = PyFloat_FromDouble(best);
 
 done:
-    free(work);
     if (have_sp)
         PyBuffer_Release(&sp_view);
     scratch_trim();
@@ -1322,8 +1409,8 @@ static idx nw_lags(const double *h, idx n)
 /* exp(-2 pi i k / size) for k < size/2, the FFT's twiddles: kept between calls for the largest
  * size up to TWIDDLES_KEPT (a smaller power of 2 takes every (size/n)-th); larger, laid anew */
 #define TWIDDLES_KEPT ((idx)1 << 16)
-static double *twiddles = NULL;
-static idx twiddles_size = 0;
+static _Thread_local double *twiddles = NULL;
+static _Thread_local idx twiddles_size = 0;
 
 static const double *twiddles_for(idx n, idx *stride, double **owned)
 {
@@ -1429,7 +1516,8 @@ static double gls_exact(const double *tc, const double *y, idx n, double f, doub
 }
 
 /* diagnostics.dominant_frequency without its false-alarm probability: *f, *power and 0, or 1
- * (no band: nan, nan) or 2 (constant residuals: nan, 0); -1 with an exception set */
+ * (no band: nan, nan) or 2 (constant residuals: nan, 0); -1 when memory is short (no
+ * exception set: it runs without the GIL) */
 static int dominant(const double *t, const double *r, idx n, double f_min, double f_max,
                     double oversample, double *f_out, double *p_out)
 {
@@ -1447,7 +1535,6 @@ static int dominant(const double *t, const double *r, idx n, double f_min, doubl
     mean /= (double)n;
     double *tc = malloc(sizeof(double) * 2 * (size_t)n);
     if (tc == NULL) {
-        PyErr_NoMemory();
         return -1;
     }
     double *y = tc + n, yy = 0.0;
@@ -1475,7 +1562,6 @@ static int dominant(const double *t, const double *r, idx n, double f_min, doubl
     double *z = calloc(2 * (size_t)size + 2 * (size_t)n, sizeof(double));
     if (z == NULL) {
         free(tc);
-        PyErr_NoMemory();
         return -1;
     }
     double *base_at = z + 2 * size, *d_at = base_at + n;
@@ -1508,7 +1594,6 @@ static int dominant(const double *t, const double *r, idx n, double f_min, doubl
     if (!fft(z, size)) {
         free(tc);
         free(z);
-        PyErr_NoMemory();
         return -1;
     }
     /* the two real transforms from the one complex one, conjugated (sum G e^{+i...}), / n:
@@ -1519,7 +1604,6 @@ static int dominant(const double *t, const double *r, idx n, double f_min, doubl
     if (power == NULL) {
         free(tc);
         free(z);
-        PyErr_NoMemory();
         return -1;
     }
 #define SUMS(m, a_re, a_im, b_re, b_im)                                                        \
@@ -1575,36 +1659,21 @@ PyDoc_STRVAR(diagnostics_doc,
 "is constant), and the Lomb-Scargle peak on f_min..f_max with its power; status 1 where the\n"
 "band or the instants leave no periodogram (nan, nan), 2 for constant residuals (nan, 0).");
 
-static PyObject *diagnostics_(PyObject *self, PyObject *args)
+/* What diagnostics() computes, without the GIL */
+typedef struct {
+    double q, lag1, ess, xc, f_hz, power;
+    idx xc_lag;
+    int status;
+} Diagnostics;
+
+/* diagnostics()'s numbers into *out; dominant()'s status (-1: memory is short) */
+static int diagnostics_core(const double *r, const double *t, const double *u, idx n, idx lags,
+                            idx maxlag, double f_min, double f_max, double oversample,
+                            Diagnostics *out)
 {
-    (void)self;
-    PyObject *objs[3];
-    Py_buffer b[3];
-    int got = 0;
-    idx lens[3], lags, maxlag;
-    double f_min, f_max, oversample;
-    if (!PyArg_ParseTuple(args, "OOOnnddd", &objs[0], &objs[1], &objs[2], &lags, &maxlag,
-                          &f_min, &f_max, &oversample))
-        return NULL;
-    static const char *names[3] = {"resid", "t", "u"};
-    PyObject *result = NULL;
-    double *x = NULL;
-    for (; got < 3; got++)
-        if (!get_buffer(objs[got], &b[got], names[got], &lens[got]))
-            goto done;
-    idx n = lens[0];
-    if (lens[1] != n || lens[2] != n || n < 4 || lags < 1 || lags >= n || maxlag < 0) {
-        PyErr_SetString(PyExc_ValueError,
-                        "diagnostics: fewer than 4 residuals, lengths that differ, or lags "
-                        "out of range");
-        goto done;
-    }
-    const double *r = b[0].buf, *t = b[1].buf, *u = b[2].buf;
-    x = malloc(sizeof(double) * 2 * (size_t)n);
-    if (x == NULL) {
-        PyErr_NoMemory();
-        goto done;
-    }
+    double *x = malloc(sizeof(double) * 2 * (size_t)n);
+    if (x == NULL)
+        return -1;
     double *yv = x + n, mr = 0.0, mu = 0.0;
     for (idx k = 0; k < n; k++) {
         mr += r[k];
@@ -1666,16 +1735,325 @@ static PyObject *diagnostics_(PyObject *self, PyObject *args)
     }
     double f_hz = NAN, power = NAN;
     int status = dominant(t, r, n, f_min, f_max, oversample, &f_hz, &power);
-    if (status < 0)
-        goto done;
+    free(x);
     if (status == 2)
         power = 0.0;
-    result = Py_BuildValue("(ddddnddi)", q, lag1, ess, xc, xc_lag, f_hz, power, status);
+    out->q = q;
+    out->lag1 = lag1;
+    out->ess = ess;
+    out->xc = xc;
+    out->xc_lag = xc_lag;
+    out->f_hz = f_hz;
+    out->power = power;
+    out->status = status;
+    return status;
+}
+
+static PyObject *diagnostics_(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[3];
+    Py_buffer b[3];
+    int got = 0;
+    idx lens[3], lags, maxlag;
+    double f_min, f_max, oversample;
+    if (!PyArg_ParseTuple(args, "OOOnnddd", &objs[0], &objs[1], &objs[2], &lags, &maxlag,
+                          &f_min, &f_max, &oversample))
+        return NULL;
+    static const char *names[3] = {"resid", "t", "u"};
+    PyObject *result = NULL;
+    for (; got < 3; got++)
+        if (!get_buffer(objs[got], &b[got], names[got], &lens[got]))
+            goto done;
+    idx n = lens[0];
+    if (lens[1] != n || lens[2] != n || n < 4 || lags < 1 || lags >= n || maxlag < 0) {
+        PyErr_SetString(PyExc_ValueError,
+                        "diagnostics: fewer than 4 residuals, lengths that differ, or lags "
+                        "out of range");
+        goto done;
+    }
+    Diagnostics d;
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = diagnostics_core(b[0].buf, b[1].buf, b[2].buf, n, lags, maxlag, f_min, f_max,
+                              oversample, &d);
+    Py_END_ALLOW_THREADS
+    if (status < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    result = Py_BuildValue("(ddddnddi)", d.q, d.lag1, d.ess, d.xc, d.xc_lag, d.f_hz, d.power,
+                           d.status);
 
 done:
-    free(x);
     for (int i = 0; i < got; i++)
         PyBuffer_Release(&b[i]);
+    return result;
+}
+
+
+/* --- the Newey-West covariance (diagnostics.newey_west_cov) --------------------------------- */
+
+#define HAC_MAX_P 4
+#define PREWHITEN_MAX 0.97 /* diagnostics._PREWHITEN_MAX */
+/* a least-squares design this near rank deficiency (its R's smallest diagonal against its
+ * largest) is left to numpy, whose lstsq then cuts singular values */
+#define HAC_RANK_TOL 1e-10
+
+/* c = a b for p x p matrices (row-major), numpy's order of sums */
+static void mat_mul(const double *a, const double *b, int p, double *c)
+{
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++) {
+            double d = a[i * p] * b[j];
+            for (int k = 1; k < p; k++)
+                d += a[i * p + k] * b[k * p + j];
+            c[i * p + j] = d;
+        }
+}
+
+/* sum_t h_t h_{t-k}^T of the m rows of h (m x p, row-major): g[i][j] = sum_t h[t][i] h[t-k][j] */
+static void lagged_outer(const double *h, idx m, int p, idx k, double *g)
+{
+    double acc[HAC_MAX_P * HAC_MAX_P] = {0.0};
+    for (idx t = k; t < m; t++) {
+        const double *a = h + (size_t)p * (size_t)t, *b = h + (size_t)p * (size_t)(t - k);
+        for (int i = 0; i < p; i++)
+            for (int j = 0; j < p; j++)
+                acc[i * p + j] += a[i] * b[j];
+    }
+    memcpy(g, acc, sizeof(double) * (size_t)(p * p));
+}
+
+/* the singular value decomposition a = U diag(s) V^T of a p x p matrix by one-sided Jacobi
+ * rotations: w (p x p, row-major) holds U diag(s) on return, its columns' norms s; v V */
+static void jacobi_svd(const double *a, int p, double *w, double *v, double *sv)
+{
+    memcpy(w, a, sizeof(double) * (size_t)(p * p));
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++)
+            v[i * p + j] = i == j ? 1.0 : 0.0;
+    for (int sweep = 0; sweep < 60; sweep++) {
+        int rotated = 0;
+        for (int i = 0; i < p - 1; i++)
+            for (int j = i + 1; j < p; j++) {
+                double al = 0.0, be = 0.0, ga = 0.0;
+                for (int k = 0; k < p; k++) {
+                    al += w[k * p + i] * w[k * p + i];
+                    be += w[k * p + j] * w[k * p + j];
+                    ga += w[k * p + i] * w[k * p + j];
+                }
+                if (ga == 0.0 || fabs(ga) <= 1e-17 * sqrt(al * be))
+                    continue;
+                rotated = 1;
+                double zeta = (be - al) / (2.0 * ga);
+                double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double c = 1.0 / sqrt(1.0 + t * t), sn = c * t;
+                for (int k = 0; k < p; k++) {
+                    double wi = w[k * p + i], wj = w[k * p + j];
+                    w[k * p + i] = c * wi - sn * wj;
+                    w[k * p + j] = sn * wi + c * wj;
+                    double vi = v[k * p + i], vj = v[k * p + j];
+                    v[k * p + i] = c * vi - sn * vj;
+                    v[k * p + j] = sn * vi + c * vj;
+                }
+            }
+        if (!rotated)
+            break;
+    }
+    for (int j = 0; j < p; j++) {
+        double s2 = 0.0;
+        for (int k = 0; k < p; k++)
+            s2 += w[k * p + j] * w[k * p + j];
+        sv[j] = sqrt(s2);
+    }
+}
+
+/* diagnostics.newey_west_cov(x, u).cov_hac (prewhitened, its own bandwidth) into cov (p x p);
+ * 1, or 0 where numpy is to decide (a singular or nearly rank-deficient design, or memory
+ * short: numpy then raises or cuts as it does).  No Python API: it runs without the GIL. */
+static int hac_core(const double *x, const double *u, idx n, int p, double *cov)
+{
+    double gram[HAC_MAX_P * HAC_MAX_P], bread[HAC_MAX_P * HAC_MAX_P];
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++) {
+            double d = 0.0;
+            for (idx t = 0; t < n; t++)
+                d += x[(size_t)p * t + i] * x[(size_t)p * t + j];
+            gram[i * p + j] = d;
+        }
+    if (!invert(gram, bread, p))
+        return 0;
+    idx m = n - 1;
+    /* h = x u, then q (m x p, column after column) = h[:-1] for its QR, and e = h[1:] */
+    double *h = malloc(sizeof(double) * ((size_t)n * (size_t)p * 2 + (size_t)m * (size_t)p + (size_t)m));
+    if (h == NULL)
+        return 0;
+    double *q = h + (size_t)n * (size_t)p, *e = q + (size_t)m * (size_t)p, *col = e + (size_t)m * (size_t)p;
+    for (idx t = 0; t < n; t++)
+        for (int j = 0; j < p; j++)
+            h[(size_t)p * t + j] = x[(size_t)p * t + j] * u[t];
+    /* a = lstsq(h[:-1], h[1:])^T: h[:-1] = Q R (Gram-Schmidt, twice), B = R^-1 Q^T h[1:] */
+    double r[HAC_MAX_P * HAC_MAX_P] = {0.0};
+    for (int j = 0; j < p; j++) {
+        double *qj = q + (size_t)j * (size_t)m;
+        for (idx t = 0; t < m; t++)
+            qj[t] = h[(size_t)p * t + j];
+        for (int twice = 0; twice < 2; twice++)
+            for (int i = 0; i < j; i++) {
+                const double *qi = q + (size_t)i * (size_t)m;
+                double d = 0.0;
+                for (idx t = 0; t < m; t++)
+                    d += qi[t] * qj[t];
+                r[i * p + j] += d;
+                for (idx t = 0; t < m; t++)
+                    qj[t] -= d * qi[t];
+            }
+        double norm = 0.0;
+        for (idx t = 0; t < m; t++)
+            norm += qj[t] * qj[t];
+        norm = sqrt(norm);
+        r[j * p + j] = norm;
+        if (!(norm > 0.0)) {
+            free(h);
+            return 0;
+        }
+        for (idx t = 0; t < m; t++)
+            qj[t] /= norm;
+    }
+    double rmax = 0.0, rmin = INFINITY;
+    for (int j = 0; j < p; j++) {
+        rmax = fabs(r[j * p + j]) > rmax ? fabs(r[j * p + j]) : rmax;
+        rmin = fabs(r[j * p + j]) < rmin ? fabs(r[j * p + j]) : rmin;
+    }
+    if (!(rmin > HAC_RANK_TOL * rmax)) {
+        free(h);
+        return 0;
+    }
+    /* Q^T h[1:] (p x p), then back substitution: B[:, c] for each column c of h[1:] */
+    double qth[HAC_MAX_P * HAC_MAX_P], b[HAC_MAX_P * HAC_MAX_P], a[HAC_MAX_P * HAC_MAX_P];
+    for (int i = 0; i < p; i++) {
+        const double *qi = q + (size_t)i * (size_t)m;
+        for (int c = 0; c < p; c++) {
+            double d = 0.0;
+            for (idx t = 0; t < m; t++)
+                d += qi[t] * h[(size_t)p * (t + 1) + c];
+            qth[i * p + c] = d;
+        }
+    }
+    for (int c = 0; c < p; c++)
+        for (int i = p - 1; i >= 0; i--) {
+            double d = qth[i * p + c];
+            for (int k = i + 1; k < p; k++)
+                d -= r[i * p + k] * b[k * p + c];
+            b[i * p + c] = d / r[i * p + i];
+        }
+    for (int i = 0; i < p; i++) /* a = B^T */
+        for (int j = 0; j < p; j++)
+            a[i * p + j] = b[j * p + i];
+    /* the singular values capped: a = U min(s, 0.97) V^T */
+    double w[HAC_MAX_P * HAC_MAX_P], v[HAC_MAX_P * HAC_MAX_P], sv[HAC_MAX_P];
+    jacobi_svd(a, p, w, v, sv);
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++) {
+            double d = 0.0;
+            for (int k = 0; k < p; k++)
+                if (sv[k] > 0.0)
+                    d += w[i * p + k] * (sv[k] < PREWHITEN_MAX ? 1.0 : PREWHITEN_MAX / sv[k]) *
+                         v[j * p + k];
+            a[i * p + j] = d;
+        }
+    /* e = h[1:] - h[:-1] a^T; the bandwidth, the largest of its columns' */
+    for (idx t = 0; t < m; t++)
+        for (int i = 0; i < p; i++) {
+            double d = 0.0;
+            for (int k = 0; k < p; k++)
+                d += h[(size_t)p * t + k] * a[i * p + k];
+            e[(size_t)p * t + i] = h[(size_t)p * (t + 1) + i] - d;
+        }
+    idx lag = 0;
+    for (int j = 0; j < p; j++) {
+        for (idx t = 0; t < m; t++)
+            col[t] = e[(size_t)p * t + j];
+        idx l = nw_lags(col, m);
+        lag = l > lag ? l : lag;
+    }
+    if (lag > m - 1)
+        lag = m - 1;
+    /* the Bartlett sum over e, recoloured by (I - a)^-1 */
+    double sum[HAC_MAX_P * HAC_MAX_P], g[HAC_MAX_P * HAC_MAX_P];
+    lagged_outer(e, m, p, 0, sum);
+    for (idx k = 1; k <= lag; k++) {
+        lagged_outer(e, m, p, k, g);
+        double wt = 1.0 - (double)k / ((double)lag + 1.0);
+        for (int i = 0; i < p; i++)
+            for (int j = 0; j < p; j++)
+                sum[i * p + j] += wt * (g[i * p + j] + g[j * p + i]);
+    }
+    free(h);
+    double ia[HAC_MAX_P * HAC_MAX_P] = {0.0}, color[HAC_MAX_P * HAC_MAX_P];
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++)
+            ia[i * p + j] = (i == j ? 1.0 : 0.0) - a[i * p + j];
+    if (!invert(ia, color, p))
+        return 0;
+    double ct[HAC_MAX_P * HAC_MAX_P], t1[HAC_MAX_P * HAC_MAX_P], sc[HAC_MAX_P * HAC_MAX_P];
+    for (int i = 0; i < p; i++)
+        for (int j = 0; j < p; j++)
+            ct[i * p + j] = color[j * p + i];
+    mat_mul(color, sum, p, t1);
+    mat_mul(t1, ct, p, sc);
+    mat_mul(bread, sc, p, t1);
+    mat_mul(t1, bread, p, cov);
+    double scale = (double)n / (double)(n - p);
+    for (int i = 0; i < p * p; i++)
+        cov[i] *= scale;
+    return 1;
+}
+
+PyDoc_STRVAR(hac_doc,
+"hac(x, u)\n"
+"--\n\n"
+"diagnostics.newey_west_cov(x, u).cov_hac of the design x (n x p, p <= 4, n > p + 1, float64\n"
+"C-contiguous) and residuals u (n): the bytes of the p x p covariance, or None where numpy is\n"
+"to decide (a singular or nearly rank-deficient design).");
+
+static PyObject *hac(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *x_obj, *u_obj;
+    int p;
+    if (!PyArg_ParseTuple(args, "OOi", &x_obj, &u_obj, &p))
+        return NULL;
+    Py_buffer bx, bu;
+    idx lx, lu;
+    if (!get_buffer(x_obj, &bx, "x", &lx))
+        return NULL;
+    if (!get_buffer(u_obj, &bu, "u", &lu)) {
+        PyBuffer_Release(&bx);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    if (p < 1 || p > HAC_MAX_P || lx != lu * p || lu <= p + 1) {
+        PyErr_Format(PyExc_ValueError, "hac: an n x p design (p 1 to %d, n > p + 1) and n residuals",
+                     HAC_MAX_P);
+        goto done;
+    }
+    double cov[HAC_MAX_P * HAC_MAX_P];
+    int ok;
+    Py_BEGIN_ALLOW_THREADS
+    ok = hac_core(bx.buf, bu.buf, lu, p, cov);
+    Py_END_ALLOW_THREADS
+    if (ok)
+        result = bytes_of(cov, p * p);
+    else {
+        Py_INCREF(Py_None);
+        result = Py_None;
+    }
+
+done:
+    PyBuffer_Release(&bx);
+    PyBuffer_Release(&bu);
     return result;
 }
 
@@ -1873,13 +2251,34 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(release_scratch_doc,
+"release_scratch()\n"
+"--\n\n"
+"Give back the calling thread's scratch area and FFT twiddles (kept between calls, one set\n"
+"per thread): a thread that is done with the fits calls it before it ends.");
+
+static PyObject *release_scratch(PyObject *self, PyObject *unused)
+{
+    (void)self;
+    (void)unused;
+    free(scratch);
+    scratch = NULL;
+    scratch_bytes = 0;
+    free(twiddles);
+    twiddles = NULL;
+    twiddles_size = 0;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"release_scratch", release_scratch, METH_NOARGS, release_scratch_doc},
     {"fit", fit, METH_VARARGS, fit_doc},
     {"model_fit", model_fit, METH_VARARGS, model_fit_doc},
     {"stribeck_fit", stribeck_fit, METH_VARARGS, stribeck_fit_doc},
     {"stribeck_score", stribeck_score, METH_VARARGS, stribeck_score_doc},
     {"glitches", glitches, METH_VARARGS, glitches_doc},
     {"diagnostics", diagnostics_, METH_VARARGS, diagnostics_doc},
+    {"hac", hac, METH_VARARGS, hac_doc},
     {"readings", readings, METH_VARARGS, readings_doc},
     {"paper", paper, METH_VARARGS, paper_doc},
     {NULL, NULL, 0, NULL},

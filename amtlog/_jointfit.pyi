@@ -195,3 +195,12 @@ def diagnostics(
     autocorrelation, effective sample size, cross-correlation peak within +-``maxlag`` and its
     lag, Lomb-Scargle peak (Hz) on the band and its power, status: 0 a peak, 1 no band, 2
     constant residuals)."""
+
+def hac(x: _F64, u: _F64, p: int, /) -> bytes | None:
+    """``amtlog.diagnostics.newey_west_cov(x, u).cov_hac`` of the design ``x`` (n x p, p 1 to
+    4, n > p + 1) and residuals ``u`` (n): the bytes of the p x p covariance, or None where
+    numpy is to decide (a singular or nearly rank-deficient design)."""
+
+def release_scratch() -> None:
+    """Give back the calling thread's scratch area and FFT twiddles (one set per thread, kept
+    between calls): a thread done with the fits calls it before it ends."""

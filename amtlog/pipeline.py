@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import glob
 import math
+import os
 from collections.abc import Callable, Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -81,6 +82,7 @@ def estimate_file(
     on_startup: Callable[[int, float], None] | None = None,
     keep: Keep | None = None,
     local: str | None = None,
+    threads: int = 1,
 ) -> RecordingEstimate:
     """One recording (read from ``local`` when given: a local copy of the URL ``path``),
     read block by block (:mod:`amtlog.windows`): memory stays bounded however long it is.
@@ -89,12 +91,14 @@ def estimate_file(
     take what the estimate carries for the result files (:class:`amtlog.details.DetailSpill`):
     it returns the estimate to keep.
 
-    One file's start-ups are not spread over processes: measured on 2 cores, the spawned
-    workers' imports and the pickling cost more than they save (polars already reads on
-    every core); see docs/performance.md.  (A Dask cluster splits a long recording:
+    The start-ups are estimated on ``threads`` threads (:mod:`amtlog.estimate.threads`: the
+    same results, in the same order; one with the numpy kernel), the reading stays on this
+    one.  They are not spread over processes: measured on 2 cores, the spawned workers'
+    imports and the pickling cost more than they saved (polars already reads on every
+    core); see docs/performance.md.  (A Dask cluster splits a long recording:
     :func:`estimate_span`.)
     """
-    part = estimate_span(path, bed, method, detail, None, block_s, on_startup, keep, local)
+    part = estimate_span(path, bed, method, detail, None, block_s, on_startup, keep, local, threads)
     return part.recording(path, method)
 
 
@@ -137,6 +141,7 @@ def estimate_span(
     on_startup: Callable[[int, float], None] | None = None,
     keep: Keep | None = None,
     local: str | None = None,
+    threads: int = 1,
 ) -> SpanEstimate:
     """The start-ups whose gear-in lies in ``span`` (``[from, to)`` s of the recording; None:
     all of them), as :func:`estimate_file` estimates them.
@@ -144,10 +149,12 @@ def estimate_span(
     The blocks are read from the recording's start (a start-up's window and number depend on
     what came before it: the carry of :func:`amtlog.windows.startup_windows`) up to the first
     start-up past the span, but only the span's own start-ups are estimated: spans that cover
-    the time axis give every start-up once, numbered and estimated as in one pass.
+    the time axis give every start-up once, numbered and estimated as in one pass.  They are
+    estimated on ``threads`` threads (:func:`estimate_file`).
     """
+    from amtlog.estimate.threads import in_order, useful_threads
     from amtlog.io.ingest import iter_blocks
-    from amtlog.windows import startup_windows
+    from amtlog.windows import StartupWindow, startup_windows
 
     t_lo, t_hi = (-math.inf, math.inf) if span is None else span
     warnings: list[str] = []
@@ -167,18 +174,26 @@ def estimate_span(
             _close(it)
 
     windows = startup_windows(blocks(), bed, path, warnings)
-    try:
+
+    def ours() -> Iterator[StartupWindow]:
         for w in windows:
             if w.startup.t_start_s >= t_hi:
-                break  # the windows come in time order: the rest are later spans'
-            if w.startup.t_start_s < t_lo:
-                continue
+                return  # the windows come in time order: the rest are later spans'
+            if w.startup.t_start_s >= t_lo:
+                yield w
+
+    def estimate(w: StartupWindow) -> StartupEstimate:
+        return estimate_window(w, bed, method, detail)
+
+    done = in_order(estimate, ours(), useful_threads(threads))
+    try:
+        for w, est in done:
             starts.append(w.startup)
-            est = estimate_window(w, bed, method, detail)
             ests.append(est if keep is None else keep(path, est))
             if on_startup is not None:
                 on_startup(len(ests), w.startup.t_end_s)
     finally:
+        _close(done)
         _close(windows)
     return SpanEstimate(tuple(starts), tuple(ests), tuple(warnings))
 
@@ -221,13 +236,15 @@ def _estimate_one(
     detail: bool,
     on_startup: Callable[[int, float], None] | None = None,
     keep: Keep | None = None,
+    threads: int = 1,
 ) -> RecordingEstimate | AmtlogError:
     return _guarded(
         path,
         lambda local: estimate_file(
-            path, bed, method, detail, on_startup=on_startup, keep=keep, local=local
+            path, bed, method, detail, on_startup=on_startup, keep=keep, local=local,
+            threads=threads,
         ),
-    )
+    )  # fmt: skip
 
 
 def _estimate_in_worker(
@@ -282,7 +299,8 @@ def estimate_files(
     worker) yields its start-ups.  With ``spill`` the details (``detail`` is then implied) go
     to its part files as they come, in the input order.  With ``dask_client`` (a
     ``distributed.Client``) each file is one task on its cluster (:mod:`amtlog.engines.dask`)
-    and ``jobs`` is not used."""
+    and ``jobs`` is not used.  One file's start-ups are estimated on ``jobs`` threads (at
+    most the cores; :func:`estimate_file`)."""
     paths = expand_inputs(inputs)
     outcome: dict[str, RecordingEstimate | AmtlogError] = {}
     if dask_client is not None:
@@ -294,12 +312,15 @@ def estimate_files(
             for path in paths:
                 spill.adopt(dparts[path])
     elif jobs <= 1 or len(paths) <= 1:
+        threads = min(jobs, os.cpu_count() or 1)
         for path in paths:
             tick = None
             if progress is not None:
                 tick = functools.partial(progress.tick, path)
             keep = None if spill is None else spill.keep
-            outcome[path] = _estimate_one(path, bed, method, detail or keep is not None, tick, keep)
+            outcome[path] = _estimate_one(
+                path, bed, method, detail or keep is not None, tick, keep, threads
+            )
             if progress is not None:
                 progress.step(path)
     else:

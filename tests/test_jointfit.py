@@ -516,6 +516,59 @@ def test_c_diagnostics_are_the_numpy_diagnostics() -> None:
                 assert y == pytest.approx(x, rel=1e-10, abs=1e-300), (trial, key)
 
 
+def test_c_hac_cov_is_the_numpy_one(default_bed: Bed) -> None:
+    # the Newey-West covariance: random designs of 1-4 columns (correlated, AR(1) scores) and
+    # every load model's whitened design and residuals on simulated start-ups, clean and with
+    # a viscous or Stribeck load.  To 1e-8 of the matrix's largest element: X^T X is
+    # ill-conditioned (its inverse moves by 1e-9 when X moves by 1e-16)
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        p = int(rng.integers(1, 5))
+        n = int(rng.integers(p + 2, 400))
+        x = rng.normal(size=(n, p)) @ rng.normal(size=(p, p)) + rng.normal(size=p)
+        e = rng.normal(size=n)
+        if trial % 2:
+            for i in range(1, n):
+                e[i] += 0.9 * e[i - 1]
+        want, got = kernels.NUMPY.hac_cov(x, e), C.hac_cov(x, e)
+        assert np.max(np.abs(got - want)) <= 1e-8 * np.max(np.abs(want)), trial
+    fits = 0
+    for dep in (Departures(), Departures(viscous_frac=0.3), Departures(stribeck_frac=0.2)):
+        sim = simulate(SimConfig(startups=(StartupSpec(2, 1100.0),), seed=4, departures=dep))
+        for slip in _model_slips(sim, default_bed):
+            pb = loadmodel.Problem(slip, 0.01)
+            for f in (pb.fit_numpy(v, c) for v in (False, True) for c in (False, True)):
+                if f is None:
+                    continue
+                fits += 1
+                want = kernels.NUMPY.hac_cov(f.design, f.residuals)
+                got = C.hac_cov(f.design, f.residuals)
+                assert np.max(np.abs(got - want)) <= 1e-8 * np.max(np.abs(want))
+                for g in f.gradients().values():  # the variances the intervals take
+                    assert g @ got @ g == pytest.approx(g @ want @ g, rel=1e-9)
+    assert fits >= 6
+
+
+def test_c_hac_cov_fails_as_numpy_does() -> None:
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(40, 3))
+    for bad_x, e in ((x[:4], rng.normal(size=4)), (x, rng.normal(size=39))):
+        # too few observations, or lengths that differ
+        with pytest.raises(ValueError, match=r"design must be|observations"):
+            kernels.NUMPY.hac_cov(bad_x, e)
+        with pytest.raises(ValueError, match=r"design must be|observations"):
+            C.hac_cov(bad_x, e)
+    singular = np.column_stack([x[:, :2], x[:, 0]])
+    with pytest.raises(np.linalg.LinAlgError):
+        kernels.NUMPY.hac_cov(singular, rng.normal(size=40))
+    with pytest.raises(np.linalg.LinAlgError):
+        C.hac_cov(singular, rng.normal(size=40))
+    # scores that vanish on a stretch: C leaves the rank-deficient lstsq to numpy
+    e = rng.normal(size=40)
+    e[:38] = 0.0
+    assert np.array_equal(C.hac_cov(x, e), kernels.NUMPY.hac_cov(x, e))
+
+
 def test_a_c_module_built_from_older_sources_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
     # an editable install whose _jointfit.c moved on without a rebuild: the module lacks a
     # function the kernel calls; numpy runs instead and --version says why (an outside trial

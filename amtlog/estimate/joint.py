@@ -461,7 +461,7 @@ def _joint_result(
     tq = t975(dof)
     grads = fit.gradients()
     j, load = fit.inertia_kgm2, fit.load_torque_nm
-    hac = diagnostics.newey_west_cov(fit.design, fit.residuals).cov_hac
+    hac = kernels.KERNEL.hac_cov(fit.design, fit.residuals)
     sd_j = _sd(fit, hac, grads["inertia"])
     sd_l = _sd(fit, hac, grads["load"])
     if wide is not None and wide.p == fit.p:

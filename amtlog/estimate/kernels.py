@@ -9,6 +9,9 @@ or without ``--out``:
 * ``glitches``: the glitch samples of a signal (:func:`amtlog.outliers.glitches`: each
   wheel's readings and the clutch position of every start-up);
 * ``diagnose``: the residual diagnostics of a fit (:func:`amtlog.diagnostics.diagnose`);
+* ``hac_cov``: the Newey-West covariance of a fit's parameters
+  (:func:`amtlog.diagnostics.newey_west_cov`: every chosen fit's intervals, and the Stribeck
+  profile's);
 * ``constant_fit``: the constant-load joint fit (:class:`amtlog.estimate.core.CoreFit`);
 * ``model_fits``: load models' fits at clutch lags (:meth:`loadmodel.Problem.fit`: the
   load-model candidates and the clutch-lag profile);
@@ -69,6 +72,10 @@ class Kernel(Protocol):
         """:func:`amtlog.diagnostics.diagnose` with the oscillation band ``band`` (Hz)."""
         ...
 
+    def hac_cov(self, design: FloatArray, resid: FloatArray) -> FloatArray:
+        """``diagnostics.newey_west_cov(design, resid).cov_hac``, its errors too."""
+        ...
+
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """The constant-load joint fit (docs/method.md), its whitened design kept."""
         ...
@@ -120,6 +127,10 @@ class NumpyKernel:
         """:func:`amtlog.diagnostics.diagnose`."""
         lo, hi = band
         return diagnostics.diagnose(resid, t, u, n_params, f_min_hz=lo, f_max_hz=hi)
+
+    def hac_cov(self, design: FloatArray, resid: FloatArray) -> FloatArray:
+        """:func:`amtlog.diagnostics.newey_west_cov`'s ``cov_hac``."""
+        return diagnostics.newey_west_cov(design, resid).cov_hac
 
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """:func:`amtlog.estimate.core.constant_fit_numpy`."""
@@ -225,6 +236,19 @@ class CKernel:
             _f64(r), _f64(t), _f64(u), lags, maxlag, lo, hi, diagnostics.OVERSAMPLE
         )
 
+    def hac_cov(self, design: FloatArray, resid: FloatArray) -> FloatArray:
+        """The C version of :func:`amtlog.diagnostics.newey_west_cov`'s ``cov_hac``; numpy's
+        where C leaves it to numpy (a design it refuses: numpy raises its error; a singular or
+        nearly rank-deficient one, whose singular values numpy's lstsq cuts)."""
+        x, u = _f64(design), _f64(resid)
+        if x.ndim == 2 and u.ndim == 1 and x.shape[0] == u.size and x.shape[0] > x.shape[1] + 1:
+            p = x.shape[1]
+            if 1 <= p <= 4:
+                got = self.module.hac(x, u, p)
+                if got is not None:
+                    return np.frombuffer(got, dtype=np.float64).reshape(p, p).copy()
+        return diagnostics.newey_west_cov(design, resid).cov_hac
+
     def constant_fit(self, slip: lm.Slip) -> CoreFit:
         """The C version of :func:`amtlog.estimate.core.constant_fit_numpy`."""
         got = self.module.fit(*_slip_args(slip), lm.BREAKAWAY_LR_LIMIT, True)
@@ -311,7 +335,7 @@ STRIBECK_ROUNDS = 3
 # sources moved on without a rebuild) lacks some, and is not used
 C_FUNCTIONS = (
     "fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "glitches", "diagnostics",
-    "paper",
+    "paper", "release_scratch", "hac",
 )  # fmt: skip
 C_STALE = ""  # why a built C module is not used ("" when it is, or none was built)
 

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from amtlog import diagnostics
 from amtlog.estimate import kernels
 from amtlog.estimate import loadmodel as lm
 from amtlog.numerics import t975
@@ -77,7 +76,7 @@ class Profile:
         for f in inside:
             # as the chosen fit's own: the larger of the scaled and the Newey-West variance
             try:
-                hac = diagnostics.newey_west_cov(f.design, f.residuals).cov_hac
+                hac = kernels.KERNEL.hac_cov(f.design, f.residuals)
             except (ValueError, np.linalg.LinAlgError):
                 hac = np.zeros_like(f.cov)
             v = {"inertia": f.inertia_kgm2, "load": f.load_torque_nm, "excess": excess_nm(f)}
