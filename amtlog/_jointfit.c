@@ -274,6 +274,7 @@ typedef struct {
     const double *lat, *speed;
     double *g_obs;      /* exp(-(w/w_s)^2) at the readings (Stribeck) */
     double *big_gs;     /* G, the running integral of exp(-(w/w_s)^2) on the grid (Stribeck) */
+    double *big_th2;    /* the fourth column's double integral on the grid (viscous, Stribeck) */
     double t_half;
     double *z;          /* n x (p+1): [f_mean, -(t_obs - t_half), 1, (-theta_mean), speed] */
     double *drive_obs, *s_obs;
@@ -369,6 +370,44 @@ static double period_mean(const Problem *pb, const double *g2, double te, double
     return (ge - gs) / win;
 }
 
+/* The fourth column's grid: from the measured speed on the grid ``sf`` (which may be
+ * pb->big_th2 itself, overwritten as it goes), the output's angle's double integral (viscous)
+ * or, at the Stribeck speed ws, G and GG of g = exp(-(w/w_s)^2) and g at the readings */
+static void fourth_column(Problem *pb, const Inputs *in, const double *sf, double ws)
+{
+    int stribeck = pb->stribeck;
+    double th_run = 0.0, th2_run = 0.0, wf_prev = 0.0, fdt = in->fdt;
+    for (idx i = 0; i < pb->nf; i++) {
+        double wf = sf[i];
+        if (stribeck) {
+            wf = fading(wf / ws);
+        }
+        if (i > 0) {
+            double th_new = th_run + 0.5 * (wf + wf_prev) * fdt;
+            th2_run = th2_run + 0.5 * (th_new + th_run) * fdt;
+            th_run = th_new;
+        }
+        if (stribeck)
+            pb->big_gs[i] = th_run;
+        pb->big_th2[i] = th2_run;
+        wf_prev = wf;
+    }
+    if (stribeck)
+        for (idx k = 0; k < pb->n; k++) {
+            pb->g_obs[k] = fading(in->y[k] / ws);
+        }
+}
+
+/* the Problem of lay_problem at another Stribeck speed ws: its Stribeck column anew, from the
+ * measured speed on the grid ``sf`` (the rest does not depend on ws) */
+static void relay_stribeck(Problem *pb, const Inputs *in, const double *sf, double ws)
+{
+    pb->ws = ws;
+    fourth_column(pb, in, sf, ws);
+    for (idx k = 0; k < pb->n; k++)
+        pb->z[5 * k + 3] = -period_mean(pb, pb->big_th2, in->te[k], in->win[k]);
+}
+
 /* Problem's constructor: the fine grid, the drive torque, its integrals and the position
  * noise's random walk on it, and the observations' regressors; viscous adds the output's angle
  * column, a Stribeck speed ws > 0 (instead) the Stribeck column (stribeck.Columns).  ``extra``
@@ -432,6 +471,7 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
     pb->walk = big_g + nf;
     pb->peak = pb->walk + nf;
     double *big_th2 = fourth ? pb->peak + nf : NULL;
+    pb->big_th2 = big_th2;
     pb->big_gs = stribeck ? big_th2 + nf : NULL;
     pb->drive_obs = pb->peak + (grids - 6) * (size_t)nf;
     pb->s_obs = pb->drive_obs + n;
@@ -497,26 +537,7 @@ static int lay_problem(Problem *pb, const Inputs *in, int viscous, double ws, si
         for (idx k = 0; k < n; k++)
             t_obs[k] = te[k] - 0.5 * win[k];
         interp_sorted(tf, nf, t_obs, in->y, n, 0.0, 0.0, big_th2);
-        double th_run = 0.0, th2_run = 0.0, wf_prev = 0.0;
-        for (idx i = 0; i < nf; i++) {
-            double wf = big_th2[i];
-            if (stribeck) {
-                wf = fading(wf / ws);
-            }
-            if (i > 0) {
-                double th_new = th_run + 0.5 * (wf + wf_prev) * fdt;
-                th2_run = th2_run + 0.5 * (th_new + th_run) * fdt;
-                th_run = th_new;
-            }
-            if (stribeck)
-                pb->big_gs[i] = th_run;
-            big_th2[i] = th2_run;
-            wf_prev = wf;
-        }
-        if (stribeck)
-            for (idx k = 0; k < n; k++) {
-                pb->g_obs[k] = fading(in->y[k] / ws);
-            }
+        fourth_column(pb, in, big_th2, ws);
     }
     /* the observations: speed = a*F_mean - b*(t - t_half) + c [- d*Theta_mean] */
     int s = p + 1;
@@ -880,6 +901,9 @@ typedef struct {
     const double *cov, *e, *xw; /* in the scratch: pf x pf, n, n x pf */
 } LoadFit;
 
+static void fit_laid(Problem *pbp, double *zw, int want_constrained, int refine, int rounds,
+                     LoadFit *out);
+
 static void load_fit_core(Inputs *in, int viscous, int want_constrained, int refine, int rounds,
                           double ws, LoadFit *out)
 {
@@ -891,6 +915,17 @@ static void load_fit_core(Inputs *in, int viscous, int want_constrained, int ref
     out->laid = lay_problem(&pb, in, viscous, ws, (size_t)(10 * n + 16), &zw);
     if (out->laid != LAID)
         return;
+    fit_laid(&pb, zw, want_constrained, refine, rounds, out);
+}
+
+/* load_fit_core's fit of a laid problem, zw its scratch (10 n + 16 doubles) */
+static void fit_laid(Problem *pbp, double *zw, int want_constrained, int refine, int rounds,
+                     LoadFit *out)
+{
+    Problem pb = *pbp;
+    idx n = pb.n;
+    double ws = pb.stribeck ? pb.ws : 0.0;
+    out->have = 0;
     int p = pb.p, s = p + 1;
     double *cov = zw + s * n, *e = cov + 16, *xw = e + n;
 
@@ -952,6 +987,22 @@ static void load_fit_core(Inputs *in, int viscous, int want_constrained, int ref
     out->xw = xw;
 }
 
+/* a fit's tuple (model_fit's doc): its numbers from f, its arrays cov, e and xw (n readings) */
+static PyObject *fit_tuple(const LoadFit *f, const double *cov, const double *e,
+                           const double *xw, idx n)
+{
+    PyObject *result = NULL;
+    int pf = f->pf;
+    PyObject *cov_b = bytes_of(cov, pf * pf), *e_b = bytes_of(e, n), *xw_b = bytes_of(xw, n * pf);
+    if (cov_b != NULL && e_b != NULL && xw_b != NULL)
+        result = Py_BuildValue("(ddddOdOOdd)", f->full[0], f->full[1], f->full[2], f->full[3],
+                               cov_b, f->ssr, e_b, xw_b, f->t_break, f->x_break);
+    Py_XDECREF(cov_b);
+    Py_XDECREF(e_b);
+    Py_XDECREF(xw_b);
+    return result;
+}
+
 /* model_fit and stribeck_fit once their arguments are parsed: the Stribeck load where ws > 0
  * (then viscous is 0 and the fit constrained) */
 static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int want_constrained,
@@ -975,16 +1026,7 @@ static PyObject *load_fit(PyObject *const objs[6], Inputs *in, int viscous, int 
         result = Py_None;
         goto done;
     }
-    idx n = in->n;
-    int pf = f.pf;
-    PyObject *cov_b = bytes_of(f.cov, pf * pf), *e_b = bytes_of(f.e, n);
-    PyObject *xw_b = bytes_of(f.xw, n * pf);
-    if (cov_b != NULL && e_b != NULL && xw_b != NULL)
-        result = Py_BuildValue("(ddddOdOOdd)", f.full[0], f.full[1], f.full[2], f.full[3], cov_b,
-                               f.ssr, e_b, xw_b, f.t_break, f.x_break);
-    Py_XDECREF(cov_b);
-    Py_XDECREF(e_b);
-    Py_XDECREF(xw_b);
+    result = fit_tuple(&f, f.cov, f.e, f.xw, in->n);
 
 done:
     scratch_trim();
@@ -1035,6 +1077,134 @@ static PyObject *stribeck_fit(PyObject *self, PyObject *args)
         return NULL;
     }
     return load_fit(objs, &in, 0, 1, refine, rounds, ws, "stribeck_fit");
+}
+
+
+PyDoc_STRVAR(stribeck_fits_doc,
+"stribeck_fits(t_edge, window, speed, latency, x_t, x_v, x_period_s, c1, c2, c3, engage_mm,\n"
+"              gain, t_ref_s, t_start_s, sigma_x_mm, fine_dt_s, lag_s, speeds, refine,\n"
+"              rounds)\n"
+"--\n\n"
+"stribeck_fit at each w_s of ``speeds`` (a float64 array, each > 0), in a list: the grid\n"
+"laid once, its Stribeck column anew for each w_s; the same numbers as one call each.");
+
+/* what stribeck_fits keeps of each w_s's fit, past the scratch the next one takes */
+typedef struct {
+    LoadFit f;
+    double *cov, *e, *xw; /* in the results' own area */
+} KeptFit;
+
+static int stribeck_fits_core(Inputs *in, const double *speeds, idx ks, int refine, int rounds,
+                              KeptFit *kept, double *area)
+{
+    Problem pb;
+    double *zw;
+    idx n = in->n;
+    /* zw | cov (16) | residuals (n) | design (n x 4) | the speed on the grid (its size) */
+    int laid = lay_problem(&pb, in, 0, speeds[0], (size_t)(10 * n + 16), &zw);
+    if (laid != LAID)
+        return laid;
+    double *sf = malloc(sizeof(double) * (size_t)(pb.nf + n));
+    if (sf == NULL)
+        return NO_MEMORY;
+    double *t_obs = sf + pb.nf;
+    for (idx k = 0; k < n; k++)
+        t_obs[k] = in->te[k] - 0.5 * in->win[k];
+    interp_sorted(pb.tf, pb.nf, t_obs, in->y, n, 0.0, 0.0, sf);
+    for (idx j = 0; j < ks; j++) {
+        if (j > 0)
+            relay_stribeck(&pb, in, sf, speeds[j]);
+        KeptFit *kf = kept + j;
+        fit_laid(&pb, zw, 1, refine, rounds, &kf->f);
+        kf->f.laid = LAID;
+        if (!kf->f.have)
+            continue;
+        int pf = kf->f.pf;
+        kf->cov = area + (size_t)j * (size_t)(16 + 5 * n);
+        kf->e = kf->cov + 16;
+        kf->xw = kf->e + n;
+        memcpy(kf->cov, kf->f.cov, sizeof(double) * (size_t)(pf * pf));
+        memcpy(kf->e, kf->f.e, sizeof(double) * (size_t)n);
+        memcpy(kf->xw, kf->f.xw, sizeof(double) * (size_t)(n * pf));
+    }
+    free(sf);
+    return LAID;
+}
+
+static PyObject *stribeck_fits(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[6], *speeds_obj;
+    Inputs in;
+    int refine, rounds;
+    in.got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOdddddddddddOii", &objs[0], &objs[1], &objs[2], &objs[3],
+                          &objs[4], &objs[5], &in.x_period, &in.c1, &in.c2, &in.c3, &in.engage,
+                          &in.gain, &in.t_half, &in.t_start, &in.sigma_x, &in.fdt, &in.lag,
+                          &speeds_obj, &refine, &rounds))
+        return NULL;
+    Py_buffer sp;
+    idx ks;
+    if (!get_buffer(speeds_obj, &sp, "speeds", &ks))
+        return NULL;
+    const double *speeds = sp.buf;
+    PyObject *result = NULL;
+    KeptFit *kept = NULL;
+    double *area = NULL;
+    if (refine < 1) {
+        PyErr_SetString(PyExc_ValueError, "stribeck_fits: refine must be at least 1");
+        goto done;
+    }
+    for (idx j = 0; j < ks; j++)
+        if (!(speeds[j] > 0.0 && isfinite(speeds[j]))) {
+            PyErr_SetString(PyExc_ValueError, "stribeck_fits: speeds must be positive");
+            goto done;
+        }
+    if (ks == 0) {
+        result = PyList_New(0);
+        goto done;
+    }
+    if (!take_inputs(&in, objs, "stribeck_fits"))
+        goto done;
+    idx n = in.n;
+    kept = calloc((size_t)ks, sizeof(KeptFit));
+    area = malloc(sizeof(double) * (size_t)ks * (size_t)(16 + 5 * n));
+    if (kept == NULL || area == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int laid;
+    Py_BEGIN_ALLOW_THREADS
+    laid = stribeck_fits_core(&in, speeds, ks, refine, rounds, kept, area);
+    Py_END_ALLOW_THREADS
+    if (!laid_or_raise(laid))
+        goto done;
+    result = PyList_New(ks);
+    if (result == NULL)
+        goto done;
+    for (idx j = 0; j < ks; j++) {
+        KeptFit *kf = kept + j;
+        PyObject *item;
+        if (!kf->f.have) {
+            Py_INCREF(Py_None);
+            item = Py_None;
+        } else {
+            item = fit_tuple(&kf->f, kf->cov, kf->e, kf->xw, n);
+            if (item == NULL) {
+                Py_CLEAR(result);
+                goto done;
+            }
+        }
+        PyList_SET_ITEM(result, j, item);
+    }
+
+done:
+    free(kept);
+    free(area);
+    PyBuffer_Release(&sp);
+    scratch_trim();
+    release_inputs(&in);
+    return result;
 }
 
 
@@ -2275,6 +2445,7 @@ static PyMethodDef methods[] = {
     {"fit", fit, METH_VARARGS, fit_doc},
     {"model_fit", model_fit, METH_VARARGS, model_fit_doc},
     {"stribeck_fit", stribeck_fit, METH_VARARGS, stribeck_fit_doc},
+    {"stribeck_fits", stribeck_fits, METH_VARARGS, stribeck_fits_doc},
     {"stribeck_score", stribeck_score, METH_VARARGS, stribeck_score_doc},
     {"glitches", glitches, METH_VARARGS, glitches_doc},
     {"diagnostics", diagnostics_, METH_VARARGS, diagnostics_doc},

@@ -145,6 +145,32 @@ def stribeck_fit(
     free form's parameters (e = dT/J) and p = 3, the fitted (a, b, e).
     """
 
+def stribeck_fits(
+    t_edge: _F64,
+    window: _F64,
+    speed: _F64,
+    latency: _F64,
+    x_t: _F64,
+    x_v: _F64,
+    x_period_s: float,
+    c1: float,
+    c2: float,
+    c3: float,
+    engage_mm: float,
+    gain: float,
+    t_ref_s: float,
+    t_start_s: float,
+    sigma_x_mm: float,
+    fine_dt_s: float,
+    lag_s: float,
+    speeds: _F64,
+    refine: int,
+    rounds: int,
+    /,
+) -> list[tuple[float, float, float, float, bytes, float, bytes, bytes, float, float] | None]:
+    """:func:`stribeck_fit` at each w_s of ``speeds`` (each > 0): the grid laid once, its
+    Stribeck column anew for each; the same numbers as one call each."""
+
 def stribeck_score(
     t_edge: _F64,
     window: _F64,

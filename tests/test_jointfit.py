@@ -13,6 +13,7 @@ import polars as pl
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from slips import slips_of
 
 from amtlog import estimate, units
 from amtlog.config import Bed
@@ -20,7 +21,6 @@ from amtlog.estimate import (
     Readings,
     StartupEstimate,
     estimate_recording,
-    joint,
     kernels,
     loadmodel,
     readings,
@@ -215,15 +215,8 @@ def test_c_paper_recipe_with_too_few_updates(two_gear_sim: Simulation, default_b
 
 def _core_args(sim: Simulation, bed: Bed) -> tuple[Any, ...]:
     """The joint fit's arguments for the first start-up of ``sim``."""
-    rec = to_recording(sim)
-    s = find_startups(rec, bed)[0]
-    assert s.t_half_engagement_s is not None and s.t_lockup_s is not None
-    ratio, eta = bed.ratios[s.gear], bed.efficiency[s.gear]
-    r = readings.output_speed_readings_numpy(rec, bed, ratio, s.t_start_s, s.t_end_s)
-    r = r.upto(s.t_lockup_s - joint.LOCK_MARGIN_S)
-    xs = rec.streams[units.CLUTCH_POSITION]
-    sigma = estimate.position_noise_mm(xs, s.t_half_engagement_s - 1.0, s.t_lockup_s)
-    return (r, xs, bed.clutch, eta * ratio, s.t_half_engagement_s, s.t_start_s, sigma)
+    s = slips_of(sim, bed)[0]
+    return (s.readings, s.xs, s.clutch, s.gain, s.t_ref, s.t_start, s.sigma_x)
 
 
 @pytest.mark.parametrize("case", ["no position noise estimate", "clutch that never moves"])
@@ -271,18 +264,7 @@ MODEL_FIELDS = ("theta", "cov", "ssr", "residuals", "design")
 
 
 def _model_slips(sim: Simulation, bed: Bed) -> list[loadmodel.Slip]:
-    rec = to_recording(sim)
-    out = []
-    for s in find_startups(rec, bed):
-        assert s.t_half_engagement_s is not None and s.t_lockup_s is not None
-        ratio, eta = bed.ratios[s.gear], bed.efficiency[s.gear]
-        r = readings.output_speed_readings_numpy(rec, bed, ratio, s.t_start_s, s.t_end_s)
-        r = r.upto(s.t_lockup_s - joint.LOCK_MARGIN_S)
-        xs = rec.streams[units.CLUTCH_POSITION]
-        sigma = estimate.position_noise_mm(xs, s.t_half_engagement_s - 1.0, s.t_lockup_s)
-        t_half = s.t_half_engagement_s
-        out.append(loadmodel.Slip(r, xs, bed.clutch, eta * ratio, t_half, s.t_start_s, sigma))
-    return out
+    return slips_of(sim, bed)
 
 
 def _same_model(
@@ -358,6 +340,38 @@ def test_c_stribeck_fit_is_the_numpy_fit(default_bed: Bed, frac: float) -> None:
                 assert c.load_torque_nm == pytest.approx(py.load_torque_nm, abs=1e-9 * static)
                 assert c.stribeck_speed_rad_s == py.stribeck_speed_rad_s == w
     assert fitted > 40
+
+
+def test_c_stribeck_fits_of_many_speeds_are_each_fit_alone(default_bed: Bed) -> None:
+    # the profile's w_s in one call (the grid laid once, the Stribeck column anew for each):
+    # bit for bit the fits one call each, at two lags, clean and with an excess
+    starts = (StartupSpec(1, 1285.2), StartupSpec(3, 1000.0, ramp_mm_s=0.8))
+    fitted = 0
+    for frac in (0.0, 0.3):
+        sim = simulate(
+            SimConfig(startups=starts, seed=5, departures=Departures(stribeck_frac=frac))
+        )
+        for slip in _model_slips(sim, default_bed):
+            for lag in (0.0, 0.03):
+                pb = loadmodel.Problem(slip, lag)
+                speeds = (*stribeck.SPEEDS_RAD_S, 0.77)
+                many = C.stribeck_fits([(pb, stribeck.Columns(pb), w) for w in speeds])
+                for w, f in zip(speeds, many, strict=True):
+                    one = C.stribeck_fit(loadmodel.Problem(slip, lag), None, w)
+                    assert (f is None) == (one is None)
+                    if f is None or one is None:
+                        continue
+                    fitted += 1
+                    for name in ("theta", "cov", "residuals", "design"):
+                        assert np.array_equal(getattr(f, name), getattr(one, name)), name
+                    assert (f.ssr, f.t_breakaway_s, f.clutch_position_breakaway_mm) == (
+                        one.ssr,
+                        one.t_breakaway_s,
+                        one.clutch_position_breakaway_mm,
+                    )
+    assert fitted > 40
+    with pytest.raises(ValueError, match="speeds must be positive"):
+        C.stribeck_fits([(pb, stribeck.Columns(pb), 1.0), (pb, stribeck.Columns(pb), -1.0)])
 
 
 def test_c_stribeck_score_is_the_numpy_score(default_bed: Bed) -> None:

@@ -11,13 +11,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from slips import slips_of
 
-from amtlog import estimate, units
 from amtlog.config import Bed
-from amtlog.estimate import joint, loadmodel, readings
+from amtlog.estimate import loadmodel
 from amtlog.rls import whiten_random_walk, whiten_random_walk_many
-from amtlog.segment import find_startups
-from amtlog.simulate import Departures, SimConfig, StartupSpec, simulate, to_recording
+from amtlog.simulate import Departures, SimConfig, StartupSpec, simulate
 
 
 @settings(max_examples=30, deadline=None)
@@ -53,17 +52,8 @@ def _slip(viscous_frac: float) -> loadmodel.Slip:
             departures=Departures(viscous_frac=viscous_frac),
         )
     )
-    rec, bed = to_recording(sim), Bed()
-    (s,) = find_startups(rec, bed)
-    assert s.t_half_engagement_s is not None and s.t_lockup_s is not None
-    ratio, eta = bed.ratios[s.gear], bed.efficiency[s.gear]
-    r = readings.output_speed_readings_numpy(rec, bed, ratio, s.t_start_s, s.t_end_s)
-    r = r.upto(s.t_lockup_s - joint.LOCK_MARGIN_S)
-    xs = rec.streams[units.CLUTCH_POSITION]
-    sigma = estimate.position_noise_mm(xs, s.t_half_engagement_s - 1.0, s.t_lockup_s)
-    return loadmodel.Slip(
-        r, xs, bed.clutch, eta * ratio, s.t_half_engagement_s, s.t_start_s, sigma
-    )  # fmt: skip
+    (slip,) = slips_of(sim, Bed())
+    return slip
 
 
 @pytest.mark.parametrize("viscous", [False, True])

@@ -16,7 +16,8 @@ or without ``--out``:
 * ``model_fits``: load models' fits at clutch lags (:meth:`loadmodel.Problem.fit`: the
   load-model candidates and the clutch-lag profile);
 * ``stribeck_fit``: the breakaway-constrained Stribeck fit at one w_s
-  (:func:`amtlog.estimate.stribeck.fit_at`: the Stribeck profile);
+  (:func:`amtlog.estimate.stribeck.fit_at`), and ``stribeck_fits`` at many (the Stribeck
+  profile: :func:`amtlog.estimate.stribeck.fit_many`);
 * ``stribeck_score``: the score test for a Stribeck excess (:func:`amtlog.estimate.stribeck.score`,
   on every start-up whose constant fit passes the residual tests);
 * ``paper``: the paper's recipe, eqs. (2)-(9), without its history.
@@ -96,6 +97,13 @@ class Kernel(Protocol):
         anew when None)."""
         ...
 
+    def stribeck_fits(
+        self, todo: list[tuple[lm.Problem, Columns, float]]
+    ) -> list[lm.ModelFit | None]:
+        """:meth:`stribeck_fit` of each (problem, its columns, w_s): the problems those of one
+        start-up's readings."""
+        ...
+
     def stribeck_score(self, pb: lm.Problem, const: lm.ModelFit) -> float:
         """The largest one-sided score statistic for a Stribeck excess at the
         breakaway-constrained constant fit ``const`` of ``pb``."""
@@ -149,6 +157,14 @@ class NumpyKernel:
         from amtlog.estimate import stribeck  # it calls through this module
 
         return stribeck.fit_at_numpy(pb, cols or stribeck.Columns(pb), speed_rad_s)
+
+    def stribeck_fits(
+        self, todo: list[tuple[lm.Problem, Columns, float]]
+    ) -> list[lm.ModelFit | None]:
+        """:func:`amtlog.estimate.stribeck_stack.fits_many_numpy`: all at once."""
+        from amtlog.estimate import stribeck_stack
+
+        return stribeck_stack.fits_many_numpy(todo)
 
     def stribeck_score(self, pb: lm.Problem, const: lm.ModelFit) -> float:
         """:func:`amtlog.estimate.stribeck.score_numpy`."""
@@ -295,16 +311,27 @@ class CKernel:
             *_slip_args(pb.slip), float(pb.lag_s), float(speed_rad_s), STRIBECK_REFINE,
             STRIBECK_ROUNDS,
         )  # fmt: skip
-        if got is None:
-            return None
-        a, b, c, e_load, cov_b, ssr, e_b, xw_b, t_break, x_break = got
-        e = np.frombuffer(e_b, dtype=np.float64)
-        return lm.ModelFit(
-            False, True, pb.lag_s, np.array([a, b, c, e_load]),
-            np.frombuffer(cov_b, dtype=np.float64).reshape(3, 3), ssr, e,
-            np.frombuffer(xw_b, dtype=np.float64).reshape(e.size, 3), t_break, x_break,
-            stribeck_speed_rad_s=speed_rad_s,
-        )  # fmt: skip
+        return _stribeck_model(pb, got, speed_rad_s)
+
+    def stribeck_fits(
+        self, todo: list[tuple[lm.Problem, Columns, float]]
+    ) -> list[lm.ModelFit | None]:
+        """:meth:`stribeck_fit` of each; a problem's w_s in one call (its grid laid once)."""
+        out: list[lm.ModelFit | None] = []
+        k = 0
+        while k < len(todo):
+            pb = todo[k][0]
+            end = k
+            while end < len(todo) and todo[end][0] is pb:
+                end += 1
+            speeds = [w for _, _, w in todo[k:end]]
+            got = self.module.stribeck_fits(
+                *_slip_args(pb.slip), float(pb.lag_s), _f64(np.array(speeds, dtype=np.float64)),
+                STRIBECK_REFINE, STRIBECK_ROUNDS,
+            )  # fmt: skip
+            out.extend(_stribeck_model(pb, g, w) for g, w in zip(got, speeds, strict=True))
+            k = end
+        return out
 
     def stribeck_score(self, pb: lm.Problem, const: lm.ModelFit) -> float:
         """The C version of :func:`amtlog.estimate.stribeck.score_numpy`."""
@@ -327,6 +354,20 @@ class CKernel:
         return PaperResult(load, None if m < PAPER_N_INIT else j, m, None)
 
 
+def _stribeck_model(pb: lm.Problem, got: Any, speed_rad_s: float) -> lm.ModelFit | None:
+    """A C Stribeck fit's tuple (amtlog/_jointfit.pyi) as a :class:`loadmodel.ModelFit`."""
+    if got is None:
+        return None
+    a, b, c, e_load, cov_b, ssr, e_b, xw_b, t_break, x_break = got
+    e = np.frombuffer(e_b, dtype=np.float64)
+    return lm.ModelFit(
+        False, True, pb.lag_s, np.array([a, b, c, e_load]),
+        np.frombuffer(cov_b, dtype=np.float64).reshape(3, 3), ssr, e,
+        np.frombuffer(xw_b, dtype=np.float64).reshape(e.size, 3), t_break, x_break,
+        stribeck_speed_rad_s=speed_rad_s,
+    )  # fmt: skip
+
+
 # stribeck.fit_at_numpy's free-fit refinements and constrained rounds, which the C fit is told
 STRIBECK_REFINE = 2
 STRIBECK_ROUNDS = 3
@@ -335,7 +376,7 @@ STRIBECK_ROUNDS = 3
 # sources moved on without a rebuild) lacks some, and is not used
 C_FUNCTIONS = (
     "fit", "model_fit", "stribeck_fit", "stribeck_score", "readings", "glitches", "diagnostics",
-    "paper", "release_scratch", "hac",
+    "paper", "release_scratch", "hac", "stribeck_fits",
 )  # fmt: skip
 C_STALE = ""  # why a built C module is not used ("" when it is, or none was built)
 

@@ -131,6 +131,12 @@ def fit_at(pb: lm.Problem, cols: Columns, speed_rad_s: float) -> lm.ModelFit | N
     return kernels.KERNEL.stribeck_fit(pb, cols, speed_rad_s)
 
 
+def fit_many(pb: lm.Problem, cols: Columns, speeds: tuple[float, ...]) -> list[lm.ModelFit | None]:
+    """:func:`fit_at` at each w_s of ``speeds``, through the kernel (in numpy all at once:
+    :func:`amtlog.estimate.stribeck_stack.fits_many_numpy`)."""
+    return kernels.KERNEL.stribeck_fits([(pb, cols, w) for w in speeds])
+
+
 def fit_at_numpy(pb: lm.Problem, cols: Columns, speed_rad_s: float) -> lm.ModelFit | None:
     """The breakaway-constrained Stribeck fit at one w_s (None where there is none): the free
     fit's weights refined twice, then as :meth:`loadmodel.Problem.constrained_from` with the
@@ -194,7 +200,7 @@ def profile(pb: lm.Problem) -> Profile | None:
     parabola in log w_s through its neighbours; None where no w_s has such a fit."""
     cols = Columns(pb)
     # an excess dT <= 0 (a load that rises from rest) is no friction: such a w_s has no fit
-    fits = [_friction(fit_at(pb, cols, w)) for w in SPEEDS_RAD_S]
+    fits = [_friction(f) for f in fit_many(pb, cols, SPEEDS_RAD_S)]
     ssr = np.array([math.inf if f is None else f.ssr for f in fits])
     if not np.isfinite(ssr).any():
         return None
@@ -214,11 +220,11 @@ def profile(pb: lm.Problem) -> Profile | None:
             best = refined
             fits.append(refined)
         half = math.sqrt(2.0 * 3.841 * best.s2(1) / den)
-        for end in (u - half, u + half):
-            w = min(max(SPEEDS_RAD_S[k] * math.exp(end * step), SPEEDS_RAD_S[0]), SPEEDS_RAD_S[-1])
-            f = _friction(fit_at(pb, cols, w))
-            if f is not None:
-                edges.append(f)
+        ends = tuple(
+            min(max(SPEEDS_RAD_S[k] * math.exp(end * step), SPEEDS_RAD_S[0]), SPEEDS_RAD_S[-1])
+            for end in (u - half, u + half)
+        )
+        edges = [f for f in map(_friction, fit_many(pb, cols, ends)) if f is not None]
     return Profile(tuple(fits), best, tuple(edges))
 
 
@@ -246,24 +252,27 @@ def lagged_candidate(
     near = tuple(SPEEDS_RAD_S[k] for k in (k0 - 2, k0, k0 + 2) if 0 <= k < len(SPEEDS_RAD_S))
     points: dict[float, tuple[float, float]] = {0.0: (at_zero.fit.ssr, w0)}  # lag: (SSR, w_s)
 
-    def scan(lag: float, speeds: tuple[float, ...]) -> None:
-        lag = round(lag, 9)
-        if lag in points or abs(lag) > lm.LAG_LIMIT_S + 1e-9:
-            return
-        pb = make(lag)
-        cols = Columns(pb)
-        got = [(f.ssr, w) for w in speeds if (f := _friction(fit_at(pb, cols, w))) is not None]
-        points[lag] = min(got) if got else (math.inf, w0)
+    def scan(lags: list[float], speeds: tuple[float, ...]) -> None:
+        # every lag's fits through the kernel at once (in numpy one stack)
+        todo: list[float] = []
+        for lag in (round(lag, 9) for lag in lags):
+            if lag not in points and lag not in todo and abs(lag) <= lm.LAG_LIMIT_S + 1e-9:
+                todo.append(lag)
+        pbs = [make(lag) for lag in todo]
+        pairs = [(pb, Columns(pb)) for pb in pbs]
+        fits = kernels.KERNEL.stribeck_fits([(pb, cols, w) for pb, cols in pairs for w in speeds])
+        for i, lag in enumerate(todo):
+            mine = map(_friction, fits[i * len(speeds) : (i + 1) * len(speeds)])
+            got = [(f.ssr, w) for w, f in zip(speeds, mine, strict=True) if f is not None]
+            points[lag] = min(got) if got else (math.inf, w0)
 
     coarse = np.arange(-lm.LAG_LIMIT_S, lm.LAG_LIMIT_S + 1e-9, LAG_SCAN_STEP_S)
-    for lag in coarse:
-        scan(float(lag), near)
+    scan([float(lag) for lag in coarse], near)
     lag_k = min(points, key=lambda lag: points[lag][0])
     w_k = points[lag_k][1]
     kw = SPEEDS_RAD_S.index(w_k) if w_k in SPEEDS_RAD_S else k0
     fine = tuple(SPEEDS_RAD_S[k] for k in (kw - 1, kw, kw + 1) if 0 <= k < len(SPEEDS_RAD_S))
-    for step in (-lm.LAG_STEP_S, lm.LAG_STEP_S):
-        scan(lag_k + step, fine)
+    scan([lag_k - lm.LAG_STEP_S, lag_k + lm.LAG_STEP_S], fine)
     lags = np.array(sorted(points))
     ssr = np.array([points[lag][0] for lag in lags])
     if not np.isfinite(ssr).any():
