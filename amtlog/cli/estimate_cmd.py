@@ -71,7 +71,8 @@ docs/json.md; exit codes in docs/exit-codes.md."""
     default=None,
     cls=Option,
     show_default="the number of cores",
-    help="Files estimated in parallel.",
+    help="Files estimated in parallel; with one file, its start-ups on this many threads "
+    "(at most the cores; with the C kernel).",
 )
 @click.option(
     "--dask",
