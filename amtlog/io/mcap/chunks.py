@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, BinaryIO
 
@@ -93,6 +94,101 @@ def _walk(
     return msgs
 
 
+def _chain(
+    raw: bytes, others: list[tuple[int, bytes]], stops: NDArray[np.int64] | None = None
+) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """What ``_walk(raw, 0, len(raw), others)`` finds, as (offsets, lengths) arrays, with
+    numpy instead of a Python step per record (a file without message indexes has every
+    chunk walked, twice: by the scan and by the read).
+
+    The walk is a chain: each record's successor is at its offset + 9 + its length.  Every
+    byte that could start a message record (the opcode, a length that stays in the chunk,
+    a successor that could start one too or is the end) is a candidate, and where a
+    candidate's successor is the next candidate the chain runs through both.  The chain is
+    followed from byte 0 run by run; any record it reaches that is not a candidate (a
+    schema or channel record, the last message before one, damage) is walked in Python as
+    ``_walk`` walks it.  A candidate the chain does not reach (an opcode byte inside a
+    header) splits a run, costing one more step, never a wrong record.
+
+    ``stops`` (ascending byte positions, the starts of the chunks after the first when
+    ``raw`` is several chunks joined): ``None`` too if a record runs across one, as a walk
+    of each chunk alone would find it running past its chunk's end.
+    """
+    n = len(raw)
+    arr = np.frombuffer(raw, dtype=np.uint8)
+    cand = np.flatnonzero(arr[: max(n - 8, 0)] == OP_MESSAGE)
+    lens = gather(raw, cand + 1, "<u8")
+    ok = (lens >= 0) & (lens <= n - 9 - cand)  # in the chunk (and no wrap-around)
+    cand, lens = cand[ok], lens[ok]
+    nxt = cand + 9 + lens
+    k = np.searchsorted(cand, nxt)
+    hit = k < cand.size
+    hit[hit] = cand[k[hit]] == nxt[hit]
+    keep = hit | (nxt == n)
+    cand, lens, nxt = cand[keep], lens[keep], nxt[keep]
+    m = int(cand.size)
+    # run ends: candidates whose successor is not the next candidate
+    ends = np.flatnonzero(nxt[:-1] != cand[1:]) if m else cand
+    ends = np.append(ends, m - 1).tolist() if m else []
+    spans: list[tuple[int, int]] = []  # runs of candidates [a, b)
+    single: list[tuple[int, int, int]] = []  # (place among the runs, offset, length)
+    unpack = REC.unpack_from
+    off = 0
+    while off < n:
+        i = int(np.searchsorted(cand, off)) if m else 0
+        if i < m and int(cand[i]) == off:
+            r = ends[int(np.searchsorted(ends, i))]
+            spans.append((i, r + 1))
+            off = int(nxt[r])
+            continue
+        if off + 9 > n:
+            return None
+        op, ln = unpack(raw, off)
+        if off + 9 + ln > n:
+            return None
+        if _straddles(stops, np.array([off]), np.array([off + 9 + ln])):
+            return None
+        if op == OP_MESSAGE:
+            single.append((len(spans), off, ln))
+        elif op in (OP_CHANNEL, OP_SCHEMA):
+            others.append((op, raw[off + 9 : off + 9 + ln]))
+        off += 9 + ln
+    if spans:
+        a_b = np.concatenate([np.arange(a, b) for a, b in spans])
+        if _straddles(stops, cand[a_b], nxt[a_b]):
+            return None
+    if not single and len(spans) == 1:
+        a, b = spans[0]
+        return cand[a:b], lens[a:b]
+    offs: list[NDArray[np.int64]] = []
+    lns: list[NDArray[np.int64]] = []
+    j = 0
+    for place in range(len(spans) + 1):
+        while j < len(single) and single[j][0] == place:
+            offs.append(np.array([single[j][1]], dtype=np.int64))
+            lns.append(np.array([single[j][2]], dtype=np.int64))
+            j += 1
+        if place < len(spans):
+            a, b = spans[place]
+            offs.append(cand[a:b])
+            lns.append(lens[a:b])
+    if not offs:
+        e = np.empty(0, dtype=np.int64)
+        return e, e.copy()
+    return np.concatenate(offs), np.concatenate(lns)
+
+
+def _straddles(
+    stops: NDArray[np.int64] | None, starts: NDArray[np.int64], ends: NDArray[np.int64]
+) -> bool:
+    """Whether a record from ``starts`` to ``ends`` has one of ``stops`` strictly inside."""
+    if stops is None or stops.size == 0:
+        return False
+    k = np.searchsorted(stops, starts, side="right")
+    inside = k < stops.size
+    return bool(np.any(stops[k[inside]] < ends[inside]))
+
+
 def locate(raw: bytes, index_offsets: NDArray[np.int64] | None) -> Located | None:
     """Find every message record in a decompressed chunk; ``None`` if the chunk is damaged."""
     if index_offsets is not None and index_offsets.size:
@@ -100,11 +196,96 @@ def locate(raw: bytes, index_offsets: NDArray[np.int64] | None) -> Located | Non
         if loc is not None:
             return loc
     others: list[tuple[int, bytes]] = []
-    msgs = _walk(raw, 0, len(raw), others)
-    if msgs is None:
+    found = _chain(raw, others)
+    if found is None:
         return None
-    pairs = np.array(msgs, dtype=np.int64).reshape(-1, 2)
-    return _with_headers(raw, pairs[:, 0], pairs[:, 1], others)
+    return _with_headers(raw, found[0], found[1], others)
+
+
+def locate_many(
+    raws: Sequence[bytes], indexes: Sequence[NDArray[np.int64] | None]
+) -> tuple[bytes, Located, NDArray[np.int64]] | None:
+    """The messages of several chunks (their data ``raws``, the offsets of their message
+    indexes or None) found at once: (the data joined, their messages in it, the chunk of
+    each message).  Exactly what :func:`locate` finds in each, the offsets moved by the
+    chunk's place; ``None`` where a chunk is not plain (damaged, an index that is not
+    complete, some chunks with an index and some without): then each is located alone.
+
+    On small chunks (a logger that flushes often writes 16 KiB ones) the numpy calls per
+    chunk were most of the reading.
+    """
+    if not raws:
+        return None
+    sizes = np.array([len(r) for r in raws], dtype=np.int64)
+    bases = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.int64)
+    joined = b"".join(raws)
+    have = [ix is not None and ix.size > 0 for ix in indexes]
+    others: list[tuple[int, bytes]] = []
+    if not any(have):
+        found = _chain(joined, others, bases[1:])
+        if found is None:
+            return None
+        offsets, lengths = found
+        loc = _with_headers(joined, offsets, lengths, others)
+    elif all(have):
+        loc = _located_from_indexes(joined, sizes, bases, indexes, others)
+    else:
+        return None
+    if loc is None:
+        return None
+    chunk = np.searchsorted(bases, loc.offsets, side="right") - 1
+    return joined, loc, chunk
+
+
+def _located_from_indexes(
+    joined: bytes,
+    sizes: NDArray[np.int64],
+    bases: NDArray[np.int64],
+    indexes: Sequence[NDArray[np.int64] | None],
+    others: list[tuple[int, bytes]],
+) -> Located | None:
+    """:func:`_located_from_index` of every chunk at once; ``None`` if it fails on any."""
+    counts = np.array([ix.size for ix in indexes if ix is not None], dtype=np.int64)
+    which = np.repeat(np.arange(sizes.size), counts)
+    lo, n = bases[which], sizes[which]
+    rel = np.concatenate([ix for ix in indexes if ix is not None])
+    if np.any(rel < 0) or np.any(rel > n - MSG_HEADER):
+        return None
+    # each chunk's offsets lie in its own range, so one sort sorts each chunk's
+    order = np.argsort(rel + lo, kind="stable")
+    offsets, which, lo, n = (rel + lo)[order], which[order], lo[order], n[order]
+    hi = lo + n
+    if np.any(offsets[1:] == offsets[:-1]):
+        return None
+    if np.any(np.frombuffer(joined, dtype=np.uint8)[offsets] != OP_MESSAGE):
+        return None
+    lengths = gather(joined, offsets + 1, "<u8")
+    if np.any(lengths < 0) or np.any(lengths > n):
+        return None
+    ends = offsets + 9 + lengths
+    if np.any(ends > hi) or np.any(ends[:-1] > offsets[1:]):
+        return None
+    # the regions between a chunk's indexed messages (and before its first, after its
+    # last) must hold no message
+    last = np.ones(offsets.size, dtype=bool)
+    last[:-1] = which[1:] != which[:-1]
+    after = np.empty_like(offsets)
+    after[:-1] = offsets[1:]
+    after[last] = hi[last]
+    first = np.flatnonzero(np.concatenate(([True], last[:-1])))
+    gap_from = np.concatenate((bases[which[first]], ends))
+    gap_to = np.concatenate((offsets[first], after))
+    holes = np.flatnonzero(gap_from != gap_to)
+    if holes.size:
+        hole_chunk = np.concatenate((which[first], which))[holes]
+        if int(np.bincount(hole_chunk).max()) > 64:
+            return None  # unusual layout: as _located_from_index, let the walk decide
+        holes = holes[np.argsort(gap_from[holes], kind="stable")]
+        for h in holes.tolist():
+            found = _walk(joined, int(gap_from[h]), int(gap_to[h]), others)
+            if found is None or found:
+                return None
+    return _with_headers(joined, offsets, lengths, others)
 
 
 def _with_headers(

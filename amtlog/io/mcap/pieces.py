@@ -16,7 +16,7 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
-from amtlog.io.mcap.chunks import AHEAD_BYTES, Located, add_index, inflate
+from amtlog.io.mcap.chunks import AHEAD_BYTES, Located, add_index, inflate, locate_many
 from amtlog.io.mcap.plan import McapScan, Piece
 from amtlog.io.mcap.reader import FieldReader, FieldRequest, Part, Parts, open_chunk
 from amtlog.io.mcap.summary import OP_MESSAGE, REC
@@ -54,8 +54,11 @@ class PieceReader:
         # piece number -> the job fetching and decompressing the run of pieces it is in
         self._ahead: dict[int, Future[dict[int, _Fetched]]] = {}
         self._left: dict[Future[dict[int, _Fetched]], int] = {}  # its pieces not yet read
-        # chunks opened and checked, not yet handed to the parser (see _hand_on)
-        self._opened: list[tuple[int, bytes, Located]] = []
+        # chunks read, not yet located and handed to the parser (see _hand_on): number,
+        # (no body: it is decompressed), message index, byte, inflate's answer
+        self._opened: list[
+            tuple[int, bytes, list[NDArray[np.int64]], int, tuple[bytes | None, str]]
+        ] = []
         self._opened_bytes = 0
 
     @staticmethod
@@ -94,34 +97,18 @@ class PieceReader:
                 body = b""
             else:
                 index, body = self._fetch(piece, f)
-                inflated = None
+                inflated = inflate(body, piece.pos)
             if job is not None:
                 self._left[job] -= 1
                 if not self._left[job]:
                     del self._left[job]
-            nxt = list(ahead) if ahead else ([then] if then is not None else [])
             # at most two runs in flight: the next one starts while this one is being read
-            k = 0
-            while k < len(nxt) and nxt[k].number in self._ahead:
-                k += 1
-            if len(self._left) < 2 and k < len(nxt) and nxt[k].chunk:
-                run: list[Piece] = []
-                size = 0
-                for pc in nxt[k:]:
-                    if not pc.chunk or pc.number in self._ahead or size >= AHEAD_BYTES:
-                        break
-                    run.append(pc)
-                    size += pc.end - pc.pos
-                fut = self._pool.submit(self._fetch_inflated, run)
-                self._left[fut] = len(run)
-                for pc in run:
-                    self._ahead[pc.number] = fut
-            opened = open_chunk(r.notes, body, index, piece.pos, inflated)
-            if opened is not None and opened[1].offsets.size:
-                self._opened.append((piece.number, *opened))
-                self._opened_bytes += len(opened[0])
-                if self._opened_bytes >= AHEAD_BYTES:
-                    self._hand_on()
+            if len(self._left) < 2:
+                self._schedule(list(ahead) if ahead else ([then] if then is not None else []))
+            self._opened.append((piece.number, b"", index, piece.pos, inflated))
+            self._opened_bytes += len(inflated[0]) if inflated[0] is not None else 0
+            if self._opened_bytes >= AHEAD_BYTES:
+                self._hand_on()
             return
         self._hand_on()
         f.seek(piece.pos)
@@ -137,19 +124,56 @@ class PieceReader:
             pos += 9 + ln
         r.walk.loose(b"".join(recs), piece.pos, piece.end)
 
+    def _schedule(self, nxt: list[Piece]) -> None:
+        """A run of the pieces read next, from the first not yet under way, to the worker."""
+        k = 0
+        while k < len(nxt) and nxt[k].number in self._ahead:
+            k += 1
+        if k < len(nxt) and nxt[k].chunk:
+            run: list[Piece] = []
+            size = 0
+            for pc in nxt[k:]:
+                if not pc.chunk or pc.number in self._ahead or size >= AHEAD_BYTES:
+                    break
+                run.append(pc)
+                size += pc.end - pc.pos
+            fut = self._pool.submit(self._fetch_inflated, run)
+            self._left[fut] = len(run)
+            for pc in run:
+                self._ahead[pc.number] = fut
+
     def _hand_on(self) -> None:
-        """The chunks opened since the last call, to the parser's batch as one piece of
+        """The chunks read since the last call, to the parser's batch as one piece of
         joined chunks, each message with its own piece number: per-chunk array work was
-        most of the time on small chunks."""
-        opened, self._opened, self._opened_bytes = self._opened, [], 0
+        most of the time on small chunks.  Their messages are located at once
+        (:func:`locate_many`) unless one of them is not plain: then each chunk is opened
+        alone, as the reader of a whole file opens it."""
+        pending, self._opened, self._opened_bytes = self._opened, [], 0
+        if not pending:
+            return
+        raws = [inflated[0] for _n, _b, _ix, _pos, inflated in pending]
+        if all(raw is not None for raw in raws):
+            indexes = [np.concatenate(ix) if ix else None for _n, _b, ix, _pos, _inf in pending]
+            many = locate_many([raw for raw in raws if raw is not None], indexes)
+            if many is not None:
+                joined, loc, chunk = many
+                numbers = np.array([n for n, *_rest in pending], dtype=np.int64)[chunk]
+                self._reader.piece = pending[-1][0]
+                self._reader.add_joined(joined, loc, numbers)
+                return
+        opened: list[tuple[int, bytes, Located]] = []
+        for number, body, index, pos, inflated in pending:
+            got = open_chunk(self._reader.notes, body, index, pos, inflated)
+            if got is not None and got[1].offsets.size:
+                opened.append((number, *got))
         if len(opened) == 1:
             self._reader.piece = opened[0][0]
             self._reader.add_messages(opened[0][1], opened[0][2])
         elif opened:
-            raws = [raw for _n, raw, _loc in opened]
-            bases = np.cumsum([0, *(len(raw) for raw in raws[:-1])]).tolist()
+            raws_ = [raw for _n, raw, _loc in opened]
+            bases = np.cumsum([0, *(len(raw) for raw in raws_[:-1])]).tolist()
             locs = [loc for _n, _raw, loc in opened]
-            joined = Located(
+            joined_loc = Located(
                 np.concatenate([loc.offsets + b for loc, b in zip(locs, bases, strict=True)]),
                 np.concatenate([loc.lengths for loc in locs]),
                 np.concatenate([loc.channel_ids for loc in locs]),
@@ -160,7 +184,7 @@ class PieceReader:
                 np.array([n for n, _raw, _loc in opened], dtype=np.int64),
                 [loc.offsets.size for loc in locs],
             )
-            self._reader.add_joined(b"".join(raws), joined, numbers)
+            self._reader.add_joined(b"".join(raws_), joined_loc, numbers)
 
     def sync(self) -> dict[tuple[int, str], list[Part]]:
         self._hand_on()

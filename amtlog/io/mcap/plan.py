@@ -11,7 +11,7 @@ where a field is on several topics.  A bed that names each channel's topic asks 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,6 +75,13 @@ class McapScan:
     message_counts: dict[str, int]  # by topic
     warnings: tuple[str, ...]  # what read_fields warns about, except unreadable JSON
     summary: McapSummary | None
+
+
+_Fetched = tuple[bytes, bytes | None, dict[int, NDArray[np.int64]]]  # body, data, index
+
+
+class _Apart(Exception):
+    """A run of chunks to be proved one chunk at a time (:meth:`_Prover._prove_joined`)."""
 
 
 _FEW = 64  # a channel with fewer messages in a chunk has its payloads joined in Python
@@ -251,7 +258,7 @@ class _Prover:
 
         with self.path.open("rb") as g:  # the worker's own handle: it reads while f is used
 
-            def fetch(run: list[int]) -> list[tuple[bytes, bytes | None]]:
+            def fetch(run: list[int]) -> list[_Fetched]:
                 out = []
                 for j in run:
                     ch = chunks[j]
@@ -259,7 +266,9 @@ class _Prover:
                     body = g.read(ch.end - ch.pos - 9)
                     # the CRC is checked only in a chunk that proves a field (the read
                     # checks the rest)
-                    out.append((body, inflate(body, ch.pos, crc=False)[0]))
+                    raw = inflate(body, ch.pos, crc=False)[0]
+                    index = {c: np.sort(self._offsets(g, span)) for c, span in ch.spans.items()}
+                    out.append((body, raw, index))
                 return out
 
             run, nxt = run_from(0)
@@ -270,24 +279,115 @@ class _Prover:
                 # the next run decompresses while this one is searched
                 run, nxt = run_from(nxt)
                 ahead = self.pool.submit(fetch, run) if run else None
-                for j, (body, raw) in zip(this, got, strict=True):
-                    ch = chunks[j]
-                    here = unproved(ch)  # fewer than when it was fetched, maybe none
-                    if not here:
-                        continue
-                    if raw is None:
-                        return None
-                    found = self._prove_chunk(f, raw, ch, here)
-                    if found is None:
-                        return None
-                    if found:
-                        # a number counts only from a chunk the read will keep
-                        index = [self._offsets(f, span) for span in ch.spans.values()]
-                        if open_chunk(self.notes, body, index, ch.pos) is None:
-                            return None
-                        todo -= found
-                        present |= found
+                live = [(chunks[j], fetched) for j, fetched in zip(this, got, strict=True)]
+                live = [(ch, fetched) for ch, fetched in live if unproved(ch)]
+                try:
+                    found = self._prove_joined(live, todo)
+                except _Apart:
+                    found = self._prove_each(f, live, todo, unproved)
+                if found is None:
+                    return None
+                todo -= found
+                present |= found
         return present
+
+    def _prove_each(
+        self,
+        f: BinaryIO,
+        live: list[tuple[IndexedChunk, _Fetched]],
+        todo: set[tuple[int, str]],
+        unproved: Callable[[IndexedChunk], dict[int, list[str]]],
+    ) -> set[tuple[int, str]] | None:
+        """What a run of chunks proves, one chunk after another (``todo`` is updated as
+        they go, so a chunk looks only for what the ones before it did not prove)."""
+        found: set[tuple[int, str]] = set()
+        for ch, (body, raw, _index) in live:
+            here = unproved(ch)  # fewer than when it was fetched, maybe none
+            if not here:
+                continue
+            if raw is None:
+                return None
+            got = self._prove_chunk(f, raw, ch, here)
+            if got is None:
+                return None
+            if got:
+                # a number counts only from a chunk the read will keep
+                index = [self._offsets(f, span) for span in ch.spans.values()]
+                if open_chunk(self.notes, body, index, ch.pos) is None:
+                    return None
+                todo -= got
+                found |= got
+        return found
+
+    def _prove_joined(  # noqa: C901 (the checks of the chunk by chunk proof, on a run at once)
+        self, live: list[tuple[IndexedChunk, _Fetched]], todo: set[tuple[int, str]]
+    ) -> set[tuple[int, str]] | None:
+        """What the chunk by chunk proof (:meth:`_prove_chunk`, in file order) proves on a
+        run of chunks, done on the run at once: each channel's payloads in the run joined
+        into one text, searched for each unproved field's name, parsed where it may be.
+
+        A field is proved by the first chunk where it holds a number, as one chunk after
+        another would prove it, and that chunk is then checked as the read will check it.
+        Anything the chunk by chunk proof would look at more closely (a chunk that does
+        not decompress, a message index that does not fit its chunk) raises :class:`_Apart`:
+        the run is then proved chunk by chunk.  ``None``: a chunk that proves a field is
+        damaged.
+        """
+        raws: list[bytes] = []
+        for _ch, (_body, raw, _index) in live:
+            if raw is None:
+                raise _Apart
+            raws.append(raw)
+        sizes = np.array([len(r) for r in raws], dtype=np.int64)
+        bases = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+        joined = b"".join(raws)
+        arr = np.frombuffer(joined, dtype=np.uint8)
+        per_cid: dict[int, list[tuple[int, NDArray[np.int64]]]] = {}
+        for k, (ch, (_body, _raw, index)) in enumerate(live):
+            for cid in ch.spans:
+                per_cid.setdefault(cid, []).append((k, index[cid]))
+        found: dict[tuple[int, str], int] = {}  # (channel, path) -> the first chunk with a number
+        for cid, parts in per_cid.items():
+            ks = np.concatenate([np.full(o.size, k, dtype=np.int64) for k, o in parts])
+            offs = np.concatenate([o + bases[k] for k, o in parts])
+            if offs.size == 0:
+                raise _Apart
+            lo, hi = bases[ks], bases[ks] + sizes[ks]
+            # as _payload_spans checks each chunk's index
+            if np.any(offs < lo) or np.any(offs > hi - MSG_HEADER):
+                raise _Apart
+            if np.any(arr[offs] != OP_MESSAGE):
+                raise _Apart
+            lengths = gather(joined, offs + 1, "<u8")
+            if np.any(lengths < MSG_HEADER - 9) or np.any(lengths > hi - lo):
+                raise _Apart
+            ends = offs + 9 + lengths
+            if np.any(ends > hi) or np.any(ends[:-1] > offs[1:]):
+                raise _Apart
+            paths = [p for p in self.wanted(cid) if (cid, p) in todo]
+            if not paths:
+                continue
+            sel = lengths > MSG_HEADER - 9 + 1
+            starts, ends, ks = offs[sel] + MSG_HEADER, ends[sel], ks[sel]
+            if starts.size == 0:
+                continue
+            text = ndjson(joined, starts, ends)
+            esc = b"\\u" in text
+            maybe = [p for p in paths if esc or self._open[p] in text]
+            if not maybe:
+                continue
+            f_ = self.fields
+            values, _bad = parse_batch(text, int(starts.size), f_.schema, f_.paths)
+            for p in maybe:
+                hit = np.flatnonzero(~np.isnan(values[p]))
+                if hit.size:
+                    found[(cid, p)] = int(ks[hit[0]])
+        for k in sorted(set(found.values())):
+            ch, (body, _raw, index) = live[k]
+            # a number counts only from a chunk the read will keep
+            if open_chunk(self.notes, body, list(index.values()), ch.pos) is None:
+                return None
+        return set(found)
 
     def _prove_chunk(
         self, f: BinaryIO, raw: bytes, ch: IndexedChunk, here: dict[int, list[str]]

@@ -365,9 +365,10 @@ class McapBlocks:
                 order.add_many(read_since, lts, pcs)
             read_since.clear()
 
+        in_order = [pc for _k, pc in keyed]
         try:
-            for i, (_key, piece) in enumerate(keyed):
-                reader.read(piece, ahead=[pc for _k, pc in keyed[i + 1 : i + 1 + _AHEAD]])
+            for i, piece in enumerate(in_order):
+                reader.read(piece, ahead=in_order[i + 1 : i + 1 + _AHEAD])
                 read_since.append(piece.number)
                 bound = keyed[i + 1][0] if i + 1 < len(keyed) else None
                 if bound is None:  # nothing unread can hold a sample: the rest is one go
