@@ -6,7 +6,9 @@
   ``chunks.locate`` of each chunk alone: the same messages, or None (then each chunk is
   located alone), never other ones;
 - the prover's proof of a run of chunks at once (``plan._Prover._prove_joined``) against
-  its chunk by chunk proof, on plain and damaged files.
+  its chunk by chunk proof, on plain and damaged files;
+- the scan and the pieces' read, which hand runs of plain chunks on at once, against the
+  same chunk by chunk.
 
 tests/test_mcap_differential.py compares every path to the values with the official reader.
 """
@@ -24,7 +26,10 @@ import pytest
 from mcap.writer import CompressionType, IndexType, Writer
 
 from amtlog.io.mcap import chunks as C
+from amtlog.io.mcap import pieces as pieces_module
 from amtlog.io.mcap import plan
+from amtlog.io.mcap import reader as reader_module
+from amtlog.io.mcap.pieces import PieceReader
 from amtlog.io.mcap.reader import FieldRequest
 
 REQUESTS = [
@@ -38,8 +43,8 @@ REQUESTS = [
 def _file(chunk_size: int, index: bool, n: int = 900) -> bytes:
     """Three JSON topics at their own rates and a topic of text, by the official writer."""
     buf = io.BytesIO()
-    kw = {} if index else {"index_types": IndexType.ALL & ~IndexType.MESSAGE}
-    w = Writer(buf, compression=CompressionType.ZSTD, chunk_size=chunk_size, **kw)
+    types = IndexType.ALL if index else IndexType.ALL & ~IndexType.MESSAGE
+    w = Writer(buf, compression=CompressionType.ZSTD, chunk_size=chunk_size, index_types=types)
     w.start(profile="", library="amtlog tests")
     sid = w.register_schema("m", "jsonschema", b"{}")
     ids: dict[str, int] = {}
@@ -64,7 +69,8 @@ def _file(chunk_size: int, index: bool, n: int = 900) -> bytes:
 def _chunk_data(data: bytes) -> list[tuple[bytes, np.ndarray]]:
     """Every chunk's records decompressed, with its message index offsets."""
     out: list[tuple[bytes, np.ndarray]] = []
-    pos, index = 8, []
+    pos = 8
+    index: list[np.ndarray] = []
     raw = None
     while pos + 9 <= len(data) - 8:
         op, ln = struct.unpack_from("<BQ", data, pos)
@@ -81,8 +87,11 @@ def _chunk_data(data: bytes) -> list[tuple[bytes, np.ndarray]]:
     return out
 
 
+ChunkSets = dict[str, list[tuple[bytes, np.ndarray]]]
+
+
 @pytest.fixture(scope="module")
-def chunk_sets() -> dict[str, list[tuple[bytes, np.ndarray]]]:
+def chunk_sets() -> ChunkSets:
     return {
         f"{size}-{'idx' if idx else 'noidx'}": _chunk_data(_file(size, idx))
         for size in (512, 4096, 64 * 1024)
@@ -126,7 +135,7 @@ def _mutated(rng: random.Random, raw: bytes) -> bytes:
     return bytes(b)
 
 
-def test_chain_finds_what_the_walk_finds(chunk_sets: dict[str, list]) -> None:
+def test_chain_finds_what_the_walk_finds(chunk_sets: ChunkSets) -> None:
     for chunks in chunk_sets.values():
         for raw, _index in chunks:
             _same_walk(raw)
@@ -156,23 +165,23 @@ def _same_as_each(raws: list[bytes], indexes: list[np.ndarray | None]) -> bool:
     joined, loc, chunk = many
     assert joined == b"".join(raws)
     base = 0
+    others: list[tuple[int, bytes]] = []
     for k, (raw, ix) in enumerate(zip(raws, indexes, strict=True)):
         one = C.locate(raw, ix)
         assert one is not None  # it answered: every chunk is plain
+        others.extend(one.others)
         mine = chunk == k
         assert (loc.offsets[mine] - base).tolist() == one.offsets.tolist()
         assert loc.lengths[mine].tolist() == one.lengths.tolist()
         assert loc.channel_ids[mine].tolist() == one.channel_ids.tolist()
         assert loc.log_times[mine].tolist() == one.log_times.tolist()
         base += len(raw)
-    assert loc.others == [
-        rec for raw, ix in zip(raws, indexes, strict=True) for rec in C.locate(raw, ix).others
-    ]  # type: ignore[union-attr]
+    assert loc.others == others
     return True
 
 
 @pytest.mark.parametrize("layout", ["512-idx", "512-noidx", "4096-idx", "4096-noidx", "65536-idx"])
-def test_locate_many_finds_what_each_locate_finds(chunk_sets: dict[str, list], layout: str) -> None:
+def test_locate_many_finds_what_each_locate_finds(chunk_sets: ChunkSets, layout: str) -> None:
     chunks = chunk_sets[layout]
     idx = layout.endswith("-idx")
     raws = [raw for raw, _ in chunks]
@@ -233,3 +242,44 @@ def test_proof_of_a_run_at_once_is_the_chunk_by_chunk_proof(
     for i, want in enumerate(got):
         assert _scan(tmp_path / f"f{i}.mcap") == want, i
     assert got[0] is not None
+
+
+def _read(path: Path) -> object:
+    """The plan, and the values of its pieces read in file order as the block reader reads
+    them (values, piece numbers, damage and unreadable warnings)."""
+    found = plan.index_scan(path, REQUESTS) or plan.scan(path, REQUESTS)
+    plan_seen = (sorted(found.present), found.pieces, found.message_counts, found.warnings)
+    reader = PieceReader(path, REQUESTS, found)
+    order = list(found.pieces)
+    try:
+        for i, piece in enumerate(order):
+            reader.read(piece, ahead=order[i + 1 : i + 9])
+        parts = reader.sync()
+        warnings = (reader.damage_warnings, reader.unreadable_warnings)
+    finally:
+        reader.close()
+    values = {
+        key: [(lt.tolist(), v.tolist(), n.tolist()) for lt, v, n in got]
+        for key, got in sorted(parts.items())
+    }
+    return plan_seen, values, warnings
+
+
+@pytest.mark.parametrize("index", [True, False])
+def test_chunks_read_at_once_as_one_by_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, index: bool
+) -> None:
+    """The scan (files without message indexes) and the pieces' read hand runs of plain
+    chunks on at once: the same plan, values and warnings as chunk by chunk, on damaged
+    files too."""
+    data = _file(512, index)
+    files = [data] + [_flip(data, k, at) for k in (0, 2, 5, -1) for at in (0.1, 0.5, 0.9)]
+    got = []
+    for i, d in enumerate(files):
+        p = tmp_path / f"f{i}.mcap"
+        p.write_bytes(d)
+        got.append(_read(p))
+    monkeypatch.setattr(reader_module, "locate_many", lambda *_a: None)
+    monkeypatch.setattr(pieces_module, "locate_many", lambda *_a: None)
+    for i, want in enumerate(got):
+        assert _read(tmp_path / f"f{i}.mcap") == want, i

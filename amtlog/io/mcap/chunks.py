@@ -451,6 +451,7 @@ def read_data(f: BinaryIO, size: int, reader: Walk) -> None:  # noqa: C901 (the 
         if pos + 9 + ln > size:
             finish_pending()
             what = "chunk" if op == OP_CHUNK else f"record (opcode 0x{op:02x})"
+            reader.flush()
             kept = reader.chunks_ok
             reader.damage(
                 f"truncated at byte {size}: incomplete {what} at byte {pos} skipped"
@@ -486,3 +487,4 @@ def read_data(f: BinaryIO, size: int, reader: Walk) -> None:  # noqa: C901 (the 
         pos += 9 + ln
     finish_pending()
     finish_loose()
+    reader.flush()

@@ -24,6 +24,7 @@ from amtlog.io import MCAP_MAGIC
 from amtlog.io.mcap.chunks import AHEAD_BYTES, MSG_HEADER, Located, gather, inflate, ndjson
 from amtlog.io.mcap.decode import parse_batch
 from amtlog.io.mcap.reader import (
+    At,
     Channels,
     FieldReader,
     FieldRequest,
@@ -95,7 +96,7 @@ class _Scanner:
         self.notes = Notes(path)
         self.channels = Channels()
         self.fields = Fields(requests, self.channels, self.notes)
-        self.walk = Walk(self.notes, self.channels, self.add_messages)
+        self.walk = Walk(self.notes, self.channels, self.add_messages, self.add_joined)
         self.confirmed: set[tuple[int, str]] = set()
         self.found: list[Piece] = []
         self._needles = {p: json.dumps(p.split(".")[-1]).encode() for p in self.fields.paths}
@@ -119,6 +120,34 @@ class _Scanner:
             self._prove(raw, loc, todo)
         pos, end, is_chunk, spans = self.walk.at
         self.found.append(Piece(number, pos, end, is_chunk, spans, first))
+
+    def add_joined(self, raw: bytes, loc: Located, chunk: NDArray[np.int64], ats: list[At]) -> None:
+        """:meth:`add_messages` of several plain chunks at once (``chunk``: the chunk of each
+        message, ``ats`` each chunk's place; chunks without a message are no piece)."""
+        if loc.offsets.size == 0:
+            return
+        first: list[dict[int, int]] = [{} for _ in ats]
+        todo: dict[int, list[str]] = {}
+        for cid in self.channels.count(loc):
+            wanted = self.fields.wanted(cid)
+            if not wanted:
+                continue
+            on = loc.channel_ids == cid
+            ks, lts = chunk[on], loc.log_times[on]
+            low = np.full(len(ats), np.iinfo(np.int64).max, dtype=np.int64)
+            np.minimum.at(low, ks, lts)
+            for k in np.unique(ks).tolist():
+                first[k][cid] = int(low[k])
+            paths = [p for p in wanted if (cid, p) not in self.confirmed]
+            if paths:
+                todo[cid] = paths
+        if todo:
+            self._prove(raw, loc, todo)
+        has = np.zeros(len(ats), dtype=bool)
+        has[chunk] = True
+        for k in np.flatnonzero(has).tolist():
+            pos, end, is_chunk, spans = ats[k]
+            self.found.append(Piece(len(self.found), pos, end, is_chunk, spans, first[k]))
 
     def _prove(self, raw: bytes, loc: Located, todo: dict[int, list[str]]) -> None:
         """Confirm the (channel, path) of ``todo`` that hold a number in this chunk."""

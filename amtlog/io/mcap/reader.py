@@ -41,11 +41,13 @@ from numpy.typing import NDArray
 
 from amtlog.errors import BadInput
 from amtlog.io.mcap.chunks import (
+    AHEAD_BYTES,
     BATCH_BYTES,
     MSG_HEADER,
     Located,
     inflate,
     locate,
+    locate_many,
     ndjson,
     read_data,
 )
@@ -456,25 +458,47 @@ def open_chunk(
     return raw, loc
 
 
+At = tuple[int, int, bool, tuple[tuple[int, int], ...]]  # byte, end byte, a chunk?, index records
+Joined = Callable[[bytes, Located, NDArray[np.int64], list[At]], None]
+
+
 class Walk:
     """What :func:`amtlog.io.mcap.chunks.read_data` drives: each piece of the file (a chunk,
     a run of messages outside chunks) opened, checked and handed to ``messages``; channel
-    records to ``channels``; damage to ``notes``."""
+    records to ``channels``; damage to ``notes``.
+
+    With ``joined`` (for a reader that ignores schema records), chunks that follow one
+    another are held (up to :data:`~amtlog.io.mcap.chunks.AHEAD_BYTES`) and, when all of
+    them are plain and hold no channel record that is not known as it is, handed to it at
+    once: the data joined, their messages in it
+    (:func:`~amtlog.io.mcap.chunks.locate_many`), the chunk of each message and each
+    chunk's place.  Else each goes to ``messages`` alone, as without ``joined``.
+    """
 
     def __init__(
-        self, notes: Notes, channels: Channels, messages: Callable[[bytes, Located], None]
+        self,
+        notes: Notes,
+        channels: Channels,
+        messages: Callable[[bytes, Located], None],
+        joined: Joined | None = None,
     ) -> None:
         self.notes = notes
         self.channels = channels
         self.messages = messages
+        self.joined = joined
         self.chunks_ok = 0
         # the piece being read: (byte, end byte, a chunk?, its message index records)
-        self.at: tuple[int, int, bool, tuple[tuple[int, int], ...]] = (0, 0, True, ())
+        self.at: At = (0, 0, True, ())
+        self._held: list[tuple[bytes, list[NDArray[np.int64]], int, tuple[tuple[int, int], ...]]]
+        self._held = []
+        self._held_bytes = 0
 
     def add_channel(self, ch: McapChannel) -> None:
+        self.flush()
         self.channels.add(ch)
 
     def damage(self, what: str) -> None:
+        self.flush()
         self.notes.damage(what)
 
     def chunk(
@@ -486,8 +510,59 @@ class Walk:
     ) -> None:
         """A chunk record's body at byte ``pos``, with its message index records (their
         offsets, and their (byte, length) in the file)."""
+        if self.joined is None:
+            self._open(body, index_offsets, pos, index_spans, None)
+            return
+        self._held.append((body, index_offsets, pos, index_spans))
+        self._held_bytes += len(body)
+        if self._held_bytes >= AHEAD_BYTES:
+            self.flush()
+
+    def flush(self) -> None:
+        """The chunks held, handed on (at once if they can be)."""
+        held, self._held, self._held_bytes = self._held, [], 0
+        if not held:
+            return
+        inflated = [inflate(body, pos) for body, _ix, pos, _sp in held]
+        raws = [raw for raw, _note in inflated if raw is not None]
+        if self.joined is not None and len(held) > 1 and len(raws) == len(held):
+            indexes = [np.concatenate(ix) if ix else None for _b, ix, _p, _s in held]
+            many = locate_many(raws, indexes)
+            if many is not None and self._known(many[1].others):
+                joined, loc, chunk = many
+                ats = [(pos, pos + 9 + len(body), True, sp) for body, _ix, pos, sp in held]
+                self.at = ats[-1]
+                self.chunks_ok += len(held)
+                self.joined(joined, loc, chunk, ats)
+                return
+        for (body, index_offsets, pos, index_spans), inf in zip(held, inflated, strict=True):
+            self._open(body, index_offsets, pos, index_spans, inf)
+
+    def _known(self, others: list[tuple[int, bytes]]) -> bool:
+        """Whether the channel records among a run's other records are all known as they
+        are (a summary's, or earlier chunks'): then none changes what a message of the run
+        means, whichever chunk of it the message is in (``joined`` ignores schema records)."""
+        for op, body in others:
+            if op != OP_CHANNEL:
+                continue
+            try:
+                ch = parse_channel(body)
+            except (struct.error, UnicodeDecodeError):
+                return False
+            if self.channels.by_id.get(ch.id) != ch:
+                return False
+        return True
+
+    def _open(
+        self,
+        body: bytes,
+        index_offsets: list[NDArray[np.int64]],
+        pos: int,
+        index_spans: tuple[tuple[int, int], ...],
+        inflated: tuple[bytes | None, str] | None,
+    ) -> None:
         self.at = (pos, pos + 9 + len(body), True, index_spans)
-        opened = open_chunk(self.notes, body, index_offsets, pos)
+        opened = open_chunk(self.notes, body, index_offsets, pos, inflated)
         if opened is not None:
             self.chunks_ok += 1
             self.messages(*opened)
@@ -495,6 +570,7 @@ class Walk:
     def loose(self, raw: bytes, first: int, end: int) -> None:
         """A run of messages outside chunks, ``raw`` their records from file bytes
         ``first`` to ``end`` (other records in that range are not in ``raw``)."""
+        self.flush()
         self.at = (first, end, False, ())
         loc = locate(raw, None)
         if loc is not None:
