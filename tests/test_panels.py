@@ -169,6 +169,21 @@ def html_unescape(s: str) -> str:
     return html.unescape(s)
 
 
+def test_without_traces_panel_a_shows_the_readings_and_events_inside_the_frame(
+    startup_data: Startups,
+) -> None:
+    obs, _, ev = startup_data(0)
+    svg = startup_panel(obs, "start-up 0", None, ev)
+    shown = ("input shaft", "output shaft", "speed ω (rad/s)", "clutch x (mm)",
+             "no clutch position (no traces.parquet)", "half engagement", "lock-up")  # fmt: skip
+    for text in shown:
+        assert text in svg, text
+    # an event at the first or last reading is drawn inside the frame, not on it
+    lines = [int(x) for x in re.findall(r'<path d="M(\d+) 62V282" stroke="#4d4d4d"', svg)]
+    assert len(lines) == sum(v is not None for v in ev.values())
+    assert all(_A[0] < x < _A[2] for x in lines)
+
+
 def test_panels_without_traces_or_history_say_so() -> None:
     empty = pl.DataFrame({"method": [], "observation": [], "t_s": []},
                          schema={"method": pl.String, "observation": pl.Int64,

@@ -307,7 +307,7 @@ class Svg:
             )
 
     def axes(self, box: Box, title: str = "", xlabel: str = "", ylabel: str = "",
-             xticks: bool = True, ylog: bool = False, right: str = "",
+             xticks: bool = True, yticks: bool = True, ylog: bool = False, right: str = "",
              yright: tuple[float, float] | None = None) -> None:  # fmt: skip
         """The frame, grid, ticks and labels of ``box`` (``ylog``: ``box.y`` is in log10);
         ``right`` labels a second y axis of range ``yright`` on the right."""
@@ -318,7 +318,7 @@ class Svg:
             grid.append(f"M{px:.0f} {t:.0f}V{b:.0f}")
             if xticks:
                 self.text(px, b + 17, s)
-        for v, s in log_ticks(*box.y) if ylog else ticks(*box.y, n=5):
+        for v, s in (log_ticks(*box.y) if ylog else ticks(*box.y, n=5)) if yticks else []:
             py = box.y_at(v)
             grid.append(f"M{left:.0f} {py:.0f}H{r:.0f}")
             self.text(left - 5, py + 4, s, anchor="end")
@@ -447,7 +447,8 @@ def _speeds(g: Svg, trace: pl.DataFrame, ev: dict[str, float]) -> None:
     import numpy as np
 
     tt = _col(trace, "t_s")
-    xr = _span([tt, np.array(list(ev.values()), dtype=float)]) or (0.0, 1.0)
+    # a margin, so that an event at the first or last sample is not hidden by the frame
+    xr = _span([tt, np.array(list(ev.values()), dtype=float)], 0.02) or (0.0, 1.0)
     series = [(_col(trace, n), lab, c) for n, lab, c in (
         ("motor_speed_rpm", "motor nₘ", COLORS[0]), ("input_speed_rpm", "input nᵢ", COLORS[1]),
     ) if n in trace.columns]  # fmt: skip
@@ -469,8 +470,9 @@ def _speeds(g: Svg, trace: pl.DataFrame, ev: dict[str, float]) -> None:
     g.legend(a, entries, "left")
     x = _col(trace, "clutch_position_mm")
     xb = Box(*_X, xr, _span([x], 0.08) or (0.0, 1.0))
-    g.axes(xb, xlabel="time t (s)", ylabel="clutch x (mm)")
-    if np.isfinite(x).any():
+    has_x = bool(np.isfinite(x).any())
+    g.axes(xb, xlabel="time t (s)", ylabel="clutch x (mm)", yticks=has_x)
+    if has_x:
         g.line(tt, x, xb, COLORS[3])
     else:
         g.no_data(xb, "clutch position")
@@ -483,19 +485,19 @@ def _readings(g: Svg, joint: pl.DataFrame, ev: dict[str, float]) -> None:
     import numpy as np
 
     t, w = _col(joint, "t_s"), _col(joint, "speed_rad_s")
-    xr = _span([t, np.array(list(ev.values()), dtype=float)])
+    xr = _span([t, np.array(list(ev.values()), dtype=float)], 0.02)
     yr = _span([w], 0.05)
     if xr is None or yr is None:
         a = Box(*_A, *_EMPTY)
         g.axes(a, "(a) observed speeds (Figs. 5/9)", ylabel="speed n (rpm)", xticks=False)
         g.no_data(a, "speed data")
         xb = Box(*_X, *_EMPTY)
-        g.axes(xb, xlabel="time t (s)", ylabel="clutch x (mm)")
+        g.axes(xb, xlabel="time t (s)", ylabel="clutch x (mm)", yticks=False)
         g.no_data(xb, "clutch position")
         return
     a = Box(*_A, xr, yr)
-    g.axes(a, "(a) observed speeds (Figs. 5/9)", ylabel="output-shaft speed ω (rad/s)",
-           xticks=False)  # fmt: skip
+    # the legend names the shaft: the input shaft's readings are divided by the gear ratio
+    g.axes(a, "(a) observed speeds (Figs. 5/9)", ylabel="speed ω (rad/s)", xticks=False)
     src = np.array(joint["source"].to_list() if "source" in joint.columns else ["?"] * t.size)
     entries = []
     for i, s in enumerate(sorted(set(src.tolist()))):
@@ -507,7 +509,7 @@ def _readings(g: Svg, joint: pl.DataFrame, ev: dict[str, float]) -> None:
         entries.append((label, "#4d4d4d", dash))
     g.legend(a, entries, "left")
     xb = Box(*_X, xr, (0.0, 1.0))
-    g.axes(xb, xlabel="time t (s)", ylabel="clutch x (mm)")
+    g.axes(xb, xlabel="time t (s)", ylabel="clutch x (mm)", yticks=False)
     g.no_data(xb, "clutch position (no traces.parquet)")
 
 
