@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import re
+import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
 
@@ -212,6 +213,8 @@ def test_every_start_up_in_the_page_in_order_and_batches_change_no_byte(
     monkeypatch.setattr(workers, "spawn_pool", no_pool)
     monkeypatch.setattr("amtlog.report.plots.PARALLEL_MIN_FIGURES", 1)
     one = page("a.html")
+    for svg in re.findall(r"<svg .*?</svg>", one, flags=re.S):
+        ET.fromstring(svg)  # each panel is well-formed XML: it can be saved as a .svg file
     ids = re.findall(r'<figure id="([^"]+)"><svg ', one)
     assert ids == [f"new_clutch-startup{k:03d}" for k in range(3)] == sorted(ids)
     assert one.count("<img ") == 2  # the summary figures
