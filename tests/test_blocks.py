@@ -391,24 +391,28 @@ def test_summary_without_what_the_plan_needs(tmp_path: Path, kw: dict[str, Any])
     check_exact(p, None, 2.0)
 
 
+@pytest.mark.parametrize("in_turn", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_order_of_many_pieces_at_once_as_one_by_one(seed: int) -> None:
+def test_order_of_many_pieces_at_once_as_one_by_one(seed: int, in_turn: bool) -> None:
     """_Order.add_many (all pieces read since the last block, grouped at once) counts the
     out-of-order samples as adding each piece alone does, pieces arriving in any order, some
-    empty, some out of order inside."""
+    empty, some out of order inside; or (``in_turn``) in the file's order, some never read,
+    as the block reader reads a file whose chunks are in log_time order (counted at once)."""
     from amtlog.io.mcap.recording import _Order
 
     rng = np.random.default_rng(seed)
+    never = {10, 11, 30, 61} if in_turn else {61}
     pieces = []
     for number in range(60):
         n = int(rng.integers(0, 12))
         lt = np.sort(rng.integers(0, 10_000, n)).astype(np.int64)
-        if number % 7 == 3 and n > 2:
+        if number % 7 == 3 and n > 2 and not (in_turn and number < 40):
             lt[[0, -1]] = lt[[-1, 0]]  # out of order inside the piece
         pieces.append(lt)
-    arrival = rng.permutation(60).tolist()
-    one, many = _Order({61}), _Order({61})
-    for k in range(0, 60, 9):  # a block's worth of pieces at a time
+    in_file = [n for n in range(60) if n not in never]
+    arrival = in_file if in_turn else rng.permutation(60).tolist()
+    one, many = _Order(never), _Order(never)
+    for k in range(0, len(arrival), 9):  # a block's worth of pieces at a time
         batch = arrival[k : k + 9]
         for number in batch:
             one.add(number, pieces[number])
@@ -416,7 +420,12 @@ def test_order_of_many_pieces_at_once_as_one_by_one(seed: int) -> None:
         lt = np.concatenate([pieces[i] for i in mixed] + [np.empty(0, np.int64)])
         pcs = np.concatenate([np.full(pieces[i].size, i) for i in mixed] + [np.empty(0, int)])
         many.add_many(batch, lt, pcs.astype(np.int64))
-        assert (many.back, many.next, many.max) == (one.back, one.next, one.max)
+        assert (many.back, many.next, many.max, many.pending.keys()) == (
+            one.back,
+            one.next,
+            one.max,
+            one.pending.keys(),
+        )
     assert one.next == 60 and one.back > 0
 
 

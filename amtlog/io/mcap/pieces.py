@@ -8,6 +8,7 @@ file's order of equal log_times is kept.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -64,13 +65,12 @@ class PieceReader:
     @staticmethod
     def _fetch(piece: Piece, f: BinaryIO) -> tuple[list[NDArray[np.int64]], bytes]:
         """A chunk's message index offsets and its record body."""
-        f.seek(piece.pos)
-        _op, ln = REC.unpack(f.read(9))
-        body = f.read(ln)
+        fd = f.fileno()
+        _op, ln = REC.unpack(os.pread(fd, 9, piece.pos))
+        body = os.pread(fd, ln, piece.pos + 9)
         index: list[NDArray[np.int64]] = []
         for pos, n in piece.index_spans:
-            f.seek(pos + 9)
-            index = add_index(index, f.read(n))
+            index = add_index(index, os.pread(fd, n, pos + 9))
         return index, body
 
     def _fetch_inflated(self, pieces: Sequence[Piece]) -> dict[int, _Fetched]:

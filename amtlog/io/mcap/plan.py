@@ -11,6 +11,7 @@ where a field is on several topics.  A bed that names each channel's topic asks 
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -268,9 +269,22 @@ class _Prover:
         todo = {(c, p) for ch in chunks for c in ch.spans for p in self.wanted(c)}
         present: set[tuple[int, str]] = set()
 
+        # per channel, its unproved paths, while todo is as long as it was (it only shrinks)
+        cache: dict[int, list[str]] = {}
+        cached_for = [len(todo)]
+
         def unproved(ch: IndexedChunk) -> dict[int, list[str]]:
-            here = {c: [p for p in self.wanted(c) if (c, p) in todo] for c in ch.spans}
-            return {c: ps for c, ps in here.items() if ps}
+            if cached_for[0] != len(todo):
+                cache.clear()
+                cached_for[0] = len(todo)
+            here: dict[int, list[str]] = {}
+            for c in ch.spans:
+                ps = cache.get(c)
+                if ps is None:
+                    ps = cache[c] = [p for p in self.wanted(c) if (c, p) in todo]
+                if ps:
+                    here[c] = ps
+            return here
 
         def run_from(i: int) -> tuple[list[int], int]:
             """The chunks from the i-th on that hold something unproved, of at least
@@ -291,8 +305,7 @@ class _Prover:
                 out = []
                 for j in run:
                     ch = chunks[j]
-                    g.seek(ch.pos + 9)
-                    body = g.read(ch.end - ch.pos - 9)
+                    body = os.pread(g.fileno(), ch.end - ch.pos - 9, ch.pos + 9)
                     # the CRC is checked only in a chunk that proves a field (the read
                     # checks the rest)
                     raw = inflate(body, ch.pos, crc=False)[0]
@@ -376,9 +389,13 @@ class _Prover:
             for cid in ch.spans:
                 per_cid.setdefault(cid, []).append((k, index[cid]))
         found: dict[tuple[int, str], int] = {}  # (channel, path) -> the first chunk with a number
+        # a name nowhere in the run's data is in no channel's payloads (unless spelled with
+        # escapes): looked for once, not in each channel's
+        escaped = b"\\u" in joined
+        nowhere = {p for _c, p in todo if not escaped and self._open[p] not in joined}
         for cid, parts in per_cid.items():
-            ks = np.concatenate([np.full(o.size, k, dtype=np.int64) for k, o in parts])
-            offs = np.concatenate([o + bases[k] for k, o in parts])
+            ks = np.repeat(np.array([k for k, _o in parts]), [o.size for _k, o in parts])
+            offs = np.concatenate([o for _k, o in parts]) + bases[ks]
             if offs.size == 0:
                 raise _Apart
             lo, hi = bases[ks], bases[ks] + sizes[ks]
@@ -393,7 +410,7 @@ class _Prover:
             ends = offs + 9 + lengths
             if np.any(ends > hi) or np.any(ends[:-1] > offs[1:]):
                 raise _Apart
-            paths = [p for p in self.wanted(cid) if (cid, p) in todo]
+            paths = [p for p in self.wanted(cid) if (cid, p) in todo and p not in nowhere]
             if not paths:
                 continue
             sel = lengths > MSG_HEADER - 9 + 1
@@ -512,8 +529,7 @@ class _Prover:
 
     @staticmethod
     def _offsets(f: BinaryIO, span: tuple[int, int, int]) -> NDArray[np.int64]:
-        f.seek(span[0] + 9)
-        body = f.read(span[1])
+        body = os.pread(f.fileno(), span[1], span[0] + 9)
         entries = np.frombuffer(body, dtype="<u8", count=2 * span[2], offset=6)
         return entries[1::2].astype(np.int64)
 
@@ -576,6 +592,8 @@ def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan |
                 return None  # a chunk's channel record disagrees with the summary's
     finally:
         prover.pool.shutdown(wait=True, cancel_futures=True)
+    read = {c for ch in chunks for c in ch.spans}
+    read = {c for c in read if prover.wanted(c)}
     pieces = tuple(
         Piece(
             number=i,
@@ -583,7 +601,7 @@ def index_scan(path: str | Path, requests: Sequence[FieldRequest]) -> McapScan |
             end=ch.end,
             chunk=True,
             index_spans=tuple((pos, ln) for pos, ln, _n in ch.spans.values()),
-            first_ns={c: ch.start_ns for c in ch.spans if prover.wanted(c)},
+            first_ns={c: ch.start_ns for c in ch.spans if c in read},
         )
         for i, ch in enumerate(chunks)
     )

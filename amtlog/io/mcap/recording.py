@@ -201,6 +201,9 @@ class _Order:
         down[1:] = lt_s[1:] < lt_s[:-1]
         down[starts] = False  # a piece's first sample follows no sample of its piece
         unordered = set(pc_s[down].tolist())
+        if not unordered and self._in_turn(numbers, pc_s[starts].tolist()):
+            self._all_in_turn(numbers, lt_s, starts, ends, pc_s[starts].tolist())
+            return
         spans = {
             g: (a, b)
             for g, a, b in zip(pc_s[starts].tolist(), starts.tolist(), ends.tolist(), strict=True)
@@ -214,6 +217,43 @@ class _Order:
                 self.add(number, lt_s[a:b])
             else:  # in order: every sample is a record, the last is the largest
                 self._pend(number, int(lt_s[b - 1]), lt_s[a:b], 0)
+
+    def _in_turn(self, numbers: list[int], holding: list[int]) -> bool:
+        """Whether ``numbers`` are the next pieces in the file's order (with those that hold
+        no sample between them) and hold every sample given: then nothing waits."""
+        if self.pending or not numbers or numbers != sorted(numbers) or numbers[0] < self.next:
+            return False
+        given = set(numbers)
+        if not given.issuperset(holding):
+            return False
+        return all(n in given or n in self.never for n in range(self.next, numbers[-1] + 1))
+
+    def _all_in_turn(
+        self,
+        numbers: list[int],
+        lt_s: NDArray[np.int64],
+        starts: NDArray[np.int64],
+        ends: NDArray[np.int64],
+        holding: list[int],
+    ) -> None:
+        """:meth:`add_many` of pieces in turn whose samples are each in order (``lt_s`` by
+        piece, ``holding`` the pieces that hold the runs ``starts:ends``): the count of
+        samples earlier than one of a piece before them, at once (what :meth:`_pend` counts
+        one piece after another)."""
+        if holding:
+            last = lt_s[ends - 1]  # each piece's largest
+            before = np.empty(last.size, dtype=np.int64)
+            before[0] = np.iinfo(np.int64).min
+            before[1:] = np.maximum.accumulate(last)[:-1]
+            if self.max is not None:
+                before = np.maximum(before, self.max)
+            behind = lt_s < np.repeat(before, ends - starts)
+            self.back += int(np.count_nonzero(behind))
+            mx = int(last.max())
+            self.max = mx if self.max is None else max(self.max, mx)
+        self.next = numbers[-1] + 1
+        while self.next in self.never:
+            self.next += 1
 
     def _pend(self, number: int, mx: int | None, records: NDArray[np.int64], inner: int) -> None:
         self.pending[number] = (mx, records, inner)

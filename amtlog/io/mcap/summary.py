@@ -9,6 +9,7 @@ A summary that is damaged or disagrees with the records is not trusted: ``None``
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -289,11 +290,11 @@ def indexed_chunks(f: BinaryIO, size: int) -> list[IndexedChunk] | None:  # noqa
         chunks: list[IndexedChunk] = []
         counts: dict[int, int] = {}
         last = len(MAGIC)
+        fd = f.fileno()
         for start, pos, length, offsets in sorted(index, key=lambda c: c[1]):
             if pos < last or pos + length > size:
                 return None
-            f.seek(pos)
-            head = f.read(25)
+            head = os.pread(fd, 25, pos)  # no seek: thousands of chunks on a logger's file
             if len(head) < 25:
                 return None
             op, ln, start_rec = struct.unpack_from("<BQQ", head, 0)
@@ -304,8 +305,7 @@ def indexed_chunks(f: BinaryIO, size: int) -> list[IndexedChunk] | None:  # noqa
             for cid, off in sorted(offsets.items(), key=lambda o: o[1]):
                 if not last <= off <= size - 15 or cid not in channels:
                     return None  # (an offset beyond the file cannot even be seeked to)
-                f.seek(off)
-                head = f.read(15)
+                head = os.pread(fd, 15, off)
                 if len(head) < 15:
                     return None
                 op, ln, cid_rec, rl = struct.unpack_from("<BQHI", head, 0)
