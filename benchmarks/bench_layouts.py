@@ -23,7 +23,13 @@ shared machine falls on all of them alike), whole processes are timed:
 It prints one table: every target of issue 13 that this benchmark measures, with the measured
 ratio and a verdict, and checks every start-up's estimate against the simulator's truth.
 
+With ``--before TREE`` (a source tree: a detached worktree of main, say, with its C
+extension built or copied in), that tree's ``amtlog estimate`` is timed too, in the same
+rounds (``PYTHONPATH=TREE``, run from a scratch folder so that no other checkout comes
+first), and its ratios are printed beside this tree's.
+
 Run:  .venv/bin/python benchmarks/bench_layouts.py [--hours 0.25] [--runs 2] [--only 16k]
+      [--before /tmp/main-copy]
 
 The default (0.25 h, 2 rounds, 17 files) took about 5 minutes on the loaded 2-core machine of
 docs/performance.md; ``--hours 2`` is issue 13's size.
@@ -201,12 +207,20 @@ def write_foxglove(sim: Any, path: Path) -> None:
     tmp.replace(path)
 
 
-def wall_of(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, str]:
+def wall_of(
+    cmd: list[str], env: dict[str, str] | None = None, cwd: str | None = None
+) -> tuple[float, float, str]:
     """(wall s, CPU s (user + system, every thread), stdout) of one whole process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.run(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, check=False
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=env,
+        cwd=cwd,
+        check=False,
     )
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -223,8 +237,14 @@ def main() -> int:
     ap.add_argument("--hours", type=float, default=0.25, help="recording length (2: issue 13's)")
     ap.add_argument("--runs", type=int, default=2, help="rounds; the median is reported")
     ap.add_argument("--only", default="", help="only layouts whose name contains this")
+    ap.add_argument(
+        "--before", type=Path, default=None, help="another source tree, timed in the same rounds"
+    )
     a = ap.parse_args()
     subprocess.run([PY, "-m", "compileall", "-q", str(HERE.parent / "amtlog")], check=True)
+    before_tree = a.before.resolve() if a.before is not None else None
+    if before_tree is not None:
+        subprocess.run([PY, "-m", "compileall", "-q", str(before_tree / "amtlog")], check=True)
     try:
         import foxglove  # noqa: F401
 
@@ -236,7 +256,7 @@ def main() -> int:
     files = {k: v for k, v in files.items() if a.only in k}
     # per layout and case: (wall s, CPU s) of each round
     got: dict[str, dict[str, list[tuple[float, float]]]] = {
-        k: {"bare": [], "floor": [], "est": []} for k in files
+        k: {"bare": [], "floor": [], "est": [], "before": []} for k in files
     }
     own: dict[str, list[float]] = {k: [] for k in files}
     chunks: dict[str, int] = {}
@@ -254,11 +274,15 @@ def main() -> int:
                 chunks[name] = d["chunks"]
                 # the process less its untimed parts (finding the payloads in Python)
                 got[name]["floor"].append((w - d["untimed_s"], c - d["untimed_cpu_s"]))
-                w, c, out = wall_of(
-                    [PY, "-c", ESTIMATE, "estimate", str(path), "--bed", str(bed), "--json"],
-                    env=env,
-                )
+                est = [PY, "-c", ESTIMATE, "estimate", str(path), "--bed", str(bed), "--json"]
+                w, c, out = wall_of(est, env=env, cwd=tmp)
                 got[name]["est"].append((w, c))
+                if before_tree is not None:
+                    env_b = {**env, "PYTHONPATH": str(before_tree)}
+                    w_b, c_b, out_b = wall_of(est, env=env_b, cwd=tmp)
+                    got[name]["before"].append((w_b, c_b))
+                    if out_b != out:
+                        print(f"{name}: the two trees' estimates differ", file=sys.stderr)
                 s = json.loads(spent.read_text())
                 own[name].append(s["estimate_s"])
                 n_startups = s["startups"]
@@ -274,9 +298,11 @@ def main() -> int:
         f"{a.hours:g} h, {n_startups} start-ups; median of {a.runs} rounds; whole processes"
     )
     print("the TypeScript writer's default layout: not measured (no TypeScript writer here)")
+    had = before_tree is not None
     print(
         f"{'layout':24} {'MiB':>5} {'chunks':>6} {'bare s':>6} {'est/bare':>8} {'cpu':>5} "
         f"{'est/floor':>9} {'cpu':>5} {'own/bare':>8} {'ms/start-up':>11} {'<= 0.3':>7}"
+        + (f" {'before':>7} {'cpu':>5}" if had else "")
     )
     worst = {"bare": 0.0, "bare_cpu": 0.0, "floor": 0.0, "floor_cpu": 0.0}
     for name, path in files.items():
@@ -292,11 +318,18 @@ def main() -> int:
             f"{ratios['bare']:8.3f} {ratios['bare_cpu']:5.2f} {ratios['floor']:9.2f} "
             f"{ratios['floor_cpu']:5.2f} {o / b:8.3f} {1000 * o / max(n_startups, 1):11.2f} "
             f"{'met' if ratios['bare'] <= 0.3 else 'NOT met':>7}"
+            + (
+                f" {med(w for w, _ in g['before']) / b:7.3f} "
+                f"{med(c for _, c in g['before']) / bc:5.2f}"
+                if had
+                else ""
+            )
         )
     print(
         "cpu: the same ratio in CPU seconds (user + system, all threads), less moved by the "
         "other sessions on the machine;\nown/bare: the estimator's own share of est/bare "
         "(amtlog.pipeline.estimate_window, wall); ms/start-up: its wall time per start-up"
+        + (f";\nbefore: est/bare of {before_tree}, timed in the same rounds" if had else "")
     )
     bad = [
         n

@@ -262,16 +262,19 @@ def _read(path: Path) -> object:
         key: [(lt.tolist(), v.tolist(), n.tolist()) for lt, v, n in got]
         for key, got in sorted(parts.items())
     }
-    return plan_seen, values, warnings
+    whole = reader_module.read_fields(path, REQUESTS)  # the whole-file read, runs at once too
+    read = [(s.topic, s.path, s.log_time_ns.tolist(), s.values.tolist()) for s in whole.samples]
+    whole_seen = (read, whole.message_counts, whole.warnings, whole.damaged)
+    return plan_seen, values, warnings, whole_seen
 
 
 @pytest.mark.parametrize("index", [True, False])
 def test_chunks_read_at_once_as_one_by_one(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, index: bool
 ) -> None:
-    """The scan (files without message indexes) and the pieces' read hand runs of plain
-    chunks on at once: the same plan, values and warnings as chunk by chunk, on damaged
-    files too."""
+    """The scan (files without message indexes), the pieces' read and the whole-file read
+    hand runs of plain chunks on at once: the same plan, values and warnings as chunk by
+    chunk, on damaged files too."""
     data = _file(512, index)
     files = [data] + [_flip(data, k, at) for k in (0, 2, 5, -1) for at in (0.1, 0.5, 0.9)]
     got = []

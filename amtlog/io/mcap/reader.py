@@ -597,10 +597,17 @@ class FieldReader:
         self.decoders = decoders
         self.store: Store = store if store is not None else Parts()
         self.parser = BatchParser(self.fields, self.store, keep)
-        self.walk = Walk(self.notes, self.channels, self.add_messages)
+        # runs of plain chunks at once, unless schema records matter (the decoders')
+        run = self._add_run if decoders is None else None
+        self.walk = Walk(self.notes, self.channels, self.add_messages, run)
         self.piece = 0  # number of the piece (chunk / run of loose messages) being read
 
     def add_messages(self, raw: bytes, loc: Located) -> None:
+        self.add_joined(raw, loc, None)
+
+    def _add_run(self, raw: bytes, loc: Located, _chunk: NDArray[np.int64], _ats: list[At]) -> None:
+        """A run of plain chunks from the walk: one piece of messages (a whole-file read
+        numbers no pieces)."""
         self.add_joined(raw, loc, None)
 
     def add_joined(self, raw: bytes, loc: Located, pieces: NDArray[np.int64] | None) -> None:
