@@ -236,7 +236,9 @@ def main() -> int:
     )
     ap.add_argument("--hours", type=float, default=0.25, help="recording length (2: issue 13's)")
     ap.add_argument("--runs", type=int, default=2, help="rounds; the median is reported")
-    ap.add_argument("--only", default="", help="only layouts whose name contains this")
+    ap.add_argument(
+        "--only", default="", help="only layouts whose name contains one of these (a,b)"
+    )
     ap.add_argument(
         "--before", type=Path, default=None, help="another source tree, timed in the same rounds"
     )
@@ -253,7 +255,8 @@ def main() -> int:
         have_fox = False
     folder = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "amtlog-bench" / "layouts"
     files, bed, truth = build(folder, a.hours, have_fox)
-    files = {k: v for k, v in files.items() if a.only in k}
+    only = [w for w in a.only.split(",") if w] or [""]
+    files = {k: v for k, v in files.items() if any(w in k for w in only)}
     # per layout and case: (wall s, CPU s) of each round
     got: dict[str, dict[str, list[tuple[float, float]]]] = {
         k: {"bare": [], "floor": [], "est": [], "before": []} for k in files
