@@ -82,6 +82,12 @@ class McapScan:
 _Fetched = tuple[bytes, bytes | None, dict[int, NDArray[np.int64]]]  # body, data, index
 
 
+# runs of chunks smaller than this (compressed, on average) are proved at once: on larger
+# ones the chunk by chunk proof was quicker (index_scan of the 2 h recording: 16 KiB chunks
+# 2.62 s chunk by chunk, 1.38 at once; 256 KiB 0.88 and 1.03; 1 MiB 0.80 and 1.02)
+_SMALL_CHUNK = 32 * 1024
+
+
 class _Apart(Exception):
     """A run of chunks to be proved one chunk at a time (:meth:`_Prover._prove_joined`)."""
 
@@ -263,7 +269,9 @@ class _Prover:
         self._open = {p: n[:-1].encode() for p, n in names.items()}
         self._countable = {p: '"' not in n[1:-1] and "\\" not in n for p, n in names.items()}
 
-    def prove(self, f: BinaryIO, chunks: Sequence[IndexedChunk]) -> set[tuple[int, str]] | None:
+    def prove(  # noqa: C901 (the runs ahead, and each proved at once or chunk by chunk)
+        self, f: BinaryIO, chunks: Sequence[IndexedChunk]
+    ) -> set[tuple[int, str]] | None:
         """The (channel id, path) with a number; ``None`` if a chunk it had to open is damaged
         (the full pass then says what a reader of the whole file says about it)."""
         todo = {(c, p) for ch in chunks for c in ch.spans for p in self.wanted(c)}
@@ -286,6 +294,11 @@ class _Prover:
                     here[c] = ps
             return here
 
+        def _small(run: list[int]) -> bool:
+            """Whether a run's chunks are small enough to be proved at once."""
+            size = sum(chunks[j].end - chunks[j].pos for j in run)
+            return len(run) > 1 and size < _SMALL_CHUNK * len(run)
+
         def run_from(i: int) -> tuple[list[int], int]:
             """The chunks from the i-th on that hold something unproved, of at least
             AHEAD_BYTES together (one job for the worker: one job per small chunk cost more
@@ -303,13 +316,18 @@ class _Prover:
 
             def fetch(run: list[int]) -> list[_Fetched]:
                 out = []
+                joined = _small(run)  # else proved chunk by chunk: no index read here
                 for j in run:
                     ch = chunks[j]
                     body = os.pread(g.fileno(), ch.end - ch.pos - 9, ch.pos + 9)
                     # the CRC is checked only in a chunk that proves a field (the read
                     # checks the rest)
                     raw = inflate(body, ch.pos, crc=False)[0]
-                    index = {c: np.sort(self._offsets(g, span)) for c, span in ch.spans.items()}
+                    index = (
+                        {c: np.sort(self._offsets(g, span)) for c, span in ch.spans.items()}
+                        if joined
+                        else {}
+                    )
                     out.append((body, raw, index))
                 return out
 
@@ -324,6 +342,8 @@ class _Prover:
                 live = [(chunks[j], fetched) for j, fetched in zip(this, got, strict=True)]
                 live = [(ch, fetched) for ch, fetched in live if unproved(ch)]
                 try:
+                    if not _small(this):
+                        raise _Apart
                     found = self._prove_joined(live, todo)
                 except _Apart:
                     found = self._prove_each(f, live, todo, unproved)
@@ -365,8 +385,9 @@ class _Prover:
         self, live: list[tuple[IndexedChunk, _Fetched]], todo: set[tuple[int, str]]
     ) -> set[tuple[int, str]] | None:
         """What the chunk by chunk proof (:meth:`_prove_chunk`, in file order) proves on a
-        run of chunks, done on the run at once: each channel's payloads in the run joined
-        into one text, searched for each unproved field's name, parsed where it may be.
+        run of chunks, done on the run at once: as there, some channels' payloads in the run
+        joined into one text each, searched for each unproved field's name (the others
+        cleared by counting it in the run's data), parsed where it may be.
 
         A field is proved by the first chunk where it holds a number, as one chunk after
         another would prove it, and that chunk is then checked as the read will check it.
@@ -388,11 +409,7 @@ class _Prover:
         for k, (ch, (_body, _raw, index)) in enumerate(live):
             for cid in ch.spans:
                 per_cid.setdefault(cid, []).append((k, index[cid]))
-        found: dict[tuple[int, str], int] = {}  # (channel, path) -> the first chunk with a number
-        # a name nowhere in the run's data is in no channel's payloads (unless spelled with
-        # escapes): looked for once, not in each channel's
-        escaped = b"\\u" in joined
-        nowhere = {p for _c, p in todo if not escaped and self._open[p] not in joined}
+        spans: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
         for cid, parts in per_cid.items():
             ks = np.repeat(np.array([k for k, _o in parts]), [o.size for _k, o in parts])
             offs = np.concatenate([o for _k, o in parts]) + bases[ks]
@@ -410,20 +427,55 @@ class _Prover:
             ends = offs + 9 + lengths
             if np.any(ends > hi) or np.any(ends[:-1] > offs[1:]):
                 raise _Apart
-            paths = [p for p in self.wanted(cid) if (cid, p) in todo and p not in nowhere]
-            if not paths:
-                continue
             sel = lengths > MSG_HEADER - 9 + 1
-            starts, ends, ks = offs[sel] + MSG_HEADER, ends[sel], ks[sel]
-            if starts.size == 0:
-                continue
-            text = ndjson(joined, starts, ends)
-            esc = b"\\u" in text
-            maybe = [p for p in paths if esc or self._open[p] in text]
+            spans[cid] = (offs[sel] + MSG_HEADER, ends[sel], ks[sel])
+        # the channels with a \\u in a payload (a key may be spelled with escapes there; in
+        # the binary headers those two bytes turn up by chance)
+        escaped = self._escaped(joined, {c: (s, e) for c, (s, e, _k) in spans.items()})
+        # a name nowhere in the run's data is in no channel's payloads: looked for once
+        nowhere = {p for _c, p in todo if not escaped and self._open[p] not in joined}
+        here: dict[int, list[str]] = {}
+        for cid, (starts, _e, _k) in spans.items():
+            paths = [p for p in self.wanted(cid) if (cid, p) in todo and p not in nowhere]
+            if paths and starts.size:
+                here[cid] = paths
+        texts: dict[int, bytes] = {}
+
+        def text(cid: int) -> bytes:
+            """A channel's payloads, one a line, to search (ndjson's mask over the whole
+            run cost more than joining one channel's payloads)."""
+            if cid not in texts:
+                s, e = spans[cid][0].tolist(), spans[cid][1].tolist()
+                texts[cid] = b"\n".join([joined[a:b] for a, b in zip(s, e, strict=True)])
+            return texts[cid]
+
+        # as _prove_chunk: the channels with the fewest payload bytes are joined and looked
+        # at; the others are cleared by counting a name's occurrences in the whole run
+        may = {p: {c for c, ps in here.items() if p in ps} for ps in here.values() for p in ps}
+        size = {c: int((e - s).sum()) for c, (s, e, _k) in spans.items()}
+        chosen = self._choose_joined(size, may, bool(escaped)) if may else set()
+        search: dict[int, set[str]] = {}  # channel -> paths to look for in its payloads
+        for p, cs in may.items():
+            rest = cs - chosen
+            if rest & escaped:
+                rest = set()  # parsed, not counted
+            if rest:
+                total = joined.count(self._open[p])
+                if total != sum(text(c).count(self._open[p]) for c in chosen):
+                    rest = set()  # the count does not prove it: look at them too
+            for c in cs - rest:
+                search.setdefault(c, set()).add(p)
+        found: dict[tuple[int, str], int] = {}  # (channel, path) -> the first chunk with a number
+        for cid, paths_ in search.items():
+            t = text(cid)
+            esc = cid in escaped
+            maybe = sorted(p for p in paths_ if esc or self._open[p] in t)
             if not maybe:
                 continue
+            starts, ends, ks = spans[cid]
+            lines = ndjson(joined, starts, ends)  # as the read parses them
             f_ = self.fields
-            values, _bad = parse_batch(text, int(starts.size), f_.schema, f_.paths)
+            values, _bad = parse_batch(lines, int(starts.size), f_.schema, f_.paths)
             for p in maybe:
                 hit = np.flatnonzero(~np.isnan(values[p]))
                 if hit.size:
