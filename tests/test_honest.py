@@ -536,3 +536,72 @@ def test_a_lag_that_disagrees_with_the_recordings_takes_an_agreeing_fit(tmp_path
     assert e.clutch_lag_ci95_s is not None and _covers(e.clutch_lag_ci95_s, 0.05)
     assert e.model_mismatch is True
     assert any("disagreed with the recording's" in w for w in e.warnings)
+
+
+def test_half_the_start_ups_with_a_lag_flag_the_ones_without(tmp_path: Path) -> None:
+    # an outside trial: the clutch topic 20 ms late, start-up 0 ramped at 3 mm/s and the others
+    # at 0.4; two start-ups fitted the lag (flagged: only 2 of 4), two fitted none, and start-up
+    # 0 among them was J 9.8 % off with an interval missing the truth, unflagged
+    plan = [
+        (3, 938.2787750107952, 3.0),
+        (3, 1623.1031456154226, 0.4),
+        (2, 886.7586727387106, 0.4),
+        (4, 618.9329836555822, 0.4),
+    ]
+    cfg = _planned(
+        plan, output_teeth=63, input_teeth=71, position_noise_mm=0.0064690789859428435,
+        motor_speed_noise_rpm=0.7966925378890741, seed=630005,
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.02)
+    _none_silent(sim, got)
+    lagged = [e for e in got.startups if e.clutch_lag_s is not None]
+    assert len(lagged) >= 2
+    for e in got.startups:
+        if e.status == "ok" and e.clutch_lag_s is None:
+            assert e.model_mismatch is True
+            assert any("so the lag or its absence is wrong" in w for w in e.warnings), e.warnings
+
+
+def test_a_friction_law_with_its_own_lag_among_lag_only_fits_is_flagged(tmp_path: Path) -> None:
+    # an outside trial: static friction 15 % above the running load on start-up 0, the clutch
+    # topic 30 ms late; the three others fitted the constant load with a lag of 27-31 ms, start-up
+    # 0 a Stribeck load with a lag of 23 ms (z -1.9: it agrees), J 6.8 % off, unflagged
+    plan = [
+        (2, 734.9379661433725, 1.132463896640361),
+        (2, 1819.4506584253063, 1.1373557564331631),
+        (3, 1110.745844484646, 1.2226758102853514),
+        (3, 931.4846997582658, 0.5142341121187982),
+    ]
+    cfg = _planned(
+        plan, output_teeth=32, input_teeth=93, position_noise_mm=0.00670652924947594,
+        motor_speed_noise_rpm=0.43590616021660333, seed=620008,
+    )  # fmt: skip
+    starts = list(cfg.startups)
+    starts[0] = replace(starts[0], breakaway_nm=starts[0].load_nm * 1.15)
+    cfg = replace(cfg, startups=tuple(starts))
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.03)
+    _none_silent(sim, got)
+    e = got.startups[0]
+    assert e.load_model == "stribeck" and e.clutch_lag_s is not None, (e.load_model, e.warnings)
+    assert e.model_mismatch is True
+    assert any("may stand in for part of the lag" in w for w in e.warnings), e.warnings
+
+
+def test_a_lag_2_5_sigma_from_the_recordings_is_flagged(tmp_path: Path) -> None:
+    # an outside trial: a Stribeck excess of 10 % fading by 1 rad/s and the clutch topic 20 ms
+    # late; three start-ups fitted both at 19-20 ms, start-up 3 the constant load at 29 ms
+    # (z +2.8, under the 3 sigma that flagged then), J 13 % off, unflagged
+    plan = [
+        (3, 1246.057725968495, 0.8622362289555693),
+        (4, 1276.213734283574, 0.7182845576626807),
+        (2, 1680.8547514544443, 0.9216948916793452),
+        (1, 1736.8494948392017, 1.4808366169864566),
+    ]
+    cfg = _planned(
+        plan, output_teeth=99, input_teeth=97, position_noise_mm=0.003492056088262343,
+        motor_speed_noise_rpm=0.8809003233313053, seed=410007,
+        departures=Departures(stribeck_frac=0.1, stribeck_speed_rad_s=1.0),
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.02)
+    _none_silent(sim, got)
+    assert got.startups[3].model_mismatch is True, got.startups[3].warnings

@@ -150,7 +150,16 @@ def smoothed_speeds(r: Readings, st: Startup) -> str:
     return "; ".join(out)
 
 
-LAG_AGREEMENT_Z = 3.0  # start-ups' clutch lags further apart than this (in sigmas) disagree
+# start-ups' clutch lags further apart than this (in sigmas) disagree.  At 3, a start-up that
+# took part of a +20-30 ms offset for a Stribeck load or static friction sat at z 2.7-2.8 with
+# J 4.5-13 % off, unflagged (an outside trial); genuine lags of one offset stay within 2.5 but
+# for about 1 in 80
+LAG_AGREEMENT_Z = 2.5
+
+
+def _friction(e: StartupEstimate) -> bool:
+    """Does ``e``'s load model have a friction law (a Stribeck load, or static friction)?"""
+    return e.load_model == "stribeck" or e.breakaway_constrained is False
 
 
 def _friction_name(e: StartupEstimate) -> str:
@@ -289,14 +298,28 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     # its breakaway as the lag would (an offset of +20-50 ms chose a Stribeck load with J
     # 30-74 % off, unflagged, in benchmarks/mismatch.py at seed 21)
     ok_idx = {e.index for e in ok}
+    shown = f"{len(lagged)} of {len(ok)} start-ups show a clutch clock lag of {1e3 * mean:.0f} ms"
+    # half the start-ups or more show a lag: one fitted without (the recording's check found no
+    # lagged alternative that agrees) is as suspect as the lagged ones are where they are few.
+    # Two of four lagged, the two plain unflagged: one was J 9.8 % off (an outside trial)
+    many = len(lagged) >= 2 and len(lagged) >= len(plain)
+    # where the lagged start-ups mostly fit no friction law, one that fits a friction law with
+    # its lag may have taken part of the offset for friction (static friction +15 % with a
+    # +30 ms offset: Stribeck with a lag of 23 ms, z -1.9, J 6.8 % off, unflagged)
+    plain_lagged = sum(1 for e in lagged if not _friction(e))
+    mostly_plain = lags.offset and 2 * plain_lagged > len(lagged)
     out = []
     for e in ests:
         why = ""
-        friction = e.load_model == "stribeck" or e.breakaway_constrained is False
+        friction = _friction(e)
         if lags.offset and e.index in ok_idx and e.clutch_lag_s is None and friction:
+            why = f"{shown}; the {_friction_name(e)} fitted here may stand in for it"
+        elif many and e.index in ok_idx and e.clutch_lag_s is None:
+            why = f"{shown}; its fit has none, so the lag or its absence is wrong"
+        elif mostly_plain and e.index in lags.weights and friction:
             why = (
-                f"{len(lagged)} of {len(ok)} start-ups show a clutch clock lag of "
-                f"{1e3 * mean:.0f} ms; the {_friction_name(e)} fitted here may stand in for it"
+                f"{plain_lagged} of {len(lagged)} start-ups with a clutch lag fit no friction "
+                f"law; the {_friction_name(e)} fitted here may stand in for part of the lag"
             )
         elif e.index in lags.weights and len(plain) >= len(lagged):
             why = (
