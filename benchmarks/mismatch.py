@@ -76,6 +76,8 @@ CASES = [
     Case("stribeck", "static +5 %", {"stribeck_frac": 0.05}),
     Case("stribeck", "static +15 %", {"stribeck_frac": 0.15}),
     Case("stribeck", "static +30 %", {"stribeck_frac": 0.30}),
+    # a fast fade, most of it at speeds the tone wheels read poorly (an outside trial's case)
+    Case("stribeck", "+10 %, 1 rad/s", {"stribeck_frac": 0.10, "stribeck_speed_rad_s": 1.0}),
     Case(
         "stribeck+clock",
         "+15 %, +20 ms",

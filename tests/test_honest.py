@@ -605,3 +605,26 @@ def test_a_lag_2_5_sigma_from_the_recordings_is_flagged(tmp_path: Path) -> None:
     sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.02)
     _none_silent(sim, got)
     assert got.startups[3].model_mismatch is True, got.startups[3].warnings
+
+
+def test_most_start_ups_with_a_stribeck_load_flag_the_one_without(tmp_path: Path) -> None:
+    # benchmarks/mismatch.py, seed 11, the Stribeck row "+10 %, 1 rad/s", its 2nd recording:
+    # start-ups 0, 2 and 3 fitted the Stribeck load; start-up 1 passed the score test with the
+    # constant load, J 11.9 % off and its interval missing the truth, unflagged
+    plan = [
+        (3, 1125.344060949654, 0.9536161218532765),
+        (2, 1202.2198864158509, 1.4275167008723262),
+        (1, 781.8353161768068, 1.1705104740545003),
+        (2, 1919.9280550279666, 1.4228108754437514),
+    ]
+    cfg = _planned(
+        plan, output_teeth=118, input_teeth=110, position_noise_mm=0.0025148455673889183,
+        motor_speed_noise_rpm=0.9493568999433071, seed=120001,
+        departures=Departures(stribeck_frac=0.1, stribeck_speed_rad_s=1.0),
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path)
+    _none_silent(sim, got)
+    assert sum(e.load_model == "stribeck" for e in got.startups) >= 3
+    e = got.startups[1]
+    assert e.load_model == "constant" and e.model_mismatch is True, (e.load_model, e.warnings)
+    assert any("fit a friction law" in w for w in e.warnings), e.warnings

@@ -342,3 +342,34 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
             )
         out.append(e)
     return out
+
+
+def friction_shared(ests: list[StartupEstimate]) -> list[StartupEstimate]:
+    """A friction law is the conveyor's, not a start-up's: where two start-ups or more, and at
+    least half of a recording's, fit one (a Stribeck load, or static friction), one fitted
+    without is flagged, since a fast-fading excess can leave no trace in its own residuals.
+    Found in benchmarks/mismatch.py's row of a 10 % excess fading by 1 rad/s: three start-ups
+    (seeds 11 and 23) passed the score test (1.8 for one) with the constant load J 11.6-11.9 %
+    off and +-1.4-2.3 %, unflagged, where two or three of the four start-ups of their recording
+    fitted a friction law; the Stribeck profile of one held J from 118 to 169 kg*m^2 (the
+    truth 155).  Clean start-ups fit a friction law rarely (none of 320 chose a Stribeck load
+    at seed 11), so two in one recording are rarer still."""
+    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+    rubbing = [e for e in ok if _friction(e)]
+    if len(rubbing) < 2 or 2 * len(rubbing) < len(ok):
+        return ests
+    ok_idx = {e.index for e in ok}
+    why = (
+        f"{len(rubbing)} of {len(ok)} start-ups fit a friction law (static or Stribeck); "
+        "this start-up's fit has none, and an excess fading fast can leave its residuals white"
+    )
+    return [
+        replace(
+            e,
+            model_mismatch=True,
+            warnings=(*e.warnings, f"model mismatch: start-up {e.index}: {why}"),
+        )
+        if e.index in ok_idx and not _friction(e)
+        else e
+        for e in ests
+    ]

@@ -15,6 +15,7 @@ from amtlog.config import LOAD_MODELS, Bed, ClutchCurve
 from amtlog.estimate import kernels
 from amtlog.estimate.checks import (
     Quantities,
+    friction_shared,
     implausible,
     implausible_values,
     lags_agree,
@@ -254,8 +255,9 @@ def recording_estimate(
 ) -> RecordingEstimate:
     """The recording's result, with a warning when it has no (complete) start-up; start-ups
     whose clutch lags the recording contradicts are flagged
-    (:func:`amtlog.estimate.checks.lags_agree`)."""
-    ests = lags_agree(with_recording_lag(ests))
+    (:func:`amtlog.estimate.checks.lags_agree`), and so are those without the friction law most
+    of its start-ups fit (:func:`amtlog.estimate.checks.friction_shared`)."""
+    ests = friction_shared(lags_agree(with_recording_lag(ests)))
     out = list(warnings)
     if not starts:
         out.append(f"{path}: no start-up found (no gear was ever engaged)")
