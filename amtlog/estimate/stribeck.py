@@ -243,31 +243,28 @@ def lagged_candidate(
     A late clutch clock places the breakaway late as a static excess does, and a Stribeck fit
     without the lag took a 20 ms offset for an excess (J 3-17 % off with intervals of +-2-5 %,
     an outside trial).  Both are fitted together: the lags of :data:`loadmodel.LAG_LIMIT_S` a
-    :data:`LAG_SCAN_STEP_S` apart at three w_s around ``at_zero``'s (a factor 2 apart), then
+    :data:`LAG_SCAN_STEP_S` apart at every w_s of :data:`SPEEDS_RAD_S`, then
     the best lag's neighbours :data:`loadmodel.LAG_STEP_S` away, a parabola through the best
     three, and the whole w_s profile at that lag.  The lag's 95 % interval is where the least
     SSR over w_s rises by chi2(1, 0.95) times the residual variance."""
     w0 = at_zero.fit.stribeck_speed_rad_s or SPEEDS_RAD_S[len(SPEEDS_RAD_S) // 2]
     k0 = int(np.argmin([abs(math.log(w / w0)) for w in SPEEDS_RAD_S]))
-    near = tuple(SPEEDS_RAD_S[k] for k in (k0 - 2, k0, k0 + 2) if 0 <= k < len(SPEEDS_RAD_S))
     points: dict[float, tuple[float, float]] = {0.0: (at_zero.fit.ssr, w0)}  # lag: (SSR, w_s)
 
     def scan(lags: list[float], speeds: tuple[float, ...]) -> None:
-        # every lag's fits through the kernel at once (in numpy one stack)
         todo: list[float] = []
         for lag in (round(lag, 9) for lag in lags):
             if lag not in points and lag not in todo and abs(lag) <= lm.LAG_LIMIT_S + 1e-9:
                 todo.append(lag)
-        pbs = [make(lag) for lag in todo]
-        pairs = [(pb, Columns(pb)) for pb in pbs]
-        fits = kernels.KERNEL.stribeck_fits([(pb, cols, w) for pb, cols in pairs for w in speeds])
-        for i, lag in enumerate(todo):
-            mine = map(_friction, fits[i * len(speeds) : (i + 1) * len(speeds)])
-            got = [(f.ssr, w) for w, f in zip(speeds, mine, strict=True) if f is not None]
-            points[lag] = min(got) if got else (math.inf, w0)
+        got = _least_ssrs([make(lag) for lag in todo], speeds, w0)
+        points.update(zip(todo, got, strict=True))
 
     coarse = np.arange(-lm.LAG_LIMIT_S, lm.LAG_LIMIT_S + 1e-9, LAG_SCAN_STEP_S)
-    scan([float(lag) for lag in coarse], near)
+    # every w_s at every coarse lag: the profile over (lag, w_s) can have two valleys, and three
+    # w_s around the lag-free fit's missed the deeper one (a +20 ms offset fitted at 42 ms
+    # [35, 55], J 11.9 % off, unflagged, where w_s 2 rad/s at 20 ms fitted better by 8.6 in
+    # chi-square: benchmarks/mismatch.py, seed 23)
+    scan([float(lag) for lag in coarse], SPEEDS_RAD_S)
     lag_k = min(points, key=lambda lag: points[lag][0])
     w_k = points[lag_k][1]
     kw = SPEEDS_RAD_S.index(w_k) if w_k in SPEEDS_RAD_S else k0
@@ -312,6 +309,40 @@ def lagged_candidate(
             more = p2.bounds(tq)
             bounds = {k: lm.hull(v, more[k]) for k, v in bounds.items()}
     return lm.Candidate("stribeck, clutch lag", b, 2, ci, bounds=bounds)
+
+
+def _least_ssrs(
+    pbs: list[lm.Problem], speeds: tuple[float, ...], w0: float
+) -> list[tuple[float, float]]:
+    """For each problem: the least SSR of its Stribeck fits with an excess at ``speeds``
+    (adjacent w_s of :data:`SPEEDS_RAD_S`), refined between them as :func:`profile` does, and
+    the grid's w_s nearest it; (inf, ``w0``) where none has an excess.  Every fit through the
+    kernel at once (in numpy one stack)."""
+    pairs = [(pb, Columns(pb)) for pb in pbs]
+    n = len(speeds)
+    fits = kernels.KERNEL.stribeck_fits([(pb, cols, w) for pb, cols in pairs for w in speeds])
+    out: list[tuple[float, float]] = []
+    refine: list[tuple[int, float]] = []  # (problem, w_s between the grid's)
+    for i in range(len(pairs)):
+        mine = [_friction(f) for f in fits[i * n : (i + 1) * n]]
+        ssr = np.array([math.inf if f is None else f.ssr for f in mine])
+        if not np.isfinite(ssr).any():
+            out.append((math.inf, w0))
+            continue
+        k = int(np.argmin(ssr))
+        out.append((float(ssr[k]), speeds[k]))
+        # the minimum between the grid's w_s: lags whose best w_s falls on the grid were
+        # favoured otherwise (a -30 ms offset fitted at -56 ms, w_s 1.0 on the grid, over
+        # -30 ms at 0.90)
+        top = lm.vertex(ssr, k)
+        if top is not None:
+            refine.append((i, speeds[k] * (speeds[k + 1] / speeds[k]) ** top[0]))
+    more = kernels.KERNEL.stribeck_fits([(*pairs[i], w) for i, w in refine]) if refine else []
+    for (i, _), f in zip(refine, more, strict=True):
+        f = _friction(f)
+        if f is not None and f.ssr < out[i][0]:
+            out[i] = (f.ssr, out[i][1])
+    return out
 
 
 def _friction(fit: lm.ModelFit | None) -> lm.ModelFit | None:
