@@ -656,3 +656,32 @@ def test_a_weak_pattern_that_fails_ljung_box_is_no_model_mismatch(tmp_path: Path
     assert e.residual_lag1_autocorr is not None and abs(e.residual_lag1_autocorr) < 0.15
     assert not e.model_mismatch, e.warnings
     _none_silent(sim, got)
+
+
+def test_speeds_averaged_over_two_samples_are_flagged(tmp_path: Path) -> None:
+    # an outside trial: every speed channel a 2-sample moving average (10 ms log); start-up 0
+    # was J 3.1 % off with an interval missing the truth, unflagged: only 13-17 readings of a
+    # start-up were slow enough to show the averaging, and the check wanted 20
+    plan = [
+        (1, 898.4687838393688, 1.462811952352277),
+        (1, 1225.4792266378472, 0.959789931325672),
+        (2, 1068.5589436424611, 1.1410683833872262),
+        (3, 1976.8004442206593, 1.0327090200841944),
+    ]
+    cfg = _planned(
+        plan, output_teeth=119, input_teeth=62, position_noise_mm=0.00616711278567252,
+        motor_speed_noise_rpm=0.6042166225159886, seed=520003,
+    )  # fmt: skip
+    sim = simulate(cfg)
+    speeds = (units.MOTOR_SPEED, units.INPUT_SPEED, units.OUTPUT_SPEED)
+    samples = dict(sim.samples)
+    for ch in speeds:
+        x = np.asarray(samples[ch], dtype=np.float64)
+        samples[ch] = np.concatenate([x[:1], 0.5 * (x[1:] + x[:-1])])
+    sim = Simulation(sim.config, sim.t, samples, sim.truth)
+    write_mcap(sim, tmp_path / "run.mcap", compression="none")
+    (tmp_path / "bed.toml").write_text(bed_toml(cfg))
+    got = estimate_file(str(tmp_path / "run.mcap"), load_bed(tmp_path / "bed.toml"), "joint")
+    _none_silent(sim, got)
+    for e in got.startups:
+        assert any("filtered or resampled" in w for w in e.warnings), (e.index, e.warnings)

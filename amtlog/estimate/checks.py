@@ -116,7 +116,7 @@ def implausible_values(
 # sample there has been filtered or resampled on its way to the log
 SMOOTH_MIN_PERIODS = 3.0
 SMOOTH_RATIO = 0.5  # updates this much closer than the tooth period (median) are not a wheel's
-SMOOTH_MIN_READINGS = 20
+SMOOTH_MIN_READINGS = 10
 
 
 def smoothed_speeds(r: Readings, st: Startup) -> str:
