@@ -685,3 +685,25 @@ def test_speeds_averaged_over_two_samples_are_flagged(tmp_path: Path) -> None:
     _none_silent(sim, got)
     for e in got.startups:
         assert any("filtered or resampled" in w for w in e.warnings), (e.index, e.warnings)
+
+
+def test_lags_that_mostly_disagree_leave_no_lag_borne_out(tmp_path: Path) -> None:
+    # benchmarks/mismatch.py, seed 11, "stribeck+clock +20 % 1 rad/s, -30 ms", its 4th
+    # recording: lags of -30, -76, -40 and -34 ms, three flagged for disagreeing; the -40 ms one
+    # agreed with their mean and was J 4.8 % off, its interval missing the truth, unflagged
+    plan = [
+        (2, 1128.5105720172023, 0.8238950521340761),
+        (3, 755.3694073454069, 1.2803828012931047),
+        (3, 1593.3070727918102, 1.1002847875670536),
+        (4, 1567.1808054478834, 1.0360886065111568),
+    ]
+    cfg = _planned(
+        plan, output_teeth=78, input_teeth=80, position_noise_mm=0.009248670961196609,
+        motor_speed_noise_rpm=0.42611232843546265, seed=120003,
+        departures=Departures(stribeck_frac=0.2, stribeck_speed_rad_s=1.0),
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=-0.03)
+    _none_silent(sim, got)
+    lagged = [e for e in got.startups if e.clutch_lag_s is not None]
+    assert len(lagged) >= 3
+    assert all(e.model_mismatch for e in lagged), [(e.index, e.warnings) for e in lagged]

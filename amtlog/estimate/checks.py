@@ -308,6 +308,18 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     # +30 ms offset: Stribeck with a lag of 23 ms, z -1.9, J 6.8 % off, unflagged)
     plain_lagged = sum(1 for e in lagged if not _friction(e))
     mostly_plain = lags.offset and 2 * plain_lagged > len(lagged)
+    # where as many lagged start-ups disagree with the others as agree (two at least), their
+    # mean is no clock offset to agree with: the Stribeck load with a clutch 30 ms early gave
+    # lags of -30, -76, -40 and -34 ms, three flagged, and the -40 ms one J 4.8 % off with an
+    # interval missing the truth, unflagged (benchmarks/mismatch.py, seed 11)
+    disagreeing = (
+        sum(
+            1 for e in lagged if abs(lags.z(e.clutch_lag_s or 0.0, _lag_sd(e), e)) > LAG_AGREEMENT_Z
+        )
+        if len(lagged) > 1
+        else 0
+    )
+    muddled = disagreeing if disagreeing >= 2 and 2 * disagreeing >= len(lagged) else 0
     out = []
     for e in ests:
         why = ""
@@ -333,6 +345,12 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                 why = (
                     f"its clutch lag {1e3 * lag:.0f} ms disagrees with the other start-ups' "
                     f"({1e3 * lags.others(e)[0]:.0f} ms, z = {z:+.1f})"
+                )
+            elif muddled:
+                why = (
+                    f"{muddled} of {len(lagged)} start-ups' clutch lags disagree with the "
+                    "others': no one clock offset holds for the recording, so this lag, which "
+                    "agrees with their mean, is not borne out either"
                 )
         if why:
             e = replace(
