@@ -707,3 +707,36 @@ def test_lags_that_mostly_disagree_leave_no_lag_borne_out(tmp_path: Path) -> Non
     lagged = [e for e in got.startups if e.clutch_lag_s is not None]
     assert len(lagged) >= 3
     assert all(e.model_mismatch for e in lagged), [(e.index, e.warnings) for e in lagged]
+
+
+def test_a_rival_with_no_load_does_not_widen_the_interval(tmp_path: Path) -> None:
+    # an outside trial, clean physics, fast ramps: a Stribeck rival whose w_s interval ended at
+    # a fit with an excess of +2.4e4 N*m and a negative load took J's interval to [-7047 %,
+    # +13950 %], status ok, unflagged
+    plan = [(3, 771.5901176802381, 2.965978715356961), (2, 1734.1929121717608, 3.6111729439513045)]
+    cfg = _planned(
+        plan, output_teeth=108, input_teeth=67, position_noise_mm=0.005827723705740129,
+        motor_speed_noise_rpm=0.4596878512380824, seed=80027,
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path)
+    _none_silent(sim, got)
+    e = got.startups[0]
+    assert e.inertia_ci95_kgm2 is not None and e.inertia_ci95_kgm2[0] > 0, e.inertia_ci95_kgm2
+    assert e.inertia_ci95_kgm2[1] < 2 * sim.truth["startups"][0]["inertia_kgm2"]
+
+
+def test_an_interval_that_reaches_zero_inertia_is_flagged(tmp_path: Path) -> None:
+    # an outside trial, clean physics: a flat Stribeck profile's rivals took start-up 0's J
+    # interval to [-26, 455] kg*m^2 (the estimate within 0.3 %), status ok, unflagged
+    plan = [(1, 562.949003385572, 0.8230126652424967), (1, 560.7467825656324, 1.1291480954502058)]
+    cfg = _planned(
+        plan, output_teeth=74, input_teeth=32, position_noise_mm=0.004831426877966196,
+        motor_speed_noise_rpm=0.3532359626457837, seed=20019,
+    )  # fmt: skip
+    _, got = _estimated_as_mcap(cfg, tmp_path)
+    for e in got.startups:
+        assert e.inertia_ci95_kgm2 is not None
+        if e.inertia_ci95_kgm2[0] <= 0:
+            assert e.model_mismatch is True
+            assert any("cannot pin the inertia down" in w for w in e.warnings), e.warnings
+    assert any(e.model_mismatch for e in got.startups)

@@ -111,6 +111,20 @@ def implausible_values(
     return ""
 
 
+def uninformative(q: Quantities) -> str:
+    """Why an estimate's interval says the data could not pin it down ("" when it does not):
+    an inertia interval that reaches zero.  Rivals the data cannot tell from the chosen model
+    widen it so (an outside trial: a Stribeck rival of +2.4e4 N*m excess took J's interval to
+    [-7047, +13950] %), and such a start-up printed ok, unflagged."""
+    ci = q.inertia_ci95_kgm2
+    if ci is None or ci[0] > 0:
+        return ""
+    return (
+        f"the data cannot pin the inertia down: its 95 % interval [{ci[0]:.4g}, {ci[1]:.4g}] "
+        "kg*m^2 reaches zero (models it cannot tell apart give such different numbers)"
+    )
+
+
 # a tone wheel's reading changes only when a tooth passes: where its tooth period is this many
 # sample periods or more, a raw reading holds for as long; one that changes at (nearly) every
 # sample there has been filtered or resampled on its way to the log

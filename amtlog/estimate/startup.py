@@ -20,6 +20,7 @@ from amtlog.estimate.checks import (
     implausible_values,
     lags_agree,
     smoothed_speeds,
+    uninformative,
     wheels_disagree,
     with_recording_lag,
 )
@@ -151,8 +152,10 @@ def estimate_startup(
     ]
 
     def result(j: JointResult) -> StartupEstimate:
-        out = [*warnings, *j.warnings, *shared]
-        if shared:
+        mine = uninformative(Quantities(j.inertia_kgm2, j.load_torque_nm, j.inertia_ci95_kgm2))
+        flags = [*shared, *([f"model mismatch: start-up {st.index}: {mine}"] if mine else [])]
+        out = [*warnings, *j.warnings, *flags]
+        if flags:
             j = replace(j, model_mismatch=True)
         why = implausible(j, rec, st, bed, ratio, eta)
         if why:

@@ -74,6 +74,11 @@ class Profile:
         inside.extend(self.edges)
         out = {w: (math.inf, -math.inf) for w in ("inertia", "load", "excess")}
         for f in inside:
+            # a fit with no inertia or a load that drives the belt is no load at all: the
+            # interval does not take it in (an excess of +2.4e4 N*m at an end of w_s's interval
+            # took J's to [-7047, +13950] %, an outside trial)
+            if not (f.inertia_kgm2 > 0 and f.load_torque_nm >= 0):
+                continue
             # as the chosen fit's own: the larger of the scaled and the Newey-West variance
             try:
                 hac = kernels.KERNEL.hac_cov(f.design, f.residuals)
