@@ -19,6 +19,7 @@ from amtlog.estimate import RecordingEstimate, StartupEstimate, estimate_recordi
 from amtlog.outliers import glitches, running_median
 from amtlog.pipeline import estimate_file
 from amtlog.simulate import (
+    TOPIC_SPEEDS,
     Departures,
     SimConfig,
     Simulation,
@@ -740,3 +741,56 @@ def test_an_interval_that_reaches_zero_inertia_is_flagged(tmp_path: Path) -> Non
             assert e.model_mismatch is True
             assert any("cannot pin the inertia down" in w for w in e.warnings), e.warnings
     assert any(e.model_mismatch for e in got.startups)
+
+
+def _restamped(src: Path, dst: Path, topic: str, every: int) -> int:
+    """``src`` written again to ``dst`` with every ``every``-th message of ``topic`` stamped
+    with the time of the one before (a logger that batches messages); how many were."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    done = 0
+    with src.open("rb") as f, dst.open("wb") as g:
+        w = Writer(g)
+        w.start(profile="", library="test")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        last: int | None = None
+        k = 0
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(
+                    channel.topic,
+                    channel.message_encoding,
+                    schemas.get(channel.schema_id, 0),
+                    dict(channel.metadata),
+                )
+            t = message.log_time
+            if channel.topic == topic:
+                k += 1
+                if k % every == 0 and last is not None:
+                    t, done = last, done + 1
+                last = message.log_time
+            w.add_message(channels[channel.id], t, message.data, t, message.sequence)
+        w.finish()
+    return done
+
+
+def test_speed_messages_stamped_alike_are_flagged(tmp_path: Path) -> None:
+    # an outside trial: 1-10 % of the speed messages stamped with the time of the one before (a
+    # logger batching them) hid a 5-60 ms clutch clock offset from the lag model, and 61 of
+    # 400 start-ups were up to 10.6 % off with intervals missing the truth, unflagged
+    sim = with_sensor_departures(_sim(), clock_offset_s=0.04)
+    write_mcap(sim, tmp_path / "plain.mcap", compression="none")
+    (tmp_path / "bed.toml").write_text(bed_toml(sim.config))
+    assert _restamped(tmp_path / "plain.mcap", tmp_path / "run.mcap", TOPIC_SPEEDS, 15) > 20
+    bed = load_bed(tmp_path / "bed.toml")
+    got = estimate_file(str(tmp_path / "run.mcap"), bed, "joint")
+    _none_silent(sim, got)
+    for e in got.startups:
+        assert any("carry the timestamp of the one before" in w for w in e.warnings), e.warnings
+        assert e.model_mismatch is True
+    plain = estimate_file(str(tmp_path / "plain.mcap"), bed, "joint")
+    assert not any("timestamp of the one before" in w for e in plain.startups for w in e.warnings)

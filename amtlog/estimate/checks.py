@@ -111,6 +111,33 @@ def implausible_values(
     return ""
 
 
+# readings of one wheel that share a timestamp with the one before: this many in a start-up
+# (a clean log has none) say the logger stamped messages alike
+STAMPED_ALIKE_MIN = 2
+
+
+def stamped_alike(r: Readings, st: Startup) -> str:
+    """Speed readings stamped with the time of the one before ("" when there are fewer than
+    :data:`STAMPED_ALIKE_MIN` on either wheel in the start-up): a logger that batches messages
+    stamps a batch with one time, which moves readings by a sample period and more.  An outside
+    trial: 1-10 % of the speed messages batched so, with the clutch topic 5-60 ms off, hid the
+    offset from the lag model (found on 23 of 112 start-ups, against 145 of 147 unbatched), and
+    61 of 400 start-ups were up to 10.6 % off with intervals missing the truth, unflagged."""
+    assert st.t_lockup_s is not None
+    sel = r.t_sample_s <= st.t_lockup_s
+    out = []
+    for code, name in enumerate(("output", "input")):
+        t = r.t_sample_s[sel & (r.table[5] == code)]
+        alike = int(np.sum(np.diff(t) <= 0))
+        if alike >= STAMPED_ALIKE_MIN:
+            out.append(
+                f"{alike} of {t.size} {name} speed readings carry the timestamp of the one "
+                "before (a logger that batches messages stamps them alike): their timing is off "
+                "by a sample period or more"
+            )
+    return "; ".join(out)
+
+
 def uninformative(q: Quantities) -> str:
     """Why an estimate's interval says the data could not pin it down ("" when it does not):
     an inertia interval that reaches zero.  Rivals the data cannot tell from the chosen model

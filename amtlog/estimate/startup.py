@@ -20,6 +20,7 @@ from amtlog.estimate.checks import (
     implausible_values,
     lags_agree,
     smoothed_speeds,
+    stamped_alike,
     uninformative,
     wheels_disagree,
     with_recording_lag,
@@ -147,7 +148,11 @@ def estimate_startup(
     # the start-up's own causes, which every alternative result shares
     shared = [
         f"model mismatch: start-up {st.index}: {why}"
-        for why in (wheels_disagree(readings, st), smoothed_speeds(readings, st))
+        for why in (
+            wheels_disagree(readings, st),
+            smoothed_speeds(readings, st),
+            stamped_alike(readings, st),
+        )
         if why
     ]
 
