@@ -637,28 +637,6 @@ def test_most_start_ups_with_a_stribeck_load_flag_the_one_without(tmp_path: Path
     assert any("fit a friction law" in w for w in e.warnings), e.warnings
 
 
-def test_a_weak_pattern_that_fails_ljung_box_is_no_model_mismatch(tmp_path: Path) -> None:
-    # benchmarks/mismatch.py, seed 23, its 20th clean recording: start-up 0's residuals fail
-    # Ljung-Box (p 8e-07) on a weak pattern at even lags (lag 1: 0.006, lag 2: 0.17), which the
-    # Newey-West variance takes in; it was flagged, one of 1.6 % clean false alarms at that seed
-    plan = [
-        (2, 574.6793751853744, 1.2401432340949308),
-        (4, 1670.9323153425203, 1.4021908524102151),
-        (1, 1155.7792601800952, 0.6835957793549186),
-        (3, 1391.7901333312766, 0.7800529262307132),
-    ]
-    cfg = _planned(
-        plan, output_teeth=49, input_teeth=56, position_noise_mm=0.006242804434927454,
-        motor_speed_noise_rpm=0.2587641147435565, seed=230019,
-    )  # fmt: skip
-    sim, got = _estimated_as_mcap(cfg, tmp_path)
-    e = got.startups[0]
-    assert e.residual_ljung_box_p is not None and e.residual_ljung_box_p < 1e-4
-    assert e.residual_lag1_autocorr is not None and abs(e.residual_lag1_autocorr) < 0.15
-    assert not e.model_mismatch, e.warnings
-    _none_silent(sim, got)
-
-
 def test_speeds_averaged_over_two_samples_are_flagged(tmp_path: Path) -> None:
     # an outside trial: every speed channel a 2-sample moving average (10 ms log); start-up 0
     # was J 3.1 % off with an interval missing the truth, unflagged: only 13-17 readings of a

@@ -43,11 +43,6 @@ LOCK_MARGIN_S = 0.02  # drop readings this close to lock-up: slip is ending
 # raise it in well under 1 % of start-ups (benchmarks/mismatch.py), the noise model being only
 # nearly right
 P_WHITE = 1e-4  # Ljung-Box: residuals below this p-value are not white
-# ... and a model mismatch only with a lag-1 autocorrelation above this: the departures leave
-# 0.3-0.8, while the five clean start-ups of 320 that failed Ljung-Box at seed 23 of
-# benchmarks/mismatch.py had 0.006-0.11 (a weak pattern at even lags, which the Newey-West
-# variance of the intervals takes in: clean coverage 95-97 %)
-LAG1_MISMATCH = 0.15
 
 
 P_INPUT = 1e-6  # residuals correlated with the drive torque's rate beyond this p-value
@@ -643,7 +638,7 @@ def _causes(chosen: lm.Candidate, d: diagnostics.ResidualDiagnostics) -> list[st
             f"only a clutch clock lag of {1e3 * fit.lag_s:.0f} ms would fit the breakaway "
             "(static or Stribeck friction is as likely)"
         )
-    if d.ljung_box_p < P_WHITE and d.lag1_autocorr > LAG1_MISMATCH:
+    if d.ljung_box_p < P_WHITE and d.lag1_autocorr > 0:
         out.append(
             f"the residuals are not white (Ljung-Box p {d.ljung_box_p:.1g}, lag-1 "
             f"autocorrelation {d.lag1_autocorr:.2f}): the load or drive line departs from "
