@@ -98,7 +98,9 @@ def test_without_glitch_rejection_the_same_samples_move_estimates(
     """The test above can fail: with no sample taken for a glitch, a spike on a tone wheel
     moves estimates by more than 1 % unflagged, and a 65535 moves them too (the plausibility
     check then flags them: a shaft above 20 000 rpm).  (A dropout or a sign flip is no tooth
-    edge: the readings leave it out before any glitch test.)"""
+    edge: the readings leave it out before any glitch test.)  Most spiked start-ups are flagged
+    even so, since the load models the data cannot tell apart take their inertia interval to
+    zero (checks.uninformative); one place in ten still moves unflagged (it was 3 before)."""
     real = outliers.glitches
     for mod in [m for name, m in sys.modules.items() if name.startswith("amtlog")]:
         if getattr(mod, "glitches", None) is real:
@@ -113,7 +115,7 @@ def test_without_glitch_rejection_the_same_samples_move_estimates(
         for place in PLACES
         if _moved(_estimates(_glitched(channel, value, place)))
     ]
-    assert len(silent) >= 3, silent
+    assert len(silent) >= 1, silent
     moved = [
         (channel, place)
         for channel in wheels
