@@ -772,3 +772,24 @@ def test_speed_messages_stamped_alike_are_flagged(tmp_path: Path) -> None:
         assert e.model_mismatch is True
     plain = estimate_file(str(tmp_path / "plain.mcap"), bed, "joint")
     assert not any("timestamp of the one before" in w for e in plain.startups for w in e.warnings)
+
+
+def test_one_lagged_start_up_against_one_plain_flags_both(tmp_path: Path) -> None:
+    # an outside trial, low loads with the clutch topic 48 ms late: start-up 0 implausible,
+    # start-up 3 flagged, start-up 1 fitted the lag (flagged: only 1 of 3) and start-up 2 none,
+    # J 17.4 % off with an interval missing the truth, unflagged: the flag fell on the right one
+    plan = [
+        (1, 180.88448078509674, 1.1700580979427428),
+        (3, 402.09981861472676, 0.7456155927081543),
+        (3, 276.0370262455773, 1.1147796025839698),
+        (1, 231.22760278893952, 0.7136580239935267),
+    ]
+    cfg = _planned(
+        plan, output_teeth=52, input_teeth=47, position_noise_mm=0.006725647095130666,
+        motor_speed_noise_rpm=0.7338976707021267, seed=30008,
+    )  # fmt: skip
+    sim, got = _estimated_as_mcap(cfg, tmp_path, clock_offset_s=0.04825814834689381)
+    _none_silent(sim, got)
+    e = got.startups[2]
+    assert e.clutch_lag_s is None and e.model_mismatch is True, e.warnings
+    assert any("so the lag or its absence is wrong" in w for w in e.warnings), e.warnings

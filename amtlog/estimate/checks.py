@@ -342,8 +342,10 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     shown = f"{len(lagged)} of {len(ok)} start-ups show a clutch clock lag of {1e3 * mean:.0f} ms"
     # half the start-ups or more show a lag: one fitted without (the recording's check found no
     # lagged alternative that agrees) is as suspect as the lagged ones are where they are few.
-    # Two of four lagged, the two plain unflagged: one was J 9.8 % off (an outside trial)
-    many = len(lagged) >= 2 and len(lagged) >= len(plain)
+    # Two of four lagged, the two plain unflagged: one was J 9.8 % off (an outside trial).  One
+    # lagged start-up against one plain counts too: the lagged one is flagged ("only 1 of 3"),
+    # and the plain one was the wrong one, J 17.4 % off, unflagged (a second trial, low loads)
+    many = len(lagged) >= 1 and len(lagged) >= len(plain)
     # where the lagged start-ups mostly fit no friction law, one that fits a friction law with
     # its lag may have taken part of the offset for friction (static friction +15 % with a
     # +30 ms offset: Stribeck with a lag of 23 ms, z -1.9, J 6.8 % off, unflagged)
