@@ -198,6 +198,20 @@ def smoothed_speeds(r: Readings, st: Startup) -> str:
 LAG_AGREEMENT_Z = 2.5
 
 
+def _judged(ests: list[StartupEstimate]) -> list[StartupEstimate]:
+    """The start-ups a recording's checks judge: ok, with a load model."""
+    return [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+
+
+def _flagged(e: StartupEstimate, why: str) -> StartupEstimate:
+    """``e`` with a model mismatch and its warning saying ``why``."""
+    return replace(
+        e,
+        model_mismatch=True,
+        warnings=(*e.warnings, f"model mismatch: start-up {e.index}: {why}"),
+    )
+
+
 def _friction(e: StartupEstimate) -> bool:
     """Does ``e``'s load model have a friction law (a Stribeck load, or static friction)?"""
     return e.load_model == "stribeck" or e.breakaway_constrained is False
@@ -231,7 +245,7 @@ class _Lags:
     @staticmethod
     def of(ests: list[StartupEstimate]) -> _Lags:
         """The lags of ``ests``."""
-        ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+        ok = _judged(ests)
         lagged = [e for e in ok if e.clutch_lag_s is not None and e.clutch_lag_ci95_s is not None]
         plain = [e for e in ok if e.clutch_lag_s is None and not e.model_mismatch]
         return _Lags(ok, lagged, plain, {e.index: _lag_sd(e) ** -2 for e in lagged})
@@ -355,13 +369,12 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     # mean is no clock offset to agree with: the Stribeck load with a clutch 30 ms early gave
     # lags of -30, -76, -40 and -34 ms, three flagged, and the -40 ms one J 4.8 % off with an
     # interval missing the truth, unflagged (benchmarks/mismatch.py, seed 11)
-    disagreeing = (
-        sum(
-            1 for e in lagged if abs(lags.z(e.clutch_lag_s or 0.0, _lag_sd(e), e)) > LAG_AGREEMENT_Z
-        )
+    zs = (
+        {e.index: lags.z(e.clutch_lag_s or 0.0, _lag_sd(e), e) for e in lagged}
         if len(lagged) > 1
-        else 0
+        else {}
     )
+    disagreeing = sum(1 for z in zs.values() if abs(z) > LAG_AGREEMENT_Z)
     muddled = disagreeing if disagreeing >= 2 and 2 * disagreeing >= len(lagged) else 0
     out = []
     for e in ests:
@@ -382,8 +395,7 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                 "between the topics would show in all of them"
             )
         elif e.index in lags.weights and len(lagged) > 1:
-            lag = e.clutch_lag_s or 0.0
-            z = lags.z(lag, _lag_sd(e), e)
+            lag, z = e.clutch_lag_s or 0.0, zs[e.index]
             if abs(z) > LAG_AGREEMENT_Z:
                 why = (
                     f"its clutch lag {1e3 * lag:.0f} ms disagrees with the other start-ups' "
@@ -395,13 +407,7 @@ def lags_agree(ests: list[StartupEstimate]) -> list[StartupEstimate]:
                     "others': no one clock offset holds for the recording, so this lag, which "
                     "agrees with their mean, is not borne out either"
                 )
-        if why:
-            e = replace(
-                e,
-                model_mismatch=True,
-                warnings=(*e.warnings, f"model mismatch: start-up {e.index}: {why}"),
-            )
-        out.append(e)
+        out.append(_flagged(e, why) if why else e)
     return out
 
 
@@ -415,7 +421,7 @@ def friction_shared(ests: list[StartupEstimate]) -> list[StartupEstimate]:
     fitted a friction law; the Stribeck profile of one held J from 118 to 169 kg*m^2 (the
     truth 155).  Clean start-ups fit a friction law rarely (none of 320 chose a Stribeck load
     at seed 11), so two in one recording are rarer still."""
-    ok = [e for e in ests if e.status == STATUS_OK and e.load_model is not None]
+    ok = _judged(ests)
     rubbing = [e for e in ok if _friction(e)]
     if len(rubbing) < 2 or 2 * len(rubbing) < len(ok):
         return ests
@@ -424,13 +430,4 @@ def friction_shared(ests: list[StartupEstimate]) -> list[StartupEstimate]:
         f"{len(rubbing)} of {len(ok)} start-ups fit a friction law (static or Stribeck); "
         "this start-up's fit has none, and an excess fading fast can leave its residuals white"
     )
-    return [
-        replace(
-            e,
-            model_mismatch=True,
-            warnings=(*e.warnings, f"model mismatch: start-up {e.index}: {why}"),
-        )
-        if e.index in ok_idx and not _friction(e)
-        else e
-        for e in ests
-    ]
+    return [_flagged(e, why) if e.index in ok_idx and not _friction(e) else e for e in ests]
